@@ -1,0 +1,295 @@
+//! Plain CSV/TSV force curves: one header row naming the columns, one row
+//! per sample, optional `# key: value` metadata lines.
+//!
+//! Columns (SI units, names as in the header; others are ignored):
+//! `time_s`, `height_measured_m` (alias `height_m`), `height_piezo_m`,
+//! `deflection_m`, `deflection_V`, `force_N`, `tip_position_m`, `segment`
+//! (`0`/`approach`, `1`/`retract`, `2`/`pause`). `nan` or an empty field
+//! marks an unknown value. Without a `segment` column the curve is split at
+//! its turning point (minimum height).
+//!
+//! Metadata lines (`# spring_constant_N_per_m: 0.05`) accept the keys
+//! `spring_constant` (N/m), `sensitivity` (m/V), `tip_radius` (m),
+//! `speed_approach` or `velocity` (m/s), `speed_retract` (m/s),
+//! `sampling_rate` (Hz), with or without a unit suffix (`_N_per_m`,
+//! `_m_per_V`, `_m`, `_m_per_s`, `_Hz`).
+//!
+//! The delimiter is a tab when the header has one, else a semicolon when it
+//! has one and no comma, else a comma.
+
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+
+/// Which column a header name maps to.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Column {
+    Time,
+    HeightMeasured,
+    HeightPiezo,
+    Deflection,
+    DeflectionVolts,
+    Force,
+    TipPosition,
+    Segment,
+}
+
+fn column_of(name: &str) -> Option<Column> {
+    Some(match name.trim() {
+        "time_s" => Column::Time,
+        "height_measured_m" | "height_m" => Column::HeightMeasured,
+        "height_piezo_m" => Column::HeightPiezo,
+        "deflection_m" => Column::Deflection,
+        "deflection_V" | "deflection_v" => Column::DeflectionVolts,
+        "force_N" | "force_n" => Column::Force,
+        "tip_position_m" => Column::TipPosition,
+        "segment" => Column::Segment,
+        _ => return None,
+    })
+}
+
+fn parse_value(field: &str) -> Result<f64, String> {
+    let t = field.trim();
+    if t.is_empty() {
+        return Ok(f64::NAN);
+    }
+    t.parse::<f64>()
+        .map_err(|_| format!("{t:?} is not a number"))
+}
+
+fn parse_segment(field: &str) -> Result<SegmentKind, String> {
+    match field.trim().to_ascii_lowercase().as_str() {
+        "0" | "0.0" | "approach" | "extend" => Ok(SegmentKind::Approach),
+        "1" | "1.0" | "retract" => Ok(SegmentKind::Retract),
+        "2" | "2.0" | "pause" => Ok(SegmentKind::Pause),
+        other => Err(format!(
+            "segment {other:?} is not 0/approach, 1/retract or 2/pause"
+        )),
+    }
+}
+
+/// Applies one `# key: value` line to the metadata.
+fn apply_meta(meta: &mut Metadata, key: &str, value: &str) {
+    let key = key.trim().to_ascii_lowercase().replace([' ', '-'], "_");
+    let v = value.trim();
+    let num = v.parse::<f64>().ok().filter(|x| x.is_finite());
+    let base = ["_n_per_m", "_m_per_v", "_m_per_s", "_hz", "_m", "_n", "_s"]
+        .iter()
+        .find_map(|suffix| key.strip_suffix(suffix))
+        .unwrap_or(&key);
+    match base {
+        "spring_constant" | "k" => meta.spring_constant = num,
+        "sensitivity" => meta.sensitivity = num,
+        "tip_radius" | "radius" => meta.tip_radius = num,
+        "speed_approach" | "velocity" | "approach_speed" => meta.speed_approach = num,
+        "speed_retract" | "retract_speed" => meta.speed_retract = num,
+        "sampling_rate" | "rate" => meta.sampling_rate = num,
+        "setpoint" => meta.setpoint = num,
+        "instrument" => meta.instrument = Some(v.to_string()),
+        "software" => meta.software = Some(v.to_string()),
+        "date" => meta.date = Some(v.to_string()),
+        _ => {}
+    }
+}
+
+/// Reads one curve from CSV/TSV bytes. `name` labels the curve and errors.
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let text = std::str::from_utf8(bytes)
+        .map_err(|e| FormatError::malformed(name, format!("not UTF-8 text ({e})")))?;
+    let mut meta = Metadata {
+        format: Some("csv".into()),
+        ..Metadata::default()
+    };
+    let mut header_line = None;
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix('#') {
+            if let Some((k, v)) = rest.split_once(':') {
+                apply_meta(&mut meta, k, v);
+            }
+        } else if !t.is_empty() {
+            header_line = Some(t);
+            break;
+        }
+    }
+    let header_line =
+        header_line.ok_or_else(|| FormatError::malformed(name, "no header row (file is empty)"))?;
+    let delimiter = if header_line.contains('\t') {
+        b'\t'
+    } else if header_line.contains(';') && !header_line.contains(',') {
+        b';'
+    } else {
+        b','
+    };
+    let mut reader = ::csv::ReaderBuilder::new()
+        .delimiter(delimiter)
+        .comment(Some(b'#'))
+        .flexible(false)
+        .trim(::csv::Trim::All)
+        .from_reader(bytes);
+    let headers = reader
+        .headers()
+        .map_err(|e| FormatError::malformed(name, format!("bad header row: {e}")))?
+        .clone();
+    let columns: Vec<Option<Column>> = headers.iter().map(column_of).collect();
+    let has = |c: Column| columns.contains(&Some(c));
+    if !(has(Column::Force) || has(Column::Deflection) || has(Column::DeflectionVolts)) {
+        return Err(FormatError::malformed(
+            name,
+            "no force column: expected force_N, deflection_m or deflection_V in the header",
+        ));
+    }
+    if !(has(Column::TipPosition) || has(Column::HeightMeasured) || has(Column::HeightPiezo)) {
+        return Err(FormatError::malformed(
+            name,
+            "no position column: expected tip_position_m, height_measured_m or height_piezo_m in the header",
+        ));
+    }
+
+    let mut rows: Vec<(Option<SegmentKind>, [f64; 7])> = Vec::new();
+    for (line_no, record) in reader.records().enumerate() {
+        let record = record
+            .map_err(|e| FormatError::malformed(name, format!("row {}: {e}", line_no + 2)))?;
+        let mut values = [f64::NAN; 7];
+        let mut kind = None;
+        for (field, col) in record.iter().zip(&columns) {
+            let Some(col) = col else { continue };
+            let slot = match col {
+                Column::Segment => {
+                    kind = Some(parse_segment(field).map_err(|e| {
+                        FormatError::malformed(name, format!("row {}: {e}", line_no + 2))
+                    })?);
+                    continue;
+                }
+                Column::Time => 0,
+                Column::HeightMeasured => 1,
+                Column::HeightPiezo => 2,
+                Column::Deflection => 3,
+                Column::DeflectionVolts => 4,
+                Column::Force => 5,
+                Column::TipPosition => 6,
+            };
+            values[slot] = parse_value(field).map_err(|e| {
+                FormatError::malformed(name, format!("row {}, column {:?}: {e}", line_no + 2, col))
+            })?;
+        }
+        rows.push((kind, values));
+    }
+    if rows.is_empty() {
+        return Err(FormatError::malformed(name, "header but no data rows"));
+    }
+
+    // Without a segment column: approach up to the turning point (minimum
+    // height or tip position), retract after it.
+    if !has(Column::Segment) {
+        let slot = if has(Column::TipPosition) {
+            6
+        } else if has(Column::HeightMeasured) {
+            1
+        } else {
+            2
+        };
+        let turn = rows
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.1[slot].is_finite())
+            .min_by(|a, b| a.1 .1[slot].total_cmp(&b.1 .1[slot]))
+            .map(|(i, _)| i)
+            .unwrap_or(rows.len() - 1);
+        for (i, r) in rows.iter_mut().enumerate() {
+            r.0 = Some(if i <= turn {
+                SegmentKind::Approach
+            } else {
+                SegmentKind::Retract
+            });
+        }
+    }
+
+    let mut segments: Vec<Segment> = Vec::new();
+    for (kind, v) in rows {
+        let kind = kind.unwrap_or(SegmentKind::Approach);
+        if segments.last().map(|s| s.kind) != Some(kind) {
+            segments.push(Segment::new(kind));
+        }
+        let Some(seg) = segments.last_mut() else {
+            continue; // unreachable: pushed above
+        };
+        let cols: [(&mut Vec<f64>, bool); 7] = [
+            (&mut seg.time, has(Column::Time)),
+            (&mut seg.height_measured, has(Column::HeightMeasured)),
+            (&mut seg.height_piezo, has(Column::HeightPiezo)),
+            (&mut seg.deflection, has(Column::Deflection)),
+            (&mut seg.deflection_volts, has(Column::DeflectionVolts)),
+            (&mut seg.force, has(Column::Force)),
+            (&mut seg.tip_position, has(Column::TipPosition)),
+        ];
+        for ((col, present), value) in cols.into_iter().zip(v) {
+            if present {
+                col.push(value);
+            }
+        }
+    }
+    if let Some(k) = opts.spring_constant {
+        meta.spring_constant = Some(k);
+    }
+    if let Some(s) = opts.sensitivity {
+        meta.sensitivity = Some(s);
+    }
+    Ok(vec![Curve {
+        source: name.to_string(),
+        index: 0,
+        segments,
+        meta,
+    }])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_columns_segments_and_metadata() {
+        let text = "# spring_constant_N_per_m: 0.05\n# tip radius: 2.5e-6\n\
+                    time_s,tip_position_m,force_N,segment,extra\n\
+                    0,1e-6,0,0,x\n0.1,0,nan,approach,y\n0.2,0.5e-6,1e-9,1,z\n";
+        let curves = read("t.csv", text.as_bytes(), &ReadOptions::default()).expect("reads");
+        let c = &curves[0];
+        assert_eq!(c.meta.spring_constant, Some(0.05));
+        assert_eq!(c.meta.tip_radius, Some(2.5e-6));
+        assert_eq!(c.segments.len(), 2);
+        assert_eq!(c.segments[0].kind, SegmentKind::Approach);
+        assert_eq!(c.segments[0].len(), 2);
+        assert!(c.segments[0].force[1].is_nan());
+        assert_eq!(c.segments[1].tip_position, vec![0.5e-6]);
+        assert!(c.segments[0].height_measured.is_empty());
+    }
+
+    #[test]
+    fn tsv_without_segment_splits_at_turning_point() {
+        let text = "height_m\tforce_N\n3\t0\n2\t0\n1\t1\n2\t0\n";
+        let c = &read("t.tsv", text.as_bytes(), &ReadOptions::default()).expect("reads")[0];
+        assert_eq!(c.segments.len(), 2);
+        assert_eq!(c.segments[0].height_measured, vec![3.0, 2.0, 1.0]);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = read("x.csv", b"", &ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("x.csv") && e.to_string().contains("header"));
+        let e = read("x.csv", b"time_s,force_N\n0,1\n", &ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("position column"), "{e}");
+        let e = read(
+            "x.csv",
+            b"tip_position_m,force_N\n0,abc\n",
+            &ReadOptions::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("row 2"), "{e}");
+        let e = read(
+            "x.csv",
+            b"tip_position_m,force_N\n0\n",
+            &ReadOptions::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("row 2"), "{e}");
+    }
+}

@@ -1,0 +1,116 @@
+//! File readers: one module per instrument format, each ending in
+//! [`Curve`]s in SI units.
+//!
+//! | module | suffixes | what |
+//! |---|---|---|
+//! | [`csv`] | `.csv`, `.tsv`, `.txt` | plain columns with a header row (`time_s`, `height_measured_m`, `force_N`, …) |
+//! | [`jpk`] | `.jpk-force`, `.jpk-force-map`, `.jpk-qi-data`, `.jpk-qi-series` | JPK zip archives |
+//!
+//! [`read_path`] picks the reader by suffix. User calibration
+//! ([`ReadOptions`]) overrides what the file says.
+
+pub mod csv;
+pub mod jpk;
+
+use crate::curve::Curve;
+use std::path::Path;
+
+/// Options every reader honours.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReadOptions {
+    /// Spring constant in N/m; overrides the file's value.
+    pub spring_constant: Option<f64>,
+    /// Deflection sensitivity in m/V; overrides the file's value.
+    pub sensitivity: Option<f64>,
+}
+
+/// Why a file could not be read. Each variant names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FormatError {
+    /// The file could not be opened or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// No reader knows this suffix.
+    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
+    UnknownFormat {
+        /// The file.
+        path: String,
+        /// Its suffix.
+        suffix: String,
+    },
+    /// The content does not follow the format.
+    #[error("{path}: {reason}")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// What was expected and what was found.
+        reason: String,
+    },
+    /// Calibration the conversion needs is missing.
+    #[error("{path}: missing {what}; give it with {flag}")]
+    MissingMetadata {
+        /// The file.
+        path: String,
+        /// The missing quantity, e.g. "spring constant".
+        what: String,
+        /// The command-line flag that supplies it.
+        flag: String,
+    },
+}
+
+impl FormatError {
+    /// Shorthand for [`FormatError::Malformed`].
+    pub fn malformed(path: &str, reason: impl Into<String>) -> Self {
+        FormatError::Malformed {
+            path: path.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Reads every curve in `path`, choosing the reader by suffix.
+///
+/// ```no_run
+/// use afmfit::formats::{read_path, ReadOptions};
+/// let curves = read_path("curve.csv".as_ref(), &ReadOptions::default())?;
+/// println!("{} curves", curves.len());
+/// # Ok::<(), afmfit::formats::FormatError>(())
+/// ```
+pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    read_bytes(&name, &bytes, opts)
+}
+
+/// Reads every curve from the bytes of a file called `name` (the name
+/// chooses the reader and labels the curves).
+pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let lower = name.to_ascii_lowercase();
+    if lower.ends_with(".jpk-force")
+        || lower.ends_with(".jpk-force-map")
+        || lower.ends_with(".jpk-qi-data")
+        || lower.ends_with(".jpk-qi-series")
+    {
+        jpk::read(name, bytes, opts)
+    } else if lower.ends_with(".csv") || lower.ends_with(".tsv") || lower.ends_with(".txt") {
+        csv::read(name, bytes, opts)
+    } else {
+        let suffix = Path::new(name)
+            .extension()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Err(FormatError::UnknownFormat {
+            path: name.to_string(),
+            suffix,
+        })
+    }
+}

@@ -1,0 +1,47 @@
+//! # afmfit
+//!
+//! Fits elastic (Hertz, Sneddon, Ding) and viscoelastic (Kelvin-Voigt-Maxwell,
+//! Abuhattum et al. 2022) models to AFM force-indentation curves, fast
+//! enough to fit every curve while it is measured.
+//!
+//! The flow, one module per stage (all SI units inside):
+//!
+//! - [`curve`]: the data model (curves, segments, metadata);
+//! - [`formats`]: file readers, each ending in [`curve::Curve`]s;
+//! - [`preprocess`]: force and tip position, baseline, contact point
+//!   estimate, geometry, fit range → [`preprocess::Indentation`];
+//! - [`models`]: the force laws, one file each;
+//! - [`fit`]: the separable solver, the reference Nelder-Mead, results;
+//! - [`pipeline`]: curve → results, the only path front ends call;
+//! - [`output`]: result tables (CSV, TSV, JSON lines);
+//! - [`synth`]: seeded synthetic curves with known parameters.
+//!
+//! ```
+//! use afmfit::pipeline::{run_curve, PipelineOptions};
+//! use afmfit::fit::FitOptions;
+//! use afmfit::models::ModelKind;
+//! use afmfit::synth::{synthesize, SynthParams};
+//!
+//! let curve = synthesize(&SynthParams::default(), 42);
+//! let opts = PipelineOptions {
+//!     fits: vec![FitOptions::for_model(ModelKind::Kvm), FitOptions::for_model(ModelKind::HertzPara)],
+//!     ..PipelineOptions::default()
+//! };
+//! let results = run_curve(&curve, &opts);
+//! let kvm = &results[0];
+//! assert_eq!(kvm.status, "ok");
+//! let eapp = kvm.Eapp_Pa.unwrap();
+//! assert!(eapp > 1000.0 && eapp < 3000.0);
+//! ```
+#![warn(missing_docs)]
+// Dense small-matrix code reads best with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
+pub mod curve;
+pub mod fit;
+pub mod formats;
+pub mod models;
+pub mod output;
+pub mod pipeline;
+pub mod preprocess;
+pub mod synth;
