@@ -1,0 +1,79 @@
+//! Step 7: indentation velocity (m/s) for the viscoelastic model.
+//!
+//! Precedence: the user's value, then the file's approach speed, then an
+//! estimate: the least-squares slope of tip position over time in the
+//! contact part of the approach (the indentation rate the model's δ/v
+//! stands for), or over the whole approach when too few points are in
+//! contact. Values from options or metadata are multiplied by the
+//! deformation factor K, like the tip positions.
+
+use super::{PreprocessOptions, Trace};
+use crate::curve::Curve;
+
+fn slope(t: &[f64], x: &[f64]) -> Option<f64> {
+    let n = t.len();
+    if n < 3 {
+        return None;
+    }
+    let nf = n as f64;
+    let mt = t.iter().sum::<f64>() / nf;
+    let mx = x.iter().sum::<f64>() / nf;
+    let stt: f64 = t.iter().map(|v| (v - mt).powi(2)).sum();
+    let stx: f64 = t.iter().zip(x).map(|(a, b)| (a - mt) * (b - mx)).sum();
+    (stt > 0.0).then(|| stx / stt).filter(|v| v.is_finite())
+}
+
+/// Approach velocity (m/s, positive) and where it came from.
+pub fn approach_velocity(
+    approach: &Trace,
+    curve: &Curve,
+    opts: &PreprocessOptions,
+    contact: Option<f64>,
+    k: f64,
+) -> (Option<f64>, Option<String>) {
+    if let Some(v) = opts.velocity {
+        return (Some(v.abs() * k), Some("option".into()));
+    }
+    if let Some(v) = curve
+        .meta
+        .speed_approach
+        .filter(|v| v.is_finite() && *v > 0.0)
+    {
+        return (Some(v * k), Some("metadata".into()));
+    }
+    if approach.time.len() == approach.len() && approach.len() >= 3 {
+        let start = contact
+            .and_then(|c| approach.tip_position.iter().position(|x| *x < c))
+            .filter(|&i| approach.len() - i >= 10)
+            .unwrap_or(0);
+        if let Some(s) = slope(&approach.time[start..], &approach.tip_position[start..]) {
+            if s < 0.0 {
+                return (Some(-s), Some("tip_position_over_time".into()));
+            }
+        }
+    }
+    (None, None)
+}
+
+/// Retract velocity (m/s, positive): file's retract speed × K, else the
+/// slope of tip position over time after the turnaround.
+pub fn retract_velocity(retract: &Trace, curve: &Curve, k: f64) -> Option<f64> {
+    if let Some(v) = curve
+        .meta
+        .speed_retract
+        .filter(|v| v.is_finite() && *v > 0.0)
+    {
+        return Some(v * k);
+    }
+    if retract.time.len() != retract.len() {
+        return None;
+    }
+    let xmin = retract
+        .tip_position
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let start = retract.tip_position.iter().rposition(|x| *x <= xmin)?;
+    let end = (start + 40).min(retract.len());
+    slope(&retract.time[start..end], &retract.tip_position[start..end]).filter(|s| *s > 0.0)
+}
