@@ -1,0 +1,320 @@
+//! The inner problem of the separable fit: a small linear least-squares
+//! problem with linear inequality constraints, given as normal equations.
+//!
+//! minimise  yy − 2·bᵀθ + θᵀ·M·θ   subject to  C·θ ≥ 0
+//!
+//! with at most [`MAXP`] unknowns and [`MAXC`] constraints. Hand-written
+//! (not nalgebra) because it runs once per trial of the outer search, a few
+//! hundred times per curve: fixed-size arrays, no heap, Jacobi scaling and
+//! a Cholesky factorisation; when the unconstrained optimum violates a
+//! constraint, every active set is tried (≤ 2^MAXC small KKT solves) and
+//! the best feasible one kept, which is exact for this convex problem.
+
+/// Most unknowns: E0, E1, η, baseline offset, baseline slope.
+pub const MAXP: usize = 5;
+/// Most inequality constraints.
+pub const MAXC: usize = 4;
+
+/// Normal equations of a weighted linear least-squares problem.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Normal {
+    /// Number of unknowns in use.
+    pub p: usize,
+    /// Upper triangle (and diagonal) of AᵀWA, row-major.
+    pub m: [[f64; MAXP]; MAXP],
+    /// AᵀWy.
+    pub b: [f64; MAXP],
+    /// yᵀWy.
+    pub yy: f64,
+}
+
+/// Linear inequality constraints `rows[i] · θ ≥ 0`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Constraints {
+    /// Number of constraints in use.
+    pub n: usize,
+    /// Constraint rows over the unknowns.
+    pub rows: [[f64; MAXP]; MAXC],
+}
+
+impl Constraints {
+    /// Adds `θ[j] ≥ 0`.
+    pub fn nonnegative(&mut self, j: usize) {
+        let mut row = [0.0; MAXP];
+        row[j] = 1.0;
+        self.push(row);
+    }
+
+    /// Adds `row · θ ≥ 0`.
+    pub fn push(&mut self, row: [f64; MAXP]) {
+        if self.n < MAXC {
+            self.rows[self.n] = row;
+            self.n += 1;
+        }
+    }
+}
+
+/// Solution of the inner problem.
+#[derive(Debug, Clone, Copy)]
+pub struct Solution {
+    /// The unknowns.
+    pub theta: [f64; MAXP],
+    /// The minimised cost (weighted sum of squared residuals).
+    pub cost: f64,
+    /// Bit i set: constraint i is active (holds with equality).
+    pub active: u32,
+}
+
+/// Solves the constrained problem. Columns that are entirely zero (e.g. no
+/// point in contact) get θ = 0.
+pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
+    let p = n.p;
+    // Jacobi scaling: unit diagonal.
+    let mut d = [1.0; MAXP];
+    for (j, dj) in d.iter_mut().enumerate().take(p) {
+        let v = n.m[j][j];
+        *dj = if v > 0.0 && v.is_finite() {
+            v.sqrt()
+        } else {
+            0.0
+        };
+    }
+    let mut ms = [[0.0; MAXP]; MAXP];
+    let mut bs = [0.0; MAXP];
+    for i in 0..p {
+        for j in i..p {
+            let v = if d[i] > 0.0 && d[j] > 0.0 {
+                n.m[i][j] / (d[i] * d[j])
+            } else if i == j {
+                1.0
+            } else {
+                0.0
+            };
+            ms[i][j] = v;
+            ms[j][i] = v;
+        }
+        bs[i] = if d[i] > 0.0 { n.b[i] / d[i] } else { 0.0 };
+        ms[i][i] += 1e-13;
+    }
+    let mut cs = [[0.0; MAXP]; MAXC];
+    for k in 0..cons.n {
+        for j in 0..p {
+            cs[k][j] = if d[j] > 0.0 {
+                cons.rows[k][j] / d[j]
+            } else {
+                0.0
+            };
+        }
+    }
+    let unscale = |ts: &[f64; MAXP]| {
+        let mut t = [0.0; MAXP];
+        for j in 0..p {
+            t[j] = if d[j] > 0.0 { ts[j] / d[j] } else { 0.0 };
+        }
+        t
+    };
+    let cost_of = |ts: &[f64; MAXP]| {
+        let mut c = n.yy;
+        for i in 0..p {
+            let mut mt = 0.0;
+            for j in 0..p {
+                mt += ms[i][j] * ts[j];
+            }
+            c += ts[i] * mt - 2.0 * bs[i] * ts[i];
+        }
+        c
+    };
+    let feasible = |ts: &[f64; MAXP], skip: u32| {
+        let scale = ts.iter().take(p).fold(0.0f64, |a, v| a.max(v.abs())) + 1e-300;
+        (0..cons.n).all(|k| {
+            if skip & (1 << k) != 0 {
+                return true;
+            }
+            let v: f64 = (0..p).map(|j| cs[k][j] * ts[j]).sum();
+            v >= -1e-10 * scale
+        })
+    };
+
+    if let Some(ts) = cholesky_solve(&ms, &bs, p) {
+        if feasible(&ts, 0) {
+            let cost = cost_of(&ts);
+            return Solution {
+                theta: unscale(&ts),
+                cost,
+                active: 0,
+            };
+        }
+    }
+    let mut best: Option<Solution> = None;
+    for mask in 1u32..(1u32 << cons.n) {
+        let Some(ts) = kkt_solve(&ms, &bs, &cs, p, cons.n, mask) else {
+            continue;
+        };
+        if !feasible(&ts, mask) {
+            continue;
+        }
+        let cost = cost_of(&ts);
+        if best.is_none_or(|b| cost < b.cost) {
+            best = Some(Solution {
+                theta: unscale(&ts),
+                cost,
+                active: mask,
+            });
+        }
+    }
+    best.unwrap_or(Solution {
+        theta: [0.0; MAXP],
+        cost: n.yy,
+        active: (1u32 << cons.n) - 1,
+    })
+}
+
+/// Solves a symmetric positive definite system of size `p` (full matrix).
+fn cholesky_solve(a: &[[f64; MAXP]; MAXP], b: &[f64; MAXP], p: usize) -> Option<[f64; MAXP]> {
+    let mut l = [[0.0; MAXP]; MAXP];
+    for i in 0..p {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if s <= 0.0 || !s.is_finite() {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut z = [0.0; MAXP];
+    for i in 0..p {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * z[k];
+        }
+        z[i] = s / l[i][i];
+    }
+    let mut x = [0.0; MAXP];
+    for i in (0..p).rev() {
+        let mut s = z[i];
+        for k in i + 1..p {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    Some(x)
+}
+
+/// Solves the KKT system of the equality-constrained problem with the
+/// constraints in `mask` active, by Gaussian elimination with partial
+/// pivoting.
+fn kkt_solve(
+    ms: &[[f64; MAXP]; MAXP],
+    bs: &[f64; MAXP],
+    cs: &[[f64; MAXP]; MAXC],
+    p: usize,
+    nc: usize,
+    mask: u32,
+) -> Option<[f64; MAXP]> {
+    const N: usize = MAXP + MAXC;
+    let mut a = [[0.0; N + 1]; N];
+    let mut rows = 0;
+    for i in 0..p {
+        a[i][..p].copy_from_slice(&ms[i][..p]);
+        a[i][N] = bs[i];
+    }
+    let mut q = p;
+    for (k, crow) in cs.iter().enumerate().take(nc) {
+        if mask & (1 << k) == 0 {
+            continue;
+        }
+        for j in 0..p {
+            a[q][j] = crow[j];
+            a[j][q] = crow[j];
+        }
+        q += 1;
+        rows += 1;
+    }
+    let size = p + rows;
+    for col in 0..size {
+        let piv = (col..size).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-14 {
+            return None;
+        }
+        a.swap(col, piv);
+        for r in 0..size {
+            if r != col {
+                let f = a[r][col] / a[col][col];
+                if f != 0.0 {
+                    for c in col..size {
+                        a[r][c] -= f * a[col][c];
+                    }
+                    a[r][N] -= f * a[col][N];
+                }
+            }
+        }
+    }
+    let mut x = [0.0; MAXP];
+    for i in 0..p {
+        x[i] = a[i][N] / a[i][i];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn normal_from(a: &[[f64; 3]], y: &[f64]) -> Normal {
+        let mut n = Normal {
+            p: 3,
+            ..Normal::default()
+        };
+        for (row, &yi) in a.iter().zip(y) {
+            for i in 0..3 {
+                for j in 0..3 {
+                    n.m[i][j] += row[i] * row[j];
+                }
+                n.b[i] += row[i] * yi;
+            }
+            n.yy += yi * yi;
+        }
+        n
+    }
+
+    #[test]
+    fn unconstrained_matches_exact_solution() {
+        let a = [
+            [1.0, 0.0, 1.0],
+            [1.0, 1.0, 0.0],
+            [1.0, 2.0, 1.0],
+            [1.0, 3.0, 5.0],
+        ];
+        let truth = [0.5, -2.0, 3.0];
+        let y: Vec<f64> = a
+            .iter()
+            .map(|r| r.iter().zip(&truth).map(|(x, t)| x * t).sum())
+            .collect();
+        let s = solve(&normal_from(&a, &y), &Constraints::default());
+        for j in 0..3 {
+            assert!((s.theta[j] - truth[j]).abs() < 1e-9, "{:?}", s.theta);
+        }
+        assert!(s.cost.abs() < 1e-9);
+    }
+
+    #[test]
+    fn active_constraint_gives_best_feasible_point() {
+        // y = −x: with θ1 ≥ 0 the best is θ1 = 0, θ0 = mean(y).
+        let a = [[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [1.0, 2.0, 0.0]];
+        let y = [0.0, -1.0, -2.0];
+        let mut c = Constraints::default();
+        c.nonnegative(1);
+        let s = solve(&normal_from(&a, &y), &c);
+        assert!(s.theta[1].abs() < 1e-12);
+        assert!((s.theta[0] + 1.0).abs() < 1e-9);
+        assert_eq!(s.active & 1, 1);
+        assert!((s.cost - 2.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,407 @@
+//! The profiled objective of the separable fit (variable projection,
+//! model.md §6): for given nonlinear parameters (contact point c and, for
+//! KVM, relaxation time λ) the weighted least-squares cost minimised over
+//! the linear ones (moduli, viscosity, baseline offset and slope).
+//!
+//! Points are sorted by tip position once, so the points in contact
+//! (x < c) are a prefix; the non-contact suffix only touches the baseline
+//! columns and is read from suffix sums. One evaluation therefore costs a
+//! pass over the contact points only (plus the points inside the
+//! contact-point weighting window, when that is on).
+
+use super::linear::{self, Constraints, Normal, Solution, MAXP};
+use super::{FitOptions, KvmConstraints};
+use crate::models::{elastic_shape, kvm, Geometry, ModelKind};
+
+/// What a linear unknown is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Linear {
+    /// Model column k (E for elastic models; E0, E1, η for KVM).
+    Model(usize),
+    /// Baseline offset at tip position 0 (N).
+    Offset,
+    /// Baseline slope (N/m).
+    Slope,
+}
+
+/// A prepared fit problem: data plus what is free.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// Tip positions (m), sorted ascending.
+    pub x: Vec<f64>,
+    /// Forces (N) in the same order, fixed baseline parts removed.
+    pub y: Vec<f64>,
+    /// Raw forces (N) in the same order.
+    pub y_raw: Vec<f64>,
+    /// suffix[i] = Σ_{j≥i} [1, x, x², y, x·y, y²].
+    suffix: Vec<[f64; 6]>,
+    /// The model.
+    pub model: ModelKind,
+    /// Geometry.
+    pub geometry: Geometry,
+    /// Approach velocity (m/s); NaN for elastic models.
+    pub velocity: f64,
+    /// Number of model columns (1 or 3).
+    pub m_cols: usize,
+    /// Fixed values of model columns (None = free).
+    pub model_fixed: [Option<f64>; 3],
+    /// Fixed baseline offset (N), if fixed.
+    pub offset_fixed: Option<f64>,
+    /// Fixed baseline slope (N/m), if fixed.
+    pub slope_fixed: Option<f64>,
+    /// Layout of the linear unknowns.
+    pub layout: Vec<Linear>,
+    /// Constraints on the linear unknowns.
+    pub constraints: Constraints,
+    /// Contact-point weighting width (m), 0 = off.
+    pub weight_cp: f64,
+}
+
+impl Problem {
+    /// Builds the problem from fit points `x` (m), `y` (N).
+    pub fn new(
+        x: &[f64],
+        y: &[f64],
+        model: ModelKind,
+        geometry: Geometry,
+        velocity: f64,
+        opts: &FitOptions,
+    ) -> Problem {
+        let mut idx: Vec<usize> = (0..x.len()).collect();
+        idx.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
+        let mut p = Problem {
+            x: idx.iter().map(|&i| x[i]).collect(),
+            y: Vec::new(),
+            y_raw: idx.iter().map(|&i| y[i]).collect(),
+            suffix: Vec::new(),
+            model,
+            geometry,
+            velocity,
+            m_cols: 1,
+            model_fixed: [None; 3],
+            offset_fixed: None,
+            slope_fixed: None,
+            layout: Vec::new(),
+            constraints: Constraints::default(),
+            weight_cp: 0.0,
+        };
+        p.configure(model, velocity, opts);
+        p
+    }
+
+    /// The same data with another model, velocity or options (no re-sort).
+    pub fn reconfigured(&self, model: ModelKind, velocity: f64, opts: &FitOptions) -> Problem {
+        let mut p = self.clone();
+        p.configure(model, velocity, opts);
+        p
+    }
+
+    fn configure(&mut self, model: ModelKind, velocity: f64, opts: &FitOptions) {
+        let f = &opts.fixed;
+        self.model = model;
+        self.velocity = velocity;
+        self.model_fixed = if model == ModelKind::Kvm {
+            [f.e0, f.e1, f.eta]
+        } else {
+            [f.e, None, None]
+        };
+        self.m_cols = if model == ModelKind::Kvm { 3 } else { 1 };
+        self.offset_fixed = f.baseline;
+        self.slope_fixed = f.tilt.or(if opts.fit_tilt { None } else { Some(0.0) });
+        let (off, slope) = (
+            self.offset_fixed.unwrap_or(0.0),
+            self.slope_fixed.unwrap_or(0.0),
+        );
+        self.y = self
+            .x
+            .iter()
+            .zip(&self.y_raw)
+            .map(|(x, y)| y - off - slope * x)
+            .collect();
+        let mut layout = Vec::new();
+        for (k, fixed) in self.model_fixed.iter().enumerate().take(self.m_cols) {
+            if fixed.is_none() {
+                layout.push(Linear::Model(k));
+            }
+        }
+        if self.offset_fixed.is_none() {
+            layout.push(Linear::Offset);
+        }
+        if self.slope_fixed.is_none() {
+            layout.push(Linear::Slope);
+        }
+        let mut constraints = Constraints::default();
+        let pos = |k: usize| layout.iter().position(|l| *l == Linear::Model(k));
+        match (model, opts.kvm_constraints) {
+            (ModelKind::Kvm, KvmConstraints::Nanite) => {
+                // nanite-community: Eu ≥ 0 and Eu − Eapp ≥ 0 (E1 ≥ 0); E0 free.
+                if let Some(j) = pos(1) {
+                    constraints.nonnegative(j);
+                }
+                if let (Some(j0), Some(j1)) = (pos(0), pos(1)) {
+                    let mut row = [0.0; MAXP];
+                    row[j0] = 1.0;
+                    row[j1] = 1.0;
+                    constraints.push(row);
+                }
+                if let Some(j) = pos(2) {
+                    constraints.nonnegative(j);
+                }
+            }
+            _ => {
+                for k in 0..self.m_cols {
+                    if let Some(j) = pos(k) {
+                        constraints.nonnegative(j);
+                    }
+                }
+            }
+        }
+        self.layout = layout;
+        self.constraints = constraints;
+        self.weight_cp = opts.weight_cp.max(0.0);
+        self.suffix = suffix_sums(&self.x, &self.y);
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// True without points.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Model columns at indentation `delta` (m) for relaxation time `lambda` (s).
+    #[inline]
+    pub fn columns(&self, delta: f64, lambda: f64) -> [f64; 3] {
+        match self.model {
+            ModelKind::Kvm => kvm::columns(delta, self.velocity, lambda, &self.geometry),
+            m => [elastic_shape(m, delta, &self.geometry), 0.0, 0.0],
+        }
+    }
+
+    /// Contact-point weight of a point at `x` for contact point `c`
+    /// (nanite's `weight_cp`: min(1, |x − c|/w)).
+    #[inline]
+    pub fn weight(&self, x: f64, c: f64) -> f64 {
+        if self.weight_cp > 0.0 {
+            ((x - c).abs() / self.weight_cp).min(1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// The profiled cost at contact point `c` (m) and relaxation time
+    /// `lambda` (s; ignored by elastic models).
+    pub fn eval(&self, c: f64, lambda: f64) -> Solution {
+        // Dispatch once per evaluation to a loop specialised for the force
+        // law and the number of unknowns (the hot loop of every fit).
+        macro_rules! with_p {
+            ($m:literal, $cols:expr) => {
+                match self.layout.len() {
+                    1 => self.eval_with::<$m, 1>(c, $cols),
+                    2 => self.eval_with::<$m, 2>(c, $cols),
+                    3 => self.eval_with::<$m, 3>(c, $cols),
+                    4 => self.eval_with::<$m, 4>(c, $cols),
+                    _ => self.eval_with::<$m, 5>(c, $cols),
+                }
+            };
+        }
+        let g = &self.geometry;
+        let hertz = 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt();
+        let ding = 0.15 / g.radius;
+        if g.bottom_effect.is_some() || self.model == ModelKind::SneddonSpher {
+            if self.m_cols == 1 {
+                return with_p!(1, |d: f64| [elastic_shape(self.model, d, g)]);
+            }
+            return with_p!(3, |d: f64| kvm::columns(d, self.velocity, lambda, g));
+        }
+        match self.model {
+            ModelKind::HertzPara => with_p!(1, |d: f64| [hertz * d * d.sqrt()]),
+            ModelKind::Ding => with_p!(1, |d: f64| [hertz * d * d.sqrt() * (1.0 - ding * d)]),
+            ModelKind::Kvm => {
+                let a = kvm::ALPHA1 / (self.velocity * lambda);
+                let cv = kvm::ALPHA2 * g.radius.sqrt() * self.velocity;
+                with_p!(3, |d: f64| {
+                    let s = d.sqrt();
+                    let fd = hertz * d * s * (1.0 - ding * d);
+                    [fd, fd * (-a * d).exp(), cv * s]
+                })
+            }
+            m => with_p!(1, |d: f64| [elastic_shape(m, d, g)]),
+        }
+    }
+
+    /// Accumulates the normal equations of *all* columns (M model columns,
+    /// offset, slope) with compile-time indices, then removes fixed
+    /// unknowns algebraically (y' = y − v·a_j ⇒ b' = b − v·M[:, j],
+    /// yy' = yy − 2v·b_j + v²·M_jj) and solves for the free ones.
+    fn eval_with<const M: usize, const P: usize>(
+        &self,
+        c: f64,
+        cols_of: impl Fn(f64) -> [f64; M],
+    ) -> Solution {
+        const N: usize = 5;
+        let nn = M + 2;
+        let mut m = [[0.0; N]; N];
+        let mut b = [0.0; N];
+        let mut yy = 0.0;
+        let k = self.x.partition_point(|&x| x < c);
+        let weighted = self.weight_cp > 0.0;
+        let k_far = if weighted {
+            self.x.partition_point(|&x| x < c + self.weight_cp)
+        } else {
+            k
+        };
+        for i in 0..k {
+            let xi = self.x[i];
+            let yi = self.y[i];
+            let cols = cols_of(c - xi);
+            let mut row = [0.0; N];
+            row[..M].copy_from_slice(&cols);
+            row[M] = 1.0;
+            row[M + 1] = xi;
+            let w2 = if weighted {
+                let w = self.weight(xi, c);
+                w * w
+            } else {
+                1.0
+            };
+            for a in 0..M + 2 {
+                let ra = row[a] * w2;
+                for bb in a..M + 2 {
+                    m[a][bb] += ra * row[bb];
+                }
+                b[a] += ra * yi;
+            }
+            yy += w2 * yi * yi;
+        }
+        for i in k..k_far {
+            let xi = self.x[i];
+            let yi = self.y[i];
+            let w = self.weight(xi, c);
+            let w2 = w * w;
+            m[M][M] += w2;
+            m[M][M + 1] += w2 * xi;
+            m[M + 1][M + 1] += w2 * xi * xi;
+            b[M] += w2 * yi;
+            b[M + 1] += w2 * xi * yi;
+            yy += w2 * yi * yi;
+        }
+        let s = self.suffix[k_far];
+        m[M][M] += s[0];
+        m[M][M + 1] += s[1];
+        m[M + 1][M + 1] += s[2];
+        b[M] += s[3];
+        b[M + 1] += s[4];
+        yy += s[5];
+        for a in 0..nn {
+            for bb in 0..a {
+                m[a][bb] = m[bb][a];
+            }
+        }
+        // Fixed model columns (offset and slope are already out of y).
+        for j in 0..M {
+            if let Some(v) = self.model_fixed[j] {
+                yy += -2.0 * v * b[j] + v * v * m[j][j];
+                for a in 0..nn {
+                    b[a] -= v * m[a][j];
+                }
+            }
+        }
+        let mut n = Normal {
+            p: P,
+            yy,
+            ..Normal::default()
+        };
+        for (q, lq) in self.layout.iter().enumerate().take(P) {
+            let iq = self.full_index(*lq);
+            n.b[q] = b[iq];
+            for (r, lr) in self.layout.iter().enumerate().take(P) {
+                n.m[q][r] = m[iq][self.full_index(*lr)];
+            }
+        }
+        linear::solve(&n, &self.constraints)
+    }
+
+    #[inline]
+    fn full_index(&self, l: Linear) -> usize {
+        match l {
+            Linear::Model(j) => j,
+            Linear::Offset => self.m_cols,
+            Linear::Slope => self.m_cols + 1,
+        }
+    }
+
+    /// Every `step`-th point (sorted order): a coarse copy for cheap global
+    /// scans. Costs scale by about 1/step.
+    pub fn decimated(&self, step: usize) -> Problem {
+        let step = step.max(1);
+        let mut p = self.clone();
+        p.x = self.x.iter().step_by(step).copied().collect();
+        p.y = self.y.iter().step_by(step).copied().collect();
+        p.y_raw = self.y_raw.iter().step_by(step).copied().collect();
+        p.suffix = suffix_sums(&p.x, &p.y);
+        p
+    }
+
+    /// The full parameter values implied by a solution: model column values
+    /// (3), baseline offset (N) and slope (N/m).
+    pub fn unpack(&self, theta: &[f64; MAXP]) -> ([f64; 3], f64, f64) {
+        let mut model = [0.0; 3];
+        for (j, m) in model.iter_mut().enumerate().take(self.m_cols) {
+            if let Some(v) = self.model_fixed[j] {
+                *m = v;
+            }
+        }
+        let mut off = self.offset_fixed.unwrap_or(0.0);
+        let mut slope = self.slope_fixed.unwrap_or(0.0);
+        for (q, l) in self.layout.iter().enumerate() {
+            match l {
+                Linear::Model(j) => model[*j] = theta[q],
+                Linear::Offset => off = theta[q],
+                Linear::Slope => slope = theta[q],
+            }
+        }
+        (model, off, slope)
+    }
+
+    /// Model force (N, raw units incl. baseline) at tip position `x`.
+    pub fn model_force(
+        &self,
+        x: f64,
+        c: f64,
+        lambda: f64,
+        model: &[f64; 3],
+        off: f64,
+        slope: f64,
+    ) -> f64 {
+        let mut f = off + slope * x;
+        if x < c {
+            let cols = self.columns(c - x, lambda);
+            for j in 0..self.m_cols {
+                f += model[j] * cols[j];
+            }
+        }
+        f
+    }
+}
+
+/// suffix[i] = Σ_{j≥i} [1, x, x², y, x·y, y²].
+fn suffix_sums(x: &[f64], y: &[f64]) -> Vec<[f64; 6]> {
+    let mut suffix = vec![[0.0; 6]; x.len() + 1];
+    for i in (0..x.len()).rev() {
+        let (a, b) = (x[i], y[i]);
+        let s = suffix[i + 1];
+        suffix[i] = [
+            s[0] + 1.0,
+            s[1] + a,
+            s[2] + a * a,
+            s[3] + b,
+            s[4] + a * b,
+            s[5] + b * b,
+        ];
+    }
+    suffix
+}

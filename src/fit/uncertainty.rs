@@ -1,0 +1,289 @@
+//! Turning an optimum into a [`FitResult`]: residual statistics, standard
+//! errors from the Jacobian at the optimum (covariance s²·(JᵀWJ)⁻¹ with
+//! s² = χ²/(n − p); derived quantities by the delta method), and flags.
+//!
+//! Parameters held at a bound (an active non-negativity constraint, or λ
+//! within 0.5 % of its bound range) count as fixed: they get no standard
+//! error and are flagged.
+
+use super::problem::{Linear, Problem};
+use super::{FitOptions, FitResult, LambdaMap, Optimum};
+use crate::models::{kvm, ModelKind};
+use crate::preprocess::Indentation;
+use nalgebra::DMatrix;
+
+#[derive(Clone, Copy, PartialEq)]
+enum P {
+    Lin(usize),
+    C,
+    Lambda,
+    /// η held fixed at the force-jump estimate, entered with its standard
+    /// error as a prior so its uncertainty reaches E0, E1, Eu and Eapp.
+    EtaPrior,
+}
+
+/// Builds the result of a separable fit.
+pub(crate) fn finish(
+    p: &Problem,
+    opt: &Optimum,
+    opts: &FitOptions,
+    ind: &Indentation,
+    jump: Option<(f64, f64)>,
+) -> FitResult {
+    let is_kvm = p.model == ModelKind::Kvm;
+    let (model, off, slope) = p.unpack(&opt.theta);
+    let (c, lambda) = (opt.c, opt.lambda);
+    let k_scale = ind.deformation_factor;
+    let mut r = FitResult {
+        model: opts.model.key().to_string(),
+        status: "ok".to_string(),
+        solver: "separable".to_string(),
+        evaluations: opt.evals,
+        n_points: p.len(),
+        ..FitResult::default()
+    };
+    // Residual statistics.
+    let n = p.len();
+    let mut chi2 = 0.0;
+    let mut ss = 0.0;
+    let mean = p.y_raw.iter().sum::<f64>() / n as f64;
+    let mut sst = 0.0;
+    for i in 0..n {
+        let res = p.y_raw[i] - p.model_force(p.x[i], c, lambda, &model, off, slope);
+        let w = p.weight(p.x[i], c);
+        chi2 += (w * res).powi(2);
+        ss += res * res;
+        sst += (p.y_raw[i] - mean).powi(2);
+    }
+    r.chi2_N2 = Some(chi2);
+    r.rms_N = Some((ss / n as f64).sqrt());
+    r.r2 = Some(if sst > 0.0 { 1.0 - ss / sst } else { f64::NAN });
+    let xmin = p.x[0];
+    r.fit_range_min_m = Some(xmin / k_scale);
+    r.fit_range_max_m = Some(p.x[n - 1] / k_scale);
+    r.max_indentation_m = Some((c - xmin).max(0.0) / k_scale);
+
+    // Which parameters are free and off their bounds.
+    let names_model: &[&str] = if is_kvm { &["E0", "E1", "eta"] } else { &["E"] };
+    let mut params: Vec<P> = Vec::new();
+    for (q, l) in p.layout.iter().enumerate() {
+        let at_bound = (0..p.constraints.n)
+            .any(|k| opt.active & (1 << k) != 0 && p.constraints.rows[k][q] != 0.0);
+        if at_bound {
+            if let Linear::Model(j) = l {
+                r.flag(&format!("{}_at_bound", names_model[*j]));
+            }
+        }
+        // At-bound parameters stay in the Jacobian: the local curvature
+        // says how poorly they are determined, and that uncertainty must
+        // reach Eu and Eapp (leaving them out made those errors too small).
+        params.push(P::Lin(q));
+    }
+    if opts.fixed.contact_point.is_none() {
+        params.push(P::C);
+    }
+    let map = LambdaMap::new(opts, xmin, p.velocity);
+    let mut lambda_free = false;
+    if is_kvm && opts.fixed.lambda.is_none() {
+        let frac = map.fraction(c, lambda);
+        if frac < 0.005 {
+            r.flag("lambda_at_lower_bound");
+        } else if frac > 0.995 {
+            r.flag("lambda_at_upper_bound");
+        }
+        params.push(P::Lambda);
+        lambda_free = true;
+    }
+    let _ = lambda_free;
+    let eta_prior = jump
+        .map(|j| j.1)
+        .filter(|se| se.is_finite() && *se > 0.0 && is_kvm);
+    if eta_prior.is_some() {
+        params.push(P::EtaPrior);
+    }
+    if !opt.converged {
+        r.flag("not_converged");
+    }
+    if opt.c_edge {
+        r.flag("contact_point_at_range_edge");
+    }
+    let n_contact = p.x.partition_point(|&x| x < c);
+    if n_contact < 10 {
+        r.flag("few_points_in_contact");
+    }
+
+    // JᵀWJ accumulated point by point (no n×p matrix): weighted rows of
+    // the Jacobian, the nonlinear columns by central differences.
+    let np = params.len();
+    const NP: usize = 8;
+    let cov = if n > np && np > 0 && np <= NP {
+        let mut jtj = [[0.0; NP]; NP];
+        let hc = (1e-4 * (c - xmin)).max(1e-13);
+        let hl = 1e-4 * lambda;
+        let m_cols = p.m_cols;
+        let mut row = [0.0; NP];
+        for i in 0..n {
+            let xi = p.x[i];
+            let w = p.weight(xi, c);
+            let delta = c - xi;
+            let cols = if delta > 0.0 {
+                p.columns(delta, lambda)
+            } else {
+                [0.0; 3]
+            };
+            let dot = |a: [f64; 3]| (0..m_cols).map(|j| model[j] * a[j]).sum::<f64>();
+            let col_at = |d: f64, l: f64| if d > 0.0 { p.columns(d, l) } else { [0.0; 3] };
+            for (a, par) in params.iter().enumerate() {
+                row[a] = w * match *par {
+                    P::Lin(q) => match p.layout[q] {
+                        Linear::Model(j) => cols[j],
+                        Linear::Offset => 1.0,
+                        Linear::Slope => xi,
+                    },
+                    P::C => {
+                        (dot(col_at(delta + hc, lambda)) - dot(col_at(delta - hc, lambda)))
+                            / (2.0 * hc)
+                    }
+                    P::Lambda => {
+                        if delta > 0.0 {
+                            (dot(col_at(delta, lambda + hl)) - dot(col_at(delta, lambda - hl)))
+                                / (2.0 * hl)
+                        } else {
+                            0.0
+                        }
+                    }
+                    P::EtaPrior => cols[2],
+                };
+            }
+            for a in 0..np {
+                for b in a..np {
+                    jtj[a][b] += row[a] * row[b];
+                }
+            }
+        }
+        let s2 = chi2 / (n - np) as f64;
+        if let (Some(se), Some(a)) = (eta_prior, params.iter().position(|q| *q == P::EtaPrior)) {
+            jtj[a][a] += s2 / (se * se);
+        }
+        // Scale to unit diagonal before inverting (moduli and positions
+        // differ by 20 orders of magnitude). A parameter with an all-zero
+        // column (λ when E1 = 0) drops out: unit diagonal in the scaled
+        // matrix, zero weight after unscaling.
+        let d: Vec<f64> = (0..np)
+            .map(|a| {
+                if jtj[a][a] > 0.0 {
+                    1.0 / jtj[a][a].sqrt()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let scaled = DMatrix::from_fn(np, np, |i, j| {
+            let (a, b) = (i.min(j), i.max(j));
+            if i == j && d[i] == 0.0 {
+                1.0
+            } else {
+                jtj[a][b] * d[i] * d[j]
+            }
+        });
+        scaled.cholesky().map(|ch| {
+            let inv = ch.inverse();
+            DMatrix::from_fn(np, np, |i, j| inv[(i, j)] * d[i] * d[j] * s2)
+        })
+    } else {
+        None
+    };
+    let var_of = |grad: &dyn Fn(P) -> f64| -> Option<f64> {
+        let cov = cov.as_ref()?;
+        let g: Vec<f64> = params.iter().map(|&q| grad(q)).collect();
+        let mut v = 0.0;
+        for a in 0..np {
+            for b in 0..np {
+                v += g[a] * cov[(a, b)] * g[b];
+            }
+        }
+        (v >= 0.0 && v.is_finite()).then(|| v.sqrt())
+    };
+    let lin_pos = |target: Linear| p.layout.iter().position(|l| *l == target);
+    let se_lin = |target: Linear| -> Option<f64> {
+        let q = lin_pos(target)?;
+        if !params.contains(&P::Lin(q)) {
+            return None;
+        }
+        var_of(&|par| if par == P::Lin(q) { 1.0 } else { 0.0 })
+    };
+
+    // Contact point, baseline.
+    r.contact_point_m = Some(c / k_scale);
+    r.contact_point_m_stderr = if params.contains(&P::C) {
+        var_of(&|par| if par == P::C { 1.0 } else { 0.0 }).map(|v| v / k_scale)
+    } else {
+        None
+    };
+    r.baseline_N = Some(off + slope * c);
+    let off_q = lin_pos(Linear::Offset);
+    let slope_q = lin_pos(Linear::Slope);
+    r.baseline_N_stderr = var_of(&|par| match par {
+        P::Lin(q) if Some(q) == off_q => 1.0,
+        P::Lin(q) if Some(q) == slope_q => c,
+        P::C => slope,
+        _ => 0.0,
+    })
+    .filter(|_| off_q.is_some());
+    r.tilt_N_per_m = Some(slope / k_scale);
+    r.tilt_N_per_m_stderr = se_lin(Linear::Slope).map(|v| v / k_scale);
+
+    if !is_kvm {
+        r.E_Pa = Some(model[0]);
+        r.E_Pa_stderr = se_lin(Linear::Model(0));
+        return r;
+    }
+    // KVM parameters and derived quantities.
+    let (e0, e1, eta) = (model[0], model[1], model[2]);
+    let t_ind = map.t_ind(c);
+    let dt_dc = if opts.t_ind.is_some() {
+        0.0
+    } else {
+        1.0 / p.velocity
+    };
+    let e = (-kvm::ALPHA1 * t_ind / lambda).exp();
+    r.E0_Pa = Some(e0);
+    r.E0_Pa_stderr = se_lin(Linear::Model(0));
+    r.E1_Pa = Some(e1);
+    r.E1_Pa_stderr = se_lin(Linear::Model(1));
+    r.eta_Pa_s = Some(eta);
+    r.eta_Pa_s_stderr = if params.contains(&P::EtaPrior) {
+        var_of(&|par| if par == P::EtaPrior { 1.0 } else { 0.0 })
+    } else {
+        se_lin(Linear::Model(2))
+    };
+    r.force_jump_N = jump.map(|j| j.0);
+    r.lambda_s = Some(lambda);
+    r.lambda_s_stderr = if params.contains(&P::Lambda) {
+        var_of(&|par| if par == P::Lambda { 1.0 } else { 0.0 })
+    } else {
+        None
+    };
+    r.t_ind_s = Some(t_ind);
+    r.t_ind_s_stderr = if opts.t_ind.is_some() {
+        Some(0.0)
+    } else {
+        var_of(&|par| if par == P::C { dt_dc } else { 0.0 })
+    };
+    let q0 = lin_pos(Linear::Model(0));
+    let q1 = lin_pos(Linear::Model(1));
+    r.Eu_Pa = Some(e0 + e1);
+    r.Eu_Pa_stderr = var_of(&|par| match par {
+        P::Lin(q) if Some(q) == q0 || Some(q) == q1 => 1.0,
+        _ => 0.0,
+    });
+    r.Eapp_Pa = Some(super::apparent(e0, e1, lambda, t_ind));
+    r.Eapp_Pa_stderr = var_of(&|par| match par {
+        P::Lin(q) if Some(q) == q0 => 1.0,
+        P::Lin(q) if Some(q) == q1 => e,
+        P::Lambda => e1 * e * kvm::ALPHA1 * t_ind / (lambda * lambda),
+        P::C => -e1 * e * kvm::ALPHA1 / lambda * dt_dc,
+        _ => 0.0,
+    });
+    r
+}

@@ -1,0 +1,74 @@
+//! The one path every front end takes: curve → preprocess → fit each
+//! model → results. Synchronous and free of I/O.
+
+use crate::curve::Curve;
+use crate::fit::{fit, FitOptions, FitResult};
+use crate::preprocess::{preprocess, FitRange, Indentation, PreprocessOptions};
+use serde::{Deserialize, Serialize};
+
+/// Everything that decides a result: preprocessing, then one fit per entry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineOptions {
+    /// Preprocessing.
+    pub preprocess: PreprocessOptions,
+    /// One entry per model to fit.
+    pub fits: Vec<FitOptions>,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        PipelineOptions {
+            preprocess: PreprocessOptions::default(),
+            fits: vec![FitOptions::default()],
+        }
+    }
+}
+
+/// Preprocesses `curve` once and fits every model of `opts`, in order.
+/// Bad input gives results whose status and reason say why; never panics.
+///
+/// ```
+/// use afmfit::pipeline::{run_curve, PipelineOptions};
+/// use afmfit::synth::{synthesize, SynthParams};
+/// let results = run_curve(&synthesize(&SynthParams::default(), 3), &PipelineOptions::default());
+/// assert_eq!(results[0].model, "kvm");
+/// assert_eq!(results[0].status, "ok");
+/// ```
+pub fn run_curve(curve: &Curve, opts: &PipelineOptions) -> Vec<FitResult> {
+    match preprocess(curve, &opts.preprocess) {
+        Ok(ind) => opts
+            .fits
+            .iter()
+            .map(|f| fit_with_range(&ind, f, &opts.preprocess.range))
+            .collect(),
+        Err(e) => opts
+            .fits
+            .iter()
+            .map(|f| FitResult::failed(f.model.key(), e.code(), e.to_string()))
+            .collect(),
+    }
+}
+
+/// Fits one model, honouring a range relative to the contact point the
+/// way nanite does: a first fit over the whole segment gives the contact
+/// point, then three fits over contact point + range, each re-centred on
+/// the previous contact point.
+pub fn fit_with_range(ind: &Indentation, opts: &FitOptions, range: &FitRange) -> FitResult {
+    let mut r = fit(ind, opts);
+    if let FitRange::RelativeToContact { min, max } = *range {
+        let k = ind.deformation_factor;
+        let mut local = ind.clone();
+        let mut total = r.fit_time_s;
+        for _ in 0..3 {
+            let Some(c) = r.contact_point_m.filter(|_| r.is_ok()) else {
+                break;
+            };
+            local.range = ((c + min) * k, (c + max) * k);
+            r = fit(&local, opts);
+            total += r.fit_time_s;
+        }
+        r.fit_time_s = total;
+    }
+    r
+}

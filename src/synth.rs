@@ -1,0 +1,267 @@
+//! Synthetic KVM force curves with known parameters, seeded: for tests,
+//! benchmarks and the shipped examples. The recipe follows the shared
+//! synthetic set (`data/synth/README.md`): the approach is exactly the KVM
+//! model at constant indentation velocity, up to a force trigger; the tip
+//! is held at δ_max for the turnaround while the viscous force ramps from
+//! +ηv·(…) to −ηv·(…); the retract withdraws at v with the Maxwell arm
+//! still relaxing, clipped at zero force once the tip leaves the sample.
+//! Measured force = model + offset + tilt·tip position + Gaussian noise;
+//! height = tip position − force/k.
+
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use crate::models::{ding, kvm, Geometry};
+
+/// Generating parameters (SI).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthParams {
+    /// E0, Pa.
+    pub e0: f64,
+    /// E1, Pa.
+    pub e1: f64,
+    /// η, Pa·s.
+    pub eta: f64,
+    /// λ, s.
+    pub lambda: f64,
+    /// Indentation velocity, m/s.
+    pub velocity: f64,
+    /// Tip radius, m.
+    pub radius: f64,
+    /// Sampling rate, Hz.
+    pub sampling_rate: f64,
+    /// Force trigger, N.
+    pub max_force: f64,
+    /// Length of the non-contact part of the approach, m.
+    pub baseline_length: f64,
+    /// Noise standard deviation, N.
+    pub noise: f64,
+    /// Force offset, N.
+    pub offset: f64,
+    /// Baseline tilt, N per m of tip position.
+    pub tilt: f64,
+    /// Spring constant, N/m.
+    pub spring_constant: f64,
+    /// Turnaround (hold) time, s.
+    pub turnaround: f64,
+}
+
+impl Default for SynthParams {
+    fn default() -> Self {
+        SynthParams {
+            e0: 1500.0,
+            e1: 1000.0,
+            eta: 0.5,
+            lambda: 0.05,
+            velocity: 10e-6,
+            radius: 2.5e-6,
+            sampling_rate: 2000.0,
+            max_force: 3e-9,
+            baseline_length: 300e-9,
+            noise: 10e-12,
+            offset: 50e-12,
+            tilt: 0.0,
+            spring_constant: 0.05,
+            turnaround: 2e-3,
+        }
+    }
+}
+
+/// SplitMix64 + Box-Muller: deterministic normal deviates without a
+/// dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn normal(&mut self) -> f64 {
+        let (u1, u2) = (self.next_f64(), self.next_f64());
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// A synthetic curve for `params`, noise drawn from `seed`. The contact
+/// point is at tip position 0.
+///
+/// ```
+/// use afmfit::synth::{synthesize, SynthParams};
+/// let c = synthesize(&SynthParams::default(), 1);
+/// assert_eq!(c.segments.len(), 2);
+/// ```
+pub fn synthesize(params: &SynthParams, seed: u64) -> Curve {
+    let p = params;
+    let g = Geometry {
+        radius: p.radius,
+        ..Geometry::default()
+    };
+    let mut rng = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D).wrapping_add(1));
+    let dt = 1.0 / p.sampling_rate;
+    let v = p.velocity;
+    let elastic =
+        |d: f64, relax: f64| p.e0 * ding::shape(d, &g) + p.e1 * ding::shape(d, &g) * relax;
+    let mut approach = Segment::new(SegmentKind::Approach);
+    let mut retract = Segment::new(SegmentKind::Retract);
+    let push = |seg: &mut Segment, t: f64, z: f64, f_true: f64, rng: &mut Rng| {
+        let f = f_true + p.offset + p.tilt * z + p.noise * rng.normal();
+        seg.time.push(t);
+        seg.tip_position.push(z);
+        seg.force.push(f);
+        seg.height_measured.push(z - f / p.spring_constant);
+    };
+    // Approach up to the force trigger.
+    let mut i = 0usize;
+    let (mut d_max, mut t_end);
+    loop {
+        let t = i as f64 * dt;
+        let z = p.baseline_length - v * t;
+        let d = (-z).max(0.0);
+        let f = if d > 0.0 {
+            elastic(d, (-kvm::ALPHA1 * d / (v * p.lambda)).exp())
+                + p.eta * kvm::viscous_shape(d, v, &g)
+        } else {
+            0.0
+        };
+        push(&mut approach, t, z, f, &mut rng);
+        (d_max, t_end) = (d, t);
+        i += 1;
+        if f >= p.max_force || i > 2_000_000 {
+            break;
+        }
+    }
+    let t_contact = p.baseline_length / v;
+    let visc_max = p.eta * kvm::viscous_shape(d_max, v, &g);
+    let n_turn = (p.turnaround / dt).round() as usize;
+    let mut t = t_end;
+    for j in 1..=n_turn {
+        t += dt;
+        let frac = j as f64 / (n_turn + 1) as f64;
+        let tc = t - t_contact;
+        let f =
+            elastic(d_max, (-kvm::ALPHA1 * tc / p.lambda).exp()) + visc_max * (1.0 - 2.0 * frac);
+        push(&mut retract, t, -d_max, f, &mut rng);
+    }
+    let t_r0 = t;
+    let mut j = 1usize;
+    loop {
+        let tj = t_r0 + j as f64 * dt;
+        let d = d_max - v * (tj - t_r0);
+        let z = -d;
+        let f = if d > 0.0 {
+            let tc = tj - t_contact;
+            (elastic(d, (-kvm::ALPHA1 * tc / p.lambda).exp())
+                - p.eta * kvm::viscous_shape(d, v, &g))
+            .max(0.0)
+        } else {
+            0.0
+        };
+        push(&mut retract, tj, z, f, &mut rng);
+        j += 1;
+        if z >= p.baseline_length || j > 2_000_000 {
+            break;
+        }
+    }
+    Curve {
+        source: format!("synth:{seed}"),
+        index: 0,
+        segments: vec![approach, retract],
+        meta: Metadata {
+            spring_constant: Some(p.spring_constant),
+            tip_radius: Some(p.radius),
+            sampling_rate: Some(p.sampling_rate),
+            format: Some("synthetic".into()),
+            ..Metadata::default()
+        },
+    }
+}
+
+/// Eapp (Pa) of the generating parameters, with t_ind from the curve's
+/// maximum indentation.
+pub fn true_apparent_modulus(params: &SynthParams, curve: &Curve) -> f64 {
+    let d_max = curve
+        .segment(SegmentKind::Approach)
+        .and_then(|s| s.tip_position.iter().copied().reduce(f64::min))
+        .map(|z| -z)
+        .unwrap_or(0.0);
+    kvm::apparent_modulus(params.e0, params.e1, params.lambda, d_max / params.velocity)
+}
+
+impl SynthParams {
+    /// Parameters drawn from `seed` over the ranges of the shared synthetic
+    /// set (E0 0.5–5 kPa log-uniform, E1 0–3 kPa, λ/t_ind 0.2–10, η 0.1–3
+    /// Pa·s, v 2–15 µm/s, F_max 2–4 nN, noise 5–30 pN; t_ind estimated
+    /// from the Hertz indentation at F_max).
+    pub fn varied(seed: u64) -> Self {
+        let mut r = Rng(seed ^ 0x5EED_5EED_5EED_5EED);
+        let mut uni = |a: f64, b: f64| a + (b - a) * r.next_f64();
+        let e0 = (uni(500f64.ln(), 5000f64.ln())).exp();
+        let e1 = uni(0.0, 3000.0);
+        let eta = uni(0.1f64.ln(), 3f64.ln()).exp();
+        let velocity = uni(2e-6, 15e-6);
+        let max_force = uni(2e-9, 4e-9);
+        let noise = uni(5e-12, 30e-12);
+        let ratio = uni(0.2f64.ln(), 10f64.ln()).exp();
+        let offset = uni(-200e-12, 200e-12);
+        let baseline_length = uni(200e-9, 500e-9);
+        let radius: f64 = 2.5e-6;
+        // δ at F_max for the unrelaxed modulus, to set λ relative to t_ind.
+        let e = e0 + e1;
+        let d = (max_force * 0.75 * 3.0 / (4.0 * e * radius.sqrt())).powf(2.0 / 3.0);
+        SynthParams {
+            e0,
+            e1,
+            eta,
+            lambda: ratio * d / velocity,
+            velocity,
+            radius,
+            max_force,
+            noise,
+            offset,
+            baseline_length,
+            ..SynthParams::default()
+        }
+    }
+}
+
+/// Writes a curve as the plain CSV `afmfit fit` reads, with the
+/// generating parameters as `#` comment lines.
+pub fn write_csv(
+    out: &mut impl std::io::Write,
+    p: &SynthParams,
+    curve: &Curve,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "# synthetic KVM curve written by afmfit {}",
+        env!("CARGO_PKG_VERSION")
+    )?;
+    writeln!(out, "# spring_constant_N_per_m: {}", p.spring_constant)?;
+    writeln!(out, "# tip_radius_m: {}", p.radius)?;
+    writeln!(
+        out,
+        "# truth: E0_Pa={} E1_Pa={} eta_Pa_s={} lambda_s={} velocity_m_per_s={} Eapp_Pa={}",
+        p.e0,
+        p.e1,
+        p.eta,
+        p.lambda,
+        p.velocity,
+        true_apparent_modulus(p, curve)
+    )?;
+    writeln!(
+        out,
+        "time_s,height_measured_m,tip_position_m,force_N,segment"
+    )?;
+    for (k, seg) in curve.segments.iter().enumerate() {
+        for i in 0..seg.len() {
+            writeln!(
+                out,
+                "{},{},{},{},{}",
+                seg.time[i], seg.height_measured[i], seg.tip_position[i], seg.force[i], k
+            )?;
+        }
+    }
+    Ok(())
+}
