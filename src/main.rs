@@ -1,0 +1,413 @@
+//! `afmfit`: command-line front end. Parses arguments into pipeline
+//! options and dispatches to one function per mode.
+
+mod units;
+
+use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
+use afmfit::formats::{read_path, ReadOptions};
+use afmfit::models::{BottomEffect, ModelKind};
+use afmfit::output::{Row, TableFormat, TableWriter};
+use afmfit::pipeline::{run_curve, PipelineOptions};
+use afmfit::preprocess::{ContactPointMethod, FitRange, PreprocessOptions, SplitMode};
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::PathBuf;
+use units::Dim;
+
+/// Fits elastic and viscoelastic (KVM) models to AFM force-indentation curves.
+#[derive(Parser, Debug)]
+#[command(version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Fit curves from files and write a result table.
+    Fit(Box<FitArgs>),
+    /// Write seeded synthetic KVM curves (known parameters) as CSV files.
+    Synth(SynthArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum EtaArg {
+    Fit,
+    Jump,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum SolverArg {
+    Separable,
+    NelderMead,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum BottomArg {
+    GarciaGarcia2018,
+    Dimitriadis2002,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ConstraintsArg {
+    Physical,
+    Nanite,
+}
+
+/// Numbers take SI units unless they carry a unit: `2.5um`, `10um/s`,
+/// `0.05N/m`, `50nm/V`, `3kPa`.
+#[derive(clap::Args, Debug)]
+struct FitArgs {
+    /// Input files (CSV/TSV curves, JPK files).
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
+    /// sneddon_spher, hertz_cone, hertz_pyr3s, ding, kvm).
+    #[arg(long = "model", short = 'm', default_values = ["kvm"])]
+    models: Vec<ModelKind>,
+    /// Output table (.csv, .tsv or .jsonl); default: CSV on standard output.
+    #[arg(long, short = 'o')]
+    out: Option<PathBuf>,
+    /// Tip radius (m) [default: file, else 2.5um].
+    #[arg(long, value_parser = units::parser(Dim::Length))]
+    radius: Option<f64>,
+    /// Approach velocity (m/s) [default: file, else estimated from tip position over time].
+    #[arg(long, value_parser = units::parser(Dim::Velocity))]
+    velocity: Option<f64>,
+    /// Poisson's ratio of the sample.
+    #[arg(long, default_value_t = 0.5)]
+    poisson: f64,
+    /// Spring constant (N/m); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Stiffness))]
+    spring_constant: Option<f64>,
+    /// Deflection sensitivity (m/V); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Sensitivity))]
+    sensitivity: Option<f64>,
+    /// Contact-point weighting width (m), nanite's weight_cp; 0 = off.
+    #[arg(long, default_value = "0", value_parser = units::parser(Dim::Length))]
+    weight_cp: f64,
+    /// Fix a parameter: NAME=VALUE with NAME among E, E0, E1, eta, lambda,
+    /// contact_point, baseline, tilt (repeatable).
+    #[arg(long = "fix", value_name = "NAME=VALUE")]
+    fixes: Vec<String>,
+    /// Do not fit a baseline slope (tilt), only its offset.
+    #[arg(long)]
+    no_tilt: bool,
+    /// KVM: η from the force jump at the turning point, or from the approach fit.
+    #[arg(long, value_enum, default_value_t = EtaArg::Jump)]
+    eta: EtaArg,
+    /// KVM: indentation time t_ind (s) instead of δ_max/v.
+    #[arg(long, value_parser = units::parser(Dim::Time))]
+    t_ind: Option<f64>,
+    /// KVM: λ bounds as multiples of t_ind, LO,HI.
+    #[arg(long, default_value = "0.2,10")]
+    lambda_bounds: String,
+    /// KVM constraint set (nanite: E0 may be negative, as nanite-community allows).
+    #[arg(long, value_enum, default_value_t = ConstraintsArg::Physical)]
+    kvm_constraints: ConstraintsArg,
+    /// Solver: separable (fast) or nelder-mead (reference, slow).
+    #[arg(long, value_enum, default_value_t = SolverArg::Separable)]
+    solver: SolverArg,
+    /// Contact-point estimator that seeds the fit (nanite keys).
+    #[arg(long, default_value = "deviation_from_baseline")]
+    contact_point_method: ContactPointMethod,
+    /// Move the approach/retract split to the turning point (nanite's
+    /// correct_split_approach_retract).
+    #[arg(long)]
+    split_turning_point: bool,
+    /// Also subtract a baseline tilt in preprocessing.
+    #[arg(long)]
+    correct_tilt: bool,
+    /// Do not subtract the baseline offset in preprocessing.
+    #[arg(long)]
+    no_offset_correction: bool,
+    /// Fit range in absolute tip position, MIN,MAX (m).
+    #[arg(long, conflicts_with = "range_cp")]
+    range_abs: Option<String>,
+    /// Fit range relative to the contact point, MIN,MAX (m), e.g. -2um,1um.
+    #[arg(long)]
+    range_cp: Option<String>,
+    /// Round cell radius (m): effective radius 1/R = 1/R_cell + 1/R_tip.
+    #[arg(long, value_parser = units::parser(Dim::Length))]
+    cell_radius: Option<f64>,
+    /// With --cell-radius: also scale indentation by the deformation factor K.
+    #[arg(long)]
+    deformation: bool,
+    /// Bottom-effect correction for thin samples (needs --thickness).
+    #[arg(long, value_enum, requires = "thickness")]
+    bottom_effect: Option<BottomArg>,
+    /// Sample thickness (m) for the bottom-effect correction.
+    #[arg(long, value_parser = units::parser(Dim::Length))]
+    thickness: Option<f64>,
+    /// Cone half angle in degrees (hertz_cone).
+    #[arg(long)]
+    cone_half_angle_deg: Option<f64>,
+    /// Pyramid face angle in degrees (hertz_pyr3s).
+    #[arg(long)]
+    pyramid_face_angle_deg: Option<f64>,
+    /// Worker threads (default: all cores).
+    #[arg(long, short = 'j')]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(long, short = 'q')]
+    quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct SynthArgs {
+    /// Output directory.
+    #[arg(long, default_value = "synth")]
+    dir: PathBuf,
+    /// Number of curves.
+    #[arg(long, short = 'n', default_value_t = 10)]
+    count: u64,
+    /// First seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            if e.downcast_ref::<std::io::Error>().map(|io| io.kind())
+                == Some(std::io::ErrorKind::BrokenPipe)
+            {
+                return std::process::ExitCode::SUCCESS;
+            }
+            eprintln!("afmfit: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Fit(args) => fit_files(*args),
+        Command::Synth(args) => write_synth(args),
+    }
+}
+
+fn pair(s: &str, dim: Dim, what: &str) -> Result<(f64, f64)> {
+    let (a, b) = s
+        .split_once(',')
+        .with_context(|| format!("{what}: expected MIN,MAX, got {s:?}"))?;
+    let a = units::parse(a, dim)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| what.to_string())?;
+    let b = units::parse(b, dim)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| what.to_string())?;
+    Ok((a.min(b), a.max(b)))
+}
+
+fn pipeline_options(a: &FitArgs) -> Result<PipelineOptions> {
+    let mut fixed = FixedParams::default();
+    for f in &a.fixes {
+        let (name, value) = f
+            .split_once('=')
+            .with_context(|| format!("--fix {f:?}: expected NAME=VALUE"))?;
+        let dim = match name.trim() {
+            n if n.starts_with('E') => Dim::Modulus,
+            n if n.starts_with("eta") => Dim::Viscosity,
+            n if n.starts_with("lambda") => Dim::Time,
+            n if n.starts_with("contact_point") => Dim::Length,
+            n if n.starts_with("baseline") => Dim::Force,
+            n if n.starts_with("tilt") => Dim::Stiffness,
+            other => bail!("--fix: unknown parameter {other:?}; known: E, E0, E1, eta, lambda, contact_point, baseline, tilt"),
+        };
+        let v = units::parse(value, dim)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("--fix {f:?}"))?;
+        fixed.set(name, v);
+    }
+    let (lo, hi) = pair(&a.lambda_bounds, Dim::Number, "--lambda-bounds")?;
+    if !(lo > 0.0 && hi > lo) {
+        bail!("--lambda-bounds: need 0 < LO < HI, got {lo},{hi}");
+    }
+    let range = match (&a.range_abs, &a.range_cp) {
+        (Some(s), _) => {
+            let (min, max) = pair(s, Dim::Length, "--range-abs")?;
+            FitRange::Absolute { min, max }
+        }
+        (None, Some(s)) => {
+            let (min, max) = pair(s, Dim::Length, "--range-cp")?;
+            FitRange::RelativeToContact { min, max }
+        }
+        (None, None) => FitRange::Full,
+    };
+    let bottom = match (a.bottom_effect, a.thickness) {
+        (Some(BottomArg::GarciaGarcia2018), Some(thickness)) => {
+            Some(BottomEffect::GarciaGarcia2018 { thickness })
+        }
+        (Some(BottomArg::Dimitriadis2002), Some(thickness)) => {
+            Some(BottomEffect::Dimitriadis2002 { thickness })
+        }
+        _ => None,
+    };
+    let mut pre = PreprocessOptions {
+        split: if a.split_turning_point {
+            SplitMode::TurningPoint
+        } else {
+            SplitMode::Source
+        },
+        correct_offset: !a.no_offset_correction,
+        correct_tilt: a.correct_tilt,
+        contact_point_method: a.contact_point_method,
+        tip_radius: a.radius,
+        poisson: a.poisson,
+        velocity: a.velocity,
+        range,
+        ..PreprocessOptions::default()
+    };
+    pre.geometry.cell_radius = a.cell_radius;
+    pre.geometry.deformation = a.deformation;
+    pre.geometry.bottom_effect = bottom;
+    pre.geometry.cone_half_angle = a.cone_half_angle_deg.map(f64::to_radians);
+    pre.geometry.pyramid_face_angle = a.pyramid_face_angle_deg.map(f64::to_radians);
+    let mut models = a.models.clone();
+    models.dedup();
+    let fits = models
+        .into_iter()
+        .map(|model| FitOptions {
+            model,
+            weight_cp: a.weight_cp,
+            fit_tilt: !a.no_tilt,
+            fixed,
+            eta_mode: match a.eta {
+                EtaArg::Fit => EtaMode::Fit,
+                EtaArg::Jump => EtaMode::Jump,
+            },
+            t_ind: a.t_ind,
+            lambda_bounds: (lo, hi),
+            solver: match a.solver {
+                SolverArg::Separable => Solver::Separable,
+                SolverArg::NelderMead => Solver::NelderMead,
+            },
+            kvm_constraints: match a.kvm_constraints {
+                ConstraintsArg::Physical => KvmConstraints::Physical,
+                ConstraintsArg::Nanite => KvmConstraints::Nanite,
+            },
+        })
+        .collect();
+    Ok(PipelineOptions {
+        preprocess: pre,
+        fits,
+    })
+}
+
+/// One file's outcome: rows, or the error that stopped its reading.
+fn fit_file(path: &std::path::Path, read: &ReadOptions, opts: &PipelineOptions) -> Vec<Row> {
+    let source = path.display().to_string();
+    match read_path(path, read) {
+        Ok(curves) => curves
+            .iter()
+            .flat_map(|c| {
+                run_curve(c, opts).into_iter().map(|fit| Row {
+                    source: source.clone(),
+                    curve: c.index,
+                    fit,
+                })
+            })
+            .collect(),
+        Err(e) => opts
+            .fits
+            .iter()
+            .map(|f| Row {
+                source: source.clone(),
+                curve: 0,
+                fit: afmfit::fit::FitResult::failed(f.model.key(), "read_error", e.to_string()),
+            })
+            .collect(),
+    }
+}
+
+fn fit_files(a: FitArgs) -> Result<()> {
+    let opts = pipeline_options(&a)?;
+    let read = ReadOptions {
+        spring_constant: a.spring_constant,
+        sensitivity: a.sensitivity,
+    };
+    if let Some(j) = a.jobs {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(j.max(1))
+            .build_global()
+            .context("setting up worker threads")?;
+    }
+    let bar = if a.quiet || a.files.len() < 2 {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(a.files.len() as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} files, {per_sec}, eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        )
+    };
+    let rows: Vec<Vec<Row>> = a
+        .files
+        .par_iter()
+        .map(|p| {
+            let r = fit_file(p, &read, &opts);
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    let (out, format): (Box<dyn Write>, TableFormat) = match &a.out {
+        Some(path) => {
+            let format = TableFormat::from_path(path).with_context(|| {
+                format!("--out {}: use a .csv, .tsv or .jsonl file", path.display())
+            })?;
+            let f = std::fs::File::create(path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            (Box::new(std::io::BufWriter::new(f)), format)
+        }
+        None => (
+            Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
+            TableFormat::Csv,
+        ),
+    };
+    let mut w = TableWriter::new(out, format);
+    let (mut ok, mut failed) = (0usize, 0usize);
+    for row in rows.iter().flatten() {
+        if row.fit.is_ok() {
+            ok += 1;
+        } else {
+            failed += 1;
+            tracing::warn!(source = %row.source, curve = row.curve, model = %row.fit.model, status = %row.fit.status, "{}", row.fit.reason);
+        }
+        w.write(row)?;
+    }
+    w.flush()?;
+    if a.out.is_some() && !a.quiet {
+        eprintln!("afmfit: {ok} fits ok, {failed} failed");
+    }
+    Ok(())
+}
+
+fn write_synth(a: SynthArgs) -> Result<()> {
+    std::fs::create_dir_all(&a.dir).with_context(|| format!("creating {}", a.dir.display()))?;
+    for i in 0..a.count {
+        let seed = a.seed + i;
+        let params = afmfit::synth::SynthParams::varied(seed);
+        let curve = afmfit::synth::synthesize(&params, seed);
+        let path = a.dir.join(format!("synth_{seed:03}.csv"));
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        afmfit::synth::write_csv(&mut f, &params, &curve)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("{}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,222 @@
+//! Bad input gives a per-curve result with a status and a reason that
+//! names the curve, never a panic; a batch goes on with the next curve.
+
+use afmfit::curve::{Curve, Metadata, Segment, SegmentKind};
+use afmfit::fit::FitOptions;
+use afmfit::models::ModelKind;
+use afmfit::pipeline::{run_curve, PipelineOptions};
+use afmfit::synth::{synthesize, SynthParams};
+
+fn all_models() -> PipelineOptions {
+    PipelineOptions {
+        fits: ModelKind::ALL
+            .iter()
+            .map(|m| FitOptions::for_model(*m))
+            .collect(),
+        ..PipelineOptions::default()
+    }
+}
+
+fn curve_with(segments: Vec<Segment>, meta: Metadata) -> Curve {
+    Curve {
+        source: "bad.csv".into(),
+        index: 3,
+        segments,
+        meta,
+    }
+}
+
+fn expect_status(curve: &Curve, status: &str, words: &str) {
+    for r in run_curve(curve, &all_models()) {
+        assert_eq!(r.status, status, "{}: {} ({})", r.model, r.status, r.reason);
+        assert!(
+            r.reason.contains("bad.csv#3"),
+            "reason names the curve: {}",
+            r.reason
+        );
+        assert!(
+            r.reason.to_lowercase().contains(words),
+            "reason {:?} says {words:?}",
+            r.reason
+        );
+    }
+}
+
+fn ramp(n: usize) -> Segment {
+    let mut s = Segment::new(SegmentKind::Approach);
+    for i in 0..n {
+        let x = 1e-6 - i as f64 * 2e-9;
+        s.tip_position.push(x);
+        s.force
+            .push(if x < 0.0 { 1e-3 * (-x).powf(1.5) } else { 0.0 });
+        s.time.push(i as f64 * 1e-3);
+    }
+    s
+}
+
+#[test]
+fn empty_and_one_point_segments() {
+    expect_status(
+        &curve_with(vec![], Metadata::default()),
+        "no_approach",
+        "no approach",
+    );
+    expect_status(
+        &curve_with(
+            vec![Segment::new(SegmentKind::Approach)],
+            Metadata::default(),
+        ),
+        "empty",
+        "empty",
+    );
+    expect_status(
+        &curve_with(vec![ramp(1)], Metadata::default()),
+        "too_few_points",
+        "1 finite point",
+    );
+}
+
+#[test]
+fn nan_everywhere_and_partly() {
+    let mut s = ramp(800);
+    s.force.iter_mut().for_each(|f| *f = f64::NAN);
+    expect_status(
+        &curve_with(vec![s], Metadata::default()),
+        "empty",
+        "0 finite",
+    );
+    // Some NaN samples are dropped, the rest fits.
+    let mut s = ramp(800);
+    for i in (0..800).step_by(7) {
+        s.force[i] = f64::NAN;
+    }
+    let r = run_curve(
+        &curve_with(vec![s], Metadata::default()),
+        &PipelineOptions {
+            fits: vec![FitOptions::for_model(ModelKind::HertzPara)],
+            ..PipelineOptions::default()
+        },
+    );
+    assert_eq!(r[0].status, "ok", "{}", r[0].reason);
+}
+
+#[test]
+fn no_contact() {
+    let mut s = ramp(800);
+    for (i, f) in s.force.iter_mut().enumerate() {
+        *f = 1e-12 * ((i * 7919) % 13) as f64; // flat noise
+    }
+    for r in run_curve(&curve_with(vec![s], Metadata::default()), &all_models()) {
+        assert_eq!(r.status, "no_contact", "{}: {}", r.model, r.reason);
+        assert!(r.reason.contains("baseline noise"), "{}", r.reason);
+    }
+}
+
+#[test]
+fn absurd_metadata_and_missing_calibration() {
+    // Deflection needs a spring constant.
+    let mut s = ramp(400);
+    s.deflection = s.force.iter().map(|f| f / 0.05).collect();
+    s.force.clear();
+    expect_status(
+        &curve_with(vec![s.clone()], Metadata::default()),
+        "missing_metadata",
+        "--spring-constant",
+    );
+    let meta = Metadata {
+        spring_constant: Some(-3.0),
+        ..Metadata::default()
+    };
+    expect_status(
+        &curve_with(vec![s.clone()], meta),
+        "absurd_metadata",
+        "spring constant",
+    );
+    let meta = Metadata {
+        spring_constant: Some(0.05),
+        tip_radius: Some(1e3),
+        ..Metadata::default()
+    };
+    expect_status(&curve_with(vec![s], meta), "absurd_metadata", "tip radius");
+    // Volts need a sensitivity too.
+    let mut v = ramp(400);
+    v.deflection_volts = v.force.iter().map(|f| f / 0.05 / 50e-9).collect();
+    v.force.clear();
+    let meta = Metadata {
+        spring_constant: Some(0.05),
+        ..Metadata::default()
+    };
+    expect_status(
+        &curve_with(vec![v], meta),
+        "missing_metadata",
+        "--sensitivity",
+    );
+}
+
+#[test]
+fn non_monotonic_height_and_missing_velocity() {
+    let mut s = ramp(400);
+    s.tip_position.reverse();
+    expect_status(
+        &curve_with(vec![s], Metadata::default()),
+        "non_monotonic",
+        "does not decrease",
+    );
+    // KVM without time stamps or a velocity cannot run; elastic models can.
+    let mut s = ramp(800);
+    s.time.clear();
+    let r = run_curve(&curve_with(vec![s], Metadata::default()), &all_models());
+    for r in r {
+        if r.model == "kvm" {
+            assert_eq!(r.status, "missing_velocity", "{}", r.reason);
+            assert!(r.reason.contains("--velocity"));
+        } else {
+            assert_eq!(r.status, "ok", "{}: {}", r.model, r.reason);
+        }
+    }
+}
+
+#[test]
+fn mismatched_columns_and_garbage_never_panic() {
+    let mut s = ramp(400);
+    s.time.truncate(10);
+    expect_status(
+        &curve_with(vec![s], Metadata::default()),
+        "length_mismatch",
+        "disagree",
+    );
+    // Deterministic garbage: huge, tiny, negative, infinite values.
+    for seed in 0..50u64 {
+        let mut s = ramp(64);
+        let mut z = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        for i in 0..64 {
+            z = z
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let v = f64::from_bits(z);
+            match (z >> 60) % 3 {
+                0 => s.force[i] = v,
+                1 => s.tip_position[i] = v,
+                _ => s.time[i] = v,
+            }
+        }
+        let _ = run_curve(&curve_with(vec![s], Metadata::default()), &all_models());
+    }
+}
+
+#[test]
+fn retract_without_usable_jump_still_fits() {
+    // A curve whose retract is only two points: η cannot come from the
+    // jump, the fit falls back to η from the approach and says so.
+    let mut c = synthesize(&SynthParams::default(), 5);
+    c.segments[1].time.truncate(2);
+    c.segments[1].tip_position.truncate(2);
+    c.segments[1].force.truncate(2);
+    c.segments[1].height_measured.truncate(2);
+    let r = &run_curve(&c, &PipelineOptions::default())[0];
+    assert_eq!(r.status, "ok", "{}", r.reason);
+    assert!(r.flags.contains("eta_jump_unavailable"), "{}", r.flags);
+    assert_eq!(r.eta_mode.as_deref(), Some("fit"));
+}

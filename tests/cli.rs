@@ -1,0 +1,223 @@
+//! The `afmfit` binary at the process boundary: tables written, exit
+//! codes, error messages; and the same numbers as the library pipeline
+//! (one pipeline, many front ends).
+
+use super::util::shipped;
+use std::process::Command;
+
+fn afmfit() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_afmfit"))
+}
+
+#[test]
+fn fit_writes_csv_and_jsonl_with_provenance() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let st = afmfit()
+        .args(["synth", "-n", "2", "--dir"])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let csv_in = dir.path().join("synth_001.csv");
+    let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
+    let out = dir.path().join("results.csv");
+    let st = afmfit()
+        .arg("fit")
+        .arg(&csv_in)
+        .arg(&spot3)
+        .args([
+            "-m",
+            "kvm",
+            "-m",
+            "hertz_para",
+            "--radius",
+            "2.5um",
+            "-q",
+            "-o",
+        ])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let rows = super::util::read_table(&out);
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        assert!(r["source"].ends_with(".csv") || r["source"].ends_with(".jpk-force"));
+        assert_eq!(r["curve"], "0");
+        assert_eq!(r["status"], "ok", "{:?}", r);
+        for k in [
+            "model",
+            "E_Pa",
+            "E_Pa_stderr",
+            "Eapp_Pa",
+            "Eu_Pa",
+            "eta_Pa_s",
+            "lambda_s",
+            "t_ind_s",
+            "contact_point_m",
+            "baseline_N",
+            "chi2_N2",
+            "rms_N",
+            "r2",
+            "n_points",
+            "flags",
+        ] {
+            assert!(r.contains_key(k), "column {k}");
+        }
+    }
+    let jl = dir.path().join("results.jsonl");
+    let st = afmfit()
+        .arg("fit")
+        .arg(&csv_in)
+        .args(["-q", "-o"])
+        .arg(&jl)
+        .output()
+        .expect("runs");
+    assert!(st.status.success());
+    let text = std::fs::read_to_string(&jl).expect("jsonl");
+    let v: serde_json::Value =
+        serde_json::from_str(text.lines().next().expect("a line")).expect("json");
+    assert_eq!(v["model"], "kvm");
+    assert!(v["Eapp_Pa"].as_f64().expect("number") > 0.0);
+}
+
+#[test]
+fn cli_and_library_give_identical_numbers() {
+    let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
+    let out = afmfit()
+        .arg("fit")
+        .arg(&spot3)
+        .args(["-m", "hertz_para", "-o", "/dev/stdout"])
+        .output();
+    // /dev/stdout has no table suffix: the CLI refuses it with a clear message.
+    let out = out.expect("runs");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains(".csv, .tsv or .jsonl"));
+    let out = afmfit()
+        .arg("fit")
+        .arg(&spot3)
+        .args(["-m", "hertz_para"])
+        .output()
+        .expect("runs");
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).expect("utf8");
+    let mut rdr = csv::Reader::from_reader(text.as_bytes());
+    let headers = rdr.headers().expect("header").clone();
+    let row = rdr.records().next().expect("row").expect("row");
+    let get = |k: &str| {
+        row.get(headers.iter().position(|h| h == k).expect(k))
+            .expect(k)
+            .to_string()
+    };
+    let curve = afmfit::formats::read_path(&spot3, &Default::default())
+        .expect("reads")
+        .remove(0);
+    let lib = afmfit::pipeline::run_curve(
+        &curve,
+        &afmfit::pipeline::PipelineOptions {
+            fits: vec![afmfit::fit::FitOptions::for_model(
+                afmfit::models::ModelKind::HertzPara,
+            )],
+            ..Default::default()
+        },
+    )
+    .remove(0);
+    assert_eq!(get("E_Pa").parse::<f64>().expect("E"), lib.E_Pa.expect("E"));
+    assert_eq!(
+        get("contact_point_m").parse::<f64>().expect("cp"),
+        lib.contact_point_m.expect("cp")
+    );
+    assert_eq!(
+        get("chi2_N2").parse::<f64>().expect("chi2"),
+        lib.chi2_N2.expect("chi2")
+    );
+}
+
+#[test]
+fn bad_files_give_rows_and_the_batch_goes_on() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let good = dir.path().join("good.csv");
+    let st = afmfit()
+        .args(["synth", "-n", "1", "--dir"])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(st.status.success());
+    std::fs::rename(dir.path().join("synth_001.csv"), &good).expect("rename");
+    let truncated = dir.path().join("truncated.csv");
+    let text = std::fs::read_to_string(&good).expect("read");
+    std::fs::write(&truncated, &text[..text.len() / 3 + 7]).expect("write");
+    let jpk = std::fs::read(shipped("fmt-jpk-fd_spot3-0192.jpk-force")).expect("read");
+    let cut = dir.path().join("cut.jpk-force");
+    std::fs::write(&cut, &jpk[..jpk.len() / 2]).expect("write");
+    let missing = dir.path().join("missing.csv");
+    let out = afmfit()
+        .arg("fit")
+        .args([&good, &truncated, &cut, &missing])
+        .args(["-m", "hertz_para", "-q"])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf8");
+    let mut rdr = csv::Reader::from_reader(text.as_bytes());
+    let headers = rdr.headers().expect("header").clone();
+    let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
+    assert_eq!(rows.len(), 4);
+    let status = |name: &str| {
+        rows.iter()
+            .find(|r| r.get(col("source")).is_some_and(|s| s.ends_with(name)))
+            .map(|r| {
+                (
+                    r.get(col("status")).unwrap_or("").to_string(),
+                    r.get(col("reason")).unwrap_or("").to_string(),
+                )
+            })
+            .expect(name)
+    };
+    assert_eq!(status("good.csv").0, "ok");
+    let (s, reason) = status("truncated.csv");
+    assert!(
+        s == "ok" || s == "read_error" || s == "no_contact",
+        "{s}: {reason}"
+    );
+    let (s, reason) = status("cut.jpk-force");
+    assert_eq!(s, "read_error");
+    assert!(reason.contains("cut.jpk-force"), "{reason}");
+    let (s, reason) = status("missing.csv");
+    assert_eq!(s, "read_error");
+    assert!(reason.contains("missing.csv"), "{reason}");
+}
+
+#[test]
+fn bad_flags_are_refused_with_a_reason() {
+    let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
+    for (args, words) in [
+        (vec!["-m", "hooke"], "unknown model"),
+        (vec!["--radius", "3 furlongs"], "unknown unit"),
+        (vec!["--fix", "colour=3"], "unknown parameter"),
+        (vec!["--lambda-bounds", "0,5"], "lambda-bounds"),
+    ] {
+        let out = afmfit()
+            .arg("fit")
+            .arg(&spot3)
+            .args(&args)
+            .output()
+            .expect("runs");
+        assert!(!out.status.success(), "{args:?} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(words), "{args:?}: {err}");
+    }
+}
