@@ -409,6 +409,15 @@ pub(crate) fn search_elastic(
             .collect();
         minima.sort_by(|&a, &b| vals[a].total_cmp(&vals[b]));
         minima.truncate(n_starts);
+        // Refine a second basin only when the scan cannot tell it apart.
+        if let Some(&first) = minima.first() {
+            let margin = if p.weight_cp > 0.0 {
+                f64::INFINITY
+            } else {
+                1.05
+            };
+            minima.retain(|&i| vals[i] <= vals[first] * margin);
+        }
         let dx = (hi - lo) / p.len() as f64;
         let mut best = (f64::NAN, f64::INFINITY);
         let mut n_full = 0usize;
@@ -654,7 +663,13 @@ fn search_kvm(
         };
         if !coarse_only || step == 1 {
             // Full data from the coarse optimum.
-            let (b2, f2, n2, c2) = nm(p, best, [1.5 * dx, 0.2], [0.01 * dx, 3e-4], 300);
+            // Levenberg-Marquardt on the variable-projection Jacobian where
+            // it applies (no weighting, no bottom effect); Nelder-Mead
+            // otherwise.
+            let (b2, f2, n2, c2) = match levenberg_marquardt(p, &map, best, hi, dx) {
+                Some(r) => r,
+                None => nm(p, best, [1.5 * dx, 0.2], [0.01 * dx, 3e-4], 300),
+            };
             evals += n2 as f64;
             best = b2;
             let fbest = f2;
@@ -694,6 +709,76 @@ fn search_kvm(
         c_edge: opts.fixed.contact_point.is_none()
             && (c - lo < 1e-6 * span || hi - c < 1e-6 * span),
     }
+}
+
+/// Levenberg-Marquardt refinement of a KVM optimum in (c, ρ) from
+/// `start` = (c, u), with Gauss-Newton terms from
+/// [`Problem::kvm_gauss_newton`]. Returns (c, u), cost, evaluations
+/// (a Gauss-Newton pass counts as two) and convergence, or `None` where
+/// the Jacobian is not available.
+fn levenberg_marquardt(
+    p: &Problem,
+    map: &LambdaMap,
+    start: [f64; 2],
+    hi: f64,
+    dx: f64,
+) -> Option<([f64; 2], f64, usize, bool)> {
+    let xmin = p.x[0];
+    let dlnl = |c: f64| {
+        if map.t_ind_fixed.is_some() {
+            0.0
+        } else {
+            1.0 / (c - xmin)
+        }
+    };
+    let lam = |c: f64, rho: f64| map.t_ind(c) * rho.exp();
+    let (mut c, mut rho) = (start[0], map.rho(start[1]));
+    let mut sol = p.eval(c, lam(c, rho));
+    let mut evals = 1usize;
+    let mut mu = 1e-3;
+    let mut converged = false;
+    for _ in 0..30 {
+        let (jj, g) = p.kvm_gauss_newton(c, lam(c, rho), dlnl(c), &sol)?;
+        evals += 2;
+        let mut accepted = false;
+        for _ in 0..8 {
+            let a = [
+                [jj[0][0] * (1.0 + mu), jj[0][1]],
+                [jj[1][0], jj[1][1] * (1.0 + mu)],
+            ];
+            let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+            if !(det.abs() > 0.0 && det.is_finite()) {
+                mu *= 10.0;
+                continue;
+            }
+            let dc = (a[1][1] * g[0] - a[0][1] * g[1]) / det;
+            let dr = (a[0][0] * g[1] - a[1][0] * g[0]) / det;
+            let c_new = (c + dc).clamp(xmin + 1e-3 * dx, hi);
+            let r_new = (rho + dr).clamp(map.rho_lo, map.rho_hi);
+            let s_new = p.eval(c_new, lam(c_new, r_new));
+            evals += 1;
+            if s_new.cost < sol.cost {
+                let small = (c_new - c).abs() < 1e-3 * dx && (r_new - rho).abs() < 1e-5;
+                let tiny = sol.cost - s_new.cost <= 1e-10 * sol.cost;
+                c = c_new;
+                rho = r_new;
+                sol = s_new;
+                mu = (mu / 3.0).max(1e-9);
+                accepted = true;
+                converged = small || tiny;
+                break;
+            }
+            mu *= 4.0;
+        }
+        if !accepted || converged {
+            converged = true;
+            break;
+        }
+    }
+    if std::env::var_os("AFMFIT_DBG").is_some() {
+        eprintln!("lm evals {evals}");
+    }
+    Some(([c, map.u(rho)], sol.cost, evals, converged))
 }
 
 /// Eapp (Pa) from E0, E1 (Pa), λ, t_ind (s).

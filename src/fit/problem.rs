@@ -175,9 +175,28 @@ impl Problem {
     /// Model columns at indentation `delta` (m) for relaxation time `lambda` (s).
     #[inline]
     pub fn columns(&self, delta: f64, lambda: f64) -> [f64; 3] {
-        match self.model {
-            ModelKind::Kvm => kvm::columns(delta, self.velocity, lambda, &self.geometry),
-            m => [elastic_shape(m, delta, &self.geometry), 0.0, 0.0],
+        self.kernel(lambda).columns(delta)
+    }
+
+    /// ∂(model columns)/∂δ at indentation `delta` (m).
+    pub fn column_derivatives(&self, delta: f64, lambda: f64) -> [f64; 3] {
+        self.kernel(lambda).derivatives(delta)
+    }
+
+    /// The force law with its constants precomputed for relaxation time
+    /// `lambda` (s): no division per point on the fast paths.
+    pub fn kernel(&self, lambda: f64) -> Kernel {
+        let g = self.geometry;
+        Kernel {
+            model: self.model,
+            geometry: g,
+            hertz: 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt(),
+            ding: 0.15 / g.radius,
+            visc: kvm::ALPHA2 * g.radius.sqrt() * self.velocity,
+            a: kvm::ALPHA1 / (self.velocity * lambda),
+            velocity: self.velocity,
+            lambda,
+            fast: g.bottom_effect.is_none(),
         }
     }
 
@@ -223,10 +242,32 @@ impl Problem {
             ModelKind::Kvm => {
                 let a = kvm::ALPHA1 / (self.velocity * lambda);
                 let cv = kvm::ALPHA2 * g.radius.sqrt() * self.velocity;
+                // exp(−a·δ) along the contact points (δ decreasing): a
+                // recurrence e ← e·exp(a·Δδ) with a degree-6 Taylor factor
+                // for small steps (relative error < 2e-13 per step), reset
+                // with an exact exp every 16 points. The exp was 30 % of a
+                // KVM fit.
+                let mut prev = f64::NAN;
+                let mut e = 0.0f64;
+                let mut since = 0u32;
                 with_p!(3, |d: f64| {
+                    let z = a * (prev - d);
+                    if since >= 16 || !(0.0..0.05).contains(&z) {
+                        e = (-a * d).exp();
+                        since = 0;
+                    } else {
+                        e *= 1.0
+                            + z * (1.0
+                                + z / 2.0
+                                    * (1.0
+                                        + z / 3.0
+                                            * (1.0 + z / 4.0 * (1.0 + z / 5.0 * (1.0 + z / 6.0)))));
+                        since += 1;
+                    }
+                    prev = d;
                     let s = d.sqrt();
                     let fd = hertz * d * s * (1.0 - ding * d);
-                    [fd, fd * (-a * d).exp(), cv * s]
+                    [fd, fd * e, cv * s]
                 })
             }
             m => with_p!(1, |d: f64| [elastic_shape(m, d, g)]),
@@ -240,7 +281,7 @@ impl Problem {
     fn eval_with<const M: usize, const P: usize>(
         &self,
         c: f64,
-        cols_of: impl Fn(f64) -> [f64; M],
+        mut cols_of: impl FnMut(f64) -> [f64; M],
     ) -> Solution {
         const N: usize = 5;
         let nn = M + 2;
@@ -334,6 +375,115 @@ impl Problem {
         }
     }
 
+    /// Gauss-Newton terms of the profiled KVM cost in (c, ρ) with
+    /// λ = t_ind(c)·e^ρ, by variable projection with Kaufman's Jacobian
+    /// J̃ = P⊥·D (D = ∂f/∂(c, ρ) at the solved linear parameters):
+    /// returns (J̃ᵀJ̃, Dᵀr). `dlnl_dc` is ∂ln λ/∂c at fixed ρ
+    /// (1/(c − x_min) when t_ind is derived, else 0). Unweighted, no
+    /// bottom effect (callers use Nelder-Mead otherwise). Parameters at an
+    /// active bound (`active` of the solution) are held fixed.
+    pub fn kvm_gauss_newton(
+        &self,
+        c: f64,
+        lambda: f64,
+        dlnl_dc: f64,
+        sol: &Solution,
+    ) -> Option<([[f64; 2]; 2], [f64; 2])> {
+        if self.model != ModelKind::Kvm
+            || self.weight_cp > 0.0
+            || self.geometry.bottom_effect.is_some()
+        {
+            return None;
+        }
+        let g = &self.geometry;
+        let hertz = 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt();
+        let ding = 0.15 / g.radius;
+        let cv = kvm::ALPHA2 * g.radius.sqrt() * self.velocity;
+        let a = kvm::ALPHA1 / (self.velocity * lambda);
+        let (model, off, slope) = self.unpack(&sol.theta);
+        // Free, non-active linear unknowns (positions in the full layout
+        // [E0, E1, η, offset, slope]).
+        let mut free = [0usize; 5];
+        let mut nf = 0;
+        for (q, l) in self.layout.iter().enumerate() {
+            let active = (0..self.constraints.n)
+                .any(|k| sol.active & (1 << k) != 0 && self.constraints.rows[k][q] != 0.0);
+            if !active {
+                free[nf] = self.full_index(*l);
+                nf += 1;
+            }
+        }
+        let k = self.x.partition_point(|&x| x < c);
+        let mut ata = [[0.0; 5]; 5];
+        let mut atd = [[0.0; 2]; 5];
+        let mut dtd = [[0.0; 2]; 2];
+        let mut dtr = [0.0; 2];
+        for i in 0..k {
+            let xi = self.x[i];
+            let d = c - xi;
+            let s = d.sqrt();
+            let gi = hertz * d * s * (1.0 - ding * d);
+            let gp = hertz * s * (1.5 - 2.5 * ding * d);
+            let e = (-a * d).exp();
+            let de_dc = -e * a * (1.0 - d * dlnl_dc);
+            let de_drho = a * d * e;
+            let hi = cv * s;
+            let hp = if s > 0.0 { cv / (2.0 * s) } else { 0.0 };
+            let dc = model[0] * gp + model[1] * (gp * e + gi * de_dc) + model[2] * hp;
+            let drho = model[1] * gi * de_drho;
+            let f = model[0] * gi + model[1] * gi * e + model[2] * hi + off + slope * xi;
+            let r = self.y_raw[i] - f;
+            let row = [gi, gi * e, hi, 1.0, xi];
+            for u in 0..5 {
+                for v in u..5 {
+                    ata[u][v] += row[u] * row[v];
+                }
+                atd[u][0] += row[u] * dc;
+                atd[u][1] += row[u] * drho;
+            }
+            dtd[0][0] += dc * dc;
+            dtd[0][1] += dc * drho;
+            dtd[1][1] += drho * drho;
+            dtr[0] += dc * r;
+            dtr[1] += drho * r;
+        }
+        let sfx = self.suffix[k];
+        ata[3][3] += sfx[0];
+        ata[3][4] += sfx[1];
+        ata[4][4] += sfx[2];
+        // M⁻¹·(AᵀD) over the free unknowns, with Jacobi scaling.
+        let mut m = [[0.0; MAXP]; MAXP];
+        let mut scale = [1.0; MAXP];
+        for u in 0..nf {
+            let d = ata[free[u]][free[u]];
+            scale[u] = if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 };
+        }
+        for u in 0..nf {
+            for v in 0..nf {
+                let (a0, b0) = (free[u].min(free[v]), free[u].max(free[v]));
+                m[u][v] = ata[a0][b0] * scale[u] * scale[v];
+            }
+            m[u][u] += 1e-13;
+        }
+        let mut jj = dtd;
+        for col in 0..2 {
+            let mut rhs = [0.0; MAXP];
+            for u in 0..nf {
+                rhs[u] = atd[free[u]][col] * scale[u];
+            }
+            let z = linear::cholesky_solve(&m, &rhs, nf)?;
+            for other in 0..2 {
+                let mut dot = 0.0;
+                for u in 0..nf {
+                    dot += atd[free[u]][other] * scale[u] * z[u];
+                }
+                jj[other][col] -= dot;
+            }
+        }
+        jj[1][0] = jj[0][1];
+        Some((jj, dtr))
+    }
+
     /// Every `step`-th point (sorted order): a coarse copy for cheap global
     /// scans. Costs scale by about 1/step.
     pub fn decimated(&self, step: usize) -> Problem {
@@ -404,4 +554,78 @@ fn suffix_sums(x: &[f64], y: &[f64]) -> Vec<[f64; 6]> {
         ];
     }
     suffix
+}
+
+/// A force law at fixed λ with its constants precomputed (see
+/// [`Problem::kernel`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Kernel {
+    model: ModelKind,
+    geometry: Geometry,
+    hertz: f64,
+    ding: f64,
+    visc: f64,
+    a: f64,
+    velocity: f64,
+    lambda: f64,
+    fast: bool,
+}
+
+impl Kernel {
+    /// Model columns at indentation `delta` (m, > 0).
+    #[inline]
+    pub fn columns(&self, delta: f64) -> [f64; 3] {
+        if self.fast {
+            let s = delta.sqrt();
+            match self.model {
+                ModelKind::HertzPara => return [self.hertz * delta * s, 0.0, 0.0],
+                ModelKind::Ding => {
+                    return [self.hertz * delta * s * (1.0 - self.ding * delta), 0.0, 0.0]
+                }
+                ModelKind::Kvm => {
+                    let fd = self.hertz * delta * s * (1.0 - self.ding * delta);
+                    return [fd, fd * (-self.a * delta).exp(), self.visc * s];
+                }
+                _ => {}
+            }
+        }
+        match self.model {
+            ModelKind::Kvm => kvm::columns(delta, self.velocity, self.lambda, &self.geometry),
+            m => [elastic_shape(m, delta, &self.geometry), 0.0, 0.0],
+        }
+    }
+
+    /// ∂(columns)/∂δ at `delta` (m, > 0): analytic for Hertz, Ding and KVM
+    /// without bottom effect, central differences otherwise.
+    #[inline]
+    pub fn derivatives(&self, delta: f64) -> [f64; 3] {
+        if self.fast && delta > 0.0 {
+            let s = delta.sqrt();
+            match self.model {
+                ModelKind::HertzPara => return [1.5 * self.hertz * s, 0.0, 0.0],
+                ModelKind::Ding => {
+                    return [self.hertz * s * (1.5 - 2.5 * self.ding * delta), 0.0, 0.0]
+                }
+                ModelKind::Kvm => {
+                    let fd = self.hertz * delta * s * (1.0 - self.ding * delta);
+                    let fdp = self.hertz * s * (1.5 - 2.5 * self.ding * delta);
+                    let e = (-self.a * delta).exp();
+                    return [fdp, (fdp - self.a * fd) * e, 0.5 * self.visc / s];
+                }
+                _ => {}
+            }
+        }
+        let h = (1e-6 * delta).max(1e-15);
+        let lo = (delta - h).max(0.0);
+        let (u, v) = (self.columns(delta + h), self.columns(lo));
+        let w = delta + h - lo;
+        [(u[0] - v[0]) / w, (u[1] - v[1]) / w, (u[2] - v[2]) / w]
+    }
+
+    /// ∂(columns)/∂λ at `delta` given the columns there: only the Maxwell
+    /// column depends on λ, ∂(F_D·e^{−α1δ/(vλ)})/∂λ = col₁·α1·δ/(v·λ²).
+    #[inline]
+    pub fn lambda_derivative(&self, delta: f64, cols: &[f64; 3]) -> [f64; 3] {
+        [0.0, cols[1] * self.a * delta / self.lambda, 0.0]
+    }
 }

@@ -44,12 +44,23 @@ pub(crate) fn finish(
     };
     // Residual statistics.
     let n = p.len();
+    let kern = p.kernel(lambda);
+    let force_at = |x: f64| {
+        let mut f = off + slope * x;
+        if x < c {
+            let cols = kern.columns(c - x);
+            for j in 0..p.m_cols {
+                f += model[j] * cols[j];
+            }
+        }
+        f
+    };
     let mut chi2 = 0.0;
     let mut ss = 0.0;
     let mean = p.y_raw.iter().sum::<f64>() / n as f64;
     let mut sst = 0.0;
     for i in 0..n {
-        let res = p.y_raw[i] - p.model_force(p.x[i], c, lambda, &model, off, slope);
+        let res = p.y_raw[i] - force_at(p.x[i]);
         let w = p.weight(p.x[i], c);
         chi2 += (w * res).powi(2);
         ss += res * res;
@@ -118,21 +129,19 @@ pub(crate) fn finish(
     const NP: usize = 8;
     let cov = if n > np && np > 0 && np <= NP {
         let mut jtj = [[0.0; NP]; NP];
-        let hc = (1e-4 * (c - xmin)).max(1e-13);
-        let hl = 1e-4 * lambda;
         let m_cols = p.m_cols;
         let mut row = [0.0; NP];
         for i in 0..n {
             let xi = p.x[i];
             let w = p.weight(xi, c);
             let delta = c - xi;
-            let cols = if delta > 0.0 {
-                p.columns(delta, lambda)
+            let inside = delta > 0.0;
+            let cols = if inside {
+                kern.columns(delta)
             } else {
                 [0.0; 3]
             };
             let dot = |a: [f64; 3]| (0..m_cols).map(|j| model[j] * a[j]).sum::<f64>();
-            let col_at = |d: f64, l: f64| if d > 0.0 { p.columns(d, l) } else { [0.0; 3] };
             for (a, par) in params.iter().enumerate() {
                 row[a] = w * match *par {
                     P::Lin(q) => match p.layout[q] {
@@ -140,18 +149,9 @@ pub(crate) fn finish(
                         Linear::Offset => 1.0,
                         Linear::Slope => xi,
                     },
-                    P::C => {
-                        (dot(col_at(delta + hc, lambda)) - dot(col_at(delta - hc, lambda)))
-                            / (2.0 * hc)
-                    }
-                    P::Lambda => {
-                        if delta > 0.0 {
-                            (dot(col_at(delta, lambda + hl)) - dot(col_at(delta, lambda - hl)))
-                                / (2.0 * hl)
-                        } else {
-                            0.0
-                        }
-                    }
+                    P::C if inside => dot(kern.derivatives(delta)),
+                    P::Lambda if inside => dot(kern.lambda_derivative(delta, &cols)),
+                    P::C | P::Lambda => 0.0,
                     P::EtaPrior => cols[2],
                 };
             }

@@ -146,13 +146,27 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     }
 
     let mut rows: Vec<(Option<SegmentKind>, [f64; 7])> = Vec::new();
-    for (line_no, record) in reader.records().enumerate() {
-        let record = record
-            .map_err(|e| FormatError::malformed(name, format!("row {}: {e}", line_no + 2)))?;
+    // One reused record, fields parsed from bytes: no allocation per row.
+    let mut record = ::csv::ByteRecord::new();
+    let mut line_no = 0usize;
+    loop {
+        match reader.read_byte_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                return Err(FormatError::malformed(
+                    name,
+                    format!("row {}: {e}", line_no + 2),
+                ))
+            }
+        }
         let mut values = [f64::NAN; 7];
         let mut kind = None;
         for (field, col) in record.iter().zip(&columns) {
             let Some(col) = col else { continue };
+            let field = std::str::from_utf8(field).map_err(|_| {
+                FormatError::malformed(name, format!("row {}: not UTF-8", line_no + 2))
+            })?;
             let slot = match col {
                 Column::Segment => {
                     kind = Some(parse_segment(field).map_err(|e| {
@@ -173,6 +187,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
             })?;
         }
         rows.push((kind, values));
+        line_no += 1;
     }
     if rows.is_empty() {
         return Err(FormatError::malformed(name, "header but no data rows"));
