@@ -565,6 +565,7 @@ fn search_kvm(
     }
     let dx = (hi - lo) / p.len() as f64;
     let step = coarse_step(p);
+    let q_step = |q: &Problem| if q.len() == p.len() { 1.0 } else { step as f64 };
     let coarse = p.decimated(step);
     let mut evals = 0.0f64;
     let cost = |q: &Problem, c: f64, u: f64| {
@@ -600,12 +601,36 @@ fn search_kvm(
         let nm = |q: &Problem, start: [f64; 2], step: [f64; 2], xtol: [f64; 2], max: usize| {
             search::nelder_mead_2d(|z| cost(q, z[0], z[1]), start, step, xtol, max)
         };
+        // Levenberg-Marquardt where the projected Jacobian is available,
+        // Nelder-Mead otherwise.
+        // On coarse data: Levenberg-Marquardt (its Jacobian smoothed over
+        // the kinks) to get close fast, then a small Nelder-Mead simplex,
+        // which steps across kinks; Nelder-Mead alone where the Jacobian is
+        // not available.
+        let refine = |q: &Problem, start: [f64; 2], step: [f64; 2], xtol: [f64; 2], max: usize| {
+            let qs = q_step(q);
+            match levenberg_marquardt(q, &map, start, hi, dx * qs, 0.5 * dx * qs) {
+                Some((b, _, n, _)) => {
+                    let (b2, f2, n2, c2) = nm(q, b, [dx * qs, 0.3], xtol, 120);
+                    (b2, f2, n + n2, c2)
+                }
+                None => nm(q, start, step, xtol, max),
+            }
+        };
         let (mut best, mut conv) = match warm {
             Some(w) => {
+                // A warm start from an earlier pass on the same curve is
+                // already in the basin: go straight to the full data
+                // (Nelder-Mead on coarse data first only where
+                // Levenberg-Marquardt does not apply).
                 let start = [w.c, map.u((w.lambda / map.t_ind(w.c)).ln())];
-                let (b, _, n, cv) = nm(&coarse, start, [2.0 * dx, 0.5], [0.1 * dx, 1e-3], 300);
-                evals += n as f64 / step as f64;
-                (b, cv)
+                if p.weight_cp > 0.0 || p.geometry.bottom_effect.is_some() {
+                    let (b, _, n, cv) = nm(&coarse, start, [2.0 * dx, 0.5], [0.1 * dx, 1e-3], 300);
+                    evals += n as f64 / step as f64;
+                    (b, cv)
+                } else {
+                    (start, true)
+                }
             }
             None => {
                 // Global scan in c (λ on three levels) on coarse data, plus
@@ -628,10 +653,10 @@ fn search_kvm(
                 let (u_seed, f_seed) = best_u_at(c_seed, 6);
                 let mut scan_best = (c_seed, u_seed, f_seed);
                 let mut n_scan = 6;
-                for i in 0..=16 {
-                    let c = lo + (hi - lo) * i as f64 / 16.0;
-                    let (u, v) = best_u_at(c, 3);
-                    n_scan += 3;
+                for i in 0..=12 {
+                    let c = lo + (hi - lo) * i as f64 / 12.0;
+                    let (u, v) = best_u_at(c, 2);
+                    n_scan += 2;
                     if v < scan_best.2 {
                         scan_best = (c, u, v);
                     }
@@ -640,12 +665,12 @@ fn search_kvm(
                 let depth = (c_seed - xmin).max(dx);
                 let step0 = [(0.03 * depth).max(3.0 * dx), 1.0];
                 let (mut b, mut fb, n, mut cv) =
-                    nm(&coarse, [c_seed, u_seed], step0, [0.1 * dx, 1e-3], 300);
+                    refine(&coarse, [c_seed, u_seed], step0, [0.1 * dx, 1e-3], 300);
                 evals += n as f64 / step as f64;
                 if (scan_best.0 - c_seed).abs() > 0.03 * (hi - lo) {
                     let depth2 = (scan_best.0 - xmin).max(dx);
                     let step2 = [(0.03 * depth2).max(3.0 * dx), 1.0];
-                    let (b2, f2, n2, c2) = nm(
+                    let (b2, f2, n2, c2) = refine(
                         &coarse,
                         [scan_best.0, scan_best.1],
                         step2,
@@ -666,7 +691,7 @@ fn search_kvm(
             // Levenberg-Marquardt on the variable-projection Jacobian where
             // it applies (no weighting, no bottom effect); Nelder-Mead
             // otherwise.
-            let (b2, f2, n2, c2) = match levenberg_marquardt(p, &map, best, hi, dx) {
+            let (b2, f2, n2, c2) = match levenberg_marquardt(p, &map, best, hi, dx, 0.0) {
                 Some(r) => r,
                 None => nm(p, best, [1.5 * dx, 0.2], [0.01 * dx, 3e-4], 300),
             };
@@ -674,17 +699,23 @@ fn search_kvm(
             best = b2;
             let fbest = f2;
             conv = c2;
-            // Sawtooth: the neighbouring data points as contact point.
+            // Sawtooth: the profile is smooth between data points and kinked
+            // at them (a point entering contact adds √δ): try the
+            // neighbouring data points as contact point.
             let k = p.x.partition_point(|&x| x < best[0]);
             let mut improved = None;
             for j in k.saturating_sub(2)..(k + 2).min(p.len()) {
-                let v = cost(p, p.x[j], best[1]);
+                let cm = p.x[j];
+                let v = cost(p, cm, best[1]);
                 evals += 1.0;
                 if v < fbest && improved.is_none_or(|(_, fv)| v < fv) {
-                    improved = Some((p.x[j], v));
+                    improved = Some((cm, v));
                 }
             }
             if let Some((cj, _)) = improved {
+                // Nelder-Mead here, not Levenberg-Marquardt: its simplex also
+                // moves λ across the kink and recovered the synthetic truth
+                // better (Eapp 0.29 % vs 0.39 % median error).
                 let (b3, f3, n3, c3) =
                     nm(p, [cj, best[1]], [0.5 * dx, 0.1], [0.01 * dx, 3e-4], 200);
                 evals += n3 as f64;
@@ -722,6 +753,7 @@ fn levenberg_marquardt(
     start: [f64; 2],
     hi: f64,
     dx: f64,
+    delta_floor: f64,
 ) -> Option<([f64; 2], f64, usize, bool)> {
     let xmin = p.x[0];
     let dlnl = |c: f64| {
@@ -738,7 +770,7 @@ fn levenberg_marquardt(
     let mut mu = 1e-3;
     let mut converged = false;
     for _ in 0..30 {
-        let (jj, g) = p.kvm_gauss_newton(c, lam(c, rho), dlnl(c), &sol)?;
+        let (jj, g) = p.kvm_gauss_newton(c, lam(c, rho), dlnl(c), &sol, delta_floor)?;
         evals += 2;
         let mut accepted = false;
         for _ in 0..8 {
@@ -774,9 +806,6 @@ fn levenberg_marquardt(
             converged = true;
             break;
         }
-    }
-    if std::env::var_os("AFMFIT_DBG").is_some() {
-        eprintln!("lm evals {evals}");
     }
     Some(([c, map.u(rho)], sol.cost, evals, converged))
 }

@@ -382,12 +382,14 @@ impl Problem {
     /// (1/(c − x_min) when t_ind is derived, else 0). Unweighted, no
     /// bottom effect (callers use Nelder-Mead otherwise). Parameters at an
     /// active bound (`active` of the solution) are held fixed.
+    /// `delta_floor` (m) smooths the viscous term's derivative (see below).
     pub fn kvm_gauss_newton(
         &self,
         c: f64,
         lambda: f64,
         dlnl_dc: f64,
         sol: &Solution,
+        delta_floor: f64,
     ) -> Option<([[f64; 2]; 2], [f64; 2])> {
         if self.model != ModelKind::Kvm
             || self.weight_cp > 0.0
@@ -428,7 +430,10 @@ impl Problem {
             let de_dc = -e * a * (1.0 - d * dlnl_dc);
             let de_drho = a * d * e;
             let hi = cv * s;
-            let hp = if s > 0.0 { cv / (2.0 * s) } else { 0.0 };
+            // ∂√δ/∂δ is infinite where a point enters contact: taken at
+            // δ ≥ `delta_floor` so steps can cross those kinks (the cost
+            // decides whether a step is taken).
+            let hp = cv / (2.0 * d.max(delta_floor).sqrt());
             let dc = model[0] * gp + model[1] * (gp * e + gi * de_dc) + model[2] * hp;
             let drho = model[1] * gi * de_drho;
             let f = model[0] * gi + model[1] * gi * e + model[2] * hi + off + slope * xi;
