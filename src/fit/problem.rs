@@ -627,6 +627,42 @@ impl Kernel {
         [(u[0] - v[0]) / w, (u[1] - v[1]) / w, (u[2] - v[2]) / w]
     }
 
+    /// Columns and their δ-derivatives together (one square root, one
+    /// exponential), for `delta` > 0.
+    #[inline]
+    pub fn columns_and_derivatives(&self, delta: f64) -> ([f64; 3], [f64; 3]) {
+        if self.fast && delta > 0.0 {
+            let s = delta.sqrt();
+            match self.model {
+                ModelKind::HertzPara => {
+                    return (
+                        [self.hertz * delta * s, 0.0, 0.0],
+                        [1.5 * self.hertz * s, 0.0, 0.0],
+                    );
+                }
+                ModelKind::Ding => {
+                    let hs = self.hertz * s;
+                    return (
+                        [hs * delta * (1.0 - self.ding * delta), 0.0, 0.0],
+                        [hs * (1.5 - 2.5 * self.ding * delta), 0.0, 0.0],
+                    );
+                }
+                ModelKind::Kvm => {
+                    let hs = self.hertz * s;
+                    let fd = hs * delta * (1.0 - self.ding * delta);
+                    let fdp = hs * (1.5 - 2.5 * self.ding * delta);
+                    let e = (-self.a * delta).exp();
+                    return (
+                        [fd, fd * e, self.visc * s],
+                        [fdp, (fdp - self.a * fd) * e, 0.5 * self.visc / s],
+                    );
+                }
+                _ => {}
+            }
+        }
+        (self.columns(delta), self.derivatives(delta))
+    }
+
     /// ∂(columns)/∂λ at `delta` given the columns there: only the Maxwell
     /// column depends on λ, ∂(F_D·e^{−α1δ/(vλ)})/∂λ = col₁·α1·δ/(v·λ²).
     #[inline]

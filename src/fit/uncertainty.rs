@@ -42,33 +42,8 @@ pub(crate) fn finish(
         n_points: p.len(),
         ..FitResult::default()
     };
-    // Residual statistics.
     let n = p.len();
     let kern = p.kernel(lambda);
-    let force_at = |x: f64| {
-        let mut f = off + slope * x;
-        if x < c {
-            let cols = kern.columns(c - x);
-            for j in 0..p.m_cols {
-                f += model[j] * cols[j];
-            }
-        }
-        f
-    };
-    let mut chi2 = 0.0;
-    let mut ss = 0.0;
-    let mean = p.y_raw.iter().sum::<f64>() / n as f64;
-    let mut sst = 0.0;
-    for i in 0..n {
-        let res = p.y_raw[i] - force_at(p.x[i]);
-        let w = p.weight(p.x[i], c);
-        chi2 += (w * res).powi(2);
-        ss += res * res;
-        sst += (p.y_raw[i] - mean).powi(2);
-    }
-    r.chi2_N2 = Some(chi2);
-    r.rms_N = Some((ss / n as f64).sqrt());
-    r.r2 = Some(if sst > 0.0 { 1.0 - ss / sst } else { f64::NAN });
     let xmin = p.x[0];
     r.fit_range_min_m = Some(xmin / k_scale);
     r.fit_range_max_m = Some(p.x[n - 1] / k_scale);
@@ -127,40 +102,54 @@ pub(crate) fn finish(
     // the Jacobian, the nonlinear columns by central differences.
     let np = params.len();
     const NP: usize = 8;
-    let cov = if n > np && np > 0 && np <= NP {
-        let mut jtj = [[0.0; NP]; NP];
-        let m_cols = p.m_cols;
-        let mut row = [0.0; NP];
-        for i in 0..n {
-            let xi = p.x[i];
-            let w = p.weight(xi, c);
-            let delta = c - xi;
-            let inside = delta > 0.0;
-            let cols = if inside {
-                kern.columns(delta)
-            } else {
-                [0.0; 3]
+    // One pass: residual statistics and JᵀWJ (no n×p matrix).
+    let mut jtj = [[0.0; NP]; NP];
+    let use_jac = n > np && np > 0 && np <= NP;
+    let (mut chi2, mut ss, mut sst) = (0.0, 0.0, 0.0);
+    let mean = p.y_raw.iter().sum::<f64>() / n as f64;
+    let m_cols = p.m_cols;
+    let mut row = [0.0; NP];
+    for i in 0..n {
+        let xi = p.x[i];
+        let w = p.weight(xi, c);
+        let delta = c - xi;
+        let inside = delta > 0.0;
+        let (cols, dcols) = if inside {
+            kern.columns_and_derivatives(delta)
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
+        let dot = |a: [f64; 3]| (0..m_cols).map(|j| model[j] * a[j]).sum::<f64>();
+        let res = p.y_raw[i] - (off + slope * xi + dot(cols));
+        chi2 += (w * res).powi(2);
+        ss += res * res;
+        sst += (p.y_raw[i] - mean).powi(2);
+        if !use_jac {
+            continue;
+        }
+        for (a, par) in params.iter().enumerate() {
+            row[a] = w * match *par {
+                P::Lin(q) => match p.layout[q] {
+                    Linear::Model(j) => cols[j],
+                    Linear::Offset => 1.0,
+                    Linear::Slope => xi,
+                },
+                P::C if inside => dot(dcols),
+                P::Lambda if inside => dot(kern.lambda_derivative(delta, &cols)),
+                P::C | P::Lambda => 0.0,
+                P::EtaPrior => cols[2],
             };
-            let dot = |a: [f64; 3]| (0..m_cols).map(|j| model[j] * a[j]).sum::<f64>();
-            for (a, par) in params.iter().enumerate() {
-                row[a] = w * match *par {
-                    P::Lin(q) => match p.layout[q] {
-                        Linear::Model(j) => cols[j],
-                        Linear::Offset => 1.0,
-                        Linear::Slope => xi,
-                    },
-                    P::C if inside => dot(kern.derivatives(delta)),
-                    P::Lambda if inside => dot(kern.lambda_derivative(delta, &cols)),
-                    P::C | P::Lambda => 0.0,
-                    P::EtaPrior => cols[2],
-                };
-            }
-            for a in 0..np {
-                for b in a..np {
-                    jtj[a][b] += row[a] * row[b];
-                }
+        }
+        for a in 0..np {
+            for b in a..np {
+                jtj[a][b] += row[a] * row[b];
             }
         }
+    }
+    r.chi2_N2 = Some(chi2);
+    r.rms_N = Some((ss / n as f64).sqrt());
+    r.r2 = Some(if sst > 0.0 { 1.0 - ss / sst } else { f64::NAN });
+    let cov = if use_jac {
         let s2 = chi2 / (n - np) as f64;
         if let (Some(se), Some(a)) = (eta_prior, params.iter().position(|q| *q == P::EtaPrior)) {
             jtj[a][a] += s2 / (se * se);
