@@ -167,6 +167,33 @@ pub(crate) struct Optimum {
     pub c_edge: bool,
 }
 
+impl Optimum {
+    /// The optimum at (c, λ) with the linear solution there; `c_free`
+    /// says whether c was searched (and may sit on the edge of `range`).
+    fn at(
+        p: &Problem,
+        c: f64,
+        lambda: f64,
+        evals: f64,
+        converged: bool,
+        c_free: bool,
+        range: (f64, f64),
+    ) -> Self {
+        let s = p.eval(c, lambda);
+        let (lo, hi) = range;
+        let span = hi - lo;
+        Optimum {
+            c,
+            lambda,
+            theta: s.theta,
+            active: s.active,
+            evals: evals.round() as usize + 1,
+            converged,
+            c_edge: c_free && (c - lo < 1e-6 * span || hi - c < 1e-6 * span),
+        }
+    }
+}
+
 /// Failure before a fit could be tried: (status code, reason).
 pub(crate) type Failure = (&'static str, String);
 
@@ -490,17 +517,7 @@ pub(crate) fn search_elastic(
         evals += n_full as f64;
         (c, true)
     };
-    let s = p.eval(c, lambda);
-    let span = hi - lo;
-    Optimum {
-        c,
-        lambda,
-        theta: s.theta,
-        active: s.active,
-        evals: evals.round() as usize + 1,
-        converged,
-        c_edge: fixed_c.is_none() && (c - lo < 1e-6 * span || hi - c < 1e-6 * span),
-    }
+    Optimum::at(p, c, lambda, evals, converged, fixed_c.is_none(), (lo, hi))
 }
 
 /// Bounded transform of λ: ρ = ln(λ/t_ind) ∈ [ln lo, ln hi] as a smooth
@@ -728,18 +745,15 @@ fn search_kvm(
         (best[0], best[1], conv)
     };
     let lambda = map.lambda(c, u);
-    let s = p.eval(c, lambda);
-    let span = hi - lo;
-    Optimum {
+    Optimum::at(
+        p,
         c,
         lambda,
-        theta: s.theta,
-        active: s.active,
-        evals: evals.round() as usize + 1,
+        evals,
         converged,
-        c_edge: opts.fixed.contact_point.is_none()
-            && (c - lo < 1e-6 * span || hi - c < 1e-6 * span),
-    }
+        opts.fixed.contact_point.is_none(),
+        (lo, hi),
+    )
 }
 
 /// Levenberg-Marquardt refinement of a KVM optimum in (c, ρ) from
