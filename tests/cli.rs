@@ -221,3 +221,33 @@ fn bad_flags_are_refused_with_a_reason() {
         assert!(err.contains(words), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn every_shared_plain_csv_loads_as_it_is() {
+    for sub in ["synth", "reference/preprocessed"] {
+        let Some(dir) = super::util::shared("every_shared_plain_csv_loads", sub) else {
+            return;
+        };
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).expect("dir") {
+            let path = entry.expect("entry").path();
+            if path.extension().and_then(|e| e.to_str()) != Some("csv")
+                || path.ends_with("truth.csv")
+            {
+                continue;
+            }
+            let curves = afmfit::formats::read_path(&path, &Default::default())
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(curves.len(), 1);
+            assert!(
+                curves[0]
+                    .segment(afmfit::curve::SegmentKind::Approach)
+                    .is_some(),
+                "{}",
+                path.display()
+            );
+            n += 1;
+        }
+        assert!(n >= 50, "{sub}: {n} files");
+    }
+}
