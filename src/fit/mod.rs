@@ -627,6 +627,9 @@ fn search_kvm(
         let refine = |q: &Problem, start: [f64; 2], step: [f64; 2], xtol: [f64; 2], max: usize| {
             let qs = q_step(q);
             match levenberg_marquardt(q, &map, start, hi, dx * qs, 0.5 * dx * qs) {
+                // The jump estimator's first pass only needs E1 and λ
+                // roughly (for the Maxwell correction): no polish there.
+                Some(r) if coarse_only => r,
                 Some((b, _, n, _)) => {
                     let (b2, f2, n2, c2) = nm(q, b, [dx * qs, 0.3], xtol, 120);
                     (b2, f2, n + n2, c2)
