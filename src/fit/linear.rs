@@ -137,7 +137,8 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
 
     if let Some(ts) = cholesky_solve(&ms, &bs, p) {
         if feasible(&ts, 0) {
-            let cost = cost_of(&ts);
+            // At the unconstrained optimum M·θ = b, so the cost is yy − bᵀθ.
+            let cost = n.yy - (0..p).map(|i| bs[i] * ts[i]).sum::<f64>();
             return Solution {
                 theta: unscale(&ts),
                 cost,

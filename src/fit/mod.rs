@@ -415,7 +415,7 @@ pub(crate) fn search_elastic(
         let xmin = p.x[0];
         // With contact-point weighting the profile is rougher: scan finer
         // and refine more local minima.
-        let (n_grid, n_starts) = if p.weight_cp > 0.0 { (64, 4) } else { (32, 2) };
+        let (n_grid, n_starts) = if p.weight_cp > 0.0 { (64, 4) } else { (20, 2) };
         let mut cands: Vec<f64> = (0..=n_grid)
             .map(|i| lo + (hi - lo) * i as f64 / n_grid as f64)
             .collect();
