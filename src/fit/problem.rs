@@ -162,6 +162,12 @@ impl Problem {
         self.suffix = suffix_sums(&self.x, &self.y);
     }
 
+    /// Σ over points with index ≥ i (sorted order) of
+    /// [1, x, x², y, x·y, y²], y being the forces less fixed baseline parts.
+    pub fn suffix_at(&self, i: usize) -> [f64; 6] {
+        self.suffix[i.min(self.x.len())]
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.x.len()

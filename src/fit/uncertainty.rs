@@ -108,8 +108,35 @@ pub(crate) fn finish(
     let (mut chi2, mut ss, mut sst) = (0.0, 0.0, 0.0);
     let mean = p.y_raw.iter().sum::<f64>() / n as f64;
     let m_cols = p.m_cols;
+    // Where each parameter's Jacobian column comes from.
+    #[derive(Clone, Copy)]
+    enum K {
+        Col(usize),
+        One,
+        X,
+        Dc,
+        Dl,
+    }
+    let kinds: Vec<K> = params
+        .iter()
+        .map(|par| match *par {
+            P::Lin(q) => match p.layout[q] {
+                Linear::Model(j) => K::Col(j),
+                Linear::Offset => K::One,
+                Linear::Slope => K::X,
+            },
+            P::C => K::Dc,
+            P::Lambda => K::Dl,
+            P::EtaPrior => K::Col(2),
+        })
+        .collect();
+    // Without weighting the points out of contact only touch the baseline
+    // terms: their sums come from the problem's suffix sums.
+    let weighted = p.weight_cp > 0.0;
+    let k_contact = p.x.partition_point(|&x| x < c);
+    let n_loop = if weighted { n } else { k_contact };
     let mut row = [0.0; NP];
-    for i in 0..n {
+    for i in 0..n_loop {
         let xi = p.x[i];
         let w = p.weight(xi, c);
         let delta = c - xi;
@@ -123,21 +150,17 @@ pub(crate) fn finish(
         let res = p.y_raw[i] - (off + slope * xi + dot(cols));
         chi2 += (w * res).powi(2);
         ss += res * res;
-        sst += (p.y_raw[i] - mean).powi(2);
         if !use_jac {
             continue;
         }
-        for (a, par) in params.iter().enumerate() {
-            row[a] = w * match *par {
-                P::Lin(q) => match p.layout[q] {
-                    Linear::Model(j) => cols[j],
-                    Linear::Offset => 1.0,
-                    Linear::Slope => xi,
-                },
-                P::C if inside => dot(dcols),
-                P::Lambda if inside => dot(kern.lambda_derivative(delta, &cols)),
-                P::C | P::Lambda => 0.0,
-                P::EtaPrior => cols[2],
+        for (a, kind) in kinds.iter().enumerate() {
+            row[a] = w * match *kind {
+                K::Col(j) => cols[j],
+                K::One => 1.0,
+                K::X => xi,
+                K::Dc if inside => dot(dcols),
+                K::Dl if inside => dot(kern.lambda_derivative(delta, &cols)),
+                K::Dc | K::Dl => 0.0,
             };
         }
         for a in 0..np {
@@ -146,6 +169,30 @@ pub(crate) fn finish(
             }
         }
     }
+    if !weighted {
+        // Residual r = y − a − b·x with y the forces less the fixed
+        // baseline parts and (a, b) the free parts of offset and slope.
+        let [s0, sx, sxx, sy, sxy, syy] = p.suffix_at(k_contact);
+        let a = off - p.offset_fixed.unwrap_or(0.0);
+        let b = slope - p.slope_fixed.unwrap_or(0.0);
+        let tail = syy - 2.0 * a * sy - 2.0 * b * sxy + a * a * s0 + 2.0 * a * b * sx + b * b * sxx;
+        chi2 += tail.max(0.0);
+        ss += tail.max(0.0);
+        if use_jac {
+            let sum = |ka: K, kb: K| match (ka, kb) {
+                (K::One, K::One) => s0,
+                (K::One, K::X) | (K::X, K::One) => sx,
+                (K::X, K::X) => sxx,
+                _ => 0.0,
+            };
+            for a in 0..np {
+                for b in a..np {
+                    jtj[a][b] += sum(kinds[a], kinds[b]);
+                }
+            }
+        }
+    }
+    sst += p.y_raw.iter().map(|y| (y - mean).powi(2)).sum::<f64>();
     r.chi2_N2 = Some(chi2);
     r.rms_N = Some((ss / n as f64).sqrt());
     r.r2 = Some(if sst > 0.0 { 1.0 - ss / sst } else { f64::NAN });
