@@ -737,7 +737,7 @@ fn search_kvm(
                 // moves λ across the kink and recovered the synthetic truth
                 // better (Eapp 0.29 % vs 0.39 % median error).
                 let (b3, f3, n3, c3) =
-                    nm(p, [cj, best[1]], [0.5 * dx, 0.1], [0.01 * dx, 3e-4], 200);
+                    nm(p, [cj, best[1]], [0.5 * dx, 0.1], [0.02 * dx, 5e-4], 80);
                 evals += n3 as f64;
                 if f3 < fbest {
                     best = b3;
