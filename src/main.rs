@@ -12,7 +12,7 @@ use afmfit::preprocess::{ContactPointMethod, FitRange, PreprocessOptions, SplitM
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use rayon::prelude::*;
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use units::Dim;
 
@@ -363,6 +363,13 @@ fn fit_files(a: FitArgs) -> Result<()> {
         })
         .collect();
     bar.finish_and_clear();
+    if a.out.is_none() && std::io::stdout().is_terminal() {
+        // A person at a terminal gets a readable summary; pipes get CSV.
+        let flat: Vec<Row> = rows.into_iter().flatten().collect();
+        let mut out = std::io::stdout().lock();
+        afmfit::output::write_summary(&flat, &mut out)?;
+        return Ok(());
+    }
     let (out, format): (Box<dyn Write>, TableFormat) = match &a.out {
         Some(path) => {
             let format = TableFormat::from_path(path).with_context(|| {

@@ -109,3 +109,112 @@ impl<W: Write> TableWriter<W> {
         self.out.flush()
     }
 }
+
+/// A compact, aligned summary for a terminal (not a data format): one line
+/// per fit with the robust outputs in convenient units (kPa, Pa·s, µm),
+/// then a hint to write the full table.
+pub fn write_summary(rows: &[Row], out: &mut impl Write) -> std::io::Result<()> {
+    let kpa = |v: Option<f64>| v.map(|x| format!("{:.3}", x / 1e3)).unwrap_or_default();
+    let num = |v: Option<f64>, scale: f64, digits: usize| {
+        v.map(|x| format!("{:.*}", digits, x * scale))
+            .unwrap_or_default()
+    };
+    let mut lines = vec![[
+        "file".to_string(),
+        "curve".into(),
+        "model".into(),
+        "status".into(),
+        "E|Eapp kPa".into(),
+        "Eu kPa".into(),
+        "eta Pa·s".into(),
+        "contact µm".into(),
+        "notes".into(),
+    ]];
+    for r in rows {
+        let f = &r.fit;
+        let file = std::path::Path::new(&r.source)
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| r.source.clone());
+        let notes = if f.is_ok() {
+            f.flags.clone()
+        } else {
+            f.reason.clone()
+        };
+        lines.push([
+            file,
+            r.curve.to_string(),
+            f.model.clone(),
+            f.status.clone(),
+            kpa(f.Eapp_Pa.or(f.E_Pa)),
+            kpa(f.Eu_Pa),
+            num(f.eta_Pa_s, 1.0, 3),
+            num(f.contact_point_m, 1e6, 4),
+            notes,
+        ]);
+    }
+    let mut width = [0usize; 9];
+    for l in &lines {
+        for (w, cell) in width.iter_mut().zip(l.iter()) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    for l in &lines {
+        let mut text = String::new();
+        for (i, cell) in l.iter().enumerate() {
+            if i == 8 {
+                text.push_str(cell);
+            } else if (4..8).contains(&i) || i == 1 {
+                text.push_str(&format!("{:>w$}  ", cell, w = width[i]));
+            } else {
+                text.push_str(&format!("{:<w$}  ", cell, w = width[i]));
+            }
+        }
+        writeln!(out, "{}", text.trim_end())?;
+    }
+    writeln!(
+        out,
+        "({} fits; the full table with standard errors: -o results.csv, .tsv or .jsonl)",
+        rows.len()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_shows_units_and_reasons() {
+        let mut ok = FitResult::failed("kvm", "ok", "");
+        ok.Eapp_Pa = Some(2500.0);
+        ok.Eu_Pa = Some(3000.0);
+        ok.eta_Pa_s = Some(0.5);
+        ok.contact_point_m = Some(1.5e-6);
+        let bad = FitResult::failed("hertz_para", "no_contact", "x.csv#0: the force never rises");
+        let rows = [
+            Row {
+                source: "dir/x.csv".into(),
+                curve: 0,
+                fit: ok,
+            },
+            Row {
+                source: "dir/x.csv".into(),
+                curve: 0,
+                fit: bad,
+            },
+        ];
+        let mut out = Vec::new();
+        write_summary(&rows, &mut out).expect("writes");
+        let text = String::from_utf8(out).expect("utf8");
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].starts_with("file") && lines[0].contains("E|Eapp kPa"));
+        assert!(
+            lines[1].contains("x.csv")
+                && lines[1].contains("2.500")
+                && lines[1].contains("3.000")
+                && lines[1].contains("1.5000")
+        );
+        assert!(lines[2].contains("no_contact") && lines[2].contains("never rises"));
+        assert!(lines[3].contains("2 fits"));
+    }
+}

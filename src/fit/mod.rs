@@ -736,12 +736,14 @@ fn search_kvm(
                 // Nelder-Mead here, not Levenberg-Marquardt: its simplex also
                 // moves λ across the kink and recovered the synthetic truth
                 // better (Eapp 0.29 % vs 0.39 % median error).
-                let (b3, f3, n3, c3) =
-                    nm(p, [cj, best[1]], [0.5 * dx, 0.1], [0.02 * dx, 5e-4], 80);
+                let (b3, f3, n3, c3) = nm(p, [cj, best[1]], [0.5 * dx, 0.1], [0.02 * dx, 5e-4], 80);
                 evals += n3 as f64;
+                // Taken only when lower; convergence stays that of the
+                // main refinement (this short simplex often stops at its
+                // evaluation cap, which says nothing about the optimum).
+                let _ = c3;
                 if f3 < fbest {
                     best = b3;
-                    conv = c3;
                 }
             }
         }
@@ -800,8 +802,13 @@ fn levenberg_marquardt(
                 mu *= 10.0;
                 continue;
             }
-            let dc = (a[1][1] * g[0] - a[0][1] * g[1]) / det;
-            let dr = (a[0][0] * g[1] - a[1][0] * g[0]) / det;
+            let mut dc = (a[1][1] * g[0] - a[0][1] * g[1]) / det;
+            let mut dr = (a[0][0] * g[1] - a[1][0] * g[0]) / det;
+            // On a λ bound with the step pointing out: the step in c alone.
+            if (rho <= map.rho_lo && dr < 0.0) || (rho >= map.rho_hi && dr > 0.0) {
+                dr = 0.0;
+                dc = g[0] / a[0][0];
+            }
             let c_new = (c + dc).clamp(xmin + 1e-3 * dx, hi);
             let r_new = (rho + dr).clamp(map.rho_lo, map.rho_hi);
             let s_new = p.eval(c_new, lam(c_new, r_new));
