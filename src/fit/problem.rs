@@ -184,11 +184,6 @@ impl Problem {
         self.kernel(lambda).columns(delta)
     }
 
-    /// ∂(model columns)/∂δ at indentation `delta` (m).
-    pub fn column_derivatives(&self, delta: f64, lambda: f64) -> [f64; 3] {
-        self.kernel(lambda).derivatives(delta)
-    }
-
     /// The force law with its constants precomputed for relaxation time
     /// `lambda` (s): no division per point on the fast paths.
     pub fn kernel(&self, lambda: f64) -> Kernel {

@@ -174,10 +174,6 @@ pub(crate) fn fit(
         }
     }
     let (mut theta, c, lambda) = cost.decode(&best);
-    if !lambda_free && opts.model == ModelKind::Kvm {
-        // λ fixed by the user.
-        let _ = fixed_lambda;
-    }
     let lambda = if lambda_free { lambda } else { fixed_lambda };
     let mut active = 0u32;
     for k in 0..p.constraints.n {

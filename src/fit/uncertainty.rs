@@ -69,7 +69,6 @@ pub(crate) fn finish(
         params.push(P::C);
     }
     let map = LambdaMap::new(opts, xmin, p.velocity);
-    let mut lambda_free = false;
     if is_kvm && opts.fixed.lambda.is_none() {
         let frac = map.fraction(c, lambda);
         if frac < 0.005 {
@@ -78,9 +77,7 @@ pub(crate) fn finish(
             r.flag("lambda_at_upper_bound");
         }
         params.push(P::Lambda);
-        lambda_free = true;
     }
-    let _ = lambda_free;
     let eta_prior = jump
         .map(|j| j.1)
         .filter(|se| se.is_finite() && *se > 0.0 && is_kvm);

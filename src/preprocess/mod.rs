@@ -260,7 +260,7 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         .as_ref()
         .and_then(|r| velocity::retract_velocity(r, curve, k))
         .or(velocity);
-    let range = range::resolve(&opts.range, &approach, contact_estimate);
+    let range = range::resolve(&opts.range, &approach);
     Ok(Indentation {
         name,
         approach,

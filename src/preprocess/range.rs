@@ -29,29 +29,22 @@ pub enum FitRange {
     },
 }
 
-/// The absolute tip-position interval (m) to fit first. For
-/// [`FitRange::RelativeToContact`] this is the full range; the pipeline
-/// narrows it once a contact point is known.
-pub fn resolve(range: &FitRange, approach: &Trace, _contact: Option<f64>) -> (f64, f64) {
+/// The absolute tip-position interval (m) to fit first, within the
+/// approach's span. For [`FitRange::RelativeToContact`] this is the full
+/// range; the pipeline narrows it once a contact point is known.
+pub fn resolve(range: &FitRange, approach: &Trace) -> (f64, f64) {
+    let lo = approach
+        .tip_position
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let hi = approach
+        .tip_position
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
     match *range {
-        FitRange::Absolute { min, max } if min < max => (min, max),
-        _ => (f64::NEG_INFINITY, f64::INFINITY),
-    }
-    .clamp_to(approach)
-}
-
-trait Clamp {
-    fn clamp_to(self, t: &Trace) -> (f64, f64);
-}
-
-impl Clamp for (f64, f64) {
-    fn clamp_to(self, t: &Trace) -> (f64, f64) {
-        let lo = t.tip_position.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = t
-            .tip_position
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max);
-        (self.0.max(lo), self.1.min(hi))
+        FitRange::Absolute { min, max } if min < max => (min.max(lo), max.min(hi)),
+        _ => (lo, hi),
     }
 }
