@@ -224,13 +224,15 @@ pub fn fit(ind: &Indentation, opts: &FitOptions) -> FitResult {
 /// The fit points of the approach inside the fit range: (x m, y N).
 pub(crate) fn fit_points(ind: &Indentation) -> (Vec<f64>, Vec<f64>) {
     let (lo, hi) = ind.range;
-    ind.approach
-        .tip_position
-        .iter()
-        .zip(&ind.approach.force)
-        .filter(|(x, _)| **x >= lo && **x <= hi)
-        .map(|(x, y)| (*x, *y))
-        .unzip()
+    let n = ind.approach.len();
+    let (mut x, mut y) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for (&xi, &yi) in ind.approach.tip_position.iter().zip(&ind.approach.force) {
+        if xi >= lo && xi <= hi {
+            x.push(xi);
+            y.push(yi);
+        }
+    }
+    (x, y)
 }
 
 fn check_contact(x: &[f64], y: &[f64]) -> Result<(), Failure> {
@@ -466,7 +468,7 @@ pub(crate) fn search_elastic(
             );
             evals += n_coarse as f64 / step as f64;
             let half = if step > 1 {
-                2.0 * step as f64 * dx
+                1.5 * step as f64 * dx
             } else {
                 (z - a) / 2.0
             };

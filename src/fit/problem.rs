@@ -67,12 +67,12 @@ impl Problem {
         velocity: f64,
         opts: &FitOptions,
     ) -> Problem {
-        let mut idx: Vec<usize> = (0..x.len()).collect();
-        idx.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
+        let mut pairs: Vec<(f64, f64)> = x.iter().copied().zip(y.iter().copied()).collect();
+        pairs.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
         let mut p = Problem {
-            x: idx.iter().map(|&i| x[i]).collect(),
+            x: pairs.iter().map(|q| q.0).collect(),
             y: Vec::new(),
-            y_raw: idx.iter().map(|&i| y[i]).collect(),
+            y_raw: pairs.iter().map(|q| q.1).collect(),
             suffix: Vec::new(),
             model,
             geometry,
