@@ -69,47 +69,44 @@ pub struct Solution {
 /// point in contact) get θ = 0.
 pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
     let p = n.p;
-    // Jacobi scaling: unit diagonal.
-    let mut d = [1.0; MAXP];
-    for (j, dj) in d.iter_mut().enumerate().take(p) {
+    // Jacobi scaling to a unit diagonal, by multiplication with 1/√M_jj
+    // (0 for an all-zero column, which then gets θ = 0).
+    let mut inv = [0.0; MAXP];
+    for j in 0..p {
         let v = n.m[j][j];
-        *dj = if v > 0.0 && v.is_finite() {
-            v.sqrt()
-        } else {
-            0.0
-        };
+        if v > 0.0 && v.is_finite() {
+            inv[j] = 1.0 / v.sqrt();
+        }
     }
     let mut ms = [[0.0; MAXP]; MAXP];
     let mut bs = [0.0; MAXP];
     for i in 0..p {
         for j in i..p {
-            let v = if d[i] > 0.0 && d[j] > 0.0 {
-                n.m[i][j] / (d[i] * d[j])
-            } else if i == j {
-                1.0
+            let v = if i == j {
+                if inv[i] > 0.0 {
+                    n.m[i][i] * inv[i] * inv[i]
+                } else {
+                    1.0
+                }
             } else {
-                0.0
+                n.m[i][j] * inv[i] * inv[j]
             };
             ms[i][j] = v;
             ms[j][i] = v;
         }
-        bs[i] = if d[i] > 0.0 { n.b[i] / d[i] } else { 0.0 };
+        bs[i] = n.b[i] * inv[i];
         ms[i][i] += 1e-13;
     }
     let mut cs = [[0.0; MAXP]; MAXC];
     for k in 0..cons.n {
         for j in 0..p {
-            cs[k][j] = if d[j] > 0.0 {
-                cons.rows[k][j] / d[j]
-            } else {
-                0.0
-            };
+            cs[k][j] = cons.rows[k][j] * inv[j];
         }
     }
     let unscale = |ts: &[f64; MAXP]| {
         let mut t = [0.0; MAXP];
         for j in 0..p {
-            t[j] = if d[j] > 0.0 { ts[j] / d[j] } else { 0.0 };
+            t[j] = ts[j] * inv[j];
         }
         t
     };
@@ -171,12 +168,9 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
 }
 
 /// Solves a symmetric positive definite system of size `p` (full matrix).
-pub(crate) fn cholesky_solve(
-    a: &[[f64; MAXP]; MAXP],
-    b: &[f64; MAXP],
-    p: usize,
-) -> Option<[f64; MAXP]> {
+pub(crate) fn cholesky_solve(a: &[[f64; MAXP]; MAXP], b: &[f64; MAXP], p: usize) -> Option<[f64; MAXP]> {
     let mut l = [[0.0; MAXP]; MAXP];
+    let mut inv_diag = [0.0; MAXP];
     for i in 0..p {
         for j in 0..=i {
             let mut s = a[i][j];
@@ -187,9 +181,11 @@ pub(crate) fn cholesky_solve(
                 if s <= 0.0 || !s.is_finite() {
                     return None;
                 }
-                l[i][i] = s.sqrt();
+                let r = s.sqrt();
+                l[i][i] = r;
+                inv_diag[i] = 1.0 / r;
             } else {
-                l[i][j] = s / l[j][j];
+                l[i][j] = s * inv_diag[j];
             }
         }
     }
@@ -199,7 +195,7 @@ pub(crate) fn cholesky_solve(
         for k in 0..i {
             s -= l[i][k] * z[k];
         }
-        z[i] = s / l[i][i];
+        z[i] = s * inv_diag[i];
     }
     let mut x = [0.0; MAXP];
     for i in (0..p).rev() {
@@ -207,7 +203,7 @@ pub(crate) fn cholesky_solve(
         for k in i + 1..p {
             s -= l[k][i] * x[k];
         }
-        x[i] = s / l[i][i];
+        x[i] = s * inv_diag[i];
     }
     Some(x)
 }
