@@ -467,11 +467,32 @@ pub(crate) fn search_elastic(
                 100,
             );
             evals += n_coarse as f64 / step as f64;
-            let half = if step > 1 {
+            let mut half = if step > 1 {
                 1.5 * step as f64 * dx
             } else {
                 (z - a) / 2.0
             };
+            // Long curves: an intermediate level (every √step-th point)
+            // narrows the bracket before the full data.
+            let mut cc = cc;
+            if step >= 8 {
+                let ms = (step as f64).sqrt().round() as usize;
+                let mid = p.decimated(ms);
+                let mut n_mid = 0usize;
+                let (cm, _) = search::brent(
+                    |c| {
+                        n_mid += 1;
+                        mid.eval(c, lambda).cost
+                    },
+                    (cc - half).max(a),
+                    (cc + half).min(z),
+                    0.2 * dx * ms as f64,
+                    100,
+                );
+                evals += n_mid as f64 / ms as f64;
+                cc = cm;
+                half = 1.5 * ms as f64 * dx;
+            }
             let (c, fc) = search::brent(
                 |c| {
                     n_full += 1;
