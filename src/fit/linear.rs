@@ -168,7 +168,11 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
 }
 
 /// Solves a symmetric positive definite system of size `p` (full matrix).
-pub(crate) fn cholesky_solve(a: &[[f64; MAXP]; MAXP], b: &[f64; MAXP], p: usize) -> Option<[f64; MAXP]> {
+pub(crate) fn cholesky_solve(
+    a: &[[f64; MAXP]; MAXP],
+    b: &[f64; MAXP],
+    p: usize,
+) -> Option<[f64; MAXP]> {
     let mut l = [[0.0; MAXP]; MAXP];
     let mut inv_diag = [0.0; MAXP];
     for i in 0..p {

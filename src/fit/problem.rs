@@ -490,16 +490,42 @@ impl Problem {
         Some((jj, dtr))
     }
 
+    /// A copy of the scalar settings with empty data (for building
+    /// variants without copying the data vectors).
+    fn small_fields(&self) -> Problem {
+        Problem {
+            x: Vec::new(),
+            y: Vec::new(),
+            y_raw: Vec::new(),
+            suffix: Vec::new(),
+            model: self.model,
+            geometry: self.geometry,
+            velocity: self.velocity,
+            m_cols: self.m_cols,
+            model_fixed: self.model_fixed,
+            offset_fixed: self.offset_fixed,
+            slope_fixed: self.slope_fixed,
+            layout: Vec::new(),
+            constraints: self.constraints,
+            weight_cp: self.weight_cp,
+        }
+    }
+
     /// Every `step`-th point (sorted order): a coarse copy for cheap global
     /// scans. Costs scale by about 1/step.
     pub fn decimated(&self, step: usize) -> Problem {
         let step = step.max(1);
-        let mut p = self.clone();
-        p.x = self.x.iter().step_by(step).copied().collect();
-        p.y = self.y.iter().step_by(step).copied().collect();
-        p.y_raw = self.y_raw.iter().step_by(step).copied().collect();
-        p.suffix = suffix_sums(&p.x, &p.y);
-        p
+        let x: Vec<f64> = self.x.iter().step_by(step).copied().collect();
+        let y: Vec<f64> = self.y.iter().step_by(step).copied().collect();
+        let suffix = suffix_sums(&x, &y);
+        Problem {
+            x,
+            y,
+            y_raw: self.y_raw.iter().step_by(step).copied().collect(),
+            suffix,
+            layout: self.layout.clone(),
+            ..self.small_fields()
+        }
     }
 
     /// The full parameter values implied by a solution: model column values
