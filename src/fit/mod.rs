@@ -490,29 +490,29 @@ pub(crate) fn search_elastic(
                 let ms = (step as f64).sqrt().round() as usize;
                 let mid = p.decimated(ms);
                 let mut n_mid = 0usize;
-                let (cm, _) = search::brent(
+                let (cm, _) = windowed_brent(
                     |c| {
                         n_mid += 1;
                         mid.eval(c, lambda).cost
                     },
-                    (cc - half).max(a),
-                    (cc + half).min(z),
+                    cc,
+                    half,
+                    (a, z),
                     0.2 * dx * ms as f64,
-                    100,
                 );
                 evals += n_mid as f64 / ms as f64;
                 cc = cm;
                 half = 1.5 * ms as f64 * dx;
             }
-            let (c, fc) = search::brent(
+            let (c, fc) = windowed_brent(
                 |c| {
                     n_full += 1;
                     p.eval(c, lambda).cost
                 },
-                (cc - half).max(a),
-                (cc + half).min(z),
+                cc,
+                half,
+                (a, z),
                 1e-2 * dx,
-                100,
             );
             if fc < best.1 {
                 best = (c, fc);
@@ -552,6 +552,39 @@ pub(crate) fn search_elastic(
         (c, true)
     };
     Optimum::at(p, c, lambda, evals, converged, fixed_c.is_none(), (lo, hi))
+}
+
+/// Brent in the window `centre ± half` within `bracket`; when the minimum
+/// lands on an edge of the window (the finer data's optimum lay outside
+/// it), the window moves there and doubles, up to four times.
+fn windowed_brent(
+    mut f: impl FnMut(f64) -> f64,
+    centre: f64,
+    half: f64,
+    bracket: (f64, f64),
+    tol: f64,
+) -> (f64, f64) {
+    let (mut centre, mut half) = (centre, half);
+    let mut best = (centre, f64::INFINITY);
+    for _ in 0..5 {
+        let (lo, hi) = (
+            (centre - half).max(bracket.0),
+            (centre + half).min(bracket.1),
+        );
+        let (c, fc) = search::brent(&mut f, lo, hi, tol, 100);
+        if fc < best.1 {
+            best = (c, fc);
+        }
+        let edge = 1e-3 * (hi - lo) + 2.0 * tol;
+        let at_lo = c - lo < edge && lo > bracket.0;
+        let at_hi = hi - c < edge && hi < bracket.1;
+        if !(at_lo || at_hi) {
+            break;
+        }
+        centre = c;
+        half *= 2.0;
+    }
+    best
 }
 
 /// Bounded transform of λ: ρ = ln(λ/t_ind) ∈ [ln lo, ln hi] as a smooth
