@@ -28,8 +28,23 @@ struct Cli {
 enum Command {
     /// Fit curves from files and write a result table.
     Fit(Box<FitArgs>),
+    /// Show what files hold: curves, segments, points, metadata.
+    Info(InfoArgs),
     /// Write seeded synthetic KVM curves (known parameters) as CSV files.
     Synth(SynthArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct InfoArgs {
+    /// Files or directories (searched recursively).
+    #[arg(required = true)]
+    paths: Vec<PathBuf>,
+    /// Spring constant (N/m); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Stiffness))]
+    spring_constant: Option<f64>,
+    /// Deflection sensitivity (m/V); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Sensitivity))]
+    sensitivity: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -60,7 +75,8 @@ enum ConstraintsArg {
 /// `0.05N/m`, `50nm/V`, `3kPa`.
 #[derive(clap::Args, Debug)]
 struct FitArgs {
-    /// Input files (CSV/TSV curves, JPK files).
+    /// Input files or directories (searched recursively): CSV/TSV curves,
+    /// JPK files.
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
@@ -193,6 +209,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Fit(args) => fit_files(*args),
+        Command::Info(args) => info(args),
         Command::Synth(args) => write_synth(args),
     }
 }
@@ -331,7 +348,106 @@ fn fit_file(path: &std::path::Path, read: &ReadOptions, opts: &PipelineOptions) 
     }
 }
 
-fn fit_files(a: FitArgs) -> Result<()> {
+/// Files under `paths`: files as given, directories searched recursively
+/// for the suffixes a reader knows, in sorted order.
+fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    fn walk(dir: &std::path::Path, out: &mut Vec<PathBuf>) -> Result<()> {
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("reading directory {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if afmfit::formats::is_known_suffix(&p) {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            walk(p, &mut out)?;
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn info(a: InfoArgs) -> Result<()> {
+    let read = ReadOptions {
+        spring_constant: a.spring_constant,
+        sensitivity: a.sensitivity,
+    };
+    let mut out = std::io::stdout().lock();
+    for path in expand(&a.paths)? {
+        let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        match read_path(&path, &read) {
+            Err(e) => writeln!(out, "{}: cannot read: {e}", path.display())?,
+            Ok(curves) => {
+                writeln!(
+                    out,
+                    "{} ({} bytes): {} curve(s)",
+                    path.display(),
+                    size,
+                    curves.len()
+                )?;
+                for c in curves.iter().take(3) {
+                    let segs: Vec<String> = c
+                        .segments
+                        .iter()
+                        .map(|s| format!("{} {}", s.kind, s.len()))
+                        .collect();
+                    writeln!(out, "  curve {}: segments [{}]", c.index, segs.join(", "))?;
+                    let m = &c.meta;
+                    let show = |v: Option<f64>, unit: &str, scale: f64| {
+                        v.map(|x| format!("{} {unit}", x * scale))
+                            .unwrap_or_else(|| "–".into())
+                    };
+                    writeln!(
+                        out,
+                        "    format {}, spring constant {}, sensitivity {}, speed approach {}, retract {}, sampling rate {}, tip radius {}",
+                        m.format.as_deref().unwrap_or("–"),
+                        show(m.spring_constant, "N/m", 1.0),
+                        show(m.sensitivity, "nm/V", 1e9),
+                        show(m.speed_approach, "µm/s", 1e6),
+                        show(m.speed_retract, "µm/s", 1e6),
+                        show(m.sampling_rate, "Hz", 1.0),
+                        show(m.tip_radius, "µm", 1e6),
+                    )?;
+                    if m.position_x.is_some() || m.grid_index.is_some() {
+                        writeln!(
+                            out,
+                            "    position x {} y {}, grid index {:?}",
+                            show(m.position_x, "µm", 1e6),
+                            show(m.position_y, "µm", 1e6),
+                            m.grid_index
+                        )?;
+                    }
+                    if m.instrument.is_some() || m.software.is_some() || m.date.is_some() {
+                        writeln!(
+                            out,
+                            "    instrument {:?}, software {:?}, date {:?}",
+                            m.instrument.as_deref().unwrap_or("–"),
+                            m.software.as_deref().unwrap_or("–"),
+                            m.date.as_deref().unwrap_or("–")
+                        )?;
+                    }
+                }
+                if curves.len() > 3 {
+                    writeln!(out, "  … {} more curve(s)", curves.len() - 3)?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn fit_files(mut a: FitArgs) -> Result<()> {
+    a.files = expand(&a.files)?;
     let opts = pipeline_options(&a)?;
     let read = ReadOptions {
         spring_constant: a.spring_constant,

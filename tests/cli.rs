@@ -251,3 +251,48 @@ fn every_shared_plain_csv_loads_as_it_is() {
         assert!(n >= 50, "{sub}: {n} files");
     }
 }
+
+#[test]
+fn info_describes_files_and_fit_walks_directories() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sub = dir.path().join("day1/cell2");
+    std::fs::create_dir_all(&sub).expect("mkdir");
+    let st = afmfit()
+        .args(["synth", "-n", "2", "--dir"])
+        .arg(&sub)
+        .output()
+        .expect("runs");
+    assert!(st.status.success());
+    std::fs::copy(
+        shipped("fmt-jpk-fd_spot3-0192.jpk-force"),
+        dir.path().join("spot3.jpk-force"),
+    )
+    .expect("copy");
+    std::fs::write(dir.path().join("notes.md"), "not a curve").expect("write");
+    let out = afmfit().arg("info").arg(dir.path()).output().expect("runs");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("spot3.jpk-force (22266 bytes): 1 curve(s)"),
+        "{text}"
+    );
+    assert!(
+        text.contains("segments [approach 2000, retract 2000]"),
+        "{text}"
+    );
+    assert!(
+        text.contains("spring constant 0.043493666407368466 N/m"),
+        "{text}"
+    );
+    assert!(text.contains("synth_002.csv"), "{text}");
+    assert!(!text.contains("notes.md"), "{text}");
+    let out = afmfit()
+        .arg("fit")
+        .arg(dir.path())
+        .args(["-m", "hertz_para"])
+        .output()
+        .expect("runs");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().count(), 4, "header + 3 curves:\n{text}");
+}

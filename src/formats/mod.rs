@@ -91,6 +91,22 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatEr
     read_bytes(&name, &bytes, opts)
 }
 
+/// True when a reader knows the suffix of `path` (for directory scans).
+pub fn is_known_suffix(path: &Path) -> bool {
+    let lower = path.to_string_lossy().to_ascii_lowercase();
+    [
+        ".jpk-force",
+        ".jpk-force-map",
+        ".jpk-qi-data",
+        ".jpk-qi-series",
+        ".csv",
+        ".tsv",
+        ".txt",
+    ]
+    .iter()
+    .any(|s| lower.ends_with(s))
+}
+
 /// Reads every curve from the bytes of a file called `name` (the name
 /// chooses the reader and labels the curves).
 pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {

@@ -1,0 +1,768 @@
+//! AFM Workshop force curves: single-curve `.csv` exports and force maps
+//! stored as a `.zip` of such CSVs (one curve per file).
+//!
+//! A single-curve file is text (CRLF line ends) starting with the line
+//! `Force-Distance Curve`, followed by `key:<TAB>value` header lines
+//! (`Date`, `Time`, `Mode`, `Point`, `X, um`, `Y, um`, and in newer
+//! software `Software Version`, `Light Lever Gain, mV/nm`,
+//! `Force Constant, nN/nm`, `Z Rate, nm/s`, …), a blank line, one
+//! comma-separated column header row and comma-separated sample rows.
+//! Columns (names matched case-insensitively):
+//!
+//! | column | unit | becomes |
+//! |---|---|---|
+//! | `Extend Z-Sense(nm)` / `Retract Z-Sense(nm)` | nm | `height_measured` = −z·1e-9 m |
+//! | `Extend T-B(V)` / `Retract T-B(V)` | V | `deflection_volts`; `deflection` = V·sensitivity; `force` = V·sensitivity·k |
+//! | `Extend Force(nN)` / `Retract Force(nN)` | nN | `force` = F·1e-9 N |
+//!
+//! Each row holds one extend (approach) and one retract sample; an empty
+//! field means that segment has no sample in that row. The Z sensor is
+//! negated so that height decreases towards the sample (as afmformats).
+//!
+//! Calibration: `Light Lever Gain, mV/nm` g gives the sensitivity
+//! 1/(g·1e6) m/V and `Force Constant, nN/nm` the spring constant in N/m;
+//! both are ignored when they are exactly 1 (the software's unset default).
+//! [`ReadOptions`] values override the file's. Converting `T-B(V)` needs
+//! both; a missing one is [`FormatError::MissingMetadata`]. Force files
+//! need neither. `Z Rate, nm/s` is reported as approach and retract speed
+//! (afmformats does not map it). `X, um`/`Y, um` give the position; the
+//! date is normalised to `YYYY-MM-DD HH:MM:SS` when it parses (else kept
+//! as written).
+//!
+//! Maps: every `.csv` member of the zip, sorted by name, is one curve with
+//! index = its rank; the grid index is the rank of the curve's X (column)
+//! and Y (row) among the distinct positions of the map.
+//!
+//! Checked: the first line, a known column header, equal field counts per
+//! row, numeric fields, non-empty segments, finite calibration values.
+
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use std::io::Read;
+
+const MAGIC: &str = "Force-Distance Curve";
+/// Largest member we decompress from a map (guards against zip bombs).
+const MAX_MEMBER: u64 = 256 << 20;
+
+/// True for an AFM Workshop curve (`Force-Distance Curve` first line) or a
+/// zip whose first `.csv` member is one.
+pub fn detect(bytes: &[u8]) -> bool {
+    if bytes.starts_with(b"PK") {
+        detect_zip(bytes)
+    } else {
+        detect_text(bytes)
+    }
+}
+
+fn detect_text(bytes: &[u8]) -> bool {
+    let b = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let start = b
+        .iter()
+        .position(|c| !c.is_ascii_whitespace())
+        .unwrap_or(b.len());
+    b[start..].starts_with(MAGIC.as_bytes())
+}
+
+fn detect_zip(bytes: &[u8]) -> bool {
+    let Ok(mut zip) = zip::ZipArchive::new(std::io::Cursor::new(bytes)) else {
+        return false;
+    };
+    let mut names: Vec<String> = zip
+        .file_names()
+        .filter(|n| n.to_ascii_lowercase().ends_with(".csv"))
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    let Some(first) = names.first() else {
+        return false;
+    };
+    let Ok(file) = zip.by_name(first) else {
+        return false;
+    };
+    let mut head = Vec::new();
+    if file.take(256).read_to_end(&mut head).is_err() {
+        return false;
+    }
+    detect_text(&head)
+}
+
+/// Reads a single-curve `.csv` or a zipped map of them.
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    if bytes.starts_with(b"PK") {
+        read_map(name, bytes, opts)
+    } else {
+        let mut curve = parse_curve(name, bytes, opts)?;
+        curve.meta.format = Some("afm-workshop".into());
+        Ok(vec![curve])
+    }
+}
+
+fn read_map(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+        .map_err(|e| FormatError::malformed(name, format!("not a readable zip archive ({e})")))?;
+    let mut names: Vec<String> = zip
+        .file_names()
+        .filter(|n| n.to_ascii_lowercase().ends_with(".csv"))
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    if names.is_empty() {
+        return Err(FormatError::malformed(
+            name,
+            "zip archive holds no .csv file",
+        ));
+    }
+    let mut curves = Vec::with_capacity(names.len());
+    for (i, member) in names.iter().enumerate() {
+        let label = format!("{name}/{member}");
+        let file = zip
+            .by_name(member)
+            .map_err(|e| FormatError::malformed(&label, format!("cannot open member ({e})")))?;
+        let mut buf = Vec::new();
+        file.take(MAX_MEMBER).read_to_end(&mut buf).map_err(|e| {
+            FormatError::malformed(&label, format!("cannot decompress member ({e})"))
+        })?;
+        let mut curve = parse_curve(&label, &buf, opts)?;
+        curve.source = name.to_string();
+        curve.index = i;
+        curve.meta.format = Some("afm-workshop-map".into());
+        curves.push(curve);
+    }
+    let xs = distinct(curves.iter().filter_map(|c| c.meta.position_x));
+    let ys = distinct(curves.iter().filter_map(|c| c.meta.position_y));
+    for c in &mut curves {
+        if let (Some(x), Some(y)) = (c.meta.position_x, c.meta.position_y) {
+            if let (Some(ix), Some(iy)) = (rank(&xs, x), rank(&ys, y)) {
+                c.meta.grid_index = Some((ix, iy));
+            }
+        }
+    }
+    Ok(curves)
+}
+
+/// Sorted distinct values (equal within 1e-9 relative).
+fn distinct(values: impl Iterator<Item = f64>) -> Vec<f64> {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    v.dedup_by(|a, b| close(*a, *b));
+    v
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-12)
+}
+
+fn rank(sorted: &[f64], x: f64) -> Option<u32> {
+    sorted
+        .iter()
+        .position(|&v| close(v, x))
+        .and_then(|i| u32::try_from(i).ok())
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Col {
+    ExtendZ,
+    RetractZ,
+    ExtendVolts,
+    RetractVolts,
+    ExtendForce,
+    RetractForce,
+}
+
+fn column_of(name: &str) -> Option<Col> {
+    let n: String = name
+        .chars()
+        .filter(|c| !c.is_whitespace())
+        .collect::<String>()
+        .to_ascii_lowercase();
+    Some(match n.as_str() {
+        "extendz-sense(nm)" => Col::ExtendZ,
+        "retractz-sense(nm)" => Col::RetractZ,
+        "extendt-b(v)" => Col::ExtendVolts,
+        "retractt-b(v)" => Col::RetractVolts,
+        "extendforce(nn)" => Col::ExtendForce,
+        "retractforce(nn)" => Col::RetractForce,
+        _ => return None,
+    })
+}
+
+/// Header values of interest.
+#[derive(Default)]
+struct Header {
+    date: Option<String>,
+    time: Option<String>,
+    point: Option<u32>,
+    x_um: Option<f64>,
+    y_um: Option<f64>,
+    software: Option<String>,
+    gain_mv_per_nm: Option<f64>,
+    k_nn_per_nm: Option<f64>,
+    z_rate_nm_s: Option<f64>,
+}
+
+fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, FormatError> {
+    let text = String::from_utf8_lossy(bytes);
+    let mut lines = text.lines().map(|l| l.trim_end_matches('\r')).enumerate();
+    // First non-empty line: the magic.
+    let first = lines.by_ref().find(|(_, l)| !l.trim().is_empty());
+    match first {
+        Some((_, l)) if l.trim().trim_start_matches('\u{feff}') == MAGIC => {}
+        _ => {
+            return Err(FormatError::malformed(
+                name,
+                format!("first line is not {MAGIC:?}; not an AFM Workshop curve"),
+            ))
+        }
+    }
+    // Header until the column row.
+    let mut head = Header::default();
+    let mut columns: Option<(usize, Vec<Option<Col>>)> = None;
+    for (no, line) in lines.by_ref() {
+        let t = line.trim();
+        if t.is_empty() {
+            continue;
+        }
+        if t.contains(',') && t.split(',').any(|f| column_of(f).is_some()) {
+            columns = Some((no, t.split(',').map(column_of).collect()));
+            break;
+        }
+        if let Some((key, value)) = t.split_once(':') {
+            parse_header_line(&mut head, key.trim(), value.trim());
+        }
+    }
+    let Some((header_line, cols)) = columns else {
+        return Err(FormatError::malformed(
+            name,
+            "no column header row (e.g. \"Extend Z-Sense(nm),Extend T-B(V),...\") found",
+        ));
+    };
+    let find = |c: Col| cols.iter().position(|&x| x == Some(c));
+    let (Some(ez), Some(rz)) = (find(Col::ExtendZ), find(Col::RetractZ)) else {
+        return Err(FormatError::malformed(
+            name,
+            "column header lacks \"Extend Z-Sense(nm)\" or \"Retract Z-Sense(nm)\"",
+        ));
+    };
+    let force_cols = (find(Col::ExtendForce), find(Col::RetractForce));
+    let volt_cols = (find(Col::ExtendVolts), find(Col::RetractVolts));
+    let (ed, rd, is_force) =
+        match (force_cols, volt_cols) {
+            ((Some(e), Some(r)), _) => (e, r, true),
+            (_, (Some(e), Some(r))) => (e, r, false),
+            _ => return Err(FormatError::malformed(
+                name,
+                "column header lacks an Extend/Retract pair of \"Force(nN)\" or \"T-B(V)\" columns",
+            )),
+        };
+
+    // Data rows.
+    let mut ext: (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    let mut ret: (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+    for (no, line) in lines {
+        let t = line.trim();
+        if t.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = t.split(',').map(str::trim).collect();
+        if fields.len() != cols.len() {
+            return Err(FormatError::malformed(
+                name,
+                format!(
+                    "line {}: {} fields, the header row (line {}) has {}",
+                    no + 1,
+                    fields.len(),
+                    header_line + 1,
+                    cols.len()
+                ),
+            ));
+        }
+        let get = |i: usize| -> Result<Option<f64>, FormatError> {
+            let f = fields.get(i).copied().unwrap_or("");
+            if f.is_empty() {
+                return Ok(None);
+            }
+            f.parse::<f64>().map(Some).map_err(|_| {
+                FormatError::malformed(name, format!("line {}: {f:?} is not a number", no + 1))
+            })
+        };
+        for (zc, dc, seg) in [(ez, ed, &mut ext), (rz, rd, &mut ret)] {
+            match (get(zc)?, get(dc)?) {
+                (Some(z), Some(d)) => {
+                    seg.0.push(z);
+                    seg.1.push(d);
+                }
+                (None, None) => {}
+                _ => {
+                    return Err(FormatError::malformed(
+                        name,
+                        format!(
+                            "line {}: a Z-Sense value without its partner or vice versa",
+                            no + 1
+                        ),
+                    ))
+                }
+            }
+        }
+    }
+    if ext.0.is_empty() || ret.0.is_empty() {
+        return Err(FormatError::malformed(
+            name,
+            format!(
+                "empty segment: {} extend and {} retract samples",
+                ext.0.len(),
+                ret.0.len()
+            ),
+        ));
+    }
+
+    // Calibration: the options override; the file's 1.0 means "unset".
+    let file_k = head
+        .k_nn_per_nm
+        .filter(|&k| k != 1.0 && k.is_finite() && k > 0.0);
+    let file_sens = head
+        .gain_mv_per_nm
+        .filter(|&g| g != 1.0 && g.is_finite() && g > 0.0)
+        .map(|g| 1.0 / (g * 1e6));
+    let k = opts.spring_constant.or(file_k);
+    let sens = opts.sensitivity.or(file_sens);
+
+    let mut meta = Metadata {
+        spring_constant: k,
+        sensitivity: sens,
+        position_x: head.x_um.map(|x| x / 1e6),
+        position_y: head.y_um.map(|y| y / 1e6),
+        software: head.software.clone(),
+        date: date_time(head.date.as_deref(), head.time.as_deref()),
+        ..Metadata::default()
+    };
+    if let Some(rate) = head.z_rate_nm_s.filter(|r| r.is_finite() && *r > 0.0) {
+        meta.speed_approach = Some(rate / 1e9);
+        meta.speed_retract = Some(rate / 1e9);
+    }
+
+    let mut segments = Vec::with_capacity(2);
+    for (kind, (z, d)) in [(SegmentKind::Approach, ext), (SegmentKind::Retract, ret)] {
+        let mut s = Segment::new(kind);
+        s.height_measured = z.iter().map(|z| -z / 1e9).collect();
+        if is_force {
+            s.force = d.iter().map(|f| f / 1e9).collect();
+        } else {
+            let Some(k) = k else {
+                return Err(missing(name, "spring constant", "--spring-constant"));
+            };
+            let Some(sens) = sens else {
+                return Err(missing(name, "sensitivity", "--sensitivity"));
+            };
+            s.deflection = d.iter().map(|v| v * sens).collect();
+            s.force = d.iter().map(|v| v * sens * k).collect();
+            s.deflection_volts = d;
+        }
+        segments.push(s);
+    }
+    let index = head.point.and_then(|p| p.checked_sub(1)).unwrap_or(0) as usize;
+    Ok(Curve {
+        source: name.to_string(),
+        index,
+        segments,
+        meta,
+    })
+}
+
+fn missing(name: &str, what: &str, flag: &str) -> FormatError {
+    FormatError::MissingMetadata {
+        path: name.to_string(),
+        what: what.to_string(),
+        flag: flag.to_string(),
+    }
+}
+
+fn parse_header_line(head: &mut Header, key: &str, value: &str) {
+    let num = || value.parse::<f64>().ok().filter(|v| v.is_finite());
+    match key.to_ascii_lowercase().as_str() {
+        "date" => head.date = Some(value.to_string()),
+        "time" => head.time = Some(value.to_string()),
+        "point" => head.point = value.parse().ok(),
+        "x, um" => head.x_um = num(),
+        "y, um" => head.y_um = num(),
+        "software version" => head.software = Some(value.to_string()).filter(|s| !s.is_empty()),
+        "light lever gain, mv/nm" => head.gain_mv_per_nm = num(),
+        "force constant, nn/nm" => head.k_nn_per_nm = num(),
+        "z rate, nm/s" => head.z_rate_nm_s = num(),
+        _ => {}
+    }
+}
+
+/// `YYYY-MM-DD HH:MM:SS` from the file's date ("Wednesday, August 1, 2018"
+/// or "15 January 2021") and time ("1:06:09 PM" or "13:11:45"); the raw
+/// text when either does not parse.
+fn date_time(date: Option<&str>, time: Option<&str>) -> Option<String> {
+    let raw = match (date, time) {
+        (Some(d), Some(t)) => format!("{d} {t}"),
+        (Some(d), None) => d.to_string(),
+        (None, Some(t)) => t.to_string(),
+        (None, None) => return None,
+    };
+    let iso_date = date.and_then(parse_date);
+    let iso_time = time.and_then(parse_time);
+    match (iso_date, iso_time, time) {
+        (Some(d), Some(t), _) => Some(format!("{d} {t}")),
+        (Some(d), None, None) => Some(d),
+        _ => Some(raw),
+    }
+}
+
+fn parse_date(s: &str) -> Option<String> {
+    const MONTHS: [&str; 12] = [
+        "january",
+        "february",
+        "march",
+        "april",
+        "may",
+        "june",
+        "july",
+        "august",
+        "september",
+        "october",
+        "november",
+        "december",
+    ];
+    let mut month = None;
+    let mut year = None;
+    let mut day = None;
+    for tok in s
+        .split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|t| !t.is_empty())
+    {
+        let lower = tok.to_ascii_lowercase();
+        if let Some(m) = MONTHS.iter().position(|m| *m == lower) {
+            month = Some(m + 1);
+        } else if let Ok(n) = tok.parse::<u32>() {
+            if tok.len() == 4 {
+                year = Some(n);
+            } else if (1..=31).contains(&n) {
+                day = Some(n);
+            } else {
+                return None;
+            }
+        }
+    }
+    Some(format!("{:04}-{:02}-{:02}", year?, month?, day?))
+}
+
+fn parse_time(s: &str) -> Option<String> {
+    let s = s.trim();
+    let (clock, pm) = if let Some(c) = s.strip_suffix("PM").or_else(|| s.strip_suffix("pm")) {
+        (c.trim(), Some(true))
+    } else if let Some(c) = s.strip_suffix("AM").or_else(|| s.strip_suffix("am")) {
+        (c.trim(), Some(false))
+    } else {
+        (s, None)
+    };
+    let parts: Vec<u32> = clock
+        .split(':')
+        .map(|p| p.parse::<u32>().ok())
+        .collect::<Option<Vec<_>>>()?;
+    let (&h, &m) = (parts.first()?, parts.get(1)?);
+    let sec = parts.get(2).copied().unwrap_or(0);
+    if parts.len() > 3 || m > 59 || sec > 60 {
+        return None;
+    }
+    let h = match pm {
+        Some(true) if (1..=12).contains(&h) => h % 12 + 12,
+        Some(false) if (1..=12).contains(&h) => h % 12,
+        None if h < 24 => h,
+        _ => return None,
+    };
+    Some(format!("{h:02}:{m:02}:{sec:02}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn data_dir() -> Option<PathBuf> {
+        [
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
+            "/work/shared/data/real/",
+        ]
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.is_dir())
+    }
+
+    fn load(file: &str) -> Option<Vec<u8>> {
+        let dir = data_dir()?;
+        match std::fs::read(dir.join(file)) {
+            Ok(b) => Some(b),
+            Err(e) => {
+                eprintln!("SKIP: {file}: {e}");
+                None
+            }
+        }
+    }
+
+    /// nanite's preprocessed forces (both segments, in order).
+    fn reference_force(file: &str, index: usize) -> Option<Vec<f64>> {
+        let dir = data_dir()?;
+        let path = dir
+            .join("../reference/preprocessed")
+            .join(format!("{file}_{index:03}.csv"));
+        let text = std::fs::read_to_string(&path).ok()?;
+        Some(
+            text.lines()
+                .skip(1)
+                .filter_map(|l| l.split(',').nth(2)?.parse().ok())
+                .collect(),
+        )
+    }
+
+    fn approx(a: Option<f64>, b: f64) -> bool {
+        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
+    }
+
+    fn placeholder() -> ReadOptions {
+        ReadOptions {
+            spring_constant: Some(20.0),
+            sensitivity: Some(1e-8),
+        }
+    }
+
+    const SINGLES: [(&str, usize); 4] = [
+        ("fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv", 570),
+        ("fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv", 1015),
+        ("fmt-afm-workshop-fd_single_2021-01-15.csv", 3369),
+        ("fmt-afm-workshop-fd_single_2021-10-22_14.16.csv", 1217),
+    ];
+    const MAP: &str = "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip";
+
+    fn check_force(file: &str, curve: &Curve) {
+        let Some(reference) = reference_force(file, curve.index) else {
+            eprintln!("SKIP force check: no reference for {file}");
+            return;
+        };
+        let mine: Vec<f64> = curve
+            .segments
+            .iter()
+            .flat_map(|s| s.force.clone())
+            .collect();
+        assert_eq!(mine.len(), reference.len(), "{file}");
+        let offset = mine[0] - reference[0];
+        let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
+        for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
+            assert!(
+                (a - offset - b).abs() <= 1e-9 * scale,
+                "{file} sample {i}: {a} - {offset} vs {b}"
+            );
+        }
+    }
+
+    #[test]
+    fn singles() {
+        for (file, n) in SINGLES {
+            let Some(bytes) = load(file) else { continue };
+            assert!(detect(&bytes), "{file}");
+            let curves = read(file, &bytes, &placeholder()).expect(file);
+            assert_eq!(curves.len(), 1);
+            let c = &curves[0];
+            assert_eq!(c.segments.len(), 2);
+            assert_eq!(c.segments[0].kind, SegmentKind::Approach);
+            assert_eq!(c.segments[1].kind, SegmentKind::Retract);
+            for s in &c.segments {
+                assert_eq!(s.len(), n, "{file}");
+                assert_eq!(s.force.len(), n);
+                assert_eq!(s.height_measured.len(), n);
+            }
+            assert_eq!(c.meta.format.as_deref(), Some("afm-workshop"));
+            assert_eq!(c.index, 0);
+            check_force(file, c);
+        }
+    }
+
+    #[test]
+    fn values_and_metadata() {
+        let file = SINGLES[0].0;
+        let Some(bytes) = load(file) else { return };
+        let c = &read(file, &bytes, &placeholder()).expect("read")[0];
+        // First row: 13843.5800,0.6861,14355.6800,1.2196
+        let a = &c.segments[0];
+        let r = &c.segments[1];
+        assert!((a.height_measured[0] + 13843.58e-9).abs() < 1e-15);
+        assert!((a.deflection_volts[0] - 0.6861).abs() < 1e-12);
+        assert!((a.force[0] - 0.6861 * 1e-8 * 20.0).abs() < 1e-18);
+        assert!((a.deflection[0] - 0.6861e-8).abs() < 1e-18);
+        assert!((r.height_measured[0] + 14355.68e-9).abs() < 1e-15);
+        assert!((r.force[0] - 1.2196 * 2e-7).abs() < 1e-18);
+        assert_eq!(c.meta.spring_constant, Some(20.0));
+        assert_eq!(c.meta.sensitivity, Some(1e-8));
+        assert!(approx(c.meta.position_x, 25e-6));
+        assert!(approx(c.meta.position_y, 25e-6));
+        assert_eq!(c.meta.date.as_deref(), Some("2018-08-01 13:06:09"));
+        assert_eq!(c.meta.software, None);
+
+        let file = SINGLES[2].0;
+        let Some(bytes) = load(file) else { return };
+        let c = &read(file, &bytes, &placeholder()).expect("read")[0];
+        assert_eq!(c.meta.software.as_deref(), Some("4.0.0.62"));
+        assert_eq!(c.meta.date.as_deref(), Some("2021-01-15 13:11:45"));
+        assert!(approx(c.meta.speed_approach, 500e-9));
+        assert!(approx(c.meta.speed_retract, 500e-9));
+
+        // Force file: values in nN, no calibration needed.
+        let file = SINGLES[3].0;
+        let Some(bytes) = load(file) else { return };
+        let c = &read(file, &bytes, &ReadOptions::default()).expect("read")[0];
+        assert!((c.segments[0].force[0] - 0.0531e-9).abs() < 1e-20);
+        assert!((c.segments[1].height_measured[0] + 5345.0327e-9).abs() < 1e-15);
+        assert_eq!(c.meta.spring_constant, None);
+        assert_eq!(c.meta.date.as_deref(), Some("2020-10-22 14:16:20"));
+        assert!(approx(c.meta.position_x, 0.5e-6));
+    }
+
+    #[test]
+    fn missing_calibration() {
+        for file in [SINGLES[0].0, SINGLES[2].0, MAP] {
+            let Some(bytes) = load(file) else { continue };
+            let only_k = ReadOptions {
+                spring_constant: Some(20.0),
+                sensitivity: None,
+            };
+            let only_s = ReadOptions {
+                spring_constant: None,
+                sensitivity: Some(1e-8),
+            };
+            for (opts, what, flag) in [
+                (
+                    ReadOptions::default(),
+                    "spring constant",
+                    "--spring-constant",
+                ),
+                (only_s, "spring constant", "--spring-constant"),
+                (only_k, "sensitivity", "--sensitivity"),
+            ] {
+                match read(file, &bytes, &opts) {
+                    Err(FormatError::MissingMetadata {
+                        what: w, flag: f, ..
+                    }) => {
+                        assert_eq!(w, what, "{file}");
+                        assert_eq!(f, flag);
+                    }
+                    other => panic!("{file}: expected MissingMetadata, got {other:?}"),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn file_calibration_is_used_unless_default() {
+        let text = "Force-Distance Curve\r\nLight Lever Gain, mV/nm:\t2.0\r\n\
+                    Force Constant, nN/nm:\t0.5\r\n\r\n\
+                    Extend Z-Sense(nm),Extend T-B(V),Retract Z-Sense(nm),Retract T-B(V)\r\n\
+                    1,2,3,4\r\n5,6,,\r\n";
+        let c = &read("x.csv", text.as_bytes(), &ReadOptions::default()).expect("read")[0];
+        assert_eq!(c.meta.spring_constant, Some(0.5));
+        assert!(approx(c.meta.sensitivity, 0.5e-6));
+        assert_eq!(c.segments[0].len(), 2);
+        assert_eq!(c.segments[1].len(), 1);
+        assert!((c.segments[0].force[0] - 2.0 * 0.5e-6 * 0.5).abs() < 1e-18);
+        // Override wins.
+        let c = &read("x.csv", text.as_bytes(), &placeholder()).expect("read")[0];
+        assert_eq!(c.meta.spring_constant, Some(20.0));
+        assert!((c.segments[1].force[0] - 4.0 * 1e-8 * 20.0).abs() < 1e-18);
+    }
+
+    #[test]
+    fn map() {
+        let Some(bytes) = load(MAP) else { return };
+        assert!(detect(&bytes));
+        let curves = read(MAP, &bytes, &placeholder()).expect("map");
+        assert_eq!(curves.len(), 16);
+        for (i, c) in curves.iter().enumerate() {
+            assert_eq!(c.index, i);
+            assert_eq!(c.source, MAP);
+            assert_eq!(c.meta.format.as_deref(), Some("afm-workshop-map"));
+            assert_eq!(c.segments.len(), 2);
+            assert_eq!(c.segments[0].len(), 391);
+            assert_eq!(c.segments[1].len(), 391);
+            // Points run row-major over a 4x4 grid.
+            let i = i as u32;
+            assert_eq!(c.meta.grid_index, Some((i % 4, i / 4)), "curve {i}");
+        }
+        assert!(approx(curves[5].meta.position_x, 7.333333333333333e-6));
+        assert!(approx(curves[5].meta.position_y, 8.333333333333332e-6));
+        assert_eq!(curves[0].meta.date.as_deref(), Some("2018-08-01 13:07:00"));
+        // Forces vs nanite's preprocessed output for every curve.
+        for c in &curves {
+            check_force(MAP, c);
+        }
+    }
+
+    #[test]
+    fn detect_rejects_other_formats() {
+        let Some(dir) = data_dir() else {
+            eprintln!("SKIP: no data directory");
+            return;
+        };
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
+        let mut n = 0;
+        for e in entries.flatten() {
+            let fname = e.file_name().to_string_lossy().into_owned();
+            if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
+                continue;
+            }
+            let Ok(bytes) = std::fs::read(e.path()) else {
+                continue;
+            };
+            let mine = fname.starts_with("fmt-afm-workshop");
+            assert_eq!(detect(&bytes), mine, "{fname}");
+            n += 1;
+        }
+        assert!(n > 5, "only {n} files checked");
+    }
+
+    #[test]
+    fn corrupt_inputs_never_panic() {
+        let mut inputs = Vec::new();
+        for file in [SINGLES[0].0, SINGLES[1].0, MAP] {
+            if let Some(b) = load(file) {
+                inputs.push(b);
+            }
+        }
+        for bytes in &inputs {
+            let n = bytes.len();
+            let step = (n / 300).max(1);
+            for cut in (0..n).step_by(step) {
+                let b = &bytes[..cut];
+                let _ = detect(b);
+                let _ = read("cut", b, &placeholder());
+            }
+            let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+            for _ in 0..200 {
+                let mut b = bytes.clone();
+                for _ in 0..8 {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    let i = (state % n as u64) as usize;
+                    b[i] ^= (state >> 32) as u8 | 1;
+                }
+                let _ = detect(&b);
+                let _ = read("flip", &b, &placeholder());
+            }
+        }
+        // Truncated map members are Malformed, not panics.
+        if let Some(b) = inputs.last() {
+            assert!(read("cut.zip", &b[..b.len() / 2], &placeholder()).is_err());
+        }
+        for junk in [
+            &b""[..],
+            b"Force-Distance Curve",
+            b"PK\x03\x04",
+            b"\xff\xfe\x00",
+        ] {
+            assert!(read("junk", junk, &placeholder()).is_err());
+        }
+    }
+}
