@@ -137,7 +137,17 @@ fn absurd_metadata_and_missing_calibration() {
         tip_radius: Some(1e3),
         ..Metadata::default()
     };
-    expect_status(&curve_with(vec![s], meta), "absurd_metadata", "tip radius");
+    expect_status(
+        &curve_with(vec![s.clone()], meta),
+        "absurd_metadata",
+        "tip radius",
+    );
+    let meta = Metadata {
+        spring_constant: Some(0.05),
+        speed_approach: Some(250.0),
+        ..Metadata::default()
+    };
+    expect_status(&curve_with(vec![s], meta), "absurd_metadata", "velocity");
     // Volts need a sensitivity too.
     let mut v = ramp(400);
     v.deflection_volts = v.force.iter().map(|f| f / 0.05 / 50e-9).collect();

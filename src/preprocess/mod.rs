@@ -256,6 +256,16 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         });
     let (velocity, velocity_source) =
         velocity::approach_velocity(&approach, curve, opts, contact_estimate, k);
+    if let Some(v) = velocity.filter(|v| !(v.is_finite() && *v > 1e-10 && *v < 1.0)) {
+        return Err(PreprocessError::invalid(
+            &name,
+            "absurd_metadata",
+            format!(
+                "approach velocity {v:e} m/s ({}) is outside (1e-10, 1) m/s; set it with --velocity",
+                velocity_source.as_deref().unwrap_or("unknown source")
+            ),
+        ));
+    }
     let retract_velocity = retract
         .as_ref()
         .and_then(|r| velocity::retract_velocity(r, curve, k))
