@@ -95,7 +95,10 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     if height.len() < 2 {
         return Err(FormatError::malformed(
             name,
-            format!("{} data rows; a force curve needs at least two", height.len()),
+            format!(
+                "{} data rows; a force curve needs at least two",
+                height.len()
+            ),
         ));
     }
     let Some(k) = opts.spring_constant else {
@@ -104,8 +107,9 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     let Some(sens) = opts.sensitivity else {
         return Err(missing(name, "sensitivity", "--sensitivity"));
     };
-    let a0 = padding_end(&appr)
-        .ok_or_else(|| FormatError::malformed(name, "approach deflection is constant throughout"))?;
+    let a0 = padding_end(&appr).ok_or_else(|| {
+        FormatError::malformed(name, "approach deflection is constant throughout")
+    })?;
     let r0 = padding_end(&retr)
         .ok_or_else(|| FormatError::malformed(name, "retract deflection is constant throughout"))?;
 
@@ -256,7 +260,10 @@ mod tests {
         let offset = mine[0] - reference[0];
         let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
         for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
-            assert!((a - offset - b).abs() <= 1e-9 * scale, "sample {i}: {a} vs {b}");
+            assert!(
+                (a - offset - b).abs() <= 1e-9 * scale,
+                "sample {i}: {a} vs {b}"
+            );
         }
     }
 
@@ -264,7 +271,11 @@ mod tests {
     fn needs_calibration() {
         let Some(bytes) = load(FILE) else { return };
         for (opts, what, flag) in [
-            (ReadOptions::default(), "spring constant", "--spring-constant"),
+            (
+                ReadOptions::default(),
+                "spring constant",
+                "--spring-constant",
+            ),
             (
                 ReadOptions {
                     spring_constant: None,
@@ -283,7 +294,9 @@ mod tests {
             ),
         ] {
             match read(FILE, &bytes, &opts) {
-                Err(FormatError::MissingMetadata { what: w, flag: f, .. }) => {
+                Err(FormatError::MissingMetadata {
+                    what: w, flag: f, ..
+                }) => {
                     assert_eq!(w, what);
                     assert_eq!(f, flag);
                 }
@@ -294,7 +307,12 @@ mod tests {
 
     #[test]
     fn padding_and_errors() {
-        let c = &read("x.txt", b"0,0\t1\t5\n1,0\t1\t6\n2,0\t2\t7\n", &placeholder()).expect("read")[0];
+        let c = &read(
+            "x.txt",
+            b"0,0\t1\t5\n1,0\t1\t6\n2,0\t2\t7\n",
+            &placeholder(),
+        )
+        .expect("read")[0];
         // Approach: padding rows 0-1 → keep from row 1, reversed.
         assert_eq!(c.segments[0].len(), 2);
         assert!((c.segments[0].height_measured[0] - 2e-9).abs() < 1e-20);
@@ -310,15 +328,23 @@ mod tests {
     #[test]
     fn detect_rejects_other_formats() {
         let Some(dir) = data_dir() else { return };
-        let Ok(entries) = std::fs::read_dir(&dir) else { return };
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
         let mut n = 0;
         for e in entries.flatten() {
             let fname = e.file_name().to_string_lossy().into_owned();
             if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
                 continue;
             }
-            let Ok(bytes) = std::fs::read(e.path()) else { continue };
-            assert_eq!(detect(&bytes), fname.starts_with("fmt-ntmdt-txt"), "{fname}");
+            let Ok(bytes) = std::fs::read(e.path()) else {
+                continue;
+            };
+            assert_eq!(
+                detect(&bytes),
+                fname.starts_with("fmt-ntmdt-txt"),
+                "{fname}"
+            );
             n += 1;
         }
         assert!(n > 5, "only {n} files checked");
