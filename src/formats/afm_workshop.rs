@@ -719,6 +719,22 @@ mod tests {
             assert_eq!(detect(&bytes), mine, "{fname}");
             n += 1;
         }
+        // The generic CSV reader's files share the .csv/.txt suffixes.
+        for rel in [
+            "tests/data/spot3_approach_force_cfo.txt",
+            "examples/data/synth_001.csv",
+        ] {
+            let found = [
+                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
+                format!("/work/main/{rel}"),
+            ]
+            .into_iter()
+            .find_map(|p| std::fs::read(p).ok());
+            if let Some(bytes) = found {
+                assert!(!detect(&bytes), "{rel}");
+                n += 1;
+            }
+        }
         assert!(n > 5, "only {n} files checked");
     }
 

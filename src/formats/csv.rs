@@ -120,17 +120,25 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     } else {
         b','
     };
+    let quoted = bytes.contains(&b'"');
     let mut reader = ::csv::ReaderBuilder::new()
         .delimiter(delimiter)
         .comment(Some(b'#'))
         .flexible(false)
         .trim(::csv::Trim::All)
         .from_reader(bytes);
-    let headers = reader
-        .headers()
-        .map_err(|e| FormatError::malformed(name, format!("bad header row: {e}")))?
-        .clone();
-    let columns: Vec<Option<Column>> = headers.iter().map(column_of).collect();
+    let columns: Vec<Option<Column>> = if quoted {
+        let headers = reader
+            .headers()
+            .map_err(|e| FormatError::malformed(name, format!("bad header row: {e}")))?
+            .clone();
+        headers.iter().map(column_of).collect()
+    } else {
+        header_line
+            .split(delimiter as char)
+            .map(column_of)
+            .collect()
+    };
     let has = |c: Column| columns.contains(&Some(c));
     if !(has(Column::Force) || has(Column::Deflection) || has(Column::DeflectionVolts)) {
         return Err(FormatError::malformed(
@@ -147,7 +155,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 
     let mut rows: Vec<(Option<SegmentKind>, [f64; 7])> = Vec::new();
     let n_fields = columns.len();
-    let mut parse_row = |fields: &mut dyn Iterator<Item = &[u8]>,
+    let mut parse_row = |fields: &mut dyn Iterator<Item = &str>,
                          row: usize|
      -> Result<(), FormatError> {
         let mut values = [f64::NAN; 7];
@@ -156,8 +164,6 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         for (field, col) in fields.zip(&columns) {
             count += 1;
             let Some(col) = col else { continue };
-            let field = std::str::from_utf8(field)
-                .map_err(|_| FormatError::malformed(name, format!("row {row}: not UTF-8")))?;
             let slot = match col {
                 Column::Segment => {
                     kind =
@@ -187,12 +193,12 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         rows.push((kind, values));
         Ok(())
     };
-    if bytes.contains(&b'"') {
+    if quoted {
         // Quoted fields: the csv crate's full reader.
-        let mut record = ::csv::ByteRecord::new();
+        let mut record = ::csv::StringRecord::new();
         let mut row = 2usize;
         loop {
-            match reader.read_byte_record(&mut record) {
+            match reader.read_record(&mut record) {
                 Ok(true) => {}
                 Ok(false) => break,
                 Err(e) => return Err(FormatError::malformed(name, format!("row {row}: {e}"))),
@@ -202,14 +208,15 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         }
     } else {
         // Plain numeric tables (every file we write or ship): split lines
-        // and fields on bytes. Reading was ~30 % of an end-to-end batch run
-        // with the general reader; this path took the run from 2,803 to
-        // 3,082 curves/s (scripts/bench_e2e.py, 2 cores).
+        // and fields of the already validated text. Reading was ~30 % of an
+        // end-to-end batch run with the general reader; splitting here took
+        // the run from 2,803 to over 3,000 curves/s (scripts/bench_e2e.py).
         let mut row = 1usize;
         let mut header_seen = false;
-        for line in bytes.split(|&b| b == b'\n') {
-            let line = line.trim_ascii();
-            if line.is_empty() || line.first() == Some(&b'#') {
+        let sep = delimiter as char;
+        for line in text.lines() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
                 continue;
             }
             if !header_seen {
@@ -217,10 +224,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
                 continue;
             }
             row += 1;
-            parse_row(
-                &mut line.split(|&b| b == delimiter).map(<[u8]>::trim_ascii),
-                row,
-            )?;
+            parse_row(&mut line.split(sep).map(str::trim), row)?;
         }
     }
     if rows.is_empty() {

@@ -5,12 +5,21 @@
 //! |---|---|---|
 //! | [`csv`] | `.csv`, `.tsv`, `.txt` | plain columns with a header row (`time_s`, `height_measured_m`, `force_N`, …) |
 //! | [`jpk`] | `.jpk-force`, `.jpk-force-map`, `.jpk-qi-data`, `.jpk-qi-series` | JPK zip archives |
+//! | [`afm_workshop`] | `.csv`, `.zip` | AFM Workshop single curves and zipped maps |
+//! | [`ntmdt`] | `.txt` | NT-MDT Nova exports (need spring constant and sensitivity) |
+//! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro exports |
+//! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //!
-//! [`read_path`] picks the reader by suffix. User calibration
-//! ([`ReadOptions`]) overrides what the file says.
+//! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
+//! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
+//! overrides what the file says.
 
+pub mod afm_workshop;
+pub mod chiaro;
 pub mod csv;
 pub mod jpk;
+pub mod ntmdt;
+pub mod tab;
 
 use crate::curve::Curve;
 use std::path::Path;
@@ -37,7 +46,7 @@ pub enum FormatError {
         source: std::io::Error,
     },
     /// No reader knows this suffix.
-    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
+    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .tab .zip .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
     UnknownFormat {
         /// The file.
         path: String,
@@ -117,7 +126,36 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
         || lower.ends_with(".jpk-qi-series")
     {
         jpk::read(name, bytes, opts)
-    } else if lower.ends_with(".csv") || lower.ends_with(".tsv") || lower.ends_with(".txt") {
+    } else if lower.ends_with(".tab") {
+        tab::read(name, bytes, opts)
+    } else if lower.ends_with(".zip") {
+        if afm_workshop::detect(bytes) {
+            afm_workshop::read(name, bytes, opts)
+        } else if chiaro::detect(bytes) {
+            chiaro::read(name, bytes, opts)
+        } else {
+            Err(FormatError::malformed(
+                name,
+                "zip archive of unknown content (expected AFM Workshop CSVs or a Chiaro export)",
+            ))
+        }
+    } else if lower.ends_with(".csv") {
+        if afm_workshop::detect(bytes) {
+            afm_workshop::read(name, bytes, opts)
+        } else {
+            csv::read(name, bytes, opts)
+        }
+    } else if lower.ends_with(".txt") {
+        // NT-MDT's check (rows of three numbers, no header) is the broadest:
+        // after Chiaro, before the generic reader.
+        if chiaro::detect(bytes) {
+            chiaro::read(name, bytes, opts)
+        } else if ntmdt::detect(bytes) {
+            ntmdt::read(name, bytes, opts)
+        } else {
+            csv::read(name, bytes, opts)
+        }
+    } else if lower.ends_with(".tsv") {
         csv::read(name, bytes, opts)
     } else {
         let suffix = Path::new(name)

@@ -155,7 +155,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 fn padding_end(values: &[f64]) -> Option<usize> {
     let first = *values.first()?;
     let change = values.iter().position(|&v| v != first)?;
-    Some(change - 1)
+    Some(change.saturating_sub(1))
 }
 
 fn truncate(line: &str) -> String {
@@ -346,6 +346,22 @@ mod tests {
                 "{fname}"
             );
             n += 1;
+        }
+        // The generic CSV reader's files share the .csv/.txt suffixes.
+        for rel in [
+            "tests/data/spot3_approach_force_cfo.txt",
+            "examples/data/synth_001.csv",
+        ] {
+            let found = [
+                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
+                format!("/work/main/{rel}"),
+            ]
+            .into_iter()
+            .find_map(|p| std::fs::read(p).ok());
+            if let Some(bytes) = found {
+                assert!(!detect(&bytes), "{rel}");
+                n += 1;
+            }
         }
         assert!(n > 5, "only {n} files checked");
     }

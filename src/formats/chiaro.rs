@@ -1,0 +1,645 @@
+//! Optics11 Chiaro nanoindenter text exports (`.txt`, ISO-8859-1), plain or
+//! inside a `.zip` (every `.txt` member, sorted by name, is one curve).
+//!
+//! The file starts with a free-form header of tab-separated `key<TAB>value`
+//! pairs (several per line, e.g. `Date<TAB>12/05/2025<TAB>Time<TAB>11:20:38`),
+//! `Key: value` lines (`Software version: V3.5.0`) and `Device:<TAB>Chiaro`;
+//! units sit in parentheses (`k (N/m)`, `Max load (µN)`, `Piezo speed (µm/s)`,
+//! `Tip radius (um)`, `X-position (um)`). Lines end in CRLF, LF or CR.
+//! A line `Time (s)<TAB>Load (uN)<TAB>Indentation (nm)<TAB>Cantilever (nm)<TAB>Piezo (nm)<TAB>Auxiliary`
+//! starts the tab-separated data:
+//!
+//! | column | becomes |
+//! |---|---|
+//! | `Time (s)` | `time` (s) |
+//! | `Load (uN)` | `force` (N) |
+//! | `Cantilever (nm)` | `deflection` (m) |
+//! | `Piezo (nm)` | `height_piezo` = −piezo (m): the piezo extends towards the sample |
+//! | −Piezo + Cantilever | `tip_position` (m), as afmformats ≥ 0.18.5 |
+//!
+//! `Indentation` (the instrument's own indentation estimate) and
+//! `Auxiliary` are not read. The curve is split at the (first) maximum of
+//! the force: the approach ends with that sample, the retract holds the
+//! rest (omitted when empty).
+//!
+//! Metadata, converted to SI (afmformats keeps max load and piezo speed in
+//! the file's units): `k` → spring constant; `Max load` → setpoint;
+//! `Piezo speed` → approach and retract speed; `Tip radius`; `X-position`/
+//! `Y-position` → position; `X (#)`/`Y (#)` (1-based) → grid index;
+//! `Device:` → instrument; `Device` + `Software version` → software;
+//! `Date` + `Time` as written; sampling rate from the time column.
+//! A [`ReadOptions`] spring constant replaces the file's and rescales the
+//! force (load = k × cantilever deflection); a missing one is
+//! [`FormatError::MissingMetadata`].
+//!
+//! Checked: `Device:<TAB>Chiaro` and the data header are present; the
+//! header has time, load, cantilever and piezo columns with known units;
+//! every data row has the header's field count and numeric fields; at
+//! least two rows and a finite load.
+
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use std::collections::HashMap;
+use std::io::Read;
+
+/// How far into the file [`detect`] looks.
+const DETECT_BYTES: usize = 16 * 1024;
+/// Largest zip member we decompress.
+const MAX_MEMBER: u64 = 256 << 20;
+
+/// True for a Chiaro text export (`Device:<TAB>Chiaro` and a
+/// `Time (s)<TAB>Load` header near the start) or a zip whose first `.txt`
+/// member is one.
+pub fn detect(bytes: &[u8]) -> bool {
+    if bytes.starts_with(b"PK") {
+        let Ok(mut zip) = zip::ZipArchive::new(std::io::Cursor::new(bytes)) else {
+            return false;
+        };
+        let names = txt_members(&zip);
+        let Some(first) = names.first() else {
+            return false;
+        };
+        let Ok(file) = zip.by_name(first) else {
+            return false;
+        };
+        let mut head = Vec::new();
+        if file
+            .take(DETECT_BYTES as u64)
+            .read_to_end(&mut head)
+            .is_err()
+        {
+            return false;
+        }
+        detect_text(&head)
+    } else {
+        detect_text(bytes)
+    }
+}
+
+fn detect_text(bytes: &[u8]) -> bool {
+    let head = &bytes[..bytes.len().min(DETECT_BYTES)];
+    contains(head, b"Device:\tChiaro") && contains(head, b"Time (s)\tLoad")
+}
+
+fn contains(hay: &[u8], needle: &[u8]) -> bool {
+    hay.windows(needle.len()).any(|w| w == needle)
+}
+
+fn txt_members<R: Read + std::io::Seek>(zip: &zip::ZipArchive<R>) -> Vec<String> {
+    let mut names: Vec<String> = zip
+        .file_names()
+        .filter(|n| n.to_ascii_lowercase().ends_with(".txt"))
+        .map(str::to_string)
+        .collect();
+    names.sort();
+    names
+}
+
+/// Reads a Chiaro `.txt` export, or every `.txt` member of a `.zip`.
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    if !bytes.starts_with(b"PK") {
+        return Ok(vec![parse_curve(name, bytes, opts)?]);
+    }
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+        .map_err(|e| FormatError::malformed(name, format!("not a readable zip archive ({e})")))?;
+    let names = txt_members(&zip);
+    if names.is_empty() {
+        return Err(FormatError::malformed(
+            name,
+            "zip archive holds no .txt file",
+        ));
+    }
+    let mut curves = Vec::with_capacity(names.len());
+    for (i, member) in names.iter().enumerate() {
+        let label = format!("{name}/{member}");
+        let file = zip
+            .by_name(member)
+            .map_err(|e| FormatError::malformed(&label, format!("cannot open member ({e})")))?;
+        let mut buf = Vec::new();
+        file.take(MAX_MEMBER).read_to_end(&mut buf).map_err(|e| {
+            FormatError::malformed(&label, format!("cannot decompress member ({e})"))
+        })?;
+        let mut curve = parse_curve(&label, &buf, opts)?;
+        curve.source = name.to_string();
+        curve.index = i;
+        curves.push(curve);
+    }
+    Ok(curves)
+}
+
+/// UTF-8 when valid, else ISO-8859-1 (every byte is its code point).
+fn decode(bytes: &[u8]) -> String {
+    match std::str::from_utf8(bytes) {
+        Ok(s) => s.to_string(),
+        Err(_) => bytes.iter().map(|&b| char::from(b)).collect(),
+    }
+}
+
+/// Splits `Piezo speed  (µm/s)` into (`piezo speed`, `µm/s`).
+fn split_key(key: &str) -> (String, String) {
+    let key = key.trim().trim_end_matches(':').trim();
+    match (key.find('('), key.rfind(')')) {
+        (Some(a), Some(b)) if a < b => (
+            key[..a].trim().to_lowercase(),
+            key[a + 1..b].trim().to_string(),
+        ),
+        _ => (key.to_lowercase(), String::new()),
+    }
+}
+
+/// Factor from `unit` to the SI `base` (`N`, `m`, `m/s`, `s`, `N/m`), or
+/// `None` for an unknown unit.
+fn unit_scale(unit: &str, base: &str) -> Option<f64> {
+    let prefix = unit.strip_suffix(base)?;
+    Some(match prefix {
+        "" => 1.0,
+        "m" => 1e-3,
+        "u" | "\u{b5}" | "\u{3bc}" => 1e-6,
+        "n" => 1e-9,
+        "p" => 1e-12,
+        _ => return None,
+    })
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Col {
+    Time,
+    Load,
+    Cantilever,
+    Piezo,
+    Other,
+}
+
+fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, FormatError> {
+    let text = decode(bytes);
+    let mut lines = text
+        .split(['\r', '\n'])
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+
+    // Header: (key, unit) -> value.
+    let mut notes: HashMap<String, (String, String)> = HashMap::new();
+    let mut columns: Option<Vec<(Col, f64)>> = None;
+    for (_, line) in lines.by_ref() {
+        if line.starts_with("Time (") && line.contains("\tLoad") {
+            columns = Some(parse_columns(name, line)?);
+            break;
+        }
+        let fields: Vec<&str> = line.split('\t').map(str::trim).collect();
+        let mut fields: &[&str] = &fields;
+        while fields.last().is_some_and(|f| f.is_empty()) {
+            fields = &fields[..fields.len() - 1];
+        }
+        if fields.len() >= 2 && fields.len() % 2 == 0 {
+            for pair in fields.chunks(2) {
+                if let [k, v] = pair {
+                    let (key, unit) = split_key(k);
+                    notes.entry(key).or_insert((unit, v.to_string()));
+                }
+            }
+        } else if let [single] = fields {
+            if let Some((k, v)) = single.split_once(':') {
+                let (key, unit) = split_key(k);
+                notes.entry(key).or_insert((unit, v.trim().to_string()));
+            }
+        }
+    }
+    if !notes
+        .get("device")
+        .is_some_and(|(_, v)| v.contains("Chiaro"))
+    {
+        return Err(FormatError::malformed(
+            name,
+            "no \"Device:<TAB>Chiaro\" line; not an Optics11 Chiaro export",
+        ));
+    }
+    let Some(cols) = columns else {
+        return Err(FormatError::malformed(
+            name,
+            "no data header line \"Time (s)<TAB>Load (uN)<TAB>...\"",
+        ));
+    };
+    let find = |c: Col| cols.iter().position(|&(x, _)| x == c);
+    let (Some(it), Some(il), Some(ic), Some(ip)) = (
+        find(Col::Time),
+        find(Col::Load),
+        find(Col::Cantilever),
+        find(Col::Piezo),
+    ) else {
+        return Err(FormatError::malformed(
+            name,
+            "data header lacks one of the Time, Load, Cantilever and Piezo columns",
+        ));
+    };
+    let scale = |i: usize| cols.get(i).map_or(1.0, |&(_, s)| s);
+    let (st, sl, sc, sp) = (scale(it), scale(il), scale(ic), scale(ip));
+
+    let mut time = Vec::new();
+    let mut load = Vec::new();
+    let mut cant = Vec::new();
+    let mut piezo = Vec::new();
+    for (no, line) in lines {
+        let fields: Vec<&str> = line.split('\t').collect();
+        if fields.len() != cols.len() {
+            return Err(FormatError::malformed(
+                name,
+                format!(
+                    "line {}: {} fields, the data header has {}",
+                    no + 1,
+                    fields.len(),
+                    cols.len()
+                ),
+            ));
+        }
+        let get = |i: usize| -> Result<f64, FormatError> {
+            let f = fields.get(i).map_or("", |f| f.trim());
+            f.parse::<f64>().map_err(|_| {
+                FormatError::malformed(
+                    name,
+                    format!(
+                        "line {}: {:?} is not a number",
+                        no + 1,
+                        f.chars().take(40).collect::<String>()
+                    ),
+                )
+            })
+        };
+        time.push(get(it)? * st);
+        load.push(get(il)? * sl);
+        cant.push(get(ic)? * sc);
+        piezo.push(get(ip)? * sp);
+    }
+    if time.len() < 2 {
+        return Err(FormatError::malformed(
+            name,
+            format!("{} data rows; a force curve needs at least two", time.len()),
+        ));
+    }
+
+    // Calibration.
+    let num = |key: &str, base: &str| -> Option<f64> {
+        let (unit, value) = notes.get(key)?;
+        let v: f64 = value.parse().ok().filter(|v: &f64| v.is_finite())?;
+        Some(v * unit_scale(unit, base)?)
+    };
+    let file_k = num("k", "N/m").filter(|k| *k > 0.0);
+    let Some(k) = opts.spring_constant.or(file_k) else {
+        return Err(FormatError::MissingMetadata {
+            path: name.to_string(),
+            what: "spring constant".into(),
+            flag: "--spring-constant".into(),
+        });
+    };
+    let force_scale = match (opts.spring_constant, file_k) {
+        (Some(new), Some(old)) => new / old,
+        _ => 1.0,
+    };
+
+    let Some(imax) = load
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.is_finite())
+        .fold(None, |best: Option<(usize, f64)>, (i, &f)| match best {
+            Some((_, b)) if b >= f => best,
+            _ => Some((i, f)),
+        })
+        .map(|(i, _)| i)
+    else {
+        return Err(FormatError::malformed(
+            name,
+            "the load column has no finite value",
+        ));
+    };
+
+    let mut segments = Vec::with_capacity(2);
+    for (kind, range) in [
+        (SegmentKind::Approach, 0..imax + 1),
+        (SegmentKind::Retract, imax + 1..time.len()),
+    ] {
+        if range.is_empty() {
+            continue;
+        }
+        let (Some(t), Some(f), Some(c), Some(p)) = (
+            time.get(range.clone()),
+            load.get(range.clone()),
+            cant.get(range.clone()),
+            piezo.get(range),
+        ) else {
+            continue;
+        };
+        let mut s = Segment::new(kind);
+        s.time = t.to_vec();
+        s.force = f.iter().map(|f| f * force_scale).collect();
+        s.deflection = c.to_vec();
+        s.height_piezo = p.iter().map(|p| -p).collect();
+        s.tip_position = p.iter().zip(c).map(|(p, c)| -p + c).collect();
+        segments.push(s);
+    }
+
+    let text_of = |key: &str| {
+        notes
+            .get(key)
+            .map(|(_, v)| v.clone())
+            .filter(|v| !v.is_empty())
+    };
+    let device = text_of("device");
+    let software = match (device.clone(), text_of("software version")) {
+        (Some(d), Some(v)) => Some(format!("{d} {v}")),
+        (d, v) => v.or(d),
+    };
+    let date = match (text_of("date"), text_of("time")) {
+        (Some(d), Some(t)) => Some(format!("{d} {t}")),
+        (d, t) => d.or(t),
+    };
+    let index_of = |key: &str| {
+        notes
+            .get(key)
+            .filter(|(u, _)| u == "#")
+            .and_then(|(_, v)| v.parse::<u32>().ok())
+            .and_then(|v| v.checked_sub(1))
+    };
+    let span = time.last().copied().unwrap_or(0.0) - time.first().copied().unwrap_or(0.0);
+    let sampling_rate = Some((time.len() - 1) as f64 / span).filter(|r| r.is_finite() && *r > 0.0);
+    let speed = num("piezo speed", "m/s").filter(|v| *v > 0.0);
+    let meta = Metadata {
+        spring_constant: Some(k),
+        sensitivity: opts.sensitivity,
+        tip_radius: num("tip radius", "m").filter(|r| *r > 0.0),
+        speed_approach: speed,
+        speed_retract: speed,
+        sampling_rate,
+        setpoint: num("max load", "N"),
+        position_x: num("x-position", "m"),
+        position_y: num("y-position", "m"),
+        grid_index: index_of("x").zip(index_of("y")),
+        instrument: device,
+        software,
+        date,
+        format: Some("chiaro-txt".into()),
+    };
+    Ok(Curve {
+        source: name.to_string(),
+        index: 0,
+        segments,
+        meta,
+    })
+}
+
+fn parse_columns(name: &str, line: &str) -> Result<Vec<(Col, f64)>, FormatError> {
+    line.split('\t')
+        .map(|field| {
+            let (key, unit) = split_key(field);
+            let (col, base) = match key.as_str() {
+                "time" => (Col::Time, "s"),
+                "load" => (Col::Load, "N"),
+                "cantilever" => (Col::Cantilever, "m"),
+                "piezo" => (Col::Piezo, "m"),
+                _ => return Ok((Col::Other, 1.0)),
+            };
+            let scale = unit_scale(&unit, base).ok_or_else(|| {
+                FormatError::malformed(name, format!("column {field:?}: unknown unit {unit:?}"))
+            })?;
+            Ok((col, scale))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
+    const MEMBER: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.txt";
+
+    fn data_dir() -> Option<PathBuf> {
+        let dir = [
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
+            "/work/shared/data/real/",
+        ]
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.is_dir());
+        if dir.is_none() {
+            eprintln!("SKIP: no data directory");
+        }
+        dir
+    }
+
+    fn load(file: &str) -> Option<Vec<u8>> {
+        match std::fs::read(data_dir()?.join(file)) {
+            Ok(b) => Some(b),
+            Err(e) => {
+                eprintln!("SKIP: {file}: {e}");
+                None
+            }
+        }
+    }
+
+    /// The `.txt` inside the shared zip.
+    fn member(zip_bytes: &[u8]) -> Vec<u8> {
+        let mut zip = zip::ZipArchive::new(std::io::Cursor::new(zip_bytes)).expect("zip");
+        let mut f = zip.by_name(MEMBER).expect("member");
+        let mut buf = Vec::new();
+        f.read_to_end(&mut buf).expect("read member");
+        buf
+    }
+
+    fn approx(a: Option<f64>, b: f64) -> bool {
+        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
+    }
+
+    #[test]
+    fn reads_the_example() {
+        let Some(bytes) = load(FILE) else { return };
+        assert!(detect(&bytes));
+        let curves = read(FILE, &bytes, &ReadOptions::default()).expect("read");
+        assert_eq!(curves.len(), 1);
+        let c = &curves[0];
+        assert_eq!(c.source, FILE);
+        assert_eq!(c.segments.len(), 2);
+        let (a, r) = (&c.segments[0], &c.segments[1]);
+        assert_eq!(a.kind, SegmentKind::Approach);
+        assert_eq!(r.kind, SegmentKind::Retract);
+        assert_eq!(a.len(), 12664);
+        assert_eq!(r.len(), 1163);
+        for s in [a, r] {
+            let n = s.len();
+            for col in [
+                &s.time,
+                &s.force,
+                &s.deflection,
+                &s.height_piezo,
+                &s.tip_position,
+            ] {
+                assert_eq!(col.len(), n);
+            }
+        }
+        // 0.000000 -0.000308 0.000000 -16.214418 64.971622 -0.003091
+        assert_eq!(a.time[0], 0.0);
+        assert!((a.force[0] + 0.000308e-6).abs() < 1e-20);
+        assert!((a.deflection[0] + 16.214418e-9).abs() < 1e-20);
+        assert!((a.height_piezo[0] + 64.971622e-9).abs() < 1e-20);
+        assert!((a.tip_position[0] - (-64.971622e-9 - 16.214418e-9)).abs() < 1e-20);
+        // The maximum load (0.049240 uN) ends the approach.
+        assert!((a.force[12663] - 0.049240e-6).abs() < 1e-18);
+        assert!(a.force.iter().chain(&r.force).all(|&f| f <= a.force[12663]));
+        assert!((r.time[1162] - 13.826).abs() < 1e-12);
+        let m = &c.meta;
+        assert!(approx(m.spring_constant, 0.019));
+        assert!(approx(m.setpoint, 0.05e-6));
+        assert!(approx(m.speed_approach, 7e-6));
+        assert!(approx(m.speed_retract, 7e-6));
+        assert!(approx(m.tip_radius, 27.5e-6));
+        assert!(approx(m.position_x, 5314.32e-6));
+        assert!(approx(m.position_y, 5500.88e-6));
+        assert!(m.sampling_rate.is_some_and(|r| (r - 1000.0).abs() < 1e-6));
+        assert_eq!(m.grid_index, Some((0, 0)));
+        assert_eq!(m.instrument.as_deref(), Some("Chiaro"));
+        assert_eq!(m.software.as_deref(), Some("Chiaro V3.5.0"));
+        assert_eq!(m.date.as_deref(), Some("12/05/2025 11:20:38"));
+        assert_eq!(m.format.as_deref(), Some("chiaro-txt"));
+        assert_eq!(m.sensitivity, None);
+
+        // The bare .txt reads the same.
+        let txt = member(&bytes);
+        assert!(detect(&txt));
+        let plain = read(MEMBER, &txt, &ReadOptions::default()).expect("txt");
+        assert_eq!(plain[0].segments, c.segments);
+    }
+
+    #[test]
+    fn force_and_tip_match_reference() {
+        let Some(dir) = data_dir() else { return };
+        let Some(bytes) = load(FILE) else { return };
+        let c = &read(FILE, &bytes, &ReadOptions::default()).expect("read")[0];
+        let path = dir
+            .join("../reference/preprocessed")
+            .join(format!("{FILE}_{MEMBER}_000.csv"));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            eprintln!("SKIP: no reference {}", path.display());
+            return;
+        };
+        let rows: Vec<(f64, f64)> = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| {
+                let mut it = l.split(',').skip(1);
+                Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+            })
+            .collect();
+        let force: Vec<f64> = c.segments.iter().flat_map(|s| s.force.clone()).collect();
+        let tip: Vec<f64> = c
+            .segments
+            .iter()
+            .flat_map(|s| s.tip_position.clone())
+            .collect();
+        assert_eq!(force.len(), rows.len());
+        let f_off = force[0] - rows[0].1;
+        let x_off = tip[0] - rows[0].0;
+        for (i, ((f, x), (rx, rf))) in force.iter().zip(&tip).zip(&rows).enumerate() {
+            assert!((f - f_off - rf).abs() <= 1e-15, "force {i}: {f} vs {rf}");
+            assert!((x - x_off - rx).abs() <= 1e-14, "tip {i}: {x} vs {rx}");
+        }
+    }
+
+    #[test]
+    fn spring_constant_override_and_missing() {
+        let Some(bytes) = load(FILE) else { return };
+        let txt = member(&bytes);
+        let base = &read(MEMBER, &txt, &ReadOptions::default()).expect("read")[0];
+        let opts = ReadOptions {
+            spring_constant: Some(0.038),
+            sensitivity: None,
+        };
+        let c = &read(MEMBER, &txt, &opts).expect("read")[0];
+        assert_eq!(c.meta.spring_constant, Some(0.038));
+        let (f0, f1) = (base.segments[0].force[5000], c.segments[0].force[5000]);
+        assert!((f1 - 2.0 * f0).abs() <= 1e-12 * f0.abs());
+        assert_eq!(c.segments[0].tip_position, base.segments[0].tip_position);
+
+        let text = String::from_utf8_lossy(&txt).replace("k (N/m)\t0.019", "kk\t0.019");
+        match read(MEMBER, text.as_bytes(), &ReadOptions::default()) {
+            Err(FormatError::MissingMetadata { what, flag, .. }) => {
+                assert_eq!(what, "spring constant");
+                assert_eq!(flag, "--spring-constant");
+            }
+            other => panic!("expected MissingMetadata, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn detect_rejects_other_formats() {
+        let Some(dir) = data_dir() else { return };
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
+        let mut n = 0;
+        for e in entries.flatten() {
+            let fname = e.file_name().to_string_lossy().into_owned();
+            if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
+                continue;
+            }
+            let Ok(bytes) = std::fs::read(e.path()) else {
+                continue;
+            };
+            assert_eq!(
+                detect(&bytes),
+                fname.starts_with("fmt-chiaro-txt"),
+                "{fname}"
+            );
+            n += 1;
+        }
+        // The generic CSV reader's files share the .csv/.txt suffixes.
+        for rel in [
+            "tests/data/spot3_approach_force_cfo.txt",
+            "examples/data/synth_001.csv",
+        ] {
+            let found = [
+                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
+                format!("/work/main/{rel}"),
+            ]
+            .into_iter()
+            .find_map(|p| std::fs::read(p).ok());
+            if let Some(bytes) = found {
+                assert!(!detect(&bytes), "{rel}");
+                n += 1;
+            }
+        }
+        assert!(n > 5, "only {n} files checked");
+    }
+
+    #[test]
+    fn corrupt_inputs_never_panic() {
+        let Some(zipped) = load(FILE) else { return };
+        let txt = member(&zipped);
+        for bytes in [&txt, &zipped] {
+            let n = bytes.len();
+            for cut in (0..n).step_by((n / 300).max(1)) {
+                let _ = detect(&bytes[..cut]);
+                let _ = read("cut", &bytes[..cut], &ReadOptions::default());
+            }
+            let mut state: u64 = 0x0DDB_1A5E_5BAD_5EED;
+            for _ in 0..60 {
+                let mut b = bytes.clone();
+                for _ in 0..8 {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    let i = (state % n as u64) as usize;
+                    b[i] ^= (state >> 32) as u8 | 1;
+                }
+                let _ = detect(&b);
+                let _ = read("flip", &b, &ReadOptions::default());
+            }
+        }
+        // Header only, no data; cut before the data header.
+        assert!(read("cut", &txt[..1000], &ReadOptions::default()).is_err());
+        assert!(read(
+            "x",
+            b"Device:\tChiaro\nTime (s)\tLoad (uN)\n",
+            &ReadOptions::default()
+        )
+        .is_err());
+    }
+}

@@ -1,0 +1,546 @@
+//! afmformats' own tab-separated export (`.tab`).
+//!
+//! Layout (CRLF line ends):
+//!
+//! ```text
+//! # afmformats 0.13.3
+//! #
+//! # BEGIN METADATA
+//! # {  …JSON object, one line per "# " line…  }
+//! # END METADATA
+//! #
+//! # force<TAB>height (measured)<TAB>height (piezo)<TAB>segment<TAB>time
+//! -6.8435897e-10<TAB>5.5194395e-05<TAB>3.7871432e-05<TAB>False<TAB>1.125
+//! ```
+//!
+//! The last `#` line is the column header. Columns are already SI:
+//! `force` (N), `height (measured)` (m), `height (piezo)` (m), `time` (s),
+//! `tip position` (m); `segment` is an integer (`True`/`False` accepted)
+//! numbering the segments of the imaging mode: force-distance 0 approach,
+//! 1 retract; creep-compliance 0 approach, 1 pause, 2 retract;
+//! stress-relaxation 0 pause (before), 1 approach, 2 pause, 3 retract.
+//! Other columns (`index`, unknown names) are ignored; `nan` is accepted.
+//!
+//! Some exports (e.g. afmformats 0.13.3) lack the line break after the
+//! header, so the first sample is glued to the last column name
+//! (`time-6.7744671e-10<TAB>…`). As afmformats does, that glued row is not
+//! read as data (the metadata's `point count` matches the remaining rows);
+//! the column name is recovered.
+//!
+//! Metadata (JSON keys, SI): `spring constant`, `sensitivity`,
+//! `speed approach`/`speed retract`, `rate approach` (sampling rate),
+//! `setpoint`, `position x`/`position y`, `grid index x`/`grid index y`,
+//! `instrument`, `software` + `software version`, `date` + `time`,
+//! `enum` (curve index). A [`ReadOptions`] spring constant or sensitivity
+//! replaces the file's and, when the file states its own, rescales the
+//! force by the ratio (force = deflection voltage · sensitivity · k).
+//!
+//! Checked: the `# afmformats` first line, valid JSON metadata, a header
+//! with `force` and a height column, the field count and numbers of every
+//! row, segment numbers valid for the imaging mode, no empty segment.
+
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use serde_json::{Map, Value};
+
+const MAGIC: &str = "# afmformats";
+
+/// True when the file starts with `# afmformats`.
+pub fn detect(bytes: &[u8]) -> bool {
+    let b = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    b.starts_with(MAGIC.as_bytes())
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Col {
+    Force,
+    HeightMeasured,
+    HeightPiezo,
+    Time,
+    TipPosition,
+    Segment,
+    Ignored,
+}
+
+const KNOWN: [(&str, Col); 7] = [
+    ("force", Col::Force),
+    ("height (measured)", Col::HeightMeasured),
+    ("height (piezo)", Col::HeightPiezo),
+    ("time", Col::Time),
+    ("tip position", Col::TipPosition),
+    ("segment", Col::Segment),
+    ("index", Col::Ignored),
+];
+
+fn column_of(name: &str) -> Option<Col> {
+    KNOWN.iter().find(|(n, _)| *n == name).map(|&(_, c)| c)
+}
+
+/// Reads the curve of an afmformats `.tab` export.
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    if !detect(bytes) {
+        return Err(FormatError::malformed(
+            name,
+            format!("first line does not start with {MAGIC:?}; not an afmformats .tab file"),
+        ));
+    }
+    let text = String::from_utf8_lossy(bytes);
+    let text = text.trim_start_matches('\u{feff}');
+    let mut lines = text
+        .lines()
+        .map(|l| l.trim_end_matches('\r'))
+        .enumerate()
+        .peekable();
+
+    // Comment block: metadata JSON and the header (the last '#' line).
+    let mut json = String::new();
+    let mut in_meta = false;
+    let mut saw_meta = false;
+    let mut header: Option<&str> = None;
+    while let Some((_, line)) = lines.next_if(|(_, l)| l.starts_with('#')) {
+        let body = line.strip_prefix('#').unwrap_or(line);
+        let body = body.strip_prefix(' ').unwrap_or(body);
+        match body.trim() {
+            "BEGIN METADATA" => in_meta = true,
+            "END METADATA" => {
+                in_meta = false;
+                saw_meta = true;
+            }
+            _ if in_meta => {
+                json.push_str(body);
+                json.push('\n');
+            }
+            _ => {}
+        }
+        header = Some(body);
+    }
+    if in_meta {
+        return Err(FormatError::malformed(
+            name,
+            "metadata block is not closed by \"# END METADATA\"",
+        ));
+    }
+    let meta_json: Map<String, Value> = if saw_meta {
+        serde_json::from_str(&json).map_err(|e| {
+            FormatError::malformed(name, format!("metadata is not a JSON object ({e})"))
+        })?
+    } else {
+        Map::new()
+    };
+    let header = header.unwrap_or("");
+    let mut cols = Vec::new();
+    for field in header.split('\t') {
+        let field = field.trim();
+        if let Some(c) = column_of(field) {
+            cols.push(c);
+            continue;
+        }
+        // A sample glued to the last column name (missing line break).
+        let glued = KNOWN.iter().find(|(n, _)| {
+            field
+                .strip_prefix(n)
+                .is_some_and(|rest| rest.trim().parse::<f64>().is_ok())
+        });
+        match glued {
+            Some(&(_, c)) => {
+                cols.push(c);
+                break;
+            }
+            None => cols.push(Col::Ignored),
+        }
+    }
+    let find = |c: Col| cols.iter().position(|&x| x == c);
+    if find(Col::Force).is_none() {
+        return Err(FormatError::malformed(
+            name,
+            format!(
+                "column header {:?} has no \"force\" column",
+                truncate(header)
+            ),
+        ));
+    }
+    if find(Col::HeightMeasured).is_none()
+        && find(Col::HeightPiezo).is_none()
+        && find(Col::TipPosition).is_none()
+    {
+        return Err(FormatError::malformed(
+            name,
+            "column header has no \"height (measured)\", \"height (piezo)\" or \"tip position\" column",
+        ));
+    }
+    let Some(seg_col) = find(Col::Segment) else {
+        return Err(FormatError::malformed(
+            name,
+            "column header has no \"segment\" column",
+        ));
+    };
+
+    let mode = meta_json
+        .get("imaging mode")
+        .and_then(Value::as_str)
+        .unwrap_or("force-distance");
+    let kinds: &[SegmentKind] = match mode {
+        "force-distance" => &[SegmentKind::Approach, SegmentKind::Retract],
+        "creep-compliance" => &[
+            SegmentKind::Approach,
+            SegmentKind::Pause,
+            SegmentKind::Retract,
+        ],
+        "stress-relaxation" => &[
+            SegmentKind::Pause,
+            SegmentKind::Approach,
+            SegmentKind::Pause,
+            SegmentKind::Retract,
+        ],
+        other => {
+            return Err(FormatError::malformed(
+                name,
+                format!("unknown imaging mode {other:?}"),
+            ))
+        }
+    };
+    let mut segments: Vec<Segment> = kinds.iter().map(|&k| Segment::new(k)).collect();
+
+    for (no, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split('\t').collect();
+        if fields.len() != cols.len() {
+            return Err(FormatError::malformed(
+                name,
+                format!(
+                    "line {}: {} fields, the header has {}",
+                    no + 1,
+                    fields.len(),
+                    cols.len()
+                ),
+            ));
+        }
+        let seg_field = fields.get(seg_col).map_or("", |f| f.trim());
+        let seg = match seg_field {
+            "True" | "true" => Some(1),
+            "False" | "false" => Some(0),
+            s => s.parse::<usize>().ok(),
+        };
+        let Some(s) = seg.and_then(|i| segments.get_mut(i)) else {
+            return Err(FormatError::malformed(
+                name,
+                format!(
+                    "line {}: segment {seg_field:?} is not one of 0..{} ({mode})",
+                    no + 1,
+                    kinds.len()
+                ),
+            ));
+        };
+        for (&c, f) in cols.iter().zip(&fields) {
+            let target = match c {
+                Col::Force => &mut s.force,
+                Col::HeightMeasured => &mut s.height_measured,
+                Col::HeightPiezo => &mut s.height_piezo,
+                Col::Time => &mut s.time,
+                Col::TipPosition => &mut s.tip_position,
+                Col::Segment | Col::Ignored => continue,
+            };
+            let v = f.trim().parse::<f64>().map_err(|_| {
+                FormatError::malformed(
+                    name,
+                    format!("line {}: {:?} is not a number", no + 1, truncate(f)),
+                )
+            })?;
+            target.push(v);
+        }
+    }
+    if let Some(s) = segments.iter().find(|s| s.is_empty()) {
+        return Err(FormatError::malformed(
+            name,
+            format!("no sample in the {} segment", s.kind),
+        ));
+    }
+
+    let mut meta = metadata(&meta_json);
+    // Calibration override rescales the force (F = V·sens·k).
+    let mut scale = 1.0;
+    if let Some(k) = opts.spring_constant {
+        if let Some(old) = meta.spring_constant.filter(|v| *v != 0.0) {
+            scale *= k / old;
+        }
+        meta.spring_constant = Some(k);
+    }
+    if let Some(sens) = opts.sensitivity {
+        if let Some(old) = meta.sensitivity.filter(|v| *v != 0.0) {
+            scale *= sens / old;
+        }
+        meta.sensitivity = Some(sens);
+    }
+    if scale != 1.0 {
+        for s in &mut segments {
+            s.force.iter_mut().for_each(|f| *f *= scale);
+        }
+    }
+    let index = meta_json
+        .get("enum")
+        .and_then(Value::as_u64)
+        .and_then(|i| usize::try_from(i).ok())
+        .unwrap_or(0);
+    Ok(vec![Curve {
+        source: name.to_string(),
+        index,
+        segments,
+        meta,
+    }])
+}
+
+fn metadata(m: &Map<String, Value>) -> Metadata {
+    let num = |k: &str| m.get(k).and_then(Value::as_f64).filter(|v| v.is_finite());
+    let text = |k: &str| m.get(k).and_then(Value::as_str).map(str::to_string);
+    let grid = |k: &str| {
+        m.get(k)
+            .and_then(Value::as_u64)
+            .and_then(|v| u32::try_from(v).ok())
+    };
+    let software = match (text("software"), text("software version")) {
+        (Some(s), Some(v)) => Some(format!("{s} {v}")),
+        (s, v) => s.or(v),
+    };
+    let date = match (text("date"), text("time")) {
+        (Some(d), Some(t)) => Some(format!("{d} {t}")),
+        (d, t) => d.or(t),
+    };
+    Metadata {
+        spring_constant: num("spring constant"),
+        sensitivity: num("sensitivity"),
+        tip_radius: None,
+        speed_approach: num("speed approach"),
+        speed_retract: num("speed retract"),
+        sampling_rate: num("rate approach"),
+        setpoint: num("setpoint"),
+        position_x: num("position x"),
+        position_y: num("position y"),
+        grid_index: grid("grid index x").zip(grid("grid index y")),
+        instrument: text("instrument"),
+        software,
+        date,
+        format: Some("tab".into()),
+    }
+}
+
+fn truncate(s: &str) -> String {
+    s.chars().take(60).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    const FILE: &str = "fmt-tab-fd_version_0.13.3.tab";
+
+    fn data_dir() -> Option<PathBuf> {
+        let dir = [
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
+            "/work/shared/data/real/",
+        ]
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.is_dir());
+        if dir.is_none() {
+            eprintln!("SKIP: no data directory");
+        }
+        dir
+    }
+
+    fn load(file: &str) -> Option<Vec<u8>> {
+        match std::fs::read(data_dir()?.join(file)) {
+            Ok(b) => Some(b),
+            Err(e) => {
+                eprintln!("SKIP: {file}: {e}");
+                None
+            }
+        }
+    }
+
+    fn approx(a: Option<f64>, b: f64) -> bool {
+        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
+    }
+
+    #[test]
+    fn reads_the_example() {
+        let Some(bytes) = load(FILE) else { return };
+        assert!(detect(&bytes));
+        let curves = read(FILE, &bytes, &ReadOptions::default()).expect("read");
+        assert_eq!(curves.len(), 1);
+        let c = &curves[0];
+        assert_eq!(c.segments.len(), 2);
+        let (a, r) = (&c.segments[0], &c.segments[1]);
+        assert_eq!(a.kind, SegmentKind::Approach);
+        assert_eq!(r.kind, SegmentKind::Retract);
+        assert_eq!(a.len(), 3146);
+        assert_eq!(r.len(), 882);
+        for s in [a, r] {
+            let n = s.len();
+            assert_eq!(s.force.len(), n);
+            assert_eq!(s.height_measured.len(), n);
+            assert_eq!(s.height_piezo.len(), n);
+            assert_eq!(s.time.len(), n);
+        }
+        // First data line (line 27): -6.8435897e-10 5.5194395e-05 3.7871432e-05 False 1.125
+        assert_eq!(a.force[0], -6.8435897e-10);
+        assert_eq!(a.height_measured[0], 5.5194395e-05);
+        assert_eq!(a.height_piezo[0], 3.7871432e-05);
+        assert_eq!(a.time[0], 1.125);
+        assert_eq!(r.time[881], 3.1385);
+        assert_eq!(r.force[881], -8.1882554e-10);
+        let m = &c.meta;
+        assert!(approx(m.spring_constant, 0.02230065831827453));
+        assert!(approx(m.sensitivity, 9.120708714532604e-08));
+        assert!(approx(m.speed_approach, 1.111934766493699e-05));
+        assert!(approx(m.speed_retract, 2.4999999999999998e-05));
+        assert!(approx(m.sampling_rate, 2000.0));
+        assert!(approx(m.setpoint, 6.000000000000001e-09));
+        assert!(approx(m.position_x, -0.0021390848214285713));
+        assert!(approx(m.position_y, -0.002565485491071429));
+        assert_eq!(m.instrument.as_deref(), Some("JPK00758-CellHesion-200"));
+        assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
+        assert_eq!(m.format.as_deref(), Some("tab"));
+        assert_eq!(c.index, 0);
+    }
+
+    #[test]
+    fn force_matches_reference() {
+        let Some(dir) = data_dir() else { return };
+        let Some(bytes) = load(FILE) else { return };
+        let c = &read(FILE, &bytes, &ReadOptions::default()).expect("read")[0];
+        let path = dir
+            .join("../reference/preprocessed")
+            .join(format!("{FILE}_000.csv"));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            eprintln!("SKIP: no reference {}", path.display());
+            return;
+        };
+        let reference: Vec<f64> = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').nth(2)?.parse().ok())
+            .collect();
+        let mine: Vec<f64> = c.segments.iter().flat_map(|s| s.force.clone()).collect();
+        assert_eq!(mine.len(), reference.len());
+        let offset = mine[0] - reference[0];
+        let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
+        for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
+            assert!(
+                (a - offset - b).abs() <= 1e-9 * scale,
+                "sample {i}: {a} vs {b}"
+            );
+        }
+    }
+
+    #[test]
+    fn override_rescales_force() {
+        let Some(bytes) = load(FILE) else { return };
+        let base = &read(FILE, &bytes, &ReadOptions::default()).expect("read")[0];
+        let k0 = base.meta.spring_constant.expect("k");
+        let opts = ReadOptions {
+            spring_constant: Some(2.0 * k0),
+            sensitivity: None,
+        };
+        let c = &read(FILE, &bytes, &opts).expect("read")[0];
+        assert_eq!(c.meta.spring_constant, Some(2.0 * k0));
+        let (f0, f1) = (base.segments[0].force[10], c.segments[0].force[10]);
+        assert!((f1 - 2.0 * f0).abs() <= 1e-12 * f0.abs());
+    }
+
+    #[test]
+    fn synthetic_files() {
+        let ok = "# afmformats 0.18.0\r\n#\r\n# BEGIN METADATA\r\n# {\r\n#   \"enum\": 3,\r\n\
+                  #   \"imaging mode\": \"creep-compliance\",\r\n#   \"date\": \"2020-01-02\",\r\n\
+                  #   \"time\": \"10:11:12.5\"\r\n# }\r\n# END METADATA\r\n#\r\n\
+                  # force\theight (measured)\tsegment\r\n1e-9\t1e-6\t0\r\n2e-9\t0.9e-6\t1\r\n\
+                  nan\t0.8e-6\t2\r\n";
+        let c = &read("x.tab", ok.as_bytes(), &ReadOptions::default()).expect("read")[0];
+        assert_eq!(c.index, 3);
+        assert_eq!(c.segments.len(), 3);
+        assert_eq!(c.segments[1].kind, SegmentKind::Pause);
+        assert!(c.segments[2].force[0].is_nan());
+        assert_eq!(c.meta.date.as_deref(), Some("2020-01-02 10:11:12.5"));
+        for bad in [
+            ok.replace("\t2\r\n", "\t3\r\n"),
+            ok.replace("# END METADATA\r\n", ""),
+            ok.replace("\"enum\": 3,", "\"enum\": 3"),
+            ok.replace("nan\t", "x\t"),
+            ok.replace("\t0\r\n", "\t0\t7\r\n"),
+            ok.replace("# force", "# forc"),
+            ok.replace("creep-compliance", "bogus"),
+            ok.replace("# afmformats", "# afm"),
+        ] {
+            assert!(
+                read("x.tab", bad.as_bytes(), &ReadOptions::default()).is_err(),
+                "{bad}"
+            );
+        }
+    }
+
+    #[test]
+    fn detect_rejects_other_formats() {
+        let Some(dir) = data_dir() else { return };
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
+        let mut n = 0;
+        for e in entries.flatten() {
+            let fname = e.file_name().to_string_lossy().into_owned();
+            if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
+                continue;
+            }
+            let Ok(bytes) = std::fs::read(e.path()) else {
+                continue;
+            };
+            assert_eq!(detect(&bytes), fname.starts_with("fmt-tab"), "{fname}");
+            n += 1;
+        }
+        // The generic CSV reader's files share the .csv/.txt suffixes.
+        for rel in [
+            "tests/data/spot3_approach_force_cfo.txt",
+            "examples/data/synth_001.csv",
+        ] {
+            let found = [
+                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
+                format!("/work/main/{rel}"),
+            ]
+            .into_iter()
+            .find_map(|p| std::fs::read(p).ok());
+            if let Some(bytes) = found {
+                assert!(!detect(&bytes), "{rel}");
+                n += 1;
+            }
+        }
+        assert!(n > 5, "only {n} files checked");
+    }
+
+    #[test]
+    fn corrupt_inputs_never_panic() {
+        let Some(bytes) = load(FILE) else { return };
+        let n = bytes.len();
+        for cut in (0..n).step_by((n / 400).max(1)) {
+            let _ = detect(&bytes[..cut]);
+            let _ = read("cut", &bytes[..cut], &ReadOptions::default());
+        }
+        // Cuts inside the comment block are errors.
+        for cut in [10, 100, 400, 700] {
+            assert!(read("cut", &bytes[..cut], &ReadOptions::default()).is_err());
+        }
+        let mut state: u64 = 0x1234_5678_9ABC_DEF1;
+        for _ in 0..300 {
+            let mut b = bytes.clone();
+            for _ in 0..8 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let i = (state % n as u64) as usize;
+                b[i] ^= (state >> 32) as u8 | 1;
+            }
+            let _ = detect(&b);
+            let _ = read("flip", &b, &ReadOptions::default());
+        }
+    }
+}
