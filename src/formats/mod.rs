@@ -9,6 +9,7 @@
 //! | [`ntmdt`] | `.txt` | NT-MDT Nova exports (need spring constant and sensitivity) |
 //! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro exports |
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
+//! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
 //!
 //! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
 //! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
@@ -17,6 +18,7 @@
 pub mod afm_workshop;
 pub mod chiaro;
 pub mod csv;
+pub mod igor;
 pub mod jpk;
 pub mod ntmdt;
 pub mod tab;
@@ -46,7 +48,7 @@ pub enum FormatError {
         source: std::io::Error,
     },
     /// No reader knows this suffix.
-    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .tab .zip .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
+    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .tab .zip .ibw .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
     UnknownFormat {
         /// The file.
         path: String,
@@ -128,6 +130,8 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
         jpk::read(name, bytes, opts)
     } else if lower.ends_with(".tab") {
         tab::read(name, bytes, opts)
+    } else if lower.ends_with(".ibw") {
+        igor::read(name, bytes, opts)
     } else if lower.ends_with(".zip") {
         if afm_workshop::detect(bytes) {
             afm_workshop::read(name, bytes, opts)
