@@ -121,23 +121,28 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         b','
     };
     let quoted = bytes.contains(&b'"');
-    let mut reader = ::csv::ReaderBuilder::new()
-        .delimiter(delimiter)
-        .comment(Some(b'#'))
-        .flexible(false)
-        .trim(::csv::Trim::All)
-        .from_reader(bytes);
-    let columns: Vec<Option<Column>> = if quoted {
-        let headers = reader
-            .headers()
-            .map_err(|e| FormatError::malformed(name, format!("bad header row: {e}")))?
-            .clone();
-        headers.iter().map(column_of).collect()
-    } else {
-        header_line
+    // The csv crate's reader only for quoted fields (building it costs
+    // more than splitting a small file).
+    let mut reader = quoted.then(|| {
+        ::csv::ReaderBuilder::new()
+            .delimiter(delimiter)
+            .comment(Some(b'#'))
+            .flexible(false)
+            .trim(::csv::Trim::All)
+            .from_reader(bytes)
+    });
+    let columns: Vec<Option<Column>> = match reader.as_mut() {
+        Some(r) => {
+            let headers = r
+                .headers()
+                .map_err(|e| FormatError::malformed(name, format!("bad header row: {e}")))?
+                .clone();
+            headers.iter().map(column_of).collect()
+        }
+        None => header_line
             .split(delimiter as char)
             .map(column_of)
-            .collect()
+            .collect(),
     };
     let has = |c: Column| columns.contains(&Some(c));
     if !(has(Column::Force) || has(Column::Deflection) || has(Column::DeflectionVolts)) {
@@ -193,7 +198,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         rows.push((kind, values));
         Ok(())
     };
-    if quoted {
+    if let Some(reader) = reader.as_mut() {
         // Quoted fields: the csv crate's full reader.
         let mut record = ::csv::StringRecord::new();
         let mut row = 2usize;
@@ -208,9 +213,9 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         }
     } else {
         // Plain numeric tables (every file we write or ship): split lines
-        // and fields of the already validated text. Reading was ~30 % of an
-        // end-to-end batch run with the general reader; splitting here took
-        // the run from 2,803 to over 3,000 curves/s (scripts/bench_e2e.py).
+        // and fields of the already validated text. With the csv crate's
+        // reader, reading took ~42 % of the CPU of an end-to-end batch run
+        // on the synthetic set (perf); this way ~30 %.
         let mut row = 1usize;
         let mut header_seen = false;
         let sep = delimiter as char;
@@ -322,6 +327,22 @@ mod tests {
         let c = &read("t.tsv", text.as_bytes(), &ReadOptions::default()).expect("reads")[0];
         assert_eq!(c.segments.len(), 2);
         assert_eq!(c.segments[0].height_measured, vec![3.0, 2.0, 1.0]);
+    }
+
+    #[test]
+    fn quoted_fields_take_the_general_reader() {
+        let text = "\"tip_position_m\",\"force_N\"\n\"1e-6\",0\n0,\"1e-9\"\n";
+        let c = &read("q.csv", text.as_bytes(), &ReadOptions::default()).expect("reads")[0];
+        let n: usize = c.segments.iter().map(|s| s.len()).sum();
+        assert_eq!(n, 2);
+        assert_eq!(c.segments[0].tip_position[0], 1e-6);
+        let e = read(
+            "q.csv",
+            b"\"tip_position_m\",\"force_N\"\n\"1\"\n",
+            &ReadOptions::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("row 2"), "{e}");
     }
 
     #[test]
