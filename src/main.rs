@@ -6,7 +6,7 @@ mod units;
 use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
 use afmfit::formats::{read_path, ReadOptions};
 use afmfit::models::{BottomEffect, ModelKind};
-use afmfit::output::{Row, TableFormat, TableWriter};
+use afmfit::output::{Provenance, Row, TableFormat, TableWriter};
 use afmfit::pipeline::{run_curve, PipelineOptions};
 use afmfit::preprocess::{ContactPointMethod, FitRange, PreprocessOptions, SplitMode};
 use anyhow::{bail, Context, Result};
@@ -323,26 +323,44 @@ fn pipeline_options(a: &FitArgs) -> Result<PipelineOptions> {
 }
 
 /// One file's outcome: rows, or the error that stopped its reading.
-fn fit_file(path: &std::path::Path, read: &ReadOptions, opts: &PipelineOptions) -> Vec<Row> {
+/// `options` holds, per model, the JSON of every setting used.
+fn fit_file(
+    path: &std::path::Path,
+    read: &ReadOptions,
+    opts: &PipelineOptions,
+    options: &[String],
+) -> Vec<Row> {
     let source = path.display().to_string();
+    let provenance = |c: Option<&afmfit::curve::Curve>, k: usize| Provenance {
+        position_x_m: c.and_then(|c| c.meta.position_x),
+        position_y_m: c.and_then(|c| c.meta.position_y),
+        grid_index: c.and_then(|c| c.meta.grid_index),
+        options: options.get(k).cloned().unwrap_or_default(),
+    };
     match read_path(path, read) {
         Ok(curves) => curves
             .iter()
             .flat_map(|c| {
-                run_curve(c, opts).into_iter().map(|fit| Row {
-                    source: source.clone(),
-                    curve: c.index,
-                    fit,
-                })
+                run_curve(c, opts)
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, fit)| Row {
+                        source: source.clone(),
+                        curve: c.index,
+                        fit,
+                        provenance: provenance(Some(c), k),
+                    })
             })
             .collect(),
         Err(e) => opts
             .fits
             .iter()
-            .map(|f| Row {
+            .enumerate()
+            .map(|(k, f)| Row {
                 source: source.clone(),
                 curve: 0,
                 fit: afmfit::fit::FitResult::failed(f.model.key(), "read_error", e.to_string()),
+                provenance: provenance(None, k),
             })
             .collect(),
     }
@@ -449,6 +467,19 @@ fn info(a: InfoArgs) -> Result<()> {
 fn fit_files(mut a: FitArgs) -> Result<()> {
     a.files = expand(&a.files)?;
     let opts = pipeline_options(&a)?;
+    let options: Vec<String> = opts
+        .fits
+        .iter()
+        .map(|f| {
+            serde_json::json!({
+                "preprocess": &opts.preprocess,
+                "fit": f,
+                "spring_constant_override": a.spring_constant,
+                "sensitivity_override": a.sensitivity,
+            })
+            .to_string()
+        })
+        .collect();
     let read = ReadOptions {
         spring_constant: a.spring_constant,
         sensitivity: a.sensitivity,
@@ -473,7 +504,7 @@ fn fit_files(mut a: FitArgs) -> Result<()> {
         .files
         .par_iter()
         .map(|p| {
-            let r = fit_file(p, &read, &opts);
+            let r = fit_file(p, &read, &opts, &options);
             bar.inc(1);
             r
         })

@@ -39,13 +39,36 @@ pub struct Row {
     pub curve: usize,
     /// The fit.
     pub fit: FitResult,
+    /// Where the curve sits in a map, and the settings that made the fit.
+    pub provenance: Provenance,
 }
 
-fn fields(fit: &FitResult) -> serde_json::Map<String, serde_json::Value> {
-    match serde_json::to_value(fit) {
+/// Map position and settings of a row (written after the fit fields).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Provenance {
+    /// Map position x in m.
+    pub position_x_m: Option<f64>,
+    /// Map position y in m.
+    pub position_y_m: Option<f64>,
+    /// Map grid index (column, row).
+    pub grid_index: Option<(u32, u32)>,
+    /// Every preprocessing and fit option used, as compact JSON.
+    pub options: String,
+}
+
+fn fields(row: &Row) -> serde_json::Map<String, serde_json::Value> {
+    let mut m = match serde_json::to_value(&row.fit) {
         Ok(serde_json::Value::Object(m)) => m,
         _ => serde_json::Map::new(),
-    }
+    };
+    let p = &row.provenance;
+    m.insert("position_x_m".into(), p.position_x_m.into());
+    m.insert("position_y_m".into(), p.position_y_m.into());
+    m.insert("grid_x".into(), p.grid_index.map(|g| g.0).into());
+    m.insert("grid_y".into(), p.grid_index.map(|g| g.1).into());
+    m.insert("afmfit_version".into(), env!("CARGO_PKG_VERSION").into());
+    m.insert("options".into(), p.options.clone().into());
+    m
 }
 
 /// Writes result rows as a table.
@@ -67,7 +90,7 @@ impl<W: Write> TableWriter<W> {
 
     /// Writes one row (and the header before the first one).
     pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
-        let map = fields(&row.fit);
+        let map = fields(row);
         match self.format {
             TableFormat::JsonLines => {
                 let mut obj = serde_json::Map::new();
@@ -196,11 +219,13 @@ mod tests {
                 source: "dir/x.csv".into(),
                 curve: 0,
                 fit: ok,
+                provenance: Provenance::default(),
             },
             Row {
                 source: "dir/x.csv".into(),
                 curve: 0,
                 fit: bad,
+                provenance: Provenance::default(),
             },
         ];
         let mut out = Vec::new();
