@@ -69,9 +69,17 @@ fn fit_writes_csv_and_jsonl_with_provenance() {
             "r2",
             "n_points",
             "flags",
+            "position_x_m",
+            "grid_x",
+            "afmfit_version",
         ] {
             assert!(r.contains_key(k), "column {k}");
         }
+        assert_eq!(r["afmfit_version"], env!("CARGO_PKG_VERSION"));
+        let opts: serde_json::Value =
+            serde_json::from_str(&r["options"]).expect("options are JSON");
+        assert_eq!(opts["fit"]["model"], r["model"].as_str());
+        assert_eq!(opts["preprocess"]["tip_radius"], 2.5e-6);
     }
     let jl = dir.path().join("results.jsonl");
     let st = afmfit()
