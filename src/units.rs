@@ -16,49 +16,50 @@ pub enum Dim {
     Force,
 }
 
-fn units(dim: Dim) -> &'static [(&'static str, f64)] {
+/// Units per dimension with their power of ten (all SI multiples).
+fn units(dim: Dim) -> &'static [(&'static str, i32)] {
     match dim {
         Dim::Number => &[],
         Dim::Length => &[
-            ("m", 1.0),
-            ("mm", 1e-3),
-            ("um", 1e-6),
-            ("µm", 1e-6),
-            ("nm", 1e-9),
-            ("pm", 1e-12),
+            ("m", 0),
+            ("mm", -3),
+            ("um", -6),
+            ("µm", -6),
+            ("nm", -9),
+            ("pm", -12),
         ],
         Dim::Velocity => &[
-            ("m/s", 1.0),
-            ("mm/s", 1e-3),
-            ("um/s", 1e-6),
-            ("µm/s", 1e-6),
-            ("nm/s", 1e-9),
+            ("m/s", 0),
+            ("mm/s", -3),
+            ("um/s", -6),
+            ("µm/s", -6),
+            ("nm/s", -9),
         ],
         Dim::Stiffness => &[
-            ("N/m", 1.0),
-            ("mN/m", 1e-3),
-            ("nN/nm", 1.0),
-            ("pN/nm", 1e-3),
-            ("nN/um", 1e-3),
+            ("N/m", 0),
+            ("mN/m", -3),
+            ("nN/nm", 0),
+            ("pN/nm", -3),
+            ("nN/um", -3),
         ],
-        Dim::Sensitivity => &[("m/V", 1.0), ("nm/V", 1e-9), ("um/V", 1e-6), ("µm/V", 1e-6)],
-        Dim::Time => &[("s", 1.0), ("ms", 1e-3), ("us", 1e-6), ("µs", 1e-6)],
-        Dim::Modulus => &[("Pa", 1.0), ("kPa", 1e3), ("MPa", 1e6), ("GPa", 1e9)],
+        Dim::Sensitivity => &[("m/V", 0), ("nm/V", -9), ("um/V", -6), ("µm/V", -6)],
+        Dim::Time => &[("s", 0), ("ms", -3), ("us", -6), ("µs", -6)],
+        Dim::Modulus => &[("Pa", 0), ("kPa", 3), ("MPa", 6), ("GPa", 9)],
         Dim::Viscosity => &[
-            ("Pa*s", 1.0),
-            ("Pa.s", 1.0),
-            ("Pas", 1.0),
-            ("Pa s", 1.0),
-            ("mPa*s", 1e-3),
-            ("mPa.s", 1e-3),
+            ("Pa*s", 0),
+            ("Pa.s", 0),
+            ("Pas", 0),
+            ("Pa s", 0),
+            ("mPa*s", -3),
+            ("mPa.s", -3),
         ],
         Dim::Force => &[
-            ("N", 1.0),
-            ("mN", 1e-3),
-            ("uN", 1e-6),
-            ("µN", 1e-6),
-            ("nN", 1e-9),
-            ("pN", 1e-12),
+            ("N", 0),
+            ("mN", -3),
+            ("uN", -6),
+            ("µN", -6),
+            ("nN", -9),
+            ("pN", -12),
         ],
     }
 }
@@ -88,10 +89,16 @@ pub fn parse(s: &str, dim: Dim) -> Result<f64, String> {
     if unit.is_empty() {
         return Ok(value);
     }
+    // Scale by re-parsing "<number>e<exponent>": exact where the decimal
+    // is (2.5um is 2.5e-6, not 2.5 × 1e-6 = 2.4999999999999998e-6).
     units(dim)
         .iter()
         .find(|(u, _)| *u == unit)
-        .map(|(_, f)| value * f)
+        .map(|(_, e)| {
+            format!("{num}e{e}")
+                .parse::<f64>()
+                .unwrap_or(value * 10f64.powi(*e))
+        })
         .ok_or_else(|| {
             let known: Vec<_> = units(dim).iter().map(|(u, _)| *u).collect();
             format!(
@@ -113,7 +120,7 @@ mod tests {
     #[test]
     fn parses_units_at_the_edge() {
         assert_eq!(parse("2.5e-6", Dim::Length), Ok(2.5e-6));
-        assert!((parse("2.5um", Dim::Length).unwrap() - 2.5e-6).abs() < 1e-20);
+        assert_eq!(parse("2.5um", Dim::Length), Ok(2.5e-6));
         assert!((parse("10 um/s", Dim::Velocity).unwrap() - 1e-5).abs() < 1e-20);
         assert!((parse("3kPa", Dim::Modulus).unwrap() - 3000.0).abs() < 1e-9);
         assert!(parse("3 furlongs", Dim::Length).is_err());
