@@ -479,28 +479,8 @@ fn parse_time(s: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
-
-    fn data_dir() -> Option<PathBuf> {
-        [
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
-            "/work/shared/data/real/",
-        ]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.is_dir())
-    }
-
-    fn load(file: &str) -> Option<Vec<u8>> {
-        let dir = data_dir()?;
-        match std::fs::read(dir.join(file)) {
-            Ok(b) => Some(b),
-            Err(e) => {
-                eprintln!("SKIP: {file}: {e}");
-                None
-            }
-        }
-    }
+    #[allow(unused_imports)]
+    use crate::formats::test_support::{data_dir, load, repo_file};
 
     /// nanite's preprocessed forces (both segments, in order).
     fn reference_force(file: &str, index: usize) -> Option<Vec<f64>> {
@@ -724,12 +704,7 @@ mod tests {
             "tests/data/spot3_approach_force_cfo.txt",
             "examples/data/synth_001.csv",
         ] {
-            let found = [
-                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
-                format!("/work/main/{rel}"),
-            ]
-            .into_iter()
-            .find_map(|p| std::fs::read(p).ok());
+            let found = repo_file(rel);
             if let Some(bytes) = found {
                 assert!(!detect(&bytes), "{rel}");
                 n += 1;

@@ -407,34 +407,11 @@ fn parse_columns(name: &str, line: &str) -> Result<Vec<(Col, f64)>, FormatError>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
+    #[allow(unused_imports)]
+    use crate::formats::test_support::{data_dir, load, repo_file};
 
     const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
     const MEMBER: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.txt";
-
-    fn data_dir() -> Option<PathBuf> {
-        let dir = [
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
-            "/work/shared/data/real/",
-        ]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.is_dir());
-        if dir.is_none() {
-            eprintln!("SKIP: no data directory");
-        }
-        dir
-    }
-
-    fn load(file: &str) -> Option<Vec<u8>> {
-        match std::fs::read(data_dir()?.join(file)) {
-            Ok(b) => Some(b),
-            Err(e) => {
-                eprintln!("SKIP: {file}: {e}");
-                None
-            }
-        }
-    }
 
     /// The `.txt` inside the shared zip.
     fn member(zip_bytes: &[u8]) -> Vec<u8> {
@@ -595,12 +572,7 @@ mod tests {
             "tests/data/spot3_approach_force_cfo.txt",
             "examples/data/synth_001.csv",
         ] {
-            let found = [
-                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
-                format!("/work/main/{rel}"),
-            ]
-            .into_iter()
-            .find_map(|p| std::fs::read(p).ok());
+            let found = repo_file(rel);
             if let Some(bytes) = found {
                 assert!(!detect(&bytes), "{rel}");
                 n += 1;

@@ -466,34 +466,11 @@ fn clock24(t: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
+    #[allow(unused_imports)]
+    use crate::formats::test_support::{data_dir, load, repo_file};
 
     const U3: &str = "fmt-igor-fd_U3_3_p10004.ibw";
     const SIN: &str = "fmt-igor-fd_SiN_FD_plot.ibw";
-
-    fn data_dir() -> Option<PathBuf> {
-        let dir = [
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
-            "/work/shared/data/real/",
-        ]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.is_dir());
-        if dir.is_none() {
-            eprintln!("SKIP: no data directory");
-        }
-        dir
-    }
-
-    fn load(file: &str) -> Option<Vec<u8>> {
-        match std::fs::read(data_dir()?.join(file)) {
-            Ok(b) => Some(b),
-            Err(e) => {
-                eprintln!("SKIP: {file}: {e}");
-                None
-            }
-        }
-    }
 
     fn close(a: f64, b: f64, rtol: f64) -> bool {
         (a - b).abs() <= rtol * b.abs()

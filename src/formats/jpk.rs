@@ -1338,25 +1338,16 @@ mod tests {
 
     /// A file shipped in the repository's `tests/data/`.
     fn data_file(name: &str) -> PathBuf {
-        let local = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("tests/data")
-            .join(name);
-        if local.exists() {
-            local
-        } else {
-            PathBuf::from("/work/main/tests/data").join(name)
-        }
+            .join(name)
     }
 
     /// A file of the shared real-data set, or `None` (test skipped).
     fn real_file(name: &str) -> Option<PathBuf> {
-        let candidates = [
-            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-                .join("../shared/data/real")
-                .join(name),
-            PathBuf::from("/work/shared/data/real").join(name),
-        ];
-        let found = candidates.into_iter().find(|p| p.exists());
+        let found = crate::formats::test_support::data_dir()
+            .map(|d| d.join(name))
+            .filter(|p| p.exists());
         if found.is_none() {
             eprintln!("skipped: shared data file {name} not found");
         }

@@ -22,6 +22,8 @@ pub mod igor;
 pub mod jpk;
 pub mod ntmdt;
 pub mod tab;
+#[cfg(test)]
+mod test_support;
 
 use crate::curve::Curve;
 use std::path::Path;

@@ -173,33 +173,10 @@ fn missing(name: &str, what: &str, flag: &str) -> FormatError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
+    #[allow(unused_imports)]
+    use crate::formats::test_support::{data_dir, load, repo_file};
 
     const FILE: &str = "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt";
-
-    fn data_dir() -> Option<PathBuf> {
-        let dir = [
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real/"),
-            "/work/shared/data/real/",
-        ]
-        .iter()
-        .map(PathBuf::from)
-        .find(|p| p.is_dir());
-        if dir.is_none() {
-            eprintln!("SKIP: no data directory");
-        }
-        dir
-    }
-
-    fn load(file: &str) -> Option<Vec<u8>> {
-        match std::fs::read(data_dir()?.join(file)) {
-            Ok(b) => Some(b),
-            Err(e) => {
-                eprintln!("SKIP: {file}: {e}");
-                None
-            }
-        }
-    }
 
     fn placeholder() -> ReadOptions {
         ReadOptions {
@@ -352,12 +329,7 @@ mod tests {
             "tests/data/spot3_approach_force_cfo.txt",
             "examples/data/synth_001.csv",
         ] {
-            let found = [
-                format!("{}/{rel}", env!("CARGO_MANIFEST_DIR")),
-                format!("/work/main/{rel}"),
-            ]
-            .into_iter()
-            .find_map(|p| std::fs::read(p).ok());
+            let found = repo_file(rel);
             if let Some(bytes) = found {
                 assert!(!detect(&bytes), "{rel}");
                 n += 1;

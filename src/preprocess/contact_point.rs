@@ -838,10 +838,7 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/data/spot3_approach_force_cfo.txt"
         );
-        let fallback = "/work/main/tests/data/spot3_approach_force_cfo.txt";
-        let text = std::fs::read_to_string(primary)
-            .or_else(|_| std::fs::read_to_string(fallback))
-            .expect("fixture spot3_approach_force_cfo.txt");
+        let text = std::fs::read_to_string(primary).expect("fixture spot3_approach_force_cfo.txt");
         text.lines()
             .filter(|l| !l.trim().is_empty())
             .map(|l| l.trim().parse::<f64>().expect("f64 in fixture"))
