@@ -38,11 +38,8 @@
 
 use super::{FormatError, ReadOptions};
 use crate::curve::{Curve, Metadata, Segment, SegmentKind};
-use std::io::Read;
 
 const MAGIC: &str = "Force-Distance Curve";
-/// Largest member we decompress from a map (guards against zip bombs).
-const MAX_MEMBER: u64 = 256 << 20;
 
 /// True for an AFM Workshop curve (`Force-Distance Curve` first line) or a
 /// zip whose first `.csv` member is one.
@@ -64,26 +61,7 @@ fn detect_text(bytes: &[u8]) -> bool {
 }
 
 fn detect_zip(bytes: &[u8]) -> bool {
-    let Ok(mut zip) = zip::ZipArchive::new(std::io::Cursor::new(bytes)) else {
-        return false;
-    };
-    let mut names: Vec<String> = zip
-        .file_names()
-        .filter(|n| n.to_ascii_lowercase().ends_with(".csv"))
-        .map(str::to_string)
-        .collect();
-    names.sort();
-    let Some(first) = names.first() else {
-        return false;
-    };
-    let Ok(file) = zip.by_name(first) else {
-        return false;
-    };
-    let mut head = Vec::new();
-    if file.take(256).read_to_end(&mut head).is_err() {
-        return false;
-    }
-    detect_text(&head)
+    super::zipped::first_head(bytes, ".csv", 256).is_some_and(|head| detect_text(&head))
 }
 
 /// Reads a single-curve `.csv` or a zipped map of them.
@@ -98,31 +76,11 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 }
 
 fn read_map(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
-    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
-        .map_err(|e| FormatError::malformed(name, format!("not a readable zip archive ({e})")))?;
-    let mut names: Vec<String> = zip
-        .file_names()
-        .filter(|n| n.to_ascii_lowercase().ends_with(".csv"))
-        .map(str::to_string)
-        .collect();
-    names.sort();
-    if names.is_empty() {
-        return Err(FormatError::malformed(
-            name,
-            "zip archive holds no .csv file",
-        ));
-    }
-    let mut curves = Vec::with_capacity(names.len());
-    for (i, member) in names.iter().enumerate() {
+    let members = super::zipped::members(name, bytes, ".csv")?;
+    let mut curves = Vec::with_capacity(members.len());
+    for (i, (member, buf)) in members.iter().enumerate() {
         let label = format!("{name}/{member}");
-        let file = zip
-            .by_name(member)
-            .map_err(|e| FormatError::malformed(&label, format!("cannot open member ({e})")))?;
-        let mut buf = Vec::new();
-        file.take(MAX_MEMBER).read_to_end(&mut buf).map_err(|e| {
-            FormatError::malformed(&label, format!("cannot decompress member ({e})"))
-        })?;
-        let mut curve = parse_curve(&label, &buf, opts)?;
+        let mut curve = parse_curve(&label, buf, opts)?;
         curve.source = name.to_string();
         curve.index = i;
         curve.meta.format = Some("afm-workshop-map".into());

@@ -40,37 +40,17 @@
 use super::{FormatError, ReadOptions};
 use crate::curve::{Curve, Metadata, Segment, SegmentKind};
 use std::collections::HashMap;
-use std::io::Read;
 
 /// How far into the file [`detect`] looks.
 const DETECT_BYTES: usize = 16 * 1024;
-/// Largest zip member we decompress.
-const MAX_MEMBER: u64 = 256 << 20;
 
 /// True for a Chiaro text export (`Device:<TAB>Chiaro` and a
 /// `Time (s)<TAB>Load` header near the start) or a zip whose first `.txt`
 /// member is one.
 pub fn detect(bytes: &[u8]) -> bool {
     if bytes.starts_with(b"PK") {
-        let Ok(mut zip) = zip::ZipArchive::new(std::io::Cursor::new(bytes)) else {
-            return false;
-        };
-        let names = txt_members(&zip);
-        let Some(first) = names.first() else {
-            return false;
-        };
-        let Ok(file) = zip.by_name(first) else {
-            return false;
-        };
-        let mut head = Vec::new();
-        if file
-            .take(DETECT_BYTES as u64)
-            .read_to_end(&mut head)
-            .is_err()
-        {
-            return false;
-        }
-        detect_text(&head)
+        super::zipped::first_head(bytes, ".txt", DETECT_BYTES as u64)
+            .is_some_and(|head| detect_text(&head))
     } else {
         detect_text(bytes)
     }
@@ -85,41 +65,16 @@ fn contains(hay: &[u8], needle: &[u8]) -> bool {
     hay.windows(needle.len()).any(|w| w == needle)
 }
 
-fn txt_members<R: Read + std::io::Seek>(zip: &zip::ZipArchive<R>) -> Vec<String> {
-    let mut names: Vec<String> = zip
-        .file_names()
-        .filter(|n| n.to_ascii_lowercase().ends_with(".txt"))
-        .map(str::to_string)
-        .collect();
-    names.sort();
-    names
-}
-
 /// Reads a Chiaro `.txt` export, or every `.txt` member of a `.zip`.
 pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
     if !bytes.starts_with(b"PK") {
         return Ok(vec![parse_curve(name, bytes, opts)?]);
     }
-    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
-        .map_err(|e| FormatError::malformed(name, format!("not a readable zip archive ({e})")))?;
-    let names = txt_members(&zip);
-    if names.is_empty() {
-        return Err(FormatError::malformed(
-            name,
-            "zip archive holds no .txt file",
-        ));
-    }
-    let mut curves = Vec::with_capacity(names.len());
-    for (i, member) in names.iter().enumerate() {
+    let members = super::zipped::members(name, bytes, ".txt")?;
+    let mut curves = Vec::with_capacity(members.len());
+    for (i, (member, buf)) in members.iter().enumerate() {
         let label = format!("{name}/{member}");
-        let file = zip
-            .by_name(member)
-            .map_err(|e| FormatError::malformed(&label, format!("cannot open member ({e})")))?;
-        let mut buf = Vec::new();
-        file.take(MAX_MEMBER).read_to_end(&mut buf).map_err(|e| {
-            FormatError::malformed(&label, format!("cannot decompress member ({e})"))
-        })?;
-        let mut curve = parse_curve(&label, &buf, opts)?;
+        let mut curve = parse_curve(&label, buf, opts)?;
         curve.source = name.to_string();
         curve.index = i;
         curves.push(curve);
@@ -416,6 +371,7 @@ mod tests {
     /// The `.txt` inside the shared zip.
     fn member(zip_bytes: &[u8]) -> Vec<u8> {
         let mut zip = zip::ZipArchive::new(std::io::Cursor::new(zip_bytes)).expect("zip");
+        use std::io::Read;
         let mut f = zip.by_name(MEMBER).expect("member");
         let mut buf = Vec::new();
         f.read_to_end(&mut buf).expect("read member");

@@ -24,6 +24,7 @@ pub mod ntmdt;
 pub mod tab;
 #[cfg(test)]
 mod test_support;
+mod zipped;
 
 use crate::curve::Curve;
 use std::path::Path;
