@@ -338,13 +338,14 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     if let Some(j) = jump {
         match eta_jump::viscosity(&j, seed.c, v, v_r, &ind.geometry, None) {
             Some((eta0, _)) => {
-                // First pass with the raw jump, on coarse data: only E1 and
-                // λ are needed, for the Maxwell relaxation during the hold.
+                // First pass with the raw jump, searched on coarse data
+                // only: just E1 and λ are needed, for the Maxwell
+                // relaxation during the hold.
                 let o = with_eta(Some(eta0));
-                let coarse = ding.reconfigured(ModelKind::Kvm, v, &o);
-                let o1 = search_kvm(&coarse, &o, seed.c, None, true);
+                let first = ding.reconfigured(ModelKind::Kvm, v, &o);
+                let o1 = search_kvm(&first, &o, seed.c, None, true);
                 evals += o1.evals;
-                let (model, _, _) = coarse.unpack(&o1.theta);
+                let (model, _, _) = first.unpack(&o1.theta);
                 let e1 = opts.fixed.e1.unwrap_or(model[1]);
                 let t_ind = opts.t_ind.unwrap_or((o1.c - x_min(&x)) / v);
                 let (eta1, eta_se) = eta_jump::viscosity(
