@@ -406,7 +406,7 @@ fn coarse_step(p: &Problem) -> usize {
     if p.weight_cp > 0.0 {
         1
     } else {
-        (p.len() / 64).max(1)
+        (p.len() / 40).max(1)
     }
 }
 
