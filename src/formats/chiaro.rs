@@ -363,7 +363,7 @@ fn parse_columns(name: &str, line: &str) -> Result<Vec<(Col, f64)>, FormatError>
 mod tests {
     use super::*;
     #[allow(unused_imports)]
-    use crate::formats::test_support::{data_dir, load, repo_file};
+    use crate::formats::test_support::{assert_detects_only, data_dir, load, repo_file};
 
     const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
     const MEMBER: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.txt";
@@ -503,38 +503,7 @@ mod tests {
 
     #[test]
     fn detect_rejects_other_formats() {
-        let Some(dir) = data_dir() else { return };
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            return;
-        };
-        let mut n = 0;
-        for e in entries.flatten() {
-            let fname = e.file_name().to_string_lossy().into_owned();
-            if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
-                continue;
-            }
-            let Ok(bytes) = std::fs::read(e.path()) else {
-                continue;
-            };
-            assert_eq!(
-                detect(&bytes),
-                fname.starts_with("fmt-chiaro-txt"),
-                "{fname}"
-            );
-            n += 1;
-        }
-        // The generic CSV reader's files share the .csv/.txt suffixes.
-        for rel in [
-            "tests/data/spot3_approach_force_cfo.txt",
-            "examples/data/synth_001.csv",
-        ] {
-            let found = repo_file(rel);
-            if let Some(bytes) = found {
-                assert!(!detect(&bytes), "{rel}");
-                n += 1;
-            }
-        }
-        assert!(n > 5, "only {n} files checked");
+        assert_detects_only(detect, "fmt-chiaro-txt");
     }
 
     #[test]

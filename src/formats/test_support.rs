@@ -34,3 +34,35 @@ pub fn load(file: &str) -> Option<Vec<u8>> {
 pub fn repo_file(rel: &str) -> Option<Vec<u8>> {
     std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)).ok()
 }
+
+/// Asserts that `detect` accepts exactly the shared files whose names
+/// start with `prefix`, and none of this repository's plain CSV fixtures
+/// (which share the `.csv`/`.txt` suffixes).
+pub fn assert_detects_only(detect: fn(&[u8]) -> bool, prefix: &str) {
+    let Some(dir) = data_dir() else { return };
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    let mut n = 0;
+    for e in entries.flatten() {
+        let fname = e.file_name().to_string_lossy().into_owned();
+        if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
+            continue;
+        }
+        let Ok(bytes) = std::fs::read(e.path()) else {
+            continue;
+        };
+        assert_eq!(detect(&bytes), fname.starts_with(prefix), "{fname}");
+        n += 1;
+    }
+    for rel in [
+        "tests/data/spot3_approach_force_cfo.txt",
+        "examples/data/synth_001.csv",
+    ] {
+        if let Some(bytes) = repo_file(rel) {
+            assert!(!detect(&bytes), "{rel}");
+            n += 1;
+        }
+    }
+    assert!(n > 5, "only {n} files checked");
+}
