@@ -438,22 +438,9 @@ fn parse_time(s: &str) -> Option<String> {
 mod tests {
     use super::*;
     #[allow(unused_imports)]
-    use crate::formats::test_support::{assert_detects_only, data_dir, load, repo_file};
-
-    /// nanite's preprocessed forces (both segments, in order).
-    fn reference_force(file: &str, index: usize) -> Option<Vec<f64>> {
-        let dir = data_dir()?;
-        let path = dir
-            .join("../reference/preprocessed")
-            .join(format!("{file}_{index:03}.csv"));
-        let text = std::fs::read_to_string(&path).ok()?;
-        Some(
-            text.lines()
-                .skip(1)
-                .filter_map(|l| l.split(',').nth(2)?.parse().ok())
-                .collect(),
-        )
-    }
+    use crate::formats::test_support::{
+        assert_detects_only, assert_force_matches_reference, data_dir, load, repo_file,
+    };
 
     fn approx(a: Option<f64>, b: f64) -> bool {
         a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
@@ -475,24 +462,7 @@ mod tests {
     const MAP: &str = "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip";
 
     fn check_force(file: &str, curve: &Curve) {
-        let Some(reference) = reference_force(file, curve.index) else {
-            eprintln!("SKIP force check: no reference for {file}");
-            return;
-        };
-        let mine: Vec<f64> = curve
-            .segments
-            .iter()
-            .flat_map(|s| s.force.clone())
-            .collect();
-        assert_eq!(mine.len(), reference.len(), "{file}");
-        let offset = mine[0] - reference[0];
-        let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
-        for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
-            assert!(
-                (a - offset - b).abs() <= 1e-9 * scale,
-                "{file} sample {i}: {a} - {offset} vs {b}"
-            );
-        }
+        assert_force_matches_reference(file, curve);
     }
 
     #[test]

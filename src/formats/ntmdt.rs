@@ -174,7 +174,9 @@ fn missing(name: &str, what: &str, flag: &str) -> FormatError {
 mod tests {
     use super::*;
     #[allow(unused_imports)]
-    use crate::formats::test_support::{assert_detects_only, data_dir, load, repo_file};
+    use crate::formats::test_support::{
+        assert_detects_only, assert_force_matches_reference, data_dir, load, repo_file,
+    };
 
     const FILE: &str = "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt";
 
@@ -217,31 +219,9 @@ mod tests {
 
     #[test]
     fn force_matches_reference() {
-        let Some(dir) = data_dir() else { return };
         let Some(bytes) = load(FILE) else { return };
         let c = &read(FILE, &bytes, &placeholder()).expect("read")[0];
-        let path = dir
-            .join("../reference/preprocessed")
-            .join(format!("{}_000.csv", FILE.replace(',', "_")));
-        let Ok(text) = std::fs::read_to_string(&path) else {
-            eprintln!("SKIP: no reference {}", path.display());
-            return;
-        };
-        let reference: Vec<f64> = text
-            .lines()
-            .skip(1)
-            .filter_map(|l| l.split(',').nth(2)?.parse().ok())
-            .collect();
-        let mine: Vec<f64> = c.segments.iter().flat_map(|s| s.force.clone()).collect();
-        assert_eq!(mine.len(), reference.len());
-        let offset = mine[0] - reference[0];
-        let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
-        for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
-            assert!(
-                (a - offset - b).abs() <= 1e-9 * scale,
-                "sample {i}: {a} vs {b}"
-            );
-        }
+        assert_force_matches_reference(FILE, c);
     }
 
     #[test]

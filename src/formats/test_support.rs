@@ -66,3 +66,46 @@ pub fn assert_detects_only(detect: fn(&[u8]) -> bool, prefix: &str) {
     }
     assert!(n > 5, "only {n} files checked");
 }
+
+/// nanite's preprocessed force (N, both segments in order) for curve
+/// `index` of the shared file `file`, or `None` (reason printed).
+pub fn reference_force(file: &str, index: usize) -> Option<Vec<f64>> {
+    let path = data_dir()?
+        .join("../reference/preprocessed")
+        .join(format!("{}_{index:03}.csv", file.replace(',', "_")));
+    match std::fs::read_to_string(&path) {
+        Ok(text) => Some(
+            text.lines()
+                .skip(1)
+                .filter_map(|l| l.split(',').nth(2)?.parse().ok())
+                .collect(),
+        ),
+        Err(e) => {
+            eprintln!("SKIP: no reference {}: {e}", path.display());
+            None
+        }
+    }
+}
+
+/// Asserts that the forces of `curve` equal nanite's preprocessed ones for
+/// the same file and curve, up to the constant offset nanite removed (to
+/// 1e-9 of the largest force). Skips (printed) without the reference.
+pub fn assert_force_matches_reference(file: &str, curve: &crate::curve::Curve) {
+    let Some(reference) = reference_force(file, curve.index) else {
+        return;
+    };
+    let mine: Vec<f64> = curve
+        .segments
+        .iter()
+        .flat_map(|s| s.force.iter().copied())
+        .collect();
+    assert_eq!(mine.len(), reference.len(), "{file}");
+    let offset = mine[0] - reference[0];
+    let scale = mine.iter().fold(0.0_f64, |m, f| m.max(f.abs()));
+    for (i, (a, b)) in mine.iter().zip(&reference).enumerate() {
+        assert!(
+            (a - offset - b).abs() <= 1e-9 * scale,
+            "{file} sample {i}: {a} - {offset} vs {b}"
+        );
+    }
+}
