@@ -439,7 +439,8 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, load, repo_file,
+        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
+        repo_file,
     };
 
     fn approx(a: Option<f64>, b: f64) -> bool {
@@ -626,16 +627,7 @@ mod tests {
                 let _ = detect(b);
                 let _ = read("cut", b, &placeholder());
             }
-            let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
-            for _ in 0..200 {
-                let mut b = bytes.clone();
-                for _ in 0..8 {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    let i = (state % n as u64) as usize;
-                    b[i] ^= (state >> 32) as u8 | 1;
-                }
+            for b in flipped_copies(bytes, 200, 0x9E37_79B9_7F4A_7C15) {
                 let _ = detect(&b);
                 let _ = read("flip", &b, &placeholder());
             }

@@ -363,7 +363,9 @@ fn parse_columns(name: &str, line: &str) -> Result<Vec<(Col, f64)>, FormatError>
 mod tests {
     use super::*;
     #[allow(unused_imports)]
-    use crate::formats::test_support::{assert_detects_only, data_dir, load, repo_file};
+    use crate::formats::test_support::{
+        assert_detects_only, data_dir, flipped_copies, load, repo_file,
+    };
 
     const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
     const MEMBER: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.txt";
@@ -516,16 +518,7 @@ mod tests {
                 let _ = detect(&bytes[..cut]);
                 let _ = read("cut", &bytes[..cut], &ReadOptions::default());
             }
-            let mut state: u64 = 0x0DDB_1A5E_5BAD_5EED;
-            for _ in 0..60 {
-                let mut b = bytes.clone();
-                for _ in 0..8 {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    let i = (state % n as u64) as usize;
-                    b[i] ^= (state >> 32) as u8 | 1;
-                }
+            for b in flipped_copies(bytes, 60, 0x0DDB_1A5E_5BAD_5EED) {
                 let _ = detect(&b);
                 let _ = read("flip", &b, &ReadOptions::default());
             }

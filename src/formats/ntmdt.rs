@@ -175,7 +175,8 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, load, repo_file,
+        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
+        repo_file,
     };
 
     const FILE: &str = "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt";
@@ -295,16 +296,7 @@ mod tests {
             let _ = detect(&bytes[..cut]);
             let _ = read("cut", &bytes[..cut], &placeholder());
         }
-        let mut state: u64 = 0x2545_F491_4F6C_DD1D;
-        for _ in 0..300 {
-            let mut b = bytes.clone();
-            for _ in 0..8 {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                let i = (state % n as u64) as usize;
-                b[i] ^= (state >> 32) as u8 | 1;
-            }
+        for b in flipped_copies(&bytes, 300, 0x2545_F491_4F6C_DD1D) {
             let _ = detect(&b);
             let _ = read("flip", &b, &placeholder());
         }

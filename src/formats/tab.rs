@@ -334,7 +334,8 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, load, repo_file,
+        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
+        repo_file,
     };
 
     const FILE: &str = "fmt-tab-fd_version_0.13.3.tab";
@@ -454,16 +455,7 @@ mod tests {
         for cut in [10, 100, 400, 700] {
             assert!(read("cut", &bytes[..cut], &ReadOptions::default()).is_err());
         }
-        let mut state: u64 = 0x1234_5678_9ABC_DEF1;
-        for _ in 0..300 {
-            let mut b = bytes.clone();
-            for _ in 0..8 {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                let i = (state % n as u64) as usize;
-                b[i] ^= (state >> 32) as u8 | 1;
-            }
+        for b in flipped_copies(&bytes, 300, 0x1234_5678_9ABC_DEF1) {
             let _ = detect(&b);
             let _ = read("flip", &b, &ReadOptions::default());
         }

@@ -109,3 +109,26 @@ pub fn assert_force_matches_reference(file: &str, curve: &crate::curve::Curve) {
         );
     }
 }
+
+/// `rounds` copies of `bytes`, each with 8 bytes flipped at positions from
+/// a xorshift sequence started at `seed` (deterministic).
+pub fn flipped_copies(
+    bytes: &[u8],
+    rounds: usize,
+    seed: u64,
+) -> impl Iterator<Item = Vec<u8>> + '_ {
+    let n = bytes.len().max(1) as u64;
+    let mut state = seed;
+    (0..rounds).map(move |_| {
+        let mut b = bytes.to_vec();
+        for _ in 0..8 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            if let Some(byte) = b.get_mut((state % n) as usize) {
+                *byte ^= (state >> 32) as u8 | 1;
+            }
+        }
+        b
+    })
+}
