@@ -9,12 +9,11 @@ fn afmfit() -> Command {
     Command::new(env!("CARGO_BIN_EXE_afmfit"))
 }
 
-#[test]
-fn fit_writes_csv_and_jsonl_with_provenance() {
-    let dir = tempfile::tempdir().expect("temp dir");
+/// Runs `afmfit synth -n count --dir dir` and checks it succeeded.
+fn synth_into(dir: &std::path::Path, count: u32) {
     let st = afmfit()
-        .args(["synth", "-n", "2", "--dir"])
-        .arg(dir.path())
+        .args(["synth", "-n", &count.to_string(), "--dir"])
+        .arg(dir)
         .output()
         .expect("runs");
     assert!(
@@ -22,6 +21,12 @@ fn fit_writes_csv_and_jsonl_with_provenance() {
         "{}",
         String::from_utf8_lossy(&st.stderr)
     );
+}
+
+#[test]
+fn fit_writes_csv_and_jsonl_with_provenance() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    synth_into(dir.path(), 2);
     let csv_in = dir.path().join("synth_001.csv");
     let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
     let out = dir.path().join("results.csv");
@@ -153,12 +158,7 @@ fn cli_and_library_give_identical_numbers() {
 fn bad_files_give_rows_and_the_batch_goes_on() {
     let dir = tempfile::tempdir().expect("temp dir");
     let good = dir.path().join("good.csv");
-    let st = afmfit()
-        .args(["synth", "-n", "1", "--dir"])
-        .arg(dir.path())
-        .output()
-        .expect("runs");
-    assert!(st.status.success());
+    synth_into(dir.path(), 1);
     std::fs::rename(dir.path().join("synth_001.csv"), &good).expect("rename");
     let truncated = dir.path().join("truncated.csv");
     let text = std::fs::read_to_string(&good).expect("read");
@@ -265,12 +265,7 @@ fn info_describes_files_and_fit_walks_directories() {
     let dir = tempfile::tempdir().expect("temp dir");
     let sub = dir.path().join("day1/cell2");
     std::fs::create_dir_all(&sub).expect("mkdir");
-    let st = afmfit()
-        .args(["synth", "-n", "2", "--dir"])
-        .arg(&sub)
-        .output()
-        .expect("runs");
-    assert!(st.status.success());
+    synth_into(&sub, 2);
     std::fs::copy(
         shipped("fmt-jpk-fd_spot3-0192.jpk-force"),
         dir.path().join("spot3.jpk-force"),
