@@ -14,7 +14,8 @@
 //! - [`fit`]: the separable solver, the reference Nelder-Mead, results;
 //! - [`pipeline`]: curve → results, the only path front ends call;
 //! - [`output`]: result tables (CSV, TSV, JSON lines);
-//! - [`synth`]: seeded synthetic curves with known parameters.
+//! - [`synth`]: seeded synthetic curves with known parameters;
+//! - [`linefit`]: the small straight-line fits several steps share.
 //!
 //! ```
 //! use afmfit::pipeline::{run_curve, PipelineOptions};
@@ -40,6 +41,7 @@
 pub mod curve;
 pub mod fit;
 pub mod formats;
+pub mod linefit;
 pub mod models;
 pub mod output;
 pub mod pipeline;

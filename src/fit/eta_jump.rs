@@ -35,28 +35,11 @@ pub struct Jump {
 
 /// Least-squares line y = a + b·(x − x0); returns (a, stderr of a).
 fn line_at(x: &[f64], y: &[f64], x0: f64) -> Option<(f64, f64)> {
-    let n = x.len();
-    if n < 4 {
+    if x.len() < 4 {
         return None;
     }
-    let nf = n as f64;
-    let mx = x.iter().map(|v| v - x0).sum::<f64>() / nf;
-    let my = y.iter().sum::<f64>() / nf;
-    let sxx: f64 = x.iter().map(|v| (v - x0 - mx).powi(2)).sum();
-    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - x0 - mx) * (b - my)).sum();
-    if sxx <= 0.0 {
-        return None;
-    }
-    let b = sxy / sxx;
-    let a = my - b * mx;
-    let ss: f64 = x
-        .iter()
-        .zip(y)
-        .map(|(xi, yi)| (yi - a - b * (xi - x0)).powi(2))
-        .sum();
-    let s2 = ss / (nf - 2.0);
-    let var_a = s2 * (1.0 / nf + mx * mx / sxx);
-    Some((a, var_a.sqrt()))
+    let line = crate::linefit::Line::fit(x, y)?;
+    Some((line.at(x0), line.stderr_at(x, y, x0)))
 }
 
 /// Measures the jump between `approach` and `retract` (forces in N, tip

@@ -25,13 +25,7 @@ pub fn correct(approach: &mut Trace, retract: Option<&mut Trace>, tilt: bool) ->
         let mf = f.iter().sum::<f64>() / n;
         let mx = x.iter().sum::<f64>() / n;
         let slope = if tilt && idp >= 3 {
-            let sxx: f64 = x.iter().map(|v| (v - mx).powi(2)).sum();
-            let sxy: f64 = x.iter().zip(f).map(|(a, b)| (a - mx) * (b - mf)).sum();
-            if sxx > 0.0 {
-                sxy / sxx
-            } else {
-                0.0
-            }
+            crate::linefit::Line::fit(x, f).map_or(0.0, |l| l.slope)
         } else {
             0.0
         };

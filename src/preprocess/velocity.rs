@@ -11,16 +11,10 @@ use super::{PreprocessOptions, Trace};
 use crate::curve::Curve;
 
 fn slope(t: &[f64], x: &[f64]) -> Option<f64> {
-    let n = t.len();
-    if n < 3 {
-        return None;
-    }
-    let nf = n as f64;
-    let mt = t.iter().sum::<f64>() / nf;
-    let mx = x.iter().sum::<f64>() / nf;
-    let stt: f64 = t.iter().map(|v| (v - mt).powi(2)).sum();
-    let stx: f64 = t.iter().zip(x).map(|(a, b)| (a - mt) * (b - mx)).sum();
-    (stt > 0.0).then(|| stx / stt).filter(|v| v.is_finite())
+    (t.len() >= 3)
+        .then(|| crate::linefit::Line::fit(t, x))
+        .flatten()
+        .map(|l| l.slope)
 }
 
 /// Approach velocity (m/s, positive) and where it came from.
