@@ -76,16 +76,11 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 }
 
 fn read_map(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
-    let members = super::zipped::members(name, bytes, ".csv")?;
-    let mut curves = Vec::with_capacity(members.len());
-    for (i, (member, buf)) in members.iter().enumerate() {
-        let label = format!("{name}/{member}");
-        let mut curve = parse_curve(&label, buf, opts)?;
-        curve.source = name.to_string();
-        curve.index = i;
+    let mut curves = super::zipped::curves(name, bytes, ".csv", |label, buf| {
+        let mut curve = parse_curve(label, buf, opts)?;
         curve.meta.format = Some("afm-workshop-map".into());
-        curves.push(curve);
-    }
+        Ok(curve)
+    })?;
     let xs = distinct(curves.iter().filter_map(|c| c.meta.position_x));
     let ys = distinct(curves.iter().filter_map(|c| c.meta.position_y));
     for c in &mut curves {
@@ -439,13 +434,9 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
-        repo_file,
+        approx, assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies,
+        load, repo_file,
     };
-
-    fn approx(a: Option<f64>, b: f64) -> bool {
-        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
-    }
 
     fn placeholder() -> ReadOptions {
         ReadOptions {

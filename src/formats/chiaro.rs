@@ -70,16 +70,9 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     if !bytes.starts_with(b"PK") {
         return Ok(vec![parse_curve(name, bytes, opts)?]);
     }
-    let members = super::zipped::members(name, bytes, ".txt")?;
-    let mut curves = Vec::with_capacity(members.len());
-    for (i, (member, buf)) in members.iter().enumerate() {
-        let label = format!("{name}/{member}");
-        let mut curve = parse_curve(&label, buf, opts)?;
-        curve.source = name.to_string();
-        curve.index = i;
-        curves.push(curve);
-    }
-    Ok(curves)
+    super::zipped::curves(name, bytes, ".txt", |label, buf| {
+        parse_curve(label, buf, opts)
+    })
 }
 
 /// UTF-8 when valid, else ISO-8859-1 (every byte is its code point).
@@ -364,7 +357,7 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, data_dir, flipped_copies, load, repo_file,
+        approx, assert_detects_only, data_dir, flipped_copies, load, repo_file,
     };
 
     const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
@@ -378,10 +371,6 @@ mod tests {
         let mut buf = Vec::new();
         f.read_to_end(&mut buf).expect("read member");
         buf
-    }
-
-    fn approx(a: Option<f64>, b: f64) -> bool {
-        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
     }
 
     #[test]

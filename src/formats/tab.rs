@@ -334,15 +334,11 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
-        repo_file,
+        approx, assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies,
+        load, repo_file,
     };
 
     const FILE: &str = "fmt-tab-fd_version_0.13.3.tab";
-
-    fn approx(a: Option<f64>, b: f64) -> bool {
-        a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
-    }
 
     #[test]
     fn reads_the_example() {

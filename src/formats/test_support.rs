@@ -132,3 +132,8 @@ pub fn flipped_copies(
         b
     })
 }
+
+/// `a` equals `b` to a relative 1e-12.
+pub fn approx(a: Option<f64>, b: f64) -> bool {
+    a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
+}

@@ -60,3 +60,24 @@ pub fn first_head(bytes: &[u8], suffix: &str, limit: u64) -> Option<Vec<u8>> {
     file.take(limit).read_to_end(&mut head).ok()?;
     Some(head)
 }
+
+/// One curve per member ending in `suffix`, parsed by `parse(label,
+/// bytes)` (label = `archive/member`), numbered in member order, with the
+/// archive as their source.
+pub fn curves(
+    name: &str,
+    bytes: &[u8],
+    suffix: &str,
+    parse: impl Fn(&str, &[u8]) -> Result<crate::curve::Curve, FormatError>,
+) -> Result<Vec<crate::curve::Curve>, FormatError> {
+    members(name, bytes, suffix)?
+        .iter()
+        .enumerate()
+        .map(|(i, (member, buf))| {
+            let mut curve = parse(&format!("{name}/{member}"), buf)?;
+            curve.source = name.to_string();
+            curve.index = i;
+            Ok(curve)
+        })
+        .collect()
+}
