@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 /// What a segment of a force curve is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SegmentKind {
     /// Tip moves toward the sample (extend).
@@ -26,6 +26,20 @@ impl std::fmt::Display for SegmentKind {
             SegmentKind::Retract => "retract",
             SegmentKind::Pause => "pause",
         })
+    }
+}
+
+impl std::str::FromStr for SegmentKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "approach" | "extend" => Ok(SegmentKind::Approach),
+            "retract" => Ok(SegmentKind::Retract),
+            "pause" => Ok(SegmentKind::Pause),
+            _ => Err(format!(
+                "unknown segment kind {s:?}; expected approach, retract or pause"
+            )),
+        }
     }
 }
 

@@ -14,6 +14,9 @@
 //! - [`fit`]: the separable solver, the reference Nelder-Mead, results;
 //! - [`pipeline`]: curve → results, the only path front ends call;
 //! - [`output`]: result tables (CSV, TSV, JSON lines);
+//! - [`mcap_log`]: the MCAP log: writer thread, rotation, recovery, reading;
+//! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
+//! - [`wire`]: the message types and their JSON/CBOR encodings;
 //! - [`synth`]: seeded synthetic curves with known parameters;
 //! - [`linefit`]: the small straight-line fits several steps share.
 //!
@@ -39,11 +42,14 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod curve;
+pub mod daemon;
 pub mod fit;
 pub mod formats;
 pub mod linefit;
+pub mod mcap_log;
 pub mod models;
 pub mod output;
 pub mod pipeline;
 pub mod preprocess;
 pub mod synth;
+pub mod wire;

@@ -1,6 +1,7 @@
 //! `afmfit`: command-line front end. Parses arguments into pipeline
 //! options and dispatches to one function per mode.
 
+mod cmd;
 mod units;
 
 use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
@@ -32,6 +33,13 @@ enum Command {
     Info(InfoArgs),
     /// Write seeded synthetic KVM curves (known parameters) as CSV files.
     Synth(SynthArgs),
+    /// Run the streaming fitter: segments in over zenoh, fits out, MCAP log.
+    Serve(Box<cmd::serve::ServeArgs>),
+    /// Start the fitter, replay the shipped example curves through it over
+    /// zenoh, print each fit as it arrives, leave an MCAP log.
+    Demo(cmd::demo::DemoArgs),
+    /// Summarise an MCAP log; export its fits; re-fit its raw segments.
+    Log(Box<cmd::log::LogArgs>),
 }
 
 #[derive(clap::Args, Debug)]
@@ -79,13 +87,33 @@ struct FitArgs {
     /// JPK files.
     #[arg(required = true)]
     files: Vec<PathBuf>,
-    /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
-    /// sneddon_spher, hertz_cone, hertz_pyr3s, ding, kvm).
-    #[arg(long = "model", short = 'm', default_values = ["kvm"])]
-    models: Vec<ModelKind>,
     /// Output table (.csv, .tsv or .jsonl); default: CSV on standard output.
     #[arg(long, short = 'o')]
     out: Option<PathBuf>,
+    /// Spring constant (N/m); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Stiffness))]
+    spring_constant: Option<f64>,
+    /// Deflection sensitivity (m/V); overrides the file.
+    #[arg(long, value_parser = units::parser(Dim::Sensitivity))]
+    sensitivity: Option<f64>,
+    /// Worker threads (default: all cores).
+    #[arg(long, short = 'j')]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(long, short = 'q')]
+    quiet: bool,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
+}
+
+/// Preprocessing and fit options, shared by `fit`, `serve` and `log --refit`.
+#[derive(clap::Args, Debug)]
+pub struct PipelineArgs {
+    /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
+    /// sneddon_spher, hertz_cone, hertz_pyr3s, ding, kvm) [default: kvm;
+    /// serve: kvm and hertz_para].
+    #[arg(long = "model", short = 'm')]
+    models: Vec<ModelKind>,
     /// Tip radius (m) [default: file, else 2.5um].
     #[arg(long, value_parser = units::parser(Dim::Length))]
     radius: Option<f64>,
@@ -95,12 +123,6 @@ struct FitArgs {
     /// Poisson's ratio of the sample.
     #[arg(long, default_value_t = 0.5)]
     poisson: f64,
-    /// Spring constant (N/m); overrides the file.
-    #[arg(long, value_parser = units::parser(Dim::Stiffness))]
-    spring_constant: Option<f64>,
-    /// Deflection sensitivity (m/V); overrides the file.
-    #[arg(long, value_parser = units::parser(Dim::Sensitivity))]
-    sensitivity: Option<f64>,
     /// Contact-point weighting width (m), nanite's weight_cp; 0 = off.
     #[arg(long, default_value = "0", value_parser = units::parser(Dim::Length))]
     weight_cp: f64,
@@ -163,12 +185,6 @@ struct FitArgs {
     /// Pyramid face angle in degrees (hertz_pyr3s).
     #[arg(long)]
     pyramid_face_angle_deg: Option<f64>,
-    /// Worker threads (default: all cores).
-    #[arg(long, short = 'j')]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(long, short = 'q')]
-    quiet: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -192,7 +208,21 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match run(Cli::parse()) {
+    use clap::{Args, CommandFactory, FromArgMatches};
+    let matches = Cli::command().get_matches();
+    // Pipeline flags given to `serve` replace the config file's pipeline.
+    let pipeline_given = matches.subcommand_matches("serve").is_some_and(|m| {
+        PipelineArgs::augment_args(clap::Command::new("x"))
+            .get_arguments()
+            .any(|a| {
+                m.value_source(a.get_id().as_str()) == Some(clap::parser::ValueSource::CommandLine)
+            })
+    });
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    match run(cli, pipeline_given) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             if e.downcast_ref::<std::io::Error>().map(|io| io.kind())
@@ -206,8 +236,11 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
+fn run(cli: Cli, pipeline_given: bool) -> Result<()> {
     match cli.command {
+        Command::Serve(args) => cmd::serve::run(*args, pipeline_given),
+        Command::Demo(args) => cmd::demo::run(args),
+        Command::Log(args) => cmd::log::run(*args),
         Command::Fit(args) => fit_files(*args),
         Command::Info(args) => info(args),
         Command::Synth(args) => write_synth(args),
@@ -227,7 +260,10 @@ fn pair(s: &str, dim: Dim, what: &str) -> Result<(f64, f64)> {
     Ok((a.min(b), a.max(b)))
 }
 
-fn pipeline_options(a: &FitArgs) -> Result<PipelineOptions> {
+pub(crate) fn pipeline_options(
+    a: &PipelineArgs,
+    default_models: &[ModelKind],
+) -> Result<PipelineOptions> {
     let mut fixed = FixedParams::default();
     for f in &a.fixes {
         let (name, value) = f
@@ -291,7 +327,11 @@ fn pipeline_options(a: &FitArgs) -> Result<PipelineOptions> {
     pre.geometry.bottom_effect = bottom;
     pre.geometry.cone_half_angle = a.cone_half_angle_deg.map(f64::to_radians);
     pre.geometry.pyramid_face_angle = a.pyramid_face_angle_deg.map(f64::to_radians);
-    let mut models = a.models.clone();
+    let mut models = if a.models.is_empty() {
+        default_models.to_vec()
+    } else {
+        a.models.clone()
+    };
     models.dedup();
     let fits = models
         .into_iter()
@@ -466,7 +506,7 @@ fn info(a: InfoArgs) -> Result<()> {
 
 fn fit_files(mut a: FitArgs) -> Result<()> {
     a.files = expand(&a.files)?;
-    let opts = pipeline_options(&a)?;
+    let opts = pipeline_options(&a.pipeline, &[ModelKind::Kvm])?;
     let options: Vec<String> = opts
         .fits
         .iter()

@@ -36,17 +36,38 @@ impl Default for PipelineOptions {
 /// assert_eq!(results[0].status, "ok");
 /// ```
 pub fn run_curve(curve: &Curve, opts: &PipelineOptions) -> Vec<FitResult> {
+    run_curve_keep(curve, opts).results
+}
+
+/// Results of one curve together with the preprocessed curve they were
+/// fitted to (for plots and fitted-curve messages).
+#[derive(Debug, Clone)]
+pub struct CurveFits {
+    /// The preprocessed curve, or `None` when preprocessing failed.
+    pub indentation: Option<Indentation>,
+    /// One result per entry of [`PipelineOptions::fits`], in order.
+    pub results: Vec<FitResult>,
+}
+
+/// [`run_curve`], keeping the preprocessed curve.
+pub fn run_curve_keep(curve: &Curve, opts: &PipelineOptions) -> CurveFits {
     match preprocess(curve, &opts.preprocess) {
-        Ok(ind) => opts
-            .fits
-            .iter()
-            .map(|f| fit_with_range(&ind, f, &opts.preprocess.range))
-            .collect(),
-        Err(e) => opts
-            .fits
-            .iter()
-            .map(|f| FitResult::failed(f.model.key(), e.code(), e.to_string()))
-            .collect(),
+        Ok(ind) => CurveFits {
+            results: opts
+                .fits
+                .iter()
+                .map(|f| fit_with_range(&ind, f, &opts.preprocess.range))
+                .collect(),
+            indentation: Some(ind),
+        },
+        Err(e) => CurveFits {
+            indentation: None,
+            results: opts
+                .fits
+                .iter()
+                .map(|f| FitResult::failed(f.model.key(), e.code(), e.to_string()))
+                .collect(),
+        },
     }
 }
 

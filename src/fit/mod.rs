@@ -10,6 +10,7 @@
 //! the profile a sawtooth). Nothing is carried from one curve to the next.
 
 pub mod eta_jump;
+pub mod evaluate;
 pub mod linear;
 pub mod problem;
 pub mod reference;
@@ -17,6 +18,7 @@ pub mod result;
 pub mod search;
 pub mod uncertainty;
 
+pub use evaluate::model_force;
 pub use result::FitResult;
 
 use crate::models::{kvm, ModelKind};

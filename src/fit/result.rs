@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// One fit of one model to one curve.
 #[allow(non_snake_case)]
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FitResult {
     /// Model key (`hertz_para`, `kvm`, …).
     pub model: String,

@@ -1,0 +1,130 @@
+//! `afmfit serve`: runs the daemon until SIGINT/SIGTERM.
+
+use afmfit::daemon::{Daemon, ServeConfig};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+
+/// Settings of `afmfit serve` (flags override the config file).
+#[derive(clap::Args, Debug)]
+pub struct ServeArgs {
+    /// TOML configuration file (see `--print-config` for every key).
+    #[arg(long, short = 'c')]
+    pub config: Option<PathBuf>,
+    /// Zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1:7447].
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint to connect to: a router or another peer (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Key prefix [default: afm].
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Fitter id [default: afmfit].
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Directory for the MCAP logs [default: afmfit-logs].
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
+    /// Do not write an MCAP log.
+    #[arg(long)]
+    pub no_log: bool,
+    /// Fitting threads [default: one per core].
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Zenoh configuration file (JSON5) to start from.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Any zenoh setting, KEY=JSON5 (repeatable), e.g.
+    /// scouting/gossip/enabled=false.
+    #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
+    pub zenoh_set: Vec<String>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    #[command(flatten)]
+    pub pipeline: crate::PipelineArgs,
+}
+
+/// The configuration: defaults, then the file, then the flags. Pipeline
+/// flags (models, radius, …), when any is given, replace the file's
+/// `[pipeline]`.
+pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
+    let mut c = match &a.config {
+        Some(p) => ServeConfig::from_toml_file(p)?,
+        None => ServeConfig::default(),
+    };
+    if !a.listen.is_empty() {
+        c.listen = a.listen.clone();
+    }
+    if !a.connect.is_empty() {
+        c.connect = a.connect.clone();
+    }
+    if let Some(p) = &a.prefix {
+        c.key_prefix = p.clone();
+    }
+    if let Some(id) = &a.id {
+        c.fitter_id = id.clone();
+    }
+    if let Some(d) = &a.log_dir {
+        c.log_dir = d.clone();
+    }
+    if a.no_log {
+        c.log_enabled = false;
+    }
+    if let Some(w) = a.workers {
+        c.workers = w;
+    }
+    if a.zenoh_config.is_some() {
+        c.zenoh_config = a.zenoh_config.clone();
+    }
+    for kv in &a.zenoh_set {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--zenoh-set {kv:?}: expected KEY=JSON5"))?;
+        c.zenoh_set
+            .insert(k.trim().to_string(), v.trim().to_string());
+    }
+    if pipeline_given {
+        use afmfit::models::ModelKind;
+        c.pipeline = crate::pipeline_options(&a.pipeline, &[ModelKind::Kvm, ModelKind::HertzPara])?;
+    }
+    c.check()?;
+    Ok(c)
+}
+
+/// Runs the daemon until a signal, then stops it cleanly.
+pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
+    let c = config(&a, pipeline_given)?;
+    if a.print_config {
+        print!(
+            "{}",
+            toml::to_string(&c).context("writing the configuration as TOML")?
+        );
+        return Ok(());
+    }
+    let rt = super::runtime()?;
+    rt.block_on(async move {
+        let daemon = Daemon::start(c.clone()).await?;
+        eprintln!(
+            "afmfit serve: fitter {} on {:?}, segments on {}/<instrument>/segments, log {}",
+            c.fitter_id,
+            c.listen,
+            c.key_prefix,
+            daemon
+                .log_file()
+                .map_or("off".to_string(), |p| p.display().to_string())
+        );
+        super::shutdown_signal().await;
+        eprintln!("afmfit serve: stopping");
+        let report = daemon.stop().await?;
+        let s = &report.status.counters;
+        eprintln!(
+            "afmfit serve: {} segments received ({} rejected), {} curves, {} fits published",
+            s.segments_received, s.segments_rejected, s.curves_completed, s.fits_published
+        );
+        for f in &report.log_files {
+            println!("{}", f.display());
+        }
+        Ok(())
+    })
+}

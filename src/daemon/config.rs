@@ -1,0 +1,294 @@
+//! The daemon's settings: a TOML file, then command-line flags on top.
+//!
+//! ```toml
+//! fitter_id = "afmfit"
+//! key_prefix = "afm"
+//! listen = ["tcp/127.0.0.1:7447"]
+//! connect = []
+//! log_dir = "afmfit-logs"
+//!
+//! [zenoh_set]                        # any zenoh config key, value in JSON5
+//! "scouting/gossip/enabled" = "false"
+//!
+//! [pipeline.preprocess]
+//! poisson = 0.5
+//!
+//! [[pipeline.fits]]
+//! model = "kvm"
+//! [[pipeline.fits]]
+//! model = "hertz_para"
+//! ```
+
+use crate::pipeline::PipelineOptions;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Everything `afmfit serve` can be told. Defaults: an embedded zenoh peer
+/// listening on `tcp/127.0.0.1:7447`, multicast scouting off, logs in
+/// `./afmfit-logs`, KVM and Hertz fits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServeConfig {
+    /// Id of this fitter (one key-expression chunk); default `afmfit`.
+    pub fitter_id: String,
+    /// First chunk(s) of every key expression; default `afm`.
+    pub key_prefix: String,
+    /// Zenoh endpoints to listen on; default `["tcp/127.0.0.1:7447"]`.
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to (routers, other peers); default none.
+    pub connect: Vec<String>,
+    /// Zenoh mode: `peer` (default) or `client`.
+    pub mode: String,
+    /// A zenoh configuration file (JSON5) to start from; the settings
+    /// above and `zenoh_set` are applied on top.
+    pub zenoh_config: Option<PathBuf>,
+    /// Raw zenoh settings, key → JSON5 value (e.g.
+    /// `"transport/link/tx/queue/size/data" = "4"`).
+    pub zenoh_set: BTreeMap<String, String>,
+    /// Where MCAP logs go; default `afmfit-logs`.
+    pub log_dir: PathBuf,
+    /// Write the MCAP log (default true).
+    pub log_enabled: bool,
+    /// Rotate the log at this size, bytes; default 512 MiB.
+    pub log_max_file_bytes: u64,
+    /// Rotate the log after this many seconds; default 3,600.
+    pub log_max_file_age_s: f64,
+    /// Fitting threads; 0 = one per core (default).
+    pub workers: usize,
+    /// Segments buffered between zenoh and the assembler; default 65,536.
+    pub intake_queue: usize,
+    /// Curves buffered for the fitting threads; default 8,192.
+    pub fit_queue: usize,
+    /// Largest segment payload accepted, bytes; default 64 MiB.
+    pub max_message_bytes: usize,
+    /// Points per fitted-curve message (decimated); default 200.
+    pub fitted_curve_points: usize,
+    /// Publish an approach-stage result before the retract arrives
+    /// (default true).
+    pub approach_results: bool,
+    /// Preprocessing and fits, as in `afmfit fit`.
+    pub pipeline: PipelineOptions,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        use crate::fit::FitOptions;
+        use crate::models::ModelKind;
+        ServeConfig {
+            fitter_id: "afmfit".into(),
+            key_prefix: "afm".into(),
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            mode: "peer".into(),
+            zenoh_config: None,
+            zenoh_set: BTreeMap::new(),
+            log_dir: PathBuf::from("afmfit-logs"),
+            log_enabled: true,
+            log_max_file_bytes: 512 << 20,
+            log_max_file_age_s: 3600.0,
+            workers: 0,
+            intake_queue: 65_536,
+            fit_queue: 8_192,
+            max_message_bytes: 64 << 20,
+            fitted_curve_points: 200,
+            approach_results: true,
+            pipeline: PipelineOptions {
+                fits: vec![
+                    FitOptions::for_model(ModelKind::Kvm),
+                    FitOptions::for_model(ModelKind::HertzPara),
+                ],
+                ..PipelineOptions::default()
+            },
+        }
+    }
+}
+
+/// A configuration that cannot be used, with the reason.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+impl ServeConfig {
+    /// Reads a TOML file; keys left out keep their defaults, unknown keys
+    /// are an error naming them.
+    pub fn from_toml_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError(format!("reading {}: {e}", path.display())))?;
+        Self::from_toml(&text).map_err(|e| ConfigError(format!("{}: {}", path.display(), e.0)))
+    }
+
+    /// Parses TOML text.
+    ///
+    /// ```
+    /// let c = afmfit::daemon::ServeConfig::from_toml("key_prefix = \"lab\"\n[[pipeline.fits]]\nmodel = \"ding\"").unwrap();
+    /// assert_eq!(c.key_prefix, "lab");
+    /// assert_eq!(c.pipeline.fits[0].model.key(), "ding");
+    /// ```
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let c: ServeConfig = toml::from_str(text).map_err(|e| ConfigError(e.to_string()))?;
+        c.check()?;
+        Ok(c)
+    }
+
+    /// Checks ids, prefix and sizes.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        if !crate::wire::valid_id(&self.fitter_id) {
+            return Err(ConfigError(format!(
+                "fitter_id {:?}: use 1-64 letters, digits, '_', '-' or '.'",
+                self.fitter_id
+            )));
+        }
+        let prefix_ok = !self.key_prefix.is_empty()
+            && self
+                .key_prefix
+                .split('/')
+                .all(|c| !c.is_empty() && !c.contains(['*', '$', '#', '?', '@']));
+        if !prefix_ok {
+            return Err(ConfigError(format!(
+                "key_prefix {:?}: chunks separated by '/', no wildcards, no leading or trailing '/'",
+                self.key_prefix
+            )));
+        }
+        if self.pipeline.fits.is_empty() {
+            return Err(ConfigError(
+                "pipeline.fits: at least one model is needed".into(),
+            ));
+        }
+        if self.intake_queue == 0 || self.fit_queue == 0 {
+            return Err(ConfigError("queue sizes must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    /// The zenoh configuration: the file (if any), then mode, endpoints,
+    /// multicast scouting off, then `zenoh_set`.
+    pub fn zenoh(&self) -> Result<zenoh::Config, ConfigError> {
+        let mut c = match &self.zenoh_config {
+            Some(p) => zenoh::Config::from_file(p)
+                .map_err(|e| ConfigError(format!("zenoh config {}: {e}", p.display())))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |c: &mut zenoh::Config, k: &str, v: String| {
+            c.insert_json5(k, &v)
+                .map_err(|e| ConfigError(format!("zenoh setting {k} = {v}: {e}")))
+        };
+        set(&mut c, "mode", format!("{:?}", self.mode))?;
+        if self.zenoh_config.is_none() || !self.listen.is_empty() {
+            set(&mut c, "listen/endpoints", json_list(&self.listen))?;
+        }
+        if self.zenoh_config.is_none() || !self.connect.is_empty() {
+            set(&mut c, "connect/endpoints", json_list(&self.connect))?;
+        }
+        if self.zenoh_config.is_none() {
+            set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        }
+        for (k, v) in &self.zenoh_set {
+            set(&mut c, k, v.clone())?;
+        }
+        Ok(c)
+    }
+}
+
+fn json_list(v: &[String]) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
+}
+
+/// Applies an RFC 7386 JSON merge patch to the pipeline options: objects
+/// merge key by key, `null` removes (back to the default), anything else
+/// replaces (arrays such as `fits` are replaced whole).
+///
+/// ```
+/// use afmfit::daemon::config::patch_pipeline;
+/// use afmfit::pipeline::PipelineOptions;
+/// let p = patch_pipeline(&PipelineOptions::default(), r#"{"preprocess": {"poisson": 0.45}}"#).unwrap();
+/// assert_eq!(p.preprocess.poisson, 0.45);
+/// assert!(patch_pipeline(&p, r#"{"preprocess": {"poison": 1}}"#).is_err());
+/// ```
+pub fn patch_pipeline(
+    current: &PipelineOptions,
+    patch: &str,
+) -> Result<PipelineOptions, ConfigError> {
+    let patch: serde_json::Value =
+        serde_json::from_str(patch).map_err(|e| ConfigError(format!("not JSON: {e}")))?;
+    let mut doc = serde_json::to_value(current).map_err(|e| ConfigError(e.to_string()))?;
+    merge(&mut doc, patch);
+    let opts: PipelineOptions = serde_json::from_value(doc)
+        .map_err(|e| ConfigError(format!("not a valid pipeline: {e}")))?;
+    if opts.fits.is_empty() {
+        return Err(ConfigError("fits: at least one model is needed".into()));
+    }
+    Ok(opts)
+}
+
+fn merge(doc: &mut serde_json::Value, patch: serde_json::Value) {
+    match patch {
+        serde_json::Value::Object(p) => {
+            if !doc.is_object() {
+                *doc = serde_json::Value::Object(serde_json::Map::new());
+            }
+            if let serde_json::Value::Object(d) = doc {
+                for (k, v) in p {
+                    if v.is_null() {
+                        d.remove(&k);
+                    } else {
+                        merge(d.entry(k).or_insert(serde_json::Value::Null), v);
+                    }
+                }
+            }
+        }
+        other => *doc = other,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let c = ServeConfig::default();
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(ServeConfig::from_toml(&text).unwrap(), c);
+        assert!(c.zenoh().is_ok());
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        for (text, want) in [
+            ("fitter_id = \"a b\"", "fitter_id"),
+            ("key_prefix = \"afm/*\"", "key_prefix"),
+            ("colour = 1", "colour"),
+            (
+                "[[pipeline.fits]]\nmodel = \"hertz_banana\"",
+                "hertz_banana",
+            ),
+        ] {
+            let e = ServeConfig::from_toml(text).unwrap_err().to_string();
+            assert!(e.contains(want), "{want}: {e}");
+        }
+        let c = ServeConfig {
+            zenoh_set: [(
+                "scouting/multicast/enabled".to_string(),
+                "maybe".to_string(),
+            )]
+            .into(),
+            ..ServeConfig::default()
+        };
+        assert!(c.zenoh().is_err());
+    }
+
+    #[test]
+    fn patches_merge_and_replace() {
+        let base = ServeConfig::default().pipeline;
+        let p = patch_pipeline(&base, r#"{"fits": [{"model": "ding"}]}"#).unwrap();
+        assert_eq!(p.fits.len(), 1);
+        assert_eq!(p.preprocess, base.preprocess);
+        let p = patch_pipeline(&base, r#"{"preprocess": {"tip_radius": 5e-6}}"#).unwrap();
+        assert_eq!(p.preprocess.tip_radius, Some(5e-6));
+        let p = patch_pipeline(&p, r#"{"preprocess": {"tip_radius": null}}"#).unwrap();
+        assert_eq!(p.preprocess.tip_radius, None);
+        assert!(patch_pipeline(&base, r#"{"fits": []}"#).is_err());
+        assert!(patch_pipeline(&base, "{oops").is_err());
+    }
+}

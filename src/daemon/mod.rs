@@ -1,0 +1,873 @@
+//! `afmfit serve`: the streaming fitter. tokio + zenoh at the edges, std
+//! threads for the work:
+//!
+//! ```text
+//! zenoh subscriber ─try_send─▶ intake queue ─▶ intake thread ──▶ job queue ─▶ fitting threads
+//!   (callback: copy bytes,        (bounded)      log raw segment        (bounded)     │ pipeline::run_curve_keep
+//!    stamp arrival time)                          decode, check, assemble             ▼
+//!                                                     │ events              publisher thread
+//!                                                     └──────────────────▶  (ticket order per instrument)
+//!                                                                           zenoh put + MCAP log
+//! ```
+//!
+//! Keys (prefix `afm` by default): segments arrive on
+//! `afm/<instrument>/segments`; fits leave on `afm/<instrument>/fits/<model>`,
+//! decimated fitted curves on `afm/<instrument>/fitted/<model>`, events on
+//! `afm/<instrument>/events` and `afm/fitter/<id>/events`. The queryables
+//! `afm/fitter/<id>/status` and `afm/fitter/<id>/config` (GET with a JSON
+//! merge patch as payload changes the pipeline; so does a put on
+//! `afm/fitter/<id>/config/set`), and the liveliness token
+//! `afm/fitter/<id>/alive`.
+//!
+//! Every segment is logged to MCAP as received (bytes and encoding) before
+//! it is decoded, so nothing received is lost even when it is rejected.
+
+pub mod assemble;
+pub mod client;
+pub mod config;
+pub mod status;
+pub mod work;
+
+pub use config::ServeConfig;
+
+use crate::mcap_log::{LogOptions, LogRecord, LogSender, LogWriter, SchemaSpec};
+use crate::pipeline::PipelineOptions;
+use crate::wire::{EventLevel, EventMsg, SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
+use assemble::{Assembled, Assembler};
+use status::{AtomicCounters, Status};
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, RwLock};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use work::{Done, Job, JobQueue};
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+/// Wall clock, ns since the Unix epoch.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// Why the daemon could not start or stop cleanly.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DaemonError {
+    /// The configuration is not usable.
+    #[error("configuration: {0}")]
+    Config(#[from] config::ConfigError),
+    /// Zenoh refused (port in use, bad endpoint…).
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// The MCAP log could not be started or finished.
+    #[error("log: {0}")]
+    Log(#[from] crate::mcap_log::LogError),
+    /// A thread could not be started.
+    #[error("thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+fn zerr(e: impl std::fmt::Display) -> DaemonError {
+    DaemonError::Zenoh(e.to_string())
+}
+
+/// A sample as it came off zenoh.
+struct Received {
+    key: String,
+    encoding: String,
+    payload: Vec<u8>,
+    received_ns: u64,
+}
+
+/// What the publisher thread takes.
+pub enum Output {
+    /// A job's results.
+    Done(Done),
+    /// An event to publish and log at once.
+    Event(EventMsg),
+    /// Everything before this has been sent; finish.
+    Stop,
+}
+
+/// Keys of one fitter.
+#[derive(Debug, Clone)]
+pub struct Keys {
+    prefix: String,
+    fitter: String,
+}
+
+impl Keys {
+    /// Keys for `prefix` and fitter id.
+    pub fn new(prefix: &str, fitter: &str) -> Self {
+        Keys {
+            prefix: prefix.to_string(),
+            fitter: fitter.to_string(),
+        }
+    }
+    /// `<prefix>/*/segments` (what the fitter subscribes to).
+    pub fn segments_all(&self) -> String {
+        format!("{}/*/segments", self.prefix)
+    }
+    /// `<prefix>/<instrument>/segments`.
+    pub fn segments(&self, instrument: &str) -> String {
+        format!("{}/{instrument}/segments", self.prefix)
+    }
+    /// `<prefix>/<instrument>/fits/<model>`.
+    pub fn fits(&self, instrument: &str, model: &str) -> String {
+        format!("{}/{instrument}/fits/{model}", self.prefix)
+    }
+    /// `<prefix>/<instrument>/fitted/<model>`.
+    pub fn fitted(&self, instrument: &str, model: &str) -> String {
+        format!("{}/{instrument}/fitted/{model}", self.prefix)
+    }
+    /// `<prefix>/<instrument>/events`, or the fitter's own events.
+    pub fn events(&self, instrument: Option<&str>) -> String {
+        match instrument {
+            Some(i) => format!("{}/{i}/events", self.prefix),
+            None => format!("{}/fitter/{}/events", self.prefix, self.fitter),
+        }
+    }
+    /// `<prefix>/fitter/<id>/<what>` for `status`, `config`, `config/set`, `alive`.
+    pub fn fitter(&self, what: &str) -> String {
+        format!("{}/fitter/{}/{what}", self.prefix, self.fitter)
+    }
+    /// The instrument chunk of a segments key, if the key has the shape.
+    fn instrument_of<'a>(&self, key: &'a str) -> Option<&'a str> {
+        key.strip_prefix(&self.prefix)?
+            .strip_prefix('/')?
+            .strip_suffix("/segments")
+            .filter(|i| !i.contains('/'))
+    }
+}
+
+/// Shared by every part of a running daemon.
+struct Shared {
+    config: ServeConfig,
+    keys: Keys,
+    status: Arc<Status>,
+    pipeline: RwLock<Arc<PipelineOptions>>,
+    log: Option<LogSender>,
+    schemas: HashMap<&'static str, Arc<SchemaSpec>>,
+    out: SyncSender<Output>,
+}
+
+impl Shared {
+    fn pipeline(&self) -> Arc<PipelineOptions> {
+        self.pipeline
+            .read()
+            .map(|p| Arc::clone(&p))
+            .unwrap_or_else(|e| Arc::clone(&e.into_inner()))
+    }
+
+    fn event(
+        &self,
+        level: EventLevel,
+        code: &str,
+        instrument: Option<&str>,
+        curve_id: Option<&str>,
+        seq: Option<u64>,
+        message: String,
+    ) {
+        match level {
+            EventLevel::Info => tracing::info!(code, "{message}"),
+            _ => {
+                tracing::warn!(code, "{message}");
+                self.status.error(format!("{code}: {message}"));
+            }
+        }
+        let ev = EventMsg {
+            schema_version: SCHEMA_VERSION,
+            fitter: self.keys.fitter.clone(),
+            time_ns: now_ns(),
+            level,
+            code: code.to_string(),
+            instrument: instrument.map(str::to_string),
+            curve_id: curve_id.map(str::to_string),
+            seq,
+            message,
+        };
+        let _ = self.out.send(Output::Event(ev));
+    }
+
+    fn log(
+        &self,
+        topic: String,
+        encoding: &str,
+        schema: Option<&str>,
+        time_ns: u64,
+        data: Vec<u8>,
+    ) {
+        if let Some(log) = &self.log {
+            let rec = LogRecord::Message {
+                topic,
+                message_encoding: encoding.to_string(),
+                schema: schema.and_then(|s| self.schemas.get(s).cloned()),
+                log_time_ns: time_ns,
+                publish_time_ns: time_ns,
+                sequence: 0,
+                data,
+            };
+            if log.send(rec).is_err() {
+                self.status.error("log writer has stopped".into());
+            }
+        }
+    }
+
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(&*self.pipeline()).unwrap_or_default()
+    }
+}
+
+/// A running fitter. [`Daemon::stop`] shuts it down in order and
+/// finishes the log; dropping it without `stop` only closes zenoh.
+pub struct Daemon {
+    shared: Arc<Shared>,
+    session: zenoh::Session,
+    intake_tx: Option<SyncSender<Received>>,
+    subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+    config_sub: Option<zenoh::pubsub::Subscriber<()>>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    threads: Vec<JoinHandle<()>>,
+    publisher: Option<JoinHandle<()>>,
+    queue: Arc<JobQueue>,
+    log: Option<LogWriter>,
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+/// What a stopped daemon leaves behind.
+#[derive(Debug)]
+pub struct StopReport {
+    /// MCAP files written (finished).
+    pub log_files: Vec<PathBuf>,
+    /// Final counters.
+    pub status: crate::wire::StatusMsg,
+}
+
+impl Daemon {
+    /// Starts the fitter: recovers unfinished logs, opens the log, opens
+    /// zenoh, declares everything and starts the threads. Must run inside
+    /// a multi-thread tokio runtime.
+    pub async fn start(config: ServeConfig) -> Result<Daemon, DaemonError> {
+        config.check()?;
+        let keys = Keys::new(&config.key_prefix, &config.fitter_id);
+        let status = Arc::new(Status::default());
+        let mut schemas = HashMap::new();
+        for s in crate::wire::schema::all() {
+            schemas.insert(
+                s.name,
+                Arc::new(SchemaSpec {
+                    name: s.name.to_string(),
+                    encoding: "jsonschema".into(),
+                    data: s.json.into_bytes(),
+                }),
+            );
+        }
+        let (log, recovered) = if config.log_enabled {
+            let (w, rec) = LogWriter::start(LogOptions {
+                dir: config.log_dir.clone(),
+                max_file_bytes: config.log_max_file_bytes,
+                max_file_age: Duration::from_secs_f64(config.log_max_file_age_s.max(1.0)),
+                library: format!("afmfit {}", env!("CARGO_PKG_VERSION")),
+                ..LogOptions::default()
+            })?;
+            (Some(w), rec)
+        } else {
+            (None, Vec::new())
+        };
+        let zcfg = config.zenoh()?;
+        let session = zenoh::open(zcfg).await.map_err(zerr)?;
+
+        let (out_tx, out_rx) = sync_channel::<Output>(config.fit_queue.max(1024) * 2);
+        let log_sender = log.as_ref().map(LogWriter::sender);
+        let shared = Arc::new(Shared {
+            pipeline: RwLock::new(Arc::new(config.pipeline.clone())),
+            config: config.clone(),
+            keys: keys.clone(),
+            status: Arc::clone(&status),
+            log: log_sender,
+            schemas,
+            out: out_tx.clone(),
+        });
+        if let Some(log) = &shared.log {
+            let mut entries = BTreeMap::new();
+            entries.insert("afmfit_version".into(), env!("CARGO_PKG_VERSION").into());
+            entries.insert("fitter_id".into(), config.fitter_id.clone());
+            entries.insert("key_prefix".into(), config.key_prefix.clone());
+            entries.insert(
+                "config".into(),
+                serde_json::to_string(&config).unwrap_or_default(),
+            );
+            entries.insert("started_ns".into(), now_ns().to_string());
+            let _ = log.send(LogRecord::Metadata {
+                name: "afmfit".into(),
+                entries,
+            });
+        }
+        for r in &recovered {
+            shared.event(
+                EventLevel::Warning,
+                "log_recovered",
+                None,
+                None,
+                None,
+                format!(
+                    "recovered {} messages from unfinished log {} into {}",
+                    r.messages,
+                    r.original.display(),
+                    r.recovered
+                        .as_ref()
+                        .map_or("nothing (no MCAP header)".to_string(), |p| p
+                            .display()
+                            .to_string())
+                ),
+            );
+        }
+
+        // Publisher thread.
+        let publisher = {
+            let shared = Arc::clone(&shared);
+            let session = session.clone();
+            std::thread::Builder::new()
+                .name("afmfit-publish".into())
+                .spawn(move || publish_loop(out_rx, &shared, &session))?
+        };
+        // Fitting threads.
+        let queue = Arc::new(JobQueue::new(config.fit_queue));
+        let n_workers = if config.workers == 0 {
+            std::thread::available_parallelism().map_or(2, |n| n.get())
+        } else {
+            config.workers
+        };
+        let mut threads = Vec::new();
+        for i in 0..n_workers {
+            let (q, o, s, f) = (
+                Arc::clone(&queue),
+                out_tx.clone(),
+                Arc::clone(&status),
+                config.fitter_id.clone(),
+            );
+            let points = config.fitted_curve_points;
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("afmfit-fit-{i}"))
+                    .spawn(move || work::worker(q, o, s, f, points))?,
+            );
+        }
+        drop(out_tx);
+        // Intake thread.
+        let (intake_tx, intake_rx) = sync_channel::<Received>(config.intake_queue);
+        {
+            let (shared, queue) = (Arc::clone(&shared), Arc::clone(&queue));
+            threads.push(
+                std::thread::Builder::new()
+                    .name("afmfit-intake".into())
+                    .spawn(move || intake_loop(intake_rx, &shared, &queue))?,
+            );
+        }
+
+        // Zenoh declarations.
+        let subscriber = {
+            let tx = intake_tx.clone();
+            let status = Arc::clone(&status);
+            let shared2 = Arc::clone(&shared);
+            session
+                .declare_subscriber(keys.segments_all())
+                .callback(move |sample| {
+                    let payload = sample.payload().to_bytes().into_owned();
+                    let rec = Received {
+                        key: sample.key_expr().as_str().to_string(),
+                        encoding: sample.encoding().to_string(),
+                        payload,
+                        received_ns: now_ns(),
+                    };
+                    match tx.try_send(rec) {
+                        Ok(()) => {
+                            status.counters.queue_intake.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(TrySendError::Full(r)) => {
+                            // Never block zenoh's thread: count, report.
+                            AtomicCounters::add(&status.counters.segments_rejected, 1);
+                            shared2.event(
+                                EventLevel::Error,
+                                "overload",
+                                shared2.keys.instrument_of(&r.key),
+                                None,
+                                None,
+                                format!(
+                                    "intake queue full ({} segments); a segment on {} was dropped",
+                                    shared2.config.intake_queue, r.key
+                                ),
+                            );
+                        }
+                        Err(TrySendError::Disconnected(_)) => {}
+                    }
+                })
+                .await
+                .map_err(zerr)?
+        };
+        let alive = session
+            .liveliness()
+            .declare_token(keys.fitter("alive"))
+            .await
+            .map_err(zerr)?;
+        let mut tasks = Vec::new();
+        // Status queryable.
+        {
+            let q = session
+                .declare_queryable(keys.fitter("status"))
+                .await
+                .map_err(zerr)?;
+            let shared = Arc::clone(&shared);
+            tasks.push(tokio::spawn(async move {
+                let _keep = &q;
+                while let Ok(query) = q.recv_async().await {
+                    let msg = status_message(&shared);
+                    let body = serde_json::to_vec(&msg).unwrap_or_default();
+                    let _ = query
+                        .reply(query.key_expr().clone(), body)
+                        .encoding(Encoding::APPLICATION_JSON)
+                        .await;
+                }
+            }));
+        }
+        // Config queryable: GET → config; GET with a merge patch → apply.
+        {
+            let q = session
+                .declare_queryable(keys.fitter("config"))
+                .await
+                .map_err(zerr)?;
+            let shared = Arc::clone(&shared);
+            tasks.push(tokio::spawn(async move {
+                while let Ok(query) = q.recv_async().await {
+                    let patch = query.payload().map(|p| p.to_bytes().into_owned());
+                    let reply = match patch.filter(|p| !p.is_empty()) {
+                        None => Ok(shared.config_json()),
+                        Some(p) => {
+                            apply_patch(&shared, &String::from_utf8_lossy(&p), "config queryable")
+                        }
+                    };
+                    let _ = match reply {
+                        Ok(v) => {
+                            query
+                                .reply(
+                                    query.key_expr().clone(),
+                                    serde_json::to_vec(&v).unwrap_or_default(),
+                                )
+                                .encoding(Encoding::APPLICATION_JSON)
+                                .await
+                        }
+                        Err(e) => query.reply_err(e).await,
+                    };
+                }
+            }));
+        }
+        let config_sub = {
+            let shared = Arc::clone(&shared);
+            session
+                .declare_subscriber(keys.fitter("config/set"))
+                .callback(move |sample| {
+                    let text = String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
+                    // Applying a patch is quick (no fitting); keep it off
+                    // zenoh's thread anyway.
+                    let shared = Arc::clone(&shared);
+                    std::thread::spawn(move || {
+                        let _ = apply_patch(&shared, &text, "config/set");
+                    });
+                })
+                .await
+                .map_err(zerr)?
+        };
+        // Rates.
+        {
+            let status = Arc::clone(&status);
+            tasks.push(tokio::spawn(async move {
+                let mut t = tokio::time::interval(Duration::from_secs(1));
+                loop {
+                    t.tick().await;
+                    status.tick();
+                }
+            }));
+        }
+        shared.event(
+            EventLevel::Info,
+            "started",
+            None,
+            None,
+            None,
+            format!(
+                "fitter {} listening on {:?}, subscribed to {}, models {}",
+                config.fitter_id,
+                config.listen,
+                keys.segments_all(),
+                config
+                    .pipeline
+                    .fits
+                    .iter()
+                    .map(|f| f.model.key())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        );
+        Ok(Daemon {
+            shared,
+            session,
+            intake_tx: Some(intake_tx),
+            subscriber: Some(subscriber),
+            config_sub: Some(config_sub),
+            tasks,
+            threads,
+            publisher: Some(publisher),
+            queue,
+            log,
+            _alive: alive,
+        })
+    }
+
+    /// The current status.
+    pub fn status(&self) -> crate::wire::StatusMsg {
+        status_message(&self.shared)
+    }
+
+    /// The MCAP file being written, if any.
+    pub fn log_file(&self) -> Option<PathBuf> {
+        self.log.as_ref().and_then(|l| l.status().current_file)
+    }
+
+    /// Stops intake, fits and publishes everything already received,
+    /// finishes the log and closes zenoh.
+    pub async fn stop(mut self) -> Result<StopReport, DaemonError> {
+        self.shared.event(
+            EventLevel::Info,
+            "stopping",
+            None,
+            None,
+            None,
+            "stopping: finishing queued curves and the log".into(),
+        );
+        // No new samples; the intake thread drains what is queued.
+        if let Some(s) = self.subscriber.take() {
+            let _ = s.undeclare().await;
+        }
+        if let Some(s) = self.config_sub.take() {
+            let _ = s.undeclare().await;
+        }
+        self.intake_tx = None;
+        let threads = std::mem::take(&mut self.threads);
+        let queue = Arc::clone(&self.queue);
+        let publisher = self.publisher.take();
+        tokio::task::spawn_blocking(move || {
+            // The intake thread is last in the list; it ends when its
+            // channel is empty and closed, then the fitters can finish.
+            let mut threads = threads;
+            if let Some(intake) = threads.pop() {
+                let _ = intake.join();
+            }
+            queue.close();
+            for t in threads {
+                let _ = t.join();
+            }
+        })
+        .await
+        .map_err(|e| DaemonError::Zenoh(e.to_string()))?;
+        for t in &self.tasks {
+            t.abort();
+        }
+        let status = status_message(&self.shared);
+        // Every fitting thread has finished: the Stop comes after their
+        // last results.
+        let _ = self.shared.out.send(Output::Stop);
+        if let Some(p) = publisher {
+            let _ = tokio::task::spawn_blocking(move || p.join()).await;
+        }
+        let log_files = match self.log.take() {
+            Some(l) => tokio::task::spawn_blocking(move || l.close())
+                .await
+                .map_err(|e| DaemonError::Zenoh(e.to_string()))??,
+            None => Vec::new(),
+        };
+        let _ = self.session.close().await;
+        Ok(StopReport { log_files, status })
+    }
+}
+
+fn status_message(shared: &Shared) -> crate::wire::StatusMsg {
+    let log = shared
+        .log
+        .as_ref()
+        .map(|l| {
+            let s = l.status();
+            crate::wire::LogState {
+                file: s.current_file.map(|p| p.display().to_string()),
+                messages_written: s.messages_written,
+                messages_dropped: s.messages_dropped,
+                errors: s.error_count,
+                last_error: s.last_error,
+            }
+        })
+        .unwrap_or_default();
+    shared
+        .status
+        .message(&shared.keys.fitter, shared.config_json(), log)
+}
+
+fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Value, String> {
+    let current = shared.pipeline();
+    match config::patch_pipeline(&current, patch) {
+        Ok(new) => {
+            let json = serde_json::to_value(&new).unwrap_or_default();
+            if let Ok(mut p) = shared.pipeline.write() {
+                *p = Arc::new(new);
+            }
+            shared.event(
+                EventLevel::Info,
+                "config_changed",
+                None,
+                None,
+                None,
+                format!("pipeline changed via {via}: patch {patch}; now {json}"),
+            );
+            if let Some(log) = &shared.log {
+                let mut entries = BTreeMap::new();
+                entries.insert("patch".into(), patch.to_string());
+                entries.insert("pipeline".into(), json.to_string());
+                entries.insert("time_ns".into(), now_ns().to_string());
+                let _ = log.send(LogRecord::Metadata {
+                    name: "afmfit_config_change".into(),
+                    entries,
+                });
+            }
+            Ok(json)
+        }
+        Err(e) => {
+            shared.event(
+                EventLevel::Warning,
+                "config_rejected",
+                None,
+                None,
+                None,
+                format!("config change via {via} refused: {e}"),
+            );
+            Err(e.to_string())
+        }
+    }
+}
+
+fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
+    let mut assembler = Assembler::default();
+    let mut tickets: HashMap<String, u64> = HashMap::new();
+    let counters = &shared.status.counters;
+    while let Ok(r) = rx.recv() {
+        counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
+        AtomicCounters::add(&counters.segments_received, 1);
+        AtomicCounters::add(&counters.bytes_received, r.payload.len() as u64);
+        let enc = WireEncoding::from_mime(&r.encoding);
+        // 1. Log as received.
+        let mcap_encoding = enc.map_or(r.encoding.clone(), |e| e.mcap().to_string());
+        let schema = (enc == Some(WireEncoding::Json)).then_some("afmfit.Segment");
+        let key_instrument = shared.keys.instrument_of(&r.key).map(str::to_string);
+        let reject = |code: &str, message: String| {
+            AtomicCounters::add(&counters.segments_rejected, 1);
+            shared.event(
+                EventLevel::Warning,
+                code,
+                key_instrument.as_deref(),
+                None,
+                None,
+                message,
+            );
+        };
+        let too_big = r.payload.len() > shared.config.max_message_bytes;
+        shared.log(
+            format!("/{}", r.key),
+            &mcap_encoding,
+            schema,
+            r.received_ns,
+            r.payload.clone(),
+        );
+        // 2. Decode and check.
+        let Some(enc) = enc else {
+            reject(
+                "unknown_encoding",
+                format!(
+                    "segment on {} has encoding {:?}; use application/json or application/cbor",
+                    r.key, r.encoding
+                ),
+            );
+            continue;
+        };
+        if too_big {
+            reject(
+                "too_large",
+                format!(
+                    "segment on {} is {} bytes, more than max_message_bytes = {}",
+                    r.key,
+                    r.payload.len(),
+                    shared.config.max_message_bytes
+                ),
+            );
+            continue;
+        }
+        let msg = match SegmentMsg::decode(&r.payload, enc) {
+            Ok(m) => m,
+            Err(e) => {
+                reject(e.code(), format!("segment on {}: {e}", r.key));
+                continue;
+            }
+        };
+        if key_instrument.as_deref() != Some(msg.instrument.as_str()) {
+            reject(
+                "key_mismatch",
+                format!(
+                    "segment of instrument {:?} (curve {}) was published on {}; publish on {}",
+                    msg.instrument,
+                    msg.curve_id,
+                    r.key,
+                    shared.keys.segments(&msg.instrument)
+                ),
+            );
+            continue;
+        }
+        // 3. Assemble.
+        let (assembled, notices) = assembler.accept(&msg);
+        for n in notices {
+            if n.code == "seq_gap" {
+                AtomicCounters::add(&counters.seq_gaps, n.missing);
+            }
+            let level = EventLevel::Warning;
+            shared.event(
+                level,
+                n.code,
+                Some(&msg.instrument),
+                n.curve_id.as_deref(),
+                n.seq,
+                n.message,
+            );
+        }
+        let (stage, curve) = match assembled {
+            Assembled::Approach(c) if shared.config.approach_results => (Stage::Approach, c),
+            Assembled::Complete(c) => (Stage::Final, c),
+            Assembled::Rejected => {
+                AtomicCounters::add(&counters.segments_rejected, 1);
+                continue;
+            }
+            _ => continue,
+        };
+        let t = tickets.entry(msg.instrument.clone()).or_insert(0);
+        let ticket = *t;
+        *t += 1;
+        let n = queue.push(Job {
+            instrument: msg.instrument.clone(),
+            ticket,
+            stage,
+            curve_id: msg.curve_id.clone(),
+            curve,
+            seq: msg.seq,
+            received_ns: r.received_ns,
+            opts: shared.pipeline(),
+        });
+        counters.queue_fit.store(n as u64, Ordering::Relaxed);
+    }
+}
+
+/// Puts results out in ticket order per instrument, and logs them.
+fn publish_loop(rx: Receiver<Output>, shared: &Shared, session: &zenoh::Session) {
+    let mut publishers: HashMap<String, zenoh::pubsub::Publisher<'static>> = HashMap::new();
+    let mut next: HashMap<String, u64> = HashMap::new();
+    let mut waiting: HashMap<String, BTreeMap<u64, Done>> = HashMap::new();
+    let counters = &shared.status.counters;
+    let mut put = |key: String, bytes: Vec<u8>, schema: &str, time_ns: u64| {
+        shared.log(
+            format!("/{key}"),
+            "json",
+            Some(schema),
+            time_ns,
+            bytes.clone(),
+        );
+        let p = match publishers.get(&key) {
+            Some(p) => p,
+            None => match session
+                .declare_publisher(key.clone())
+                .congestion_control(CongestionControl::Block)
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait()
+            {
+                Ok(p) => publishers.entry(key.clone()).or_insert(p),
+                Err(e) => {
+                    shared
+                        .status
+                        .error(format!("declaring publisher {key}: {e}"));
+                    return;
+                }
+            },
+        };
+        if let Err(e) = p.put(bytes).wait() {
+            shared.status.error(format!("publishing on {key}: {e}"));
+        }
+    };
+    while let Ok(out) = rx.recv() {
+        match out {
+            Output::Stop => break,
+            Output::Event(ev) => {
+                AtomicCounters::add(&counters.events, 1);
+                let key = shared.keys.events(ev.instrument.as_deref());
+                let t = ev.time_ns;
+                put(
+                    key,
+                    serde_json::to_vec(&ev).unwrap_or_default(),
+                    "afmfit.Event",
+                    t,
+                );
+            }
+            Output::Done(done) => {
+                let inst = done.instrument.clone();
+                waiting
+                    .entry(inst.clone())
+                    .or_default()
+                    .insert(done.ticket, done);
+                let n = next.entry(inst.clone()).or_insert(0);
+                let Some(w) = waiting.get_mut(&inst) else {
+                    continue;
+                };
+                while let Some(done) = w.remove(n) {
+                    *n += 1;
+                    if done.stage == Stage::Final {
+                        AtomicCounters::add(&counters.curves_completed, 1);
+                    }
+                    for (fit, curve) in done.fits {
+                        let t = now_ns();
+                        if !fit.result.is_ok() {
+                            AtomicCounters::add(&counters.fits_failed, 1);
+                        }
+                        let key = shared.keys.fits(&fit.instrument, &fit.result.model);
+                        let received = fit.received_ns;
+                        put(
+                            key,
+                            serde_json::to_vec(&fit).unwrap_or_default(),
+                            "afmfit.Fit",
+                            t,
+                        );
+                        AtomicCounters::add(&counters.fits_published, 1);
+                        shared
+                            .status
+                            .latency(now_ns().saturating_sub(received) as f64 * 1e-9);
+                        if let Some(c) = curve {
+                            let key = shared.keys.fitted(&c.instrument, &c.model);
+                            put(
+                                key,
+                                serde_json::to_vec(&c).unwrap_or_default(),
+                                "afmfit.FittedCurve",
+                                t,
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,173 @@
+//! Counters, rates and latency percentiles shared by the daemon's threads,
+//! and the [`StatusMsg`] built from them.
+
+use crate::wire::{Counters, LatencyStats, LogState, StatusMsg, SCHEMA_VERSION};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// Latencies kept for the percentiles.
+const LATENCY_WINDOW: usize = 10_000;
+/// Errors kept for `last_errors`.
+const ERRORS_KEPT: usize = 10;
+
+/// Lock-free counters (one per [`Counters`] field).
+#[derive(Default)]
+pub struct AtomicCounters {
+    /// See [`Counters::segments_received`].
+    pub segments_received: AtomicU64,
+    /// See [`Counters::bytes_received`].
+    pub bytes_received: AtomicU64,
+    /// See [`Counters::segments_rejected`].
+    pub segments_rejected: AtomicU64,
+    /// See [`Counters::curves_completed`].
+    pub curves_completed: AtomicU64,
+    /// See [`Counters::fits_published`].
+    pub fits_published: AtomicU64,
+    /// See [`Counters::fits_failed`].
+    pub fits_failed: AtomicU64,
+    /// See [`Counters::approach_fits_coalesced`].
+    pub approach_fits_coalesced: AtomicU64,
+    /// See [`Counters::seq_gaps`].
+    pub seq_gaps: AtomicU64,
+    /// See [`Counters::events`].
+    pub events: AtomicU64,
+    /// Segments waiting in the intake queue.
+    pub queue_intake: AtomicU64,
+    /// Jobs waiting for a fitting thread.
+    pub queue_fit: AtomicU64,
+}
+
+impl AtomicCounters {
+    /// Adds `n` to a counter.
+    pub fn add(c: &AtomicU64, n: u64) {
+        c.fetch_add(n, Ordering::Relaxed);
+    }
+
+    fn snapshot(&self) -> Counters {
+        let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        Counters {
+            segments_received: g(&self.segments_received),
+            bytes_received: g(&self.bytes_received),
+            segments_rejected: g(&self.segments_rejected),
+            curves_completed: g(&self.curves_completed),
+            fits_published: g(&self.fits_published),
+            fits_failed: g(&self.fits_failed),
+            approach_fits_coalesced: g(&self.approach_fits_coalesced),
+            seq_gaps: g(&self.seq_gaps),
+            events: g(&self.events),
+        }
+    }
+}
+
+/// Everything the status queryable reports.
+pub struct Status {
+    started: Instant,
+    /// The counters.
+    pub counters: AtomicCounters,
+    latencies: Mutex<VecDeque<f64>>,
+    errors: Mutex<VecDeque<String>>,
+    rates: Mutex<VecDeque<(Instant, u64, u64)>>,
+}
+
+impl Default for Status {
+    fn default() -> Self {
+        Status {
+            started: Instant::now(),
+            counters: AtomicCounters::default(),
+            latencies: Mutex::new(VecDeque::with_capacity(LATENCY_WINDOW)),
+            errors: Mutex::new(VecDeque::new()),
+            rates: Mutex::new(VecDeque::new()),
+        }
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+impl Status {
+    /// Records one publish latency, s.
+    pub fn latency(&self, seconds: f64) {
+        if let Ok(mut l) = self.latencies.lock() {
+            if l.len() == LATENCY_WINDOW {
+                l.pop_front();
+            }
+            l.push_back(seconds * 1e3);
+        }
+    }
+
+    /// Records an error text for `last_errors`.
+    pub fn error(&self, text: String) {
+        if let Ok(mut e) = self.errors.lock() {
+            if e.len() == ERRORS_KEPT {
+                e.pop_front();
+            }
+            e.push_back(text);
+        }
+    }
+
+    /// Samples the counters for the rates; call about once a second.
+    pub fn tick(&self) {
+        let c = self.counters.snapshot();
+        if let Ok(mut r) = self.rates.lock() {
+            let now = Instant::now();
+            r.push_back((now, c.segments_received, c.fits_published));
+            while r.len() > 2 && now.duration_since(r[0].0) > Duration::from_secs(10) {
+                r.pop_front();
+            }
+        }
+    }
+
+    /// The status message.
+    pub fn message(&self, fitter: &str, config: serde_json::Value, log: LogState) -> StatusMsg {
+        let counters = self.counters.snapshot();
+        let mut sorted: Vec<f64> = self
+            .latencies
+            .lock()
+            .map(|l| l.iter().copied().collect())
+            .unwrap_or_default();
+        sorted.sort_by(f64::total_cmp);
+        let latency = LatencyStats {
+            count: sorted.len() as u64,
+            p50_ms: percentile(&sorted, 0.5),
+            p90_ms: percentile(&sorted, 0.9),
+            p99_ms: percentile(&sorted, 0.99),
+            max_ms: sorted.last().copied().unwrap_or(0.0),
+        };
+        let (segments_per_s, fits_per_s) = self
+            .rates
+            .lock()
+            .ok()
+            .and_then(|r| {
+                let (a, b) = (r.front()?, r.back()?);
+                let dt = b.0.duration_since(a.0).as_secs_f64();
+                (dt > 0.0).then(|| ((b.1 - a.1) as f64 / dt, (b.2 - a.2) as f64 / dt))
+            })
+            .unwrap_or((0.0, 0.0));
+        StatusMsg {
+            schema_version: SCHEMA_VERSION,
+            fitter: fitter.to_string(),
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            config,
+            queue_intake: self.counters.queue_intake.load(Ordering::Relaxed),
+            queue_fit: self.counters.queue_fit.load(Ordering::Relaxed),
+            counters,
+            segments_per_s,
+            fits_per_s,
+            latency,
+            log,
+            last_errors: self
+                .errors
+                .lock()
+                .map(|e| e.iter().cloned().collect())
+                .unwrap_or_default(),
+        }
+    }
+}

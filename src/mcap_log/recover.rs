@@ -1,0 +1,472 @@
+//! Crash recovery: owns turning MCAP files that were never finished (the
+//! writer was killed, the machine lost power) into finished files.
+//!
+//! An unfinished file has no summary section, footer or end magic, and its
+//! last chunk may be torn. [`recover_file`] reads it linearly up to the first
+//! error and copies every schema, channel, message, metadata record and
+//! attachment into a new, finished file (ids, times and payloads unchanged).
+//! [`recover_dir`] does that for every unfinished `*.mcap` in a directory and
+//! renames the originals to `*.mcap.unfinished`, so nothing is recovered
+//! twice and no tool mistakes them for MCAP files.
+//!
+//! What is lost is what the writer had not flushed: the open chunk.
+
+use std::collections::HashSet;
+use std::ffi::OsString;
+use std::fs::{self, File};
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::{Attachment, Compression, McapError, WriteOptions};
+
+use super::reader::{is_finished, walk_records, Stop};
+use super::LogError;
+
+/// What [`recover_file`] / [`recover_dir`] did with one file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct RecoveryReport {
+    /// The unfinished file, as found.
+    pub original: PathBuf,
+    /// The finished file written; `None` if the original did not even hold
+    /// an MCAP header (e.g. an empty file), so there was nothing to copy.
+    pub recovered: Option<PathBuf>,
+    /// Where [`recover_dir`] moved the original (`<name>.mcap.unfinished`);
+    /// `None` from [`recover_file`], which leaves the original alone.
+    pub renamed_to: Option<PathBuf>,
+    /// Messages copied.
+    pub messages: u64,
+    /// Metadata records copied.
+    pub metadata_records: u64,
+    /// Why reading stopped before the data end record (for an unfinished
+    /// file this is expected: the torn tail); `None` if the whole data
+    /// section was read.
+    pub stopped_because: Option<String>,
+}
+
+/// Recovers every unfinished `*.mcap` file of `dir` (see
+/// [`super::reader::is_finished`]), oldest name first.
+///
+/// Each is copied to `<stem>.recovered.mcap` (or `<stem>.recovered-<n>.mcap`
+/// if that exists) through a temporary name and a rename, then renamed to
+/// `<name>.mcap.unfinished`. Finished files are not touched. Do not run it
+/// on a directory a writer is writing into: its open file looks unfinished.
+///
+/// Fails on I/O errors (listing `dir`, writing a recovered file, renaming);
+/// damaged input is never an error, only a [`RecoveryReport::stopped_because`].
+pub fn recover_dir(dir: &Path) -> Result<Vec<RecoveryReport>, LogError> {
+    let entries = fs::read_dir(dir).map_err(|e| LogError::io("cannot list", dir, e))?;
+    let mut candidates = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| LogError::io("cannot list", dir, e))?;
+        let path = entry.path();
+        let is_file = entry
+            .file_type()
+            .map_err(|e| LogError::io("cannot stat", &path, e))?
+            .is_file();
+        if is_file && path.extension().is_some_and(|e| e == "mcap") {
+            candidates.push(path);
+        }
+    }
+    candidates.sort();
+
+    let mut reports = Vec::new();
+    for path in candidates {
+        if is_finished(&path)? {
+            continue;
+        }
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let out = free_path(dir, |n| match n {
+            0 => format!("{stem}.recovered.mcap"),
+            n => format!("{stem}.recovered-{n}.mcap"),
+        });
+        let mut report = recover_file(&path, &out)?;
+        let name = path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let renamed = free_path(dir, |n| match n {
+            0 => format!("{name}.unfinished"),
+            n => format!("{name}.unfinished-{n}"),
+        });
+        fs::rename(&path, &renamed).map_err(|e| LogError::io("cannot rename", &path, e))?;
+        report.renamed_to = Some(renamed);
+        tracing::warn!(
+            file = %path.display(),
+            recovered = ?report.recovered.as_ref().map(|p| p.display().to_string()),
+            messages = report.messages,
+            stopped_because = ?report.stopped_because,
+            "recovered an unfinished MCAP log file"
+        );
+        reports.push(report);
+    }
+    Ok(reports)
+}
+
+/// Copies everything readable of the (finished or unfinished) MCAP file
+/// `path` into a new finished file `out`, written as `<out>.tmp` and renamed
+/// at the end. The header's profile and library are kept; chunks are
+/// recompressed with zstd. `path` is not modified.
+///
+/// If `path` does not hold an MCAP header (empty, not MCAP, torn inside the
+/// header), nothing is written and [`RecoveryReport::recovered`] is `None`.
+///
+/// Fails only on I/O errors reading `path` or writing `out`.
+pub fn recover_file(path: &Path, out: &Path) -> Result<RecoveryReport, LogError> {
+    let mut tmp_name = OsString::from(out.as_os_str());
+    tmp_name.push(".tmp");
+    let tmp = PathBuf::from(tmp_name);
+
+    let mut copy = Copy {
+        tmp: &tmp,
+        writer: None,
+        schemas: HashSet::new(),
+        channels: HashSet::new(),
+        messages: 0,
+        metadata_records: 0,
+    };
+    let walked = walk_records(path, |rec| copy.record(rec));
+    let walk = match walked {
+        Ok(walk) => walk,
+        Err(err) => {
+            copy.abandon();
+            return Err(err);
+        }
+    };
+    let mut report = RecoveryReport {
+        original: path.to_owned(),
+        recovered: None,
+        renamed_to: None,
+        messages: copy.messages,
+        metadata_records: copy.metadata_records,
+        stopped_because: walk.stopped,
+    };
+    let Some(mut writer) = copy.writer.take() else {
+        if report.stopped_because.is_none() {
+            report.stopped_because = Some("no MCAP header".to_owned());
+        }
+        return Ok(report);
+    };
+    let finished = writer
+        .finish()
+        .map_err(|e| LogError::mcap("cannot finish", &tmp, e))
+        .and_then(|_| {
+            let file = writer
+                .into_inner()
+                .into_inner()
+                .map_err(|e| LogError::io("cannot write", &tmp, e.into_error()))?;
+            file.sync_all()
+                .map_err(|e| LogError::io("cannot sync", &tmp, e))
+        })
+        .and_then(|()| fs::rename(&tmp, out).map_err(|e| LogError::io("cannot rename", &tmp, e)));
+    if let Err(err) = finished {
+        // Best effort: a stale temporary file would only be overwritten next time.
+        let _ = fs::remove_file(&tmp);
+        return Err(err);
+    }
+    report.recovered = Some(out.to_owned());
+    Ok(report)
+}
+
+/// The copy in progress.
+struct Copy<'a> {
+    tmp: &'a Path,
+    /// Created when the header record is read.
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    schemas: HashSet<u16>,
+    channels: HashSet<u16>,
+    messages: u64,
+    metadata_records: u64,
+}
+
+impl Copy<'_> {
+    fn record(&mut self, rec: Record<'_>) -> Result<(), Stop> {
+        if let Record::Header(h) = &rec {
+            if self.writer.is_some() {
+                return Err(Stop::Input("a second header record".to_owned()));
+            }
+            let file = File::create(self.tmp)
+                .map_err(|e| Stop::Fail(LogError::io("cannot create", self.tmp, e)))?;
+            let writer = WriteOptions::new()
+                .compression(Some(Compression::Zstd))
+                .profile(h.profile.clone())
+                .library(h.library.clone())
+                .compression_threads(0)
+                .create(BufWriter::new(file))
+                .map_err(|e| self.fail(e))?;
+            self.writer = Some(writer);
+            return Ok(());
+        }
+        let Some(w) = self.writer.as_mut() else {
+            return Err(Stop::Input(format!(
+                "a record (opcode {:#04x}) before the header",
+                rec.opcode()
+            )));
+        };
+        let result = match rec {
+            Record::Schema { header, data } => {
+                let r = w.add_schema_with_id(header.id, &header.name, &header.encoding, &data);
+                self.schemas.insert(header.id);
+                r.map(|_| ())
+            }
+            Record::Channel(c) => {
+                if c.schema_id != 0 && !self.schemas.contains(&c.schema_id) {
+                    return Err(Stop::Input(format!(
+                        "channel {} refers to undefined schema {}",
+                        c.id, c.schema_id
+                    )));
+                }
+                let r = w.add_channel_with_id(
+                    c.id,
+                    c.schema_id,
+                    &c.topic,
+                    &c.message_encoding,
+                    &c.metadata,
+                );
+                self.channels.insert(c.id);
+                r.map(|_| ())
+            }
+            Record::Message { header, data } => {
+                if !self.channels.contains(&header.channel_id) {
+                    return Err(Stop::Input(format!(
+                        "a message refers to undefined channel {}",
+                        header.channel_id
+                    )));
+                }
+                self.messages += 1;
+                w.write_to_known_channel(&header, &data)
+            }
+            Record::Metadata(m) => {
+                self.metadata_records += 1;
+                w.write_metadata(&m)
+            }
+            Record::Attachment { header, data, .. } => w.attach(&Attachment {
+                log_time: header.log_time,
+                create_time: header.create_time,
+                name: header.name,
+                media_type: header.media_type,
+                data,
+            }),
+            // Indexes, statistics, chunks' bookkeeping: rebuilt by the writer.
+            _ => Ok(()),
+        };
+        result.map_err(|e| self.fail(e))
+    }
+
+    /// Output I/O errors fail the recovery; anything else the MCAP writer
+    /// rejects (conflicting ids) means inconsistent input: stop there.
+    fn fail(&self, err: McapError) -> Stop {
+        match err {
+            McapError::Io(_) => Stop::Fail(LogError::mcap("cannot write", self.tmp, err)),
+            other => Stop::Input(format!("inconsistent input: {other}")),
+        }
+    }
+
+    /// Drops the partial output after a failure.
+    fn abandon(&mut self) {
+        if let Some(w) = self.writer.take() {
+            drop(w.into_inner());
+            let _ = fs::remove_file(self.tmp);
+        }
+    }
+}
+
+/// The first `dir/name(n)` for n = 0, 1, ... that does not exist.
+fn free_path(dir: &Path, name: impl Fn(u32) -> String) -> PathBuf {
+    let mut n = 0;
+    loop {
+        let p = dir.join(name(n));
+        if !p.exists() {
+            return p;
+        }
+        n += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use std::collections::BTreeMap;
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    use super::super::reader::{read_messages, summarize};
+    use super::super::{LogOptions, LogRecord, LogWriter, SchemaSpec};
+    use super::*;
+
+    /// A finished file with `n` messages on two channels, small chunks and
+    /// frequent flushes, and a metadata record; returns it with the payloads.
+    fn finished_file(dir: &Path, n: u32) -> (PathBuf, Vec<Vec<u8>>) {
+        let opts = LogOptions {
+            dir: dir.to_owned(),
+            chunk_size: 2048,
+            library: "afmfit-test".into(),
+            ..LogOptions::default()
+        };
+        let (log, _) = LogWriter::start(opts).unwrap();
+        let schema = Arc::new(SchemaSpec {
+            name: "afmfit.Fit".into(),
+            encoding: "jsonschema".into(),
+            data: br#"{"type":"object"}"#.to_vec(),
+        });
+        log.send(LogRecord::Metadata {
+            name: "afmfit.run".into(),
+            entries: BTreeMap::from([("model".into(), "hertz".into())]),
+        })
+        .unwrap();
+        let mut payloads = Vec::new();
+        for i in 0..n {
+            let data = if i % 2 == 0 {
+                format!(r#"{{"i":{i},"e_pa":{}}}"#, 1000.0 + f64::from(i)).into_bytes()
+            } else {
+                (0..(i % 97) as u8)
+                    .map(|b| b.wrapping_mul(31) ^ i as u8)
+                    .collect()
+            };
+            payloads.push(data.clone());
+            log.send(LogRecord::Message {
+                topic: if i % 2 == 0 { "/afm/fit" } else { "/afm/raw" }.into(),
+                message_encoding: if i % 2 == 0 { "json" } else { "cbor" }.into(),
+                schema: (i % 2 == 0).then(|| Arc::clone(&schema)),
+                log_time_ns: u64::from(i),
+                publish_time_ns: u64::from(i),
+                sequence: i,
+                data,
+            })
+            .unwrap();
+            if i % 50 == 49 {
+                log.flush().unwrap();
+            }
+        }
+        let files = log.close().unwrap();
+        assert_eq!(files.len(), 1);
+        (files[0].clone(), payloads)
+    }
+
+    /// Test 4: a directory with one finished, one truncated and one empty
+    /// file, for many cut points.
+    #[test]
+    fn recover_dir_handles_finished_truncated_and_empty_files() {
+        let src = tempfile::tempdir().unwrap();
+        let (finished, payloads) = finished_file(src.path(), 400);
+        let bytes = fs::read(&finished).unwrap();
+        let len = bytes.len();
+        let cuts = [
+            4,
+            8,
+            12,
+            40,
+            100,
+            len / 7,
+            len / 4,
+            len / 3,
+            len / 2,
+            2 * len / 3,
+            len - 200,
+            len - 37,
+            len - 8,
+            len - 1,
+        ];
+        let mut best = 0;
+        for cut in cuts {
+            let tmp = tempfile::tempdir().unwrap();
+            let dir = tmp.path();
+            let fin = dir.join("a-finished.mcap");
+            let torn = dir.join("b-torn.mcap");
+            let empty = dir.join("c-empty.mcap");
+            fs::write(&fin, &bytes).unwrap();
+            fs::write(&torn, &bytes[..cut]).unwrap();
+            fs::write(&empty, b"").unwrap();
+
+            let reports = recover_dir(dir).unwrap();
+            assert_eq!(reports.len(), 2, "cut {cut}: {reports:?}");
+            assert_eq!(fs::read(&fin).unwrap(), bytes, "finished file untouched");
+            assert!(!torn.exists() && !empty.exists());
+            assert!(dir.join("b-torn.mcap.unfinished").exists());
+            assert!(dir.join("c-empty.mcap.unfinished").exists());
+
+            let r_torn = &reports[0];
+            assert_eq!(r_torn.original, torn);
+            let r_empty = &reports[1];
+            assert_eq!(r_empty.original, empty);
+            assert_eq!(r_empty.messages, 0);
+            assert_eq!(r_empty.recovered, None);
+
+            if let Some(out) = &r_torn.recovered {
+                assert_eq!(out, &dir.join("b-torn.recovered.mcap"));
+                let sum = summarize(out).unwrap();
+                assert!(sum.finished, "cut {cut}");
+                assert_eq!(sum.message_count, r_torn.messages);
+                let (msgs, meta, stopped) = read_messages(out).unwrap();
+                assert_eq!(stopped, None);
+                assert_eq!(meta.len() as u64, r_torn.metadata_records);
+                // A prefix of what was written, byte for byte.
+                for (k, m) in msgs.iter().enumerate() {
+                    assert_eq!(m.data, payloads[k], "cut {cut}, message {k}");
+                    assert_eq!(m.sequence, k as u32);
+                }
+                best = best.max(msgs.len());
+            } else {
+                assert!(cut < 40, "cut {cut} should have a header");
+            }
+            if cut >= len - 37 {
+                // Only the summary/footer was cut: everything is there.
+                assert_eq!(r_torn.messages, 400, "cut {cut}");
+                assert_eq!(r_torn.metadata_records, 1);
+            }
+            // Nothing is left to recover.
+            assert!(recover_dir(dir).unwrap().is_empty());
+            let mut names: Vec<String> = fs::read_dir(dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            names.sort();
+            assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+        }
+        assert_eq!(best, 400);
+    }
+
+    #[test]
+    fn recovered_names_do_not_overwrite() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (finished, _) = finished_file(tmp.path(), 10);
+        let bytes = fs::read(&finished).unwrap();
+        let torn = tmp.path().join("x.mcap");
+        fs::write(&torn, &bytes[..bytes.len() / 2]).unwrap();
+        fs::write(tmp.path().join("x.recovered.mcap"), b"keep").unwrap();
+        fs::write(tmp.path().join("x.mcap.unfinished"), b"keep").unwrap();
+        // x.recovered.mcap is itself an unfinished *.mcap: it is recovered too.
+        let reports = recover_dir(tmp.path()).unwrap();
+        let r = reports.iter().find(|r| r.original == torn).unwrap();
+        assert_eq!(r.recovered, Some(tmp.path().join("x.recovered-1.mcap")));
+        assert_eq!(r.renamed_to, Some(tmp.path().join("x.mcap.unfinished-1")));
+        assert_eq!(
+            fs::read(tmp.path().join("x.mcap.unfinished")).unwrap(),
+            b"keep"
+        );
+    }
+
+    #[test]
+    fn start_recovers_a_killed_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (finished, _) = finished_file(tmp.path(), 100);
+        let bytes = fs::read(&finished).unwrap();
+        fs::write(&finished, &bytes[..bytes.len() * 3 / 4]).unwrap();
+        let opts = LogOptions {
+            dir: tmp.path().to_owned(),
+            flush_interval: Duration::from_millis(10),
+            ..LogOptions::default()
+        };
+        let (log, reports) = LogWriter::start(opts).unwrap();
+        assert_eq!(reports.len(), 1);
+        assert!(reports[0].messages > 0);
+        let files = log.close().unwrap();
+        assert_eq!(files.len(), 1);
+        assert_ne!(files[0], finished);
+    }
+}
