@@ -1,10 +1,14 @@
 //! afmfit integration tests: one binary, a module per area (see
 //! `util` for the shared-data lookup every data-driven test uses).
 
+#![allow(clippy::unwrap_used)] // test code: a failed unwrap is a failed test
+
 mod bad_input;
 mod cli;
 mod nanite_objective;
+mod python_interop;
 mod reference_solver;
 mod spot3_parity;
+mod streaming;
 mod synth_recovery;
 mod util;

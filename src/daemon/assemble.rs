@@ -57,16 +57,15 @@ pub struct Assembler {
     instruments: HashMap<String, Instrument>,
 }
 
-/// Only calibration persists from segment to segment (and curve to curve);
-/// positions belong to one curve.
+/// Only the cantilever calibration (spring constant, sensitivity) carries
+/// over from curve to curve of an instrument, so it may be published once
+/// per run; tip radius, speeds, rates and positions belong to one curve
+/// (a curve without them is fitted as `afmfit fit` fits a file without
+/// them).
 fn calibration_of(m: &Metadata) -> Metadata {
     Metadata {
         spring_constant: m.spring_constant,
         sensitivity: m.sensitivity,
-        tip_radius: m.tip_radius,
-        speed_approach: m.speed_approach,
-        speed_retract: m.speed_retract,
-        sampling_rate: m.sampling_rate,
         instrument: m.instrument.clone(),
         ..Metadata::default()
     }

@@ -139,10 +139,10 @@ impl WireError {
 ///
 /// Columns are parallel arrays of equal length. At least one of `force_N`,
 /// `deflection_m`, `deflection_V` and one of `tip_position_m`,
-/// `height_measured_m`, `height_piezo_m` must be given. Calibration fields
-/// left out are taken from the last segment of the same instrument that
-/// had them (publish calibration once per run), then from the fitter's
-/// configuration.
+/// `height_measured_m`, `height_piezo_m` must be given. The spring constant
+/// and sensitivity, when left out, are those of the last segment of the
+/// same instrument that had them (publish calibration once per run); the
+/// other metadata belong to the curve and are taken from its own segments.
 #[allow(non_snake_case)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

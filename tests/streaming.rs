@@ -1,0 +1,426 @@
+//! The streaming fitter end to end over real zenoh sessions on loopback:
+//! the daemon in this process or as `afmfit serve`, curves published as
+//! segments, fits received, the MCAP log read back.
+
+use afmfit::curve::Curve;
+use afmfit::daemon::client::Client;
+use afmfit::daemon::{Daemon, ServeConfig};
+use afmfit::formats::{read_path, ReadOptions};
+use afmfit::mcap_log::{read_messages, summarize};
+use afmfit::pipeline::run_curve;
+use afmfit::wire::{EventMsg, FitMsg, SegmentMsg, Stage, WireEncoding};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(20);
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn config(port: u16, log_dir: &Path, id: &str) -> ServeConfig {
+    ServeConfig {
+        fitter_id: id.into(),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        log_dir: log_dir.to_path_buf(),
+        ..ServeConfig::default()
+    }
+}
+
+/// The shipped real curve and example curves, plus synthetic ones.
+fn curves() -> Vec<Curve> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let mut out = Vec::new();
+    for p in [
+        "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+        "examples/data/synth_001.csv",
+        "examples/data/synth_002.csv",
+        "examples/data/synth_003.csv",
+        "examples/data/synth_004.csv",
+    ] {
+        out.extend(read_path(&root.join(p), &ReadOptions::default()).unwrap());
+    }
+    for seed in 10..16 {
+        let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+        c.source = format!("synth:{seed}");
+        out.push(c);
+    }
+    out
+}
+
+/// Every field but the wall time of the fit.
+fn same_result(a: &afmfit::fit::FitResult, b: &afmfit::fit::FitResult) -> bool {
+    let (mut a, mut b) = (a.clone(), b.clone());
+    a.fit_time_s = 0.0;
+    b.fit_time_s = 0.0;
+    // Bitwise: f64 equality plus the same NaN-free serialisation.
+    serde_json::to_string(&a).unwrap() == serde_json::to_string(&b).unwrap()
+}
+
+async fn collect_finals(
+    fits: &afmfit::daemon::client::FitStream,
+    want: usize,
+) -> (Vec<FitMsg>, Vec<FitMsg>) {
+    let (mut finals, mut all) = (Vec::new(), Vec::new());
+    while finals.len() < want {
+        let Some(f) = fits.next(T).await else { break };
+        if f.stage == Stage::Final {
+            finals.push(f.clone());
+        }
+        all.push(f);
+    }
+    (finals, all)
+}
+
+/// Real and synthetic curves, JSON and CBOR: every final fit equals the
+/// batch pipeline's to the last bit; the log holds every segment byte for
+/// byte, every fit as published, schemas and the run metadata.
+#[test]
+fn daemon_fits_equal_batch_and_log_is_byte_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cfg = config(port, dir.path(), "t1");
+    let opts = cfg.pipeline.clone();
+    let models = opts.fits.len();
+    let curves = curves();
+    let rt = runtime();
+    let (sent, finals, all, report) = rt.block_on(async {
+        let daemon = Daemon::start(cfg).await.unwrap();
+        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
+            .await
+            .unwrap();
+        client.wait_for_fitter(T).await.unwrap();
+        let fits = client.fits("*").await.unwrap();
+        let mut sent: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut seq = 0;
+        for (inst, enc) in [
+            ("json-inst", WireEncoding::Json),
+            ("cbor-inst", WireEncoding::Cbor),
+        ] {
+            let p = client.segment_publisher(inst, enc).await.unwrap();
+            p.wait_matching(T).await.unwrap();
+            for c in &curves {
+                let id = format!("{}#{}", c.source, c.index);
+                for m in SegmentMsg::from_curve(c, inst, &id, seq) {
+                    seq += 1;
+                    let bytes = m.encode(enc);
+                    p.send_raw(bytes.clone(), enc.mime()).await.unwrap();
+                    sent.push((p.key().to_string(), bytes));
+                }
+            }
+        }
+        let (finals, all) = collect_finals(&fits, 2 * curves.len() * models).await;
+        client.close().await;
+        let report = daemon.stop().await.unwrap();
+        (sent, finals, all, report)
+    });
+    assert_eq!(
+        finals.len(),
+        2 * curves.len() * models,
+        "every curve and model got a final fit"
+    );
+    // Equal to the batch pipeline.
+    let batch: HashMap<(String, String), Vec<afmfit::fit::FitResult>> = curves
+        .iter()
+        .map(|c| ((c.source.clone(), c.index.to_string()), run_curve(c, &opts)))
+        .collect();
+    for f in &finals {
+        let key = (f.source.clone().unwrap(), f.curve_index.to_string());
+        let want = batch[&key]
+            .iter()
+            .find(|r| r.model == f.result.model)
+            .unwrap();
+        assert!(
+            same_result(&f.result, want),
+            "{} {}: {:?} vs {:?}",
+            f.curve_id,
+            f.result.model,
+            f.result,
+            want
+        );
+    }
+    assert!(finals.iter().filter(|f| f.result.is_ok()).count() >= finals.len() - 2);
+    // Per instrument, results leave in arrival order.
+    for inst in ["json-inst", "cbor-inst"] {
+        let seqs: Vec<u64> = all
+            .iter()
+            .filter(|f| f.instrument == inst)
+            .map(|f| f.seq)
+            .collect();
+        assert!(seqs.windows(2).all(|w| w[0] <= w[1]), "{inst}: {seqs:?}");
+    }
+    // The log.
+    assert_eq!(report.log_files.len(), 1);
+    let path = &report.log_files[0];
+    let summary = summarize(path).unwrap();
+    assert!(summary.finished);
+    assert!(summary
+        .metadata
+        .iter()
+        .any(|(n, e)| n == "afmfit" && e.contains_key("config")));
+    let (messages, _, stopped) = read_messages(path).unwrap();
+    assert_eq!(stopped, None);
+    let logged: Vec<(String, Vec<u8>)> = messages
+        .iter()
+        .filter(|m| m.topic.ends_with("/segments"))
+        .map(|m| (m.topic.trim_start_matches('/').to_string(), m.data.clone()))
+        .collect();
+    assert_eq!(logged, sent, "every segment logged byte for byte, in order");
+    for m in messages.iter().filter(|m| m.topic.ends_with("/segments")) {
+        let json = m.topic.contains("json-inst");
+        assert_eq!(m.message_encoding, if json { "json" } else { "cbor" });
+        assert_eq!(m.schema_name.as_deref(), json.then_some("afmfit.Segment"));
+    }
+    let logged_fits: Vec<FitMsg> = messages
+        .iter()
+        .filter(|m| m.topic.contains("/fits/"))
+        .map(|m| {
+            assert_eq!(m.schema_name.as_deref(), Some("afmfit.Fit"));
+            serde_json::from_slice(&m.data).unwrap()
+        })
+        .collect();
+    assert_eq!(
+        logged_fits, all,
+        "every fit published is logged as published"
+    );
+    let curves_logged = messages
+        .iter()
+        .filter(|m| m.topic.contains("/fitted/"))
+        .count();
+    assert!(curves_logged >= finals.iter().filter(|f| f.result.is_ok()).count());
+    // Schemas validate what was logged.
+    let fit_schema = afmfit::wire::schema::by_name("afmfit.Fit").unwrap();
+    let v = jsonschema::validator_for(&serde_json::from_str(&fit_schema.json).unwrap()).unwrap();
+    for m in messages.iter().filter(|m| m.topic.contains("/fits/")) {
+        assert!(v.is_valid(&serde_json::from_slice(&m.data).unwrap()));
+    }
+}
+
+/// Status and config queryables, the liveliness token, run-time changes of
+/// the pipeline (logged, announced), refused changes with a reason, and
+/// bad input answered with events while good curves go on.
+#[test]
+fn queryables_config_changes_and_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 3);
+    let (events, report, finals) = rt.block_on(async {
+        let daemon = Daemon::start(config(port, dir.path(), "t2")).await.unwrap();
+        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
+            .await
+            .unwrap();
+        assert_eq!(
+            client.wait_for_fitter(T).await.unwrap(),
+            vec!["t2".to_string()]
+        );
+        let fits = client.fits("*").await.unwrap();
+        let events = client.events("*").await.unwrap();
+        // Change the pipeline at run time: only the Ding model from now on.
+        let cfg = client
+            .configure("t2", r#"{"fits": [{"model": "ding"}]}"#)
+            .await
+            .unwrap();
+        assert_eq!(cfg["fits"][0]["model"], "ding");
+        let e = client
+            .configure("t2", r#"{"fits": [{"model": "banana"}]}"#)
+            .await
+            .unwrap_err();
+        assert!(e.contains("banana"), "{e}");
+        let p = client
+            .segment_publisher("lab", WireEncoding::Json)
+            .await
+            .unwrap();
+        p.wait_matching(T).await.unwrap();
+        // Bad input first.
+        p.send_raw(b"{not json".to_vec(), "application/json")
+            .await
+            .unwrap();
+        p.send_raw(b"plain words".to_vec(), "text/plain")
+            .await
+            .unwrap();
+        let mut wrong = SegmentMsg::from_curve(&curve, "lab", "v", 0).remove(0);
+        wrong.schema_version = 9;
+        p.send(&wrong).await.unwrap();
+        let mut orphan = SegmentMsg::from_curve(&curve, "lab", "orphan", 1).remove(1);
+        orphan.seq = 1;
+        p.send(&orphan).await.unwrap();
+        let other = SegmentMsg::from_curve(&curve, "elsewhere", "k", 2).remove(0);
+        p.send(&other).await.unwrap();
+        // Then a good curve, seq continuing.
+        for m in SegmentMsg::from_curve(&curve, "lab", "good", 3) {
+            p.send(&m).await.unwrap();
+        }
+        let (finals, _) = collect_finals(&fits, 1).await;
+        let status = client.status("t2").await.unwrap();
+        assert_eq!(status.counters.segments_received, 7);
+        assert_eq!(status.counters.segments_rejected, 5);
+        assert_eq!(status.counters.curves_completed, 1);
+        assert!(!status.last_errors.is_empty());
+        assert_eq!(status.config["fits"][0]["model"], "ding");
+        let mut got = Vec::new();
+        let t0 = Instant::now();
+        while got.len() < 7 && t0.elapsed() < T {
+            if let Some(e) = events.next(Duration::from_secs(2)).await {
+                got.push(e);
+            }
+        }
+        client.close().await;
+        (got, daemon.stop().await.unwrap(), finals)
+    });
+    assert_eq!(finals.len(), 1);
+    assert_eq!(finals[0].result.model, "ding");
+    assert_eq!(finals[0].result.status, "ok");
+    let codes: Vec<&str> = events.iter().map(|e| e.code.as_str()).collect();
+    for want in [
+        "config_changed",
+        "config_rejected",
+        "malformed",
+        "unknown_encoding",
+        "schema_version",
+        "orphan_segment",
+        "key_mismatch",
+    ] {
+        assert!(codes.contains(&want), "{want} not in {codes:?}");
+    }
+    let orphan = events.iter().find(|e| e.code == "orphan_segment").unwrap();
+    assert_eq!(orphan.curve_id.as_deref(), Some("orphan"));
+    assert!(orphan.message.contains("lab/orphan"), "{}", orphan.message);
+    // Nothing received is lost from the log: all seven segments, bad ones
+    // included, and the config change as a metadata record and an event.
+    let (messages, metadata, _) = read_messages(&report.log_files[0]).unwrap();
+    let segs: Vec<_> = messages
+        .iter()
+        .filter(|m| m.topic == "/afm/lab/segments")
+        .collect();
+    assert_eq!(segs.len(), 7);
+    assert_eq!(segs[0].data, b"{not json");
+    assert_eq!(segs[1].message_encoding, "text/plain");
+    assert!(metadata.iter().any(|(n, _)| n == "afmfit_config_change"));
+    let logged_events: Vec<EventMsg> = messages
+        .iter()
+        .filter(|m| m.topic.ends_with("/events"))
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    assert!(logged_events.iter().any(|e| e.code == "config_changed"));
+}
+
+/// `afmfit serve` as its own process, killed with SIGKILL while curves
+/// arrive: at restart the unfinished log is recovered into a readable
+/// file that holds everything up to the last second before the kill; a
+/// SIGTERM then stops the second run with a finished file.
+#[test]
+fn kill_9_then_restart_recovers_the_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let exe = env!("CARGO_BIN_EXE_afmfit");
+    let spawn = || {
+        std::process::Command::new(exe)
+            .args([
+                "serve",
+                "--listen",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--id",
+                "k9",
+                "--log-dir",
+            ])
+            .arg(dir.path())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut first = spawn();
+    let rt = runtime();
+    let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 4);
+    let (sent_before_last_second, sent_total) = rt.block_on(async {
+        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
+            .await
+            .unwrap();
+        client.wait_for_fitter(T).await.unwrap();
+        let p = client
+            .segment_publisher("k", WireEncoding::Cbor)
+            .await
+            .unwrap();
+        p.wait_matching(T).await.unwrap();
+        let t0 = Instant::now();
+        let mut stamps = Vec::new();
+        let mut seq = 0;
+        let mut i = 0;
+        while t0.elapsed() < Duration::from_millis(3000) {
+            for m in SegmentMsg::from_curve(&curve, "k", &format!("c{i}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+                stamps.push(Instant::now());
+            }
+            i += 1;
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        // A moment for the last ones to arrive, then the kill.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let kill_at = Instant::now();
+        first.kill().unwrap();
+        let _ = first.wait();
+        client.close().await;
+        let before = stamps
+            .iter()
+            .filter(|t| kill_at.duration_since(**t) > Duration::from_millis(1100))
+            .count();
+        (before, stamps.len())
+    });
+    let unfinished: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(unfinished.len(), 1, "{unfinished:?}");
+    assert!(!afmfit::mcap_log::reader::is_finished(&unfinished[0]).unwrap());
+    // Restart: recovery runs first.
+    let second = spawn();
+    let t0 = Instant::now();
+    let recovered = loop {
+        let found: Vec<PathBuf> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.to_string_lossy().ends_with(".recovered.mcap"))
+            .collect();
+        if let Some(p) = found.first() {
+            break p.clone();
+        }
+        assert!(t0.elapsed() < T, "no recovered file");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let s = summarize(&recovered).unwrap();
+    assert!(s.finished);
+    let segs = s
+        .channels
+        .iter()
+        .find(|c| c.topic == "/afm/k/segments")
+        .map_or(0, |c| c.count) as usize;
+    assert!(
+        segs >= sent_before_last_second && segs <= sent_total,
+        "recovered {segs} segments; {sent_before_last_second} were sent more than 1.1 s before the kill, {sent_total} in all"
+    );
+    // A clean stop of the second run finishes its file.
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &second.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = second.wait_with_output().unwrap();
+    let printed = String::from_utf8_lossy(&out.stdout);
+    let file = printed.lines().last().expect("serve prints its log file");
+    assert!(summarize(Path::new(file)).unwrap().finished, "{file}");
+}
