@@ -66,7 +66,8 @@ struct Args {
     /// --wait. Exit status 1 on any difference.
     #[arg(long)]
     expect: Option<PathBuf>,
-    /// Write every fit received, one JSON object per line.
+    /// Write every fit received, one JSON object per line (with
+    /// `replay_sent_ns` and `replay_received_ns` added).
     #[arg(long)]
     results_out: Option<PathBuf>,
     /// Seconds to wait for the fitter and for results.
@@ -93,6 +94,8 @@ enum Pace {
 struct Got {
     fit: FitMsg,
     at: Instant,
+    /// Wall clock at arrival, ns since the Unix epoch.
+    at_ns: u64,
 }
 
 fn percentiles(mut v: Vec<f64>) -> serde_json::Value {
@@ -214,6 +217,7 @@ async fn run(a: Args) -> Result<bool> {
                         r.push(Got {
                             fit,
                             at: Instant::now(),
+                            at_ns: afmfit::daemon::now_ns(),
                         });
                     }
                 }
@@ -225,6 +229,7 @@ async fn run(a: Args) -> Result<bool> {
     // One publisher per key.
     let mut publishers: HashMap<String, afmfit::daemon::client::SegmentPublisher> = HashMap::new();
     let mut sent_at: HashMap<u64, Instant> = HashMap::new();
+    let mut sent_ns: HashMap<u64, u64> = HashMap::new();
     let mut curves_sent: Vec<(String, String, u64)> = Vec::new();
     let mut segments = 0u64;
     let mut bytes = 0u64;
@@ -304,6 +309,7 @@ async fn run(a: Args) -> Result<bool> {
                 let s = o.seq;
                 publisher.send_raw(o.bytes, &o.encoding).await?;
                 sent_at.insert(s, Instant::now());
+                sent_ns.insert(s, afmfit::daemon::now_ns());
                 segments += 1;
                 if completes && !a.quiet && !wait {
                     println!("sent {} ({})", oc.curve_id, oc.instrument);
@@ -410,8 +416,15 @@ async fn run(a: Args) -> Result<bool> {
                 std::fs::File::create(path)
                     .with_context(|| format!("creating {}", path.display()))?,
             );
+            // Each fit as received, plus when this process sent the
+            // segment that triggered it and when the fit arrived (wall
+            // clock, ns): with the fitter's received_ns and fitted_ns this
+            // splits the latency into transport in, fitting, transport out.
             for g in &got {
-                serde_json::to_writer(&mut f, &g.fit)?;
+                let mut v = serde_json::to_value(&g.fit)?;
+                v["replay_sent_ns"] = sent_ns.get(&g.fit.seq).copied().into();
+                v["replay_received_ns"] = g.at_ns.into();
+                serde_json::to_writer(&mut f, &v)?;
                 writeln!(f)?;
             }
             f.flush()?;

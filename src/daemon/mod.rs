@@ -25,6 +25,7 @@
 pub mod assemble;
 pub mod client;
 pub mod config;
+mod publish;
 pub mod status;
 pub mod work;
 
@@ -42,10 +43,8 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, RwLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
-use work::{Done, Job, JobQueue};
+use work::{Job, JobQueue};
 use zenoh::bytes::Encoding;
-use zenoh::qos::CongestionControl;
-use zenoh::Wait;
 
 /// Wall clock, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
@@ -83,16 +82,6 @@ struct Received {
     encoding: String,
     payload: Vec<u8>,
     received_ns: u64,
-}
-
-/// What the publisher thread takes.
-pub enum Output {
-    /// A job's results.
-    Done(Done),
-    /// An event to publish and log at once.
-    Event(EventMsg),
-    /// Everything before this has been sent; finish.
-    Stop,
 }
 
 /// Keys of one fitter.
@@ -154,7 +143,7 @@ struct Shared {
     pipeline: RwLock<Arc<PipelineOptions>>,
     log: Option<LogSender>,
     schemas: HashMap<&'static str, Arc<SchemaSpec>>,
-    out: SyncSender<Output>,
+    outbox: publish::Outbox,
 }
 
 impl Shared {
@@ -192,7 +181,7 @@ impl Shared {
             seq,
             message,
         };
-        let _ = self.out.send(Output::Event(ev));
+        self.outbox.event(self, ev);
     }
 
     fn log(
@@ -234,7 +223,6 @@ pub struct Daemon {
     config_sub: Option<zenoh::pubsub::Subscriber<()>>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     threads: Vec<JoinHandle<()>>,
-    publisher: Option<JoinHandle<()>>,
     queue: Arc<JobQueue>,
     log: Option<LogWriter>,
     _alive: zenoh::liveliness::LivelinessToken,
@@ -283,7 +271,6 @@ impl Daemon {
         let zcfg = config.zenoh()?;
         let session = zenoh::open(zcfg).await.map_err(zerr)?;
 
-        let (out_tx, out_rx) = sync_channel::<Output>(config.fit_queue.max(1024) * 2);
         let log_sender = log.as_ref().map(LogWriter::sender);
         let shared = Arc::new(Shared {
             pipeline: RwLock::new(Arc::new(config.pipeline.clone())),
@@ -292,7 +279,7 @@ impl Daemon {
             status: Arc::clone(&status),
             log: log_sender,
             schemas,
-            out: out_tx.clone(),
+            outbox: publish::Outbox::new(session.clone()),
         });
         if let Some(log) = &shared.log {
             let mut entries = BTreeMap::new();
@@ -329,14 +316,6 @@ impl Daemon {
             );
         }
 
-        // Publisher thread.
-        let publisher = {
-            let shared = Arc::clone(&shared);
-            let session = session.clone();
-            std::thread::Builder::new()
-                .name("afmfit-publish".into())
-                .spawn(move || publish_loop(out_rx, &shared, &session))?
-        };
         // Fitting threads.
         let queue = Arc::new(JobQueue::new(config.fit_queue));
         let n_workers = if config.workers == 0 {
@@ -346,20 +325,17 @@ impl Daemon {
         };
         let mut threads = Vec::new();
         for i in 0..n_workers {
-            let (q, o, s, f) = (
-                Arc::clone(&queue),
-                out_tx.clone(),
-                Arc::clone(&status),
-                config.fitter_id.clone(),
-            );
-            let points = config.fitted_curve_points;
+            let (q, sh) = (Arc::clone(&queue), Arc::clone(&shared));
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("afmfit-fit-{i}"))
-                    .spawn(move || work::worker(q, o, s, f, points))?,
+                    .spawn(move || {
+                        let (f, points) =
+                            (sh.config.fitter_id.clone(), sh.config.fitted_curve_points);
+                        work::worker(&q, &sh.status, &f, points, |d| sh.outbox.done(&sh, d))
+                    })?,
             );
         }
-        drop(out_tx);
         // Intake thread.
         let (intake_tx, intake_rx) = sync_channel::<Received>(config.intake_queue);
         {
@@ -375,7 +351,6 @@ impl Daemon {
         let subscriber = {
             let tx = intake_tx.clone();
             let status = Arc::clone(&status);
-            let shared2 = Arc::clone(&shared);
             session
                 .declare_subscriber(keys.segments_all())
                 .callback(move |sample| {
@@ -390,20 +365,10 @@ impl Daemon {
                         Ok(()) => {
                             status.counters.queue_intake.fetch_add(1, Ordering::Relaxed);
                         }
-                        Err(TrySendError::Full(r)) => {
-                            // Never block zenoh's thread: count, report.
-                            AtomicCounters::add(&status.counters.segments_rejected, 1);
-                            shared2.event(
-                                EventLevel::Error,
-                                "overload",
-                                shared2.keys.instrument_of(&r.key),
-                                None,
-                                None,
-                                format!(
-                                    "intake queue full ({} segments); a segment on {} was dropped",
-                                    shared2.config.intake_queue, r.key
-                                ),
-                            );
+                        Err(TrySendError::Full(_)) => {
+                            // Never block zenoh's thread: count; the intake
+                            // thread reports it.
+                            AtomicCounters::add(&status.counters.segments_dropped, 1);
                         }
                         Err(TrySendError::Disconnected(_)) => {}
                     }
@@ -522,7 +487,6 @@ impl Daemon {
             config_sub: Some(config_sub),
             tasks,
             threads,
-            publisher: Some(publisher),
             queue,
             log,
             _alive: alive,
@@ -560,7 +524,6 @@ impl Daemon {
         self.intake_tx = None;
         let threads = std::mem::take(&mut self.threads);
         let queue = Arc::clone(&self.queue);
-        let publisher = self.publisher.take();
         tokio::task::spawn_blocking(move || {
             // The intake thread is last in the list; it ends when its
             // channel is empty and closed, then the fitters can finish.
@@ -579,12 +542,6 @@ impl Daemon {
             t.abort();
         }
         let status = status_message(&self.shared);
-        // Every fitting thread has finished: the Stop comes after their
-        // last results.
-        let _ = self.shared.out.send(Output::Stop);
-        if let Some(p) = publisher {
-            let _ = tokio::task::spawn_blocking(move || p.join()).await;
-        }
         let log_files = match self.log.take() {
             Some(l) => tokio::task::spawn_blocking(move || l.close())
                 .await
@@ -660,9 +617,26 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
 
 fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
     let mut assembler = Assembler::default();
-    let mut tickets: HashMap<String, u64> = HashMap::new();
+    let mut tickets: HashMap<(String, Stage), u64> = HashMap::new();
     let counters = &shared.status.counters;
+    let mut dropped_reported = 0;
     while let Ok(r) = rx.recv() {
+        let dropped = counters.segments_dropped.load(Ordering::Relaxed);
+        if dropped > dropped_reported {
+            shared.event(
+                EventLevel::Error,
+                "overload",
+                None,
+                None,
+                None,
+                format!(
+                    "intake queue full ({} segments): {} segment(s) dropped before logging ({dropped} since start)",
+                    shared.config.intake_queue,
+                    dropped - dropped_reported
+                ),
+            );
+            dropped_reported = dropped;
+        }
         counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
         AtomicCounters::add(&counters.segments_received, 1);
         AtomicCounters::add(&counters.bytes_received, r.payload.len() as u64);
@@ -734,6 +708,9 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             continue;
         }
         // 3. Assemble.
+        if msg.seq == 0 {
+            shared.outbox.new_run(&msg.instrument);
+        }
         let (assembled, notices) = assembler.accept(&msg);
         for n in notices {
             if n.code == "seq_gap" {
@@ -758,10 +735,10 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             }
             _ => continue,
         };
-        let t = tickets.entry(msg.instrument.clone()).or_insert(0);
+        let t = tickets.entry((msg.instrument.clone(), stage)).or_insert(0);
         let ticket = *t;
         *t += 1;
-        let n = queue.push(Job {
+        let (n, superseded) = queue.push(Job {
             instrument: msg.instrument.clone(),
             ticket,
             stage,
@@ -772,102 +749,9 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             opts: shared.pipeline(),
         });
         counters.queue_fit.store(n as u64, Ordering::Relaxed);
-    }
-}
-
-/// Puts results out in ticket order per instrument, and logs them.
-fn publish_loop(rx: Receiver<Output>, shared: &Shared, session: &zenoh::Session) {
-    let mut publishers: HashMap<String, zenoh::pubsub::Publisher<'static>> = HashMap::new();
-    let mut next: HashMap<String, u64> = HashMap::new();
-    let mut waiting: HashMap<String, BTreeMap<u64, Done>> = HashMap::new();
-    let counters = &shared.status.counters;
-    let mut put = |key: String, bytes: Vec<u8>, schema: &str, time_ns: u64| {
-        shared.log(
-            format!("/{key}"),
-            "json",
-            Some(schema),
-            time_ns,
-            bytes.clone(),
-        );
-        let p = match publishers.get(&key) {
-            Some(p) => p,
-            None => match session
-                .declare_publisher(key.clone())
-                .congestion_control(CongestionControl::Block)
-                .encoding(Encoding::APPLICATION_JSON)
-                .wait()
-            {
-                Ok(p) => publishers.entry(key.clone()).or_insert(p),
-                Err(e) => {
-                    shared
-                        .status
-                        .error(format!("declaring publisher {key}: {e}"));
-                    return;
-                }
-            },
-        };
-        if let Err(e) = p.put(bytes).wait() {
-            shared.status.error(format!("publishing on {key}: {e}"));
-        }
-    };
-    while let Ok(out) = rx.recv() {
-        match out {
-            Output::Stop => break,
-            Output::Event(ev) => {
-                AtomicCounters::add(&counters.events, 1);
-                let key = shared.keys.events(ev.instrument.as_deref());
-                let t = ev.time_ns;
-                put(
-                    key,
-                    serde_json::to_vec(&ev).unwrap_or_default(),
-                    "afmfit.Event",
-                    t,
-                );
-            }
-            Output::Done(done) => {
-                let inst = done.instrument.clone();
-                waiting
-                    .entry(inst.clone())
-                    .or_default()
-                    .insert(done.ticket, done);
-                let n = next.entry(inst.clone()).or_insert(0);
-                let Some(w) = waiting.get_mut(&inst) else {
-                    continue;
-                };
-                while let Some(done) = w.remove(n) {
-                    *n += 1;
-                    if done.stage == Stage::Final {
-                        AtomicCounters::add(&counters.curves_completed, 1);
-                    }
-                    for (fit, curve) in done.fits {
-                        let t = now_ns();
-                        if !fit.result.is_ok() {
-                            AtomicCounters::add(&counters.fits_failed, 1);
-                        }
-                        let key = shared.keys.fits(&fit.instrument, &fit.result.model);
-                        let received = fit.received_ns;
-                        put(
-                            key,
-                            serde_json::to_vec(&fit).unwrap_or_default(),
-                            "afmfit.Fit",
-                            t,
-                        );
-                        AtomicCounters::add(&counters.fits_published, 1);
-                        shared
-                            .status
-                            .latency(now_ns().saturating_sub(received) as f64 * 1e-9);
-                        if let Some(c) = curve {
-                            let key = shared.keys.fitted(&c.instrument, &c.model);
-                            put(
-                                key,
-                                serde_json::to_vec(&c).unwrap_or_default(),
-                                "afmfit.FittedCurve",
-                                t,
-                            );
-                        }
-                    }
-                }
-            }
+        if let Some(job) = superseded {
+            AtomicCounters::add(&counters.approach_fits_coalesced, 1);
+            shared.outbox.done(shared, work::skipped(&job));
         }
     }
 }

@@ -21,6 +21,8 @@ pub struct AtomicCounters {
     pub bytes_received: AtomicU64,
     /// See [`Counters::segments_rejected`].
     pub segments_rejected: AtomicU64,
+    /// See [`Counters::segments_dropped`].
+    pub segments_dropped: AtomicU64,
     /// See [`Counters::curves_completed`].
     pub curves_completed: AtomicU64,
     /// See [`Counters::fits_published`].
@@ -51,6 +53,7 @@ impl AtomicCounters {
             segments_received: g(&self.segments_received),
             bytes_received: g(&self.bytes_received),
             segments_rejected: g(&self.segments_rejected),
+            segments_dropped: g(&self.segments_dropped),
             curves_completed: g(&self.curves_completed),
             fits_published: g(&self.fits_published),
             fits_failed: g(&self.fits_failed),

@@ -2,16 +2,18 @@
 //! fitting is CPU-bound and must never run on zenoh's or tokio's threads),
 //! and the messages each job produces.
 //!
-//! Every job carries a per-instrument ticket; the publisher puts results
-//! out in ticket order, so results of one instrument leave in the order
-//! its curves arrived even though any thread may fit any curve.
+//! Every job carries a ticket per instrument and stage; results are put
+//! out in ticket order (see [`super::publish`]), so results of one
+//! instrument leave in the order its curves arrived even though any
+//! thread may fit any curve.
 //!
-//! Coalescing: when a thread takes an approach-stage job and the final
-//! job of the same curve is already queued, the approach fit is skipped
+//! Coalescing: when the final job of a curve is queued while its
+//! approach-stage job is still waiting, the approach job is dropped
 //! (counted in `approach_fits_coalesced`): the final result follows at
-//! once, and under load this keeps the cost at one fit per curve and model.
+//! once, and under load this keeps the cost near one fit per curve and
+//! model. Final jobs go first.
 
-use super::status::{AtomicCounters, Status};
+use super::status::Status;
 use crate::curve::Curve;
 use crate::fit::{model_force, FitResult};
 use crate::pipeline::{run_curve_keep, CurveFits, PipelineOptions};
@@ -43,6 +45,8 @@ pub struct Job {
 pub struct Done {
     /// Instrument id.
     pub instrument: String,
+    /// Curve id.
+    pub curve_id: String,
     /// The job's ticket.
     pub ticket: u64,
     /// The job's stage.
@@ -52,11 +56,21 @@ pub struct Done {
 }
 
 struct Inner {
-    jobs: VecDeque<Job>,
+    finals: VecDeque<Job>,
+    approaches: VecDeque<Job>,
     closed: bool,
 }
 
-/// Bounded multi-producer multi-consumer job queue.
+impl Inner {
+    fn len(&self) -> usize {
+        self.finals.len() + self.approaches.len()
+    }
+}
+
+/// Bounded job queue, final-stage jobs first: a final result is what a
+/// client waits for, an approach-stage one only a preview. Pushing a final
+/// job takes the same curve's approach job out of the queue if it has not
+/// started (its result would be superseded at once).
 pub struct JobQueue {
     inner: Mutex<Inner>,
     not_empty: Condvar,
@@ -64,15 +78,13 @@ pub struct JobQueue {
     capacity: usize,
 }
 
-/// How far a thread looks ahead for the final job of a curve.
-const COALESCE_LOOKAHEAD: usize = 64;
-
 impl JobQueue {
     /// An empty queue holding at most `capacity` jobs.
     pub fn new(capacity: usize) -> Self {
         JobQueue {
             inner: Mutex::new(Inner {
-                jobs: VecDeque::new(),
+                finals: VecDeque::new(),
+                approaches: VecDeque::new(),
                 closed: false,
             }),
             not_empty: Condvar::new(),
@@ -82,40 +94,46 @@ impl JobQueue {
     }
 
     /// Adds a job, waiting while the queue is full. Returns the queue
-    /// length after the push.
-    pub fn push(&self, job: Job) -> usize {
+    /// length after the push and the approach job it superseded, if any.
+    pub fn push(&self, job: Job) -> (usize, Option<Job>) {
         let Ok(mut g) = self.inner.lock() else {
-            return 0;
+            return (0, None);
         };
-        while g.jobs.len() >= self.capacity && !g.closed {
+        while g.len() >= self.capacity && !g.closed {
             g = match self.not_full.wait(g) {
                 Ok(g) => g,
-                Err(_) => return 0,
+                Err(_) => return (0, None),
             };
         }
-        g.jobs.push_back(job);
-        let n = g.jobs.len();
+        let mut superseded = None;
+        match job.stage {
+            Stage::Final => {
+                if let Some(i) = g
+                    .approaches
+                    .iter()
+                    .position(|j| j.instrument == job.instrument && j.curve_id == job.curve_id)
+                {
+                    superseded = g.approaches.remove(i);
+                }
+                g.finals.push_back(job);
+            }
+            Stage::Approach => g.approaches.push_back(job),
+        }
+        let n = g.len();
         drop(g);
         self.not_empty.notify_one();
-        n
+        (n, superseded)
     }
 
-    /// Takes the next job (and whether its curve's final job is already
-    /// queued); `None` once closed and empty.
-    fn pop(&self) -> Option<(Job, bool, usize)> {
+    /// Takes the next job; `None` once closed and empty.
+    fn pop(&self) -> Option<(Job, usize)> {
         let mut g = self.inner.lock().ok()?;
         loop {
-            if let Some(job) = g.jobs.pop_front() {
-                let superseded = job.stage == Stage::Approach
-                    && g.jobs.iter().take(COALESCE_LOOKAHEAD).any(|j| {
-                        j.stage == Stage::Final
-                            && j.instrument == job.instrument
-                            && j.curve_id == job.curve_id
-                    });
-                let n = g.jobs.len();
+            if let Some(job) = g.finals.pop_front().or_else(|| g.approaches.pop_front()) {
+                let n = g.len();
                 drop(g);
                 self.not_full.notify_one();
-                return Some((job, superseded, n));
+                return Some((job, n));
             }
             if g.closed {
                 return None;
@@ -205,39 +223,38 @@ pub fn run_job(job: &Job, fitter: &str, curve_points: usize) -> Done {
         .collect();
     Done {
         instrument: job.instrument.clone(),
+        curve_id: job.curve_id.clone(),
         ticket: job.ticket,
         stage: job.stage,
         fits: out,
     }
 }
 
-/// Body of one fitting thread: jobs in, [`Done`]s out, until the queue
-/// closes.
+/// Body of one fitting thread: jobs in, [`Done`]s to `publish`, until the
+/// queue closes.
 pub fn worker(
-    queue: Arc<JobQueue>,
-    out: std::sync::mpsc::SyncSender<super::Output>,
-    status: Arc<Status>,
-    fitter: String,
+    queue: &JobQueue,
+    status: &Status,
+    fitter: &str,
     curve_points: usize,
+    publish: impl Fn(Done),
 ) {
-    while let Some((job, superseded, left)) = queue.pop() {
+    while let Some((job, left)) = queue.pop() {
         status
             .counters
             .queue_fit
             .store(left as u64, std::sync::atomic::Ordering::Relaxed);
-        let done = if superseded {
-            AtomicCounters::add(&status.counters.approach_fits_coalesced, 1);
-            Done {
-                instrument: job.instrument.clone(),
-                ticket: job.ticket,
-                stage: job.stage,
-                fits: Vec::new(),
-            }
-        } else {
-            run_job(&job, &fitter, curve_points)
-        };
-        if out.send(super::Output::Done(done)).is_err() {
-            break;
-        }
+        publish(run_job(&job, fitter, curve_points));
+    }
+}
+
+/// The empty result of a job that was not run (superseded).
+pub fn skipped(job: &Job) -> Done {
+    Done {
+        instrument: job.instrument.clone(),
+        curve_id: job.curve_id.clone(),
+        ticket: job.ticket,
+        stage: job.stage,
+        fits: Vec::new(),
     }
 }

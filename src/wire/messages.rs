@@ -133,14 +133,17 @@ pub struct Counters {
     pub bytes_received: u64,
     /// Segments rejected (see events).
     pub segments_rejected: u64,
+    /// Segments dropped at once because the intake queue was full (the
+    /// only ones not logged; see the `overload` events).
+    pub segments_dropped: u64,
     /// Curves completed (final stage fitted).
     pub curves_completed: u64,
     /// Fit messages published.
     pub fits_published: u64,
     /// Fits whose status is not `ok`.
     pub fits_failed: u64,
-    /// Approach-stage fits skipped because the curve's last segment was
-    /// already queued (the final fit follows at once).
+    /// Approach-stage fits skipped or dropped because the curve's final
+    /// fit was queued or published first.
     pub approach_fits_coalesced: u64,
     /// Sequence gaps seen (segments missing).
     pub seq_gaps: u64,

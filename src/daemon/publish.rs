@@ -1,0 +1,198 @@
+//! Putting results out: zenoh publishers (one per key, congestion control
+//! `Block`, so no result is dropped on the way) and the MCAP log, in order.
+//!
+//! Order, per instrument: final results leave in the order their curves
+//! were completed; approach-stage results in the order their approaches
+//! arrived, and never after their own curve's final result (a late one is
+//! dropped: the final supersedes it). Whichever fitting thread finishes
+//! the next result in order publishes it and any that were waiting on it,
+//! so an in-order result costs no extra thread hop.
+
+use super::work::Done;
+use super::{now_ns, Shared};
+use crate::wire::{EventMsg, Stage};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::sync::Mutex;
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+/// Finals remembered to drop late approach-stage results.
+const FINALS_REMEMBERED: usize = 4096;
+
+#[derive(Default)]
+struct Order {
+    next: u64,
+    waiting: BTreeMap<u64, Done>,
+}
+
+#[derive(Default)]
+struct State {
+    publishers: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+    order: HashMap<(String, Stage), Order>,
+    finals: HashSet<(String, String)>,
+    finals_fifo: VecDeque<(String, String)>,
+}
+
+/// The daemon's way out.
+pub(super) struct Outbox {
+    session: zenoh::Session,
+    state: Mutex<State>,
+}
+
+impl Outbox {
+    pub(super) fn new(session: zenoh::Session) -> Self {
+        Outbox {
+            session,
+            state: Mutex::new(State::default()),
+        }
+    }
+
+    fn put(
+        &self,
+        st: &mut State,
+        shared: &Shared,
+        key: String,
+        bytes: Vec<u8>,
+        schema: &str,
+        time_ns: u64,
+    ) {
+        shared.log(
+            format!("/{key}"),
+            "json",
+            Some(schema),
+            time_ns,
+            bytes.clone(),
+        );
+        if !st.publishers.contains_key(&key) {
+            match self
+                .session
+                .declare_publisher(key.clone())
+                .congestion_control(CongestionControl::Block)
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait()
+            {
+                Ok(p) => {
+                    st.publishers.insert(key.clone(), p);
+                }
+                Err(e) => {
+                    shared
+                        .status
+                        .error(format!("declaring publisher {key}: {e}"));
+                    return;
+                }
+            }
+        }
+        if let Some(p) = st.publishers.get(&key) {
+            if let Err(e) = p.put(bytes).wait() {
+                shared.status.error(format!("publishing on {key}: {e}"));
+            }
+        }
+    }
+
+    /// A new run of `instrument` starts (sequence 0): curve ids may repeat,
+    /// so its finals are forgotten.
+    pub(super) fn new_run(&self, instrument: &str) {
+        if let Ok(mut st) = self.state.lock() {
+            st.finals.retain(|(i, _)| i != instrument);
+            st.finals_fifo.retain(|(i, _)| i != instrument);
+        }
+    }
+
+    /// Publishes and logs an event at once.
+    pub(super) fn event(&self, shared: &Shared, ev: EventMsg) {
+        let Ok(mut st) = self.state.lock() else {
+            return;
+        };
+        super::AtomicCounters::add(&shared.status.counters.events, 1);
+        let key = shared.keys.events(ev.instrument.as_deref());
+        let t = ev.time_ns;
+        self.put(
+            &mut st,
+            shared,
+            key,
+            serde_json::to_vec(&ev).unwrap_or_default(),
+            "afmfit.Event",
+            t,
+        );
+    }
+
+    /// Takes a job's results; publishes them, and any that waited on them,
+    /// when it is their turn.
+    pub(super) fn done(&self, shared: &Shared, done: Done) {
+        let Ok(mut st) = self.state.lock() else {
+            return;
+        };
+        let key = (done.instrument.clone(), done.stage);
+        let order = st.order.entry(key.clone()).or_default();
+        order.waiting.insert(done.ticket, done);
+        loop {
+            let Some(order) = st.order.get_mut(&key) else {
+                break;
+            };
+            let next = order.next;
+            let Some(done) = order.waiting.remove(&next) else {
+                break;
+            };
+            order.next += 1;
+            self.publish(&mut st, shared, done);
+        }
+    }
+
+    fn publish(&self, st: &mut State, shared: &Shared, done: Done) {
+        let counters = &shared.status.counters;
+        let curve = (done.instrument.clone(), done.curve_id.clone());
+        match done.stage {
+            Stage::Final => {
+                super::AtomicCounters::add(&counters.curves_completed, 1);
+                if st.finals.insert(curve.clone()) {
+                    st.finals_fifo.push_back(curve);
+                    if st.finals_fifo.len() > FINALS_REMEMBERED {
+                        if let Some(old) = st.finals_fifo.pop_front() {
+                            st.finals.remove(&old);
+                        }
+                    }
+                }
+            }
+            Stage::Approach if st.finals.contains(&curve) => {
+                super::AtomicCounters::add(&counters.approach_fits_coalesced, 1);
+                return;
+            }
+            Stage::Approach => {}
+        }
+        // Fit messages first (what clients wait for), then the curves.
+        let mut curves = Vec::new();
+        for (fit, fitted) in done.fits {
+            let t = now_ns();
+            if !fit.result.is_ok() {
+                super::AtomicCounters::add(&counters.fits_failed, 1);
+            }
+            let key = shared.keys.fits(&fit.instrument, &fit.result.model);
+            let received = fit.received_ns;
+            self.put(
+                st,
+                shared,
+                key,
+                serde_json::to_vec(&fit).unwrap_or_default(),
+                "afmfit.Fit",
+                t,
+            );
+            super::AtomicCounters::add(&counters.fits_published, 1);
+            shared
+                .status
+                .latency(now_ns().saturating_sub(received) as f64 * 1e-9);
+            curves.extend(fitted.map(|c| (c, t)));
+        }
+        for (c, t) in curves {
+            let key = shared.keys.fitted(&c.instrument, &c.model);
+            self.put(
+                st,
+                shared,
+                key,
+                serde_json::to_vec(&c).unwrap_or_default(),
+                "afmfit.FittedCurve",
+                t,
+            );
+        }
+    }
+}
