@@ -126,15 +126,11 @@ impl Outbox {
         let key = (done.instrument.clone(), done.stage);
         let order = st.order.entry(key.clone()).or_default();
         order.waiting.insert(done.ticket, done);
-        loop {
-            let Some(order) = st.order.get_mut(&key) else {
-                break;
-            };
-            let next = order.next;
-            let Some(done) = order.waiting.remove(&next) else {
-                break;
-            };
-            order.next += 1;
+        while let Some(done) = st.order.get_mut(&key).and_then(|o| {
+            let d = o.waiting.remove(&o.next)?;
+            o.next += 1;
+            Some(d)
+        }) {
             self.publish(&mut st, shared, done);
         }
     }
