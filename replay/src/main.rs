@@ -52,6 +52,11 @@ struct Args {
     /// Curves to send, by ordinal over all inputs: `0-9,12,20-`.
     #[arg(long)]
     curves: Option<String>,
+    /// With `--speed max` and `--wait`: at most this many curves sent and
+    /// not yet answered by a final fit (so "max" is as fast as the fitter
+    /// takes them); 0 = no limit.
+    #[arg(long, default_value_t = 256)]
+    window: usize,
     /// Keep replaying the inputs (as new curves) for this many seconds.
     #[arg(long)]
     duration: Option<f64>,
@@ -207,12 +212,20 @@ async fn run(a: Args) -> Result<bool> {
     // Receiver task.
     let received: Arc<Mutex<Vec<Got>>> = Arc::default();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let finals_seen = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let receiver = if wait || a.results_out.is_some() {
         let stream = client.fits("*").await?;
-        let (received, stop) = (Arc::clone(&received), Arc::clone(&stop));
+        let (received, stop, seen) = (
+            Arc::clone(&received),
+            Arc::clone(&stop),
+            Arc::clone(&finals_seen),
+        );
         Some(tokio::spawn(async move {
             while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                 if let Some(fit) = stream.next(Duration::from_millis(200)).await {
+                    if fit.stage == Stage::Final {
+                        seen.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
                     if let Ok(mut r) = received.lock() {
                         r.push(Got {
                             fit,
@@ -272,6 +285,22 @@ async fn run(a: Args) -> Result<bool> {
                     (oc, out)
                 }
             };
+            if matches!(pace, Pace::Max) && wait && a.window > 0 {
+                // As fast as the fitter takes them: bounded curves in flight.
+                let t_wait = Instant::now();
+                while curves_sent.len()
+                    > a.window + finals_seen.load(std::sync::atomic::Ordering::Relaxed) / models
+                {
+                    if t_wait.elapsed() > timeout {
+                        bail!(
+                            "no final fits for {:.0} s with {} curves in flight",
+                            a.timeout,
+                            a.window
+                        );
+                    }
+                    tokio::time::sleep(Duration::from_micros(500)).await;
+                }
+            }
             let n = out.len().max(1);
             for (k, o) in out.into_iter().enumerate() {
                 // Pacing.

@@ -56,9 +56,13 @@ pub struct ServeConfig {
     pub log_max_file_age_s: f64,
     /// Fitting threads; 0 = one per core (default).
     pub workers: usize,
-    /// Segments buffered between zenoh and the assembler; default 65,536.
+    /// Segments buffered between zenoh and the assembler; default 8,192.
+    /// When full, new segments are dropped (counted, reported): the only
+    /// way a received segment can miss the log.
     pub intake_queue: usize,
-    /// Curves buffered for the fitting threads; default 8,192.
+    /// Curves waiting for a fitting thread; default 1,024. Beyond it fits
+    /// are shed: approach-stage previews first, then the oldest waiting
+    /// curve, published with status `shed`.
     pub fit_queue: usize,
     /// Largest segment payload accepted, bytes; default 64 MiB.
     pub max_message_bytes: usize,
@@ -88,8 +92,8 @@ impl Default for ServeConfig {
             log_max_file_bytes: 512 << 20,
             log_max_file_age_s: 3600.0,
             workers: 0,
-            intake_queue: 65_536,
-            fit_queue: 8_192,
+            intake_queue: 8_192,
+            fit_queue: 1_024,
             max_message_bytes: 64 << 20,
             fitted_curve_points: 200,
             approach_results: true,

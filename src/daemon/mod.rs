@@ -620,6 +620,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
     let mut tickets: HashMap<(String, Stage), u64> = HashMap::new();
     let counters = &shared.status.counters;
     let mut dropped_reported = 0;
+    let mut shed_since_report = 0u64;
+    let mut last_shed_report = std::time::Instant::now();
     while let Ok(r) = rx.recv() {
         let dropped = counters.segments_dropped.load(Ordering::Relaxed);
         if dropped > dropped_reported {
@@ -738,7 +740,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         let t = tickets.entry((msg.instrument.clone(), stage)).or_insert(0);
         let ticket = *t;
         *t += 1;
-        let (n, superseded) = queue.push(Job {
+        let pushed = queue.push(Job {
             instrument: msg.instrument.clone(),
             ticket,
             stage,
@@ -748,10 +750,41 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             received_ns: r.received_ns,
             opts: shared.pipeline(),
         });
-        counters.queue_fit.store(n as u64, Ordering::Relaxed);
-        if let Some(job) = superseded {
+        counters
+            .queue_fit
+            .store(pushed.len as u64, Ordering::Relaxed);
+        if let Some(job) = pushed.superseded {
             AtomicCounters::add(&counters.approach_fits_coalesced, 1);
             shared.outbox.done(shared, work::skipped(&job));
+        }
+        for job in pushed.shed {
+            if job.stage == Stage::Approach {
+                // A preview: the final result will follow.
+                AtomicCounters::add(&counters.approach_fits_coalesced, 1);
+                shared.outbox.done(shared, work::skipped(&job));
+                continue;
+            }
+            AtomicCounters::add(&counters.curves_shed, 1);
+            shed_since_report += 1;
+            shared
+                .outbox
+                .done(shared, work::shed(&job, &shared.config.fitter_id));
+        }
+        if shed_since_report > 0 && last_shed_report.elapsed() >= Duration::from_secs(1) {
+            shared.event(
+                EventLevel::Warning,
+                "overload",
+                None,
+                None,
+                None,
+                format!(
+                    "fitting is behind (fit queue of {} full): {shed_since_report} curve(s) not fitted in the last {:.1} s, published with status `shed`; raw segments are all logged",
+                    shared.config.fit_queue,
+                    last_shed_report.elapsed().as_secs_f64()
+                ),
+            );
+            shed_since_report = 0;
+            last_shed_report = std::time::Instant::now();
         }
     }
 }

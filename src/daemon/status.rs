@@ -23,6 +23,8 @@ pub struct AtomicCounters {
     pub segments_rejected: AtomicU64,
     /// See [`Counters::segments_dropped`].
     pub segments_dropped: AtomicU64,
+    /// See [`Counters::curves_shed`].
+    pub curves_shed: AtomicU64,
     /// See [`Counters::curves_completed`].
     pub curves_completed: AtomicU64,
     /// See [`Counters::fits_published`].
@@ -54,6 +56,7 @@ impl AtomicCounters {
             bytes_received: g(&self.bytes_received),
             segments_rejected: g(&self.segments_rejected),
             segments_dropped: g(&self.segments_dropped),
+            curves_shed: g(&self.curves_shed),
             curves_completed: g(&self.curves_completed),
             fits_published: g(&self.fits_published),
             fits_failed: g(&self.fits_failed),

@@ -55,6 +55,17 @@ pub struct Done {
     pub fits: Vec<(FitMsg, Option<FittedCurveMsg>)>,
 }
 
+/// What [`JobQueue::push`] did.
+#[derive(Default)]
+pub struct Pushed {
+    /// Jobs queued after the push.
+    pub len: usize,
+    /// The same curve's approach job, taken out (not fitted).
+    pub superseded: Option<Job>,
+    /// Jobs shed to stay within capacity (not fitted).
+    pub shed: Vec<Job>,
+}
+
 struct Inner {
     finals: VecDeque<Job>,
     approaches: VecDeque<Job>,
@@ -74,7 +85,6 @@ impl Inner {
 pub struct JobQueue {
     inner: Mutex<Inner>,
     not_empty: Condvar,
-    not_full: Condvar,
     capacity: usize,
 }
 
@@ -88,24 +98,21 @@ impl JobQueue {
                 closed: false,
             }),
             not_empty: Condvar::new(),
-            not_full: Condvar::new(),
             capacity: capacity.max(1),
         }
     }
 
-    /// Adds a job, waiting while the queue is full. Returns the queue
-    /// length after the push and the approach job it superseded, if any.
-    pub fn push(&self, job: Job) -> (usize, Option<Job>) {
+    /// Adds a job without ever waiting. Returns the queue length after the
+    /// push, the approach job it superseded (same curve), and the jobs shed
+    /// to stay within capacity: approach-stage jobs first (oldest first),
+    /// then the oldest waiting final job. Shed jobs are not fitted; the
+    /// caller publishes `shed` results for them (their raw segments are in
+    /// the log, for `afmfit log --refit`).
+    pub fn push(&self, job: Job) -> Pushed {
+        let mut out = Pushed::default();
         let Ok(mut g) = self.inner.lock() else {
-            return (0, None);
+            return out;
         };
-        while g.len() >= self.capacity && !g.closed {
-            g = match self.not_full.wait(g) {
-                Ok(g) => g,
-                Err(_) => return (0, None),
-            };
-        }
-        let mut superseded = None;
         match job.stage {
             Stage::Final => {
                 if let Some(i) = g
@@ -113,16 +120,22 @@ impl JobQueue {
                     .iter()
                     .position(|j| j.instrument == job.instrument && j.curve_id == job.curve_id)
                 {
-                    superseded = g.approaches.remove(i);
+                    out.superseded = g.approaches.remove(i);
                 }
                 g.finals.push_back(job);
             }
             Stage::Approach => g.approaches.push_back(job),
         }
-        let n = g.len();
+        while g.len() > self.capacity {
+            let Some(j) = g.approaches.pop_front().or_else(|| g.finals.pop_front()) else {
+                break;
+            };
+            out.shed.push(j);
+        }
+        out.len = g.len();
         drop(g);
         self.not_empty.notify_one();
-        (n, superseded)
+        out
     }
 
     /// Takes the next job; `None` once closed and empty.
@@ -131,8 +144,6 @@ impl JobQueue {
         loop {
             if let Some(job) = g.finals.pop_front().or_else(|| g.approaches.pop_front()) {
                 let n = g.len();
-                drop(g);
-                self.not_full.notify_one();
                 return Some((job, n));
             }
             if g.closed {
@@ -148,7 +159,6 @@ impl JobQueue {
             g.closed = true;
         }
         self.not_empty.notify_all();
-        self.not_full.notify_all();
     }
 }
 
@@ -256,5 +266,103 @@ pub fn skipped(job: &Job) -> Done {
         ticket: job.ticket,
         stage: job.stage,
         fits: Vec::new(),
+    }
+}
+
+/// The result of a job shed under overload: one `shed` fit per model, so
+/// clients see that the curve arrived and was not fitted.
+pub fn shed(job: &Job, fitter: &str) -> Done {
+    let now = super::now_ns();
+    let reason = format!(
+        "{}/{}: not fitted, the fitter was overloaded (fit queue full); its raw segments are in the MCAP log, re-fit them with `afmfit log LOG --refit`",
+        job.instrument, job.curve_id
+    );
+    let fits = job
+        .opts
+        .fits
+        .iter()
+        .map(|f| {
+            (
+                FitMsg {
+                    schema_version: SCHEMA_VERSION,
+                    fitter: fitter.to_string(),
+                    instrument: job.instrument.clone(),
+                    curve_id: job.curve_id.clone(),
+                    curve_index: job.curve.index as u64,
+                    source: Some(job.curve.source.clone()),
+                    stage: job.stage,
+                    seq: job.seq,
+                    received_ns: job.received_ns,
+                    fitted_ns: now,
+                    result: FitResult::failed(f.model.key(), "shed", reason.clone()),
+                },
+                None,
+            )
+        })
+        .collect();
+    Done {
+        fits,
+        ..skipped(job)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(curve: &str, stage: Stage, ticket: u64) -> Job {
+        Job {
+            instrument: "i".into(),
+            ticket,
+            stage,
+            curve_id: curve.into(),
+            curve: crate::synth::synthesize(&crate::synth::SynthParams::default(), 1),
+            seq: ticket,
+            received_ns: 0,
+            opts: Arc::new(PipelineOptions::default()),
+        }
+    }
+
+    #[test]
+    fn finals_first_superseded_previews_and_shedding() {
+        let q = JobQueue::new(3);
+        assert_eq!(q.push(job("a", Stage::Approach, 0)).len, 1);
+        assert_eq!(q.push(job("b", Stage::Approach, 1)).len, 2);
+        // The final of `a` takes its queued preview out.
+        let p = q.push(job("a", Stage::Final, 0));
+        assert_eq!(p.superseded.map(|j| j.curve_id), Some("a".to_string()));
+        assert_eq!(p.len, 2);
+        // Over capacity: previews go first, then the oldest final.
+        assert!(q.push(job("c", Stage::Final, 1)).shed.is_empty());
+        let p = q.push(job("d", Stage::Final, 2));
+        assert_eq!(
+            p.shed
+                .iter()
+                .map(|j| j.curve_id.as_str())
+                .collect::<Vec<_>>(),
+            ["b"]
+        );
+        let p = q.push(job("e", Stage::Final, 3));
+        assert_eq!(
+            p.shed
+                .iter()
+                .map(|j| j.curve_id.as_str())
+                .collect::<Vec<_>>(),
+            ["a"]
+        );
+        let shed = shed(&p.shed[0], "f");
+        assert!(shed
+            .fits
+            .iter()
+            .all(|(f, _)| f.result.status == "shed" && f.result.reason.contains("i/a")));
+        // Finals come out first, in order.
+        let order: Vec<String> = std::iter::from_fn(|| {
+            let g = q.inner.lock().unwrap();
+            let empty = g.len() == 0;
+            drop(g);
+            (!empty).then(|| q.pop().unwrap().0.curve_id)
+        })
+        .collect();
+        assert_eq!(order, ["c", "d", "e"]);
     }
 }

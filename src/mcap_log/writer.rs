@@ -93,6 +93,11 @@ pub struct LogOptions {
     /// Library string in the MCAP header, e.g. `"afmfit 0.1.0"`.
     /// Default `"afmfit"`.
     pub library: String,
+    /// zstd level of the chunks. Default 1: raw float samples barely
+    /// compress at higher levels, and the writer thread shares the cores
+    /// with the fits (measured: level 3 cost more CPU than either fitting
+    /// thread at 1,100 curves/s; BENCHMARKS.md).
+    pub compression_level: u32,
 }
 
 impl Default for LogOptions {
@@ -106,6 +111,7 @@ impl Default for LogOptions {
             queue_capacity: 4096,
             chunk_size: 1024 * 1024,
             library: "afmfit".to_owned(),
+            compression_level: 1,
         }
     }
 }
@@ -671,6 +677,7 @@ impl State {
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(self.opts.chunk_size.max(1)))
+            .compression_level(self.opts.compression_level)
             .profile("")
             .library(self.opts.library.clone())
             // Compress on this thread only: one writer thread by design, and

@@ -136,8 +136,11 @@ pub struct Counters {
     /// Segments dropped at once because the intake queue was full (the
     /// only ones not logged; see the `overload` events).
     pub segments_dropped: u64,
-    /// Curves completed (final stage fitted).
+    /// Curves completed (final stage published, fitted or shed).
     pub curves_completed: u64,
+    /// Curves not fitted because the fitter was behind (published with
+    /// status `shed`; their raw segments are logged).
+    pub curves_shed: u64,
     /// Fit messages published.
     pub fits_published: u64,
     /// Fits whose status is not `ok`.
