@@ -33,8 +33,15 @@ pub struct LogArgs {
     pub pipeline: crate::PipelineArgs,
 }
 
-fn ns_to_s(ns: u64) -> String {
-    format!("{:.3}", ns as f64 * 1e-9)
+fn span(first: Option<u64>, last: Option<u64>) -> String {
+    match (first, last) {
+        (Some(a), Some(b)) => format!(
+            "{} + {:.3} s",
+            afmfit::mcap_log::utc_from_ns(a),
+            b.saturating_sub(a) as f64 * 1e-9
+        ),
+        _ => "–".into(),
+    }
 }
 
 fn table(path: &Path) -> Result<TableWriter<Box<dyn Write>>> {
@@ -49,6 +56,7 @@ fn table(path: &Path) -> Result<TableWriter<Box<dyn Write>>> {
 
 /// Runs `afmfit log`.
 pub fn run(a: LogArgs) -> Result<()> {
+    let mut out = std::io::stdout().lock();
     let mut export = a.export.as_deref().map(table).transpose()?;
     let mut refit = a.refit.as_deref().map(table).transpose()?;
     let opts = crate::pipeline_options(
@@ -61,7 +69,8 @@ pub fn run(a: LogArgs) -> Result<()> {
     let mut rows = 0usize;
     for path in &a.files {
         let s = summarize(path).with_context(|| format!("reading {}", path.display()))?;
-        println!(
+        writeln!(
+            out,
             "{}: {} messages, {}{}",
             path.display(),
             s.message_count,
@@ -73,21 +82,21 @@ pub fn run(a: LogArgs) -> Result<()> {
             s.stopped_early
                 .as_ref()
                 .map_or(String::new(), |r| format!("; reading stopped early: {r}"))
-        );
+        )?;
         for c in &s.channels {
-            println!(
-                "  {:<40} {:>7} msgs  {:<5} {:<20} {} .. {} s",
+            writeln!(
+                out,
+                "  {:<40} {:>7} msgs  {:<5} {:<20} {}",
                 c.topic,
                 c.count,
                 c.message_encoding,
                 c.schema_name.as_deref().unwrap_or("(schemaless)"),
-                c.first_log_time_ns.map_or("–".into(), ns_to_s),
-                c.last_log_time_ns.map_or("–".into(), ns_to_s),
-            );
+                span(c.first_log_time_ns, c.last_log_time_ns),
+            )?;
         }
         for (name, entries) in &s.metadata {
             let keys: Vec<&str> = entries.keys().map(String::as_str).collect();
-            println!("  metadata {name}: {}", keys.join(", "));
+            writeln!(out, "  metadata {name}: {}", keys.join(", "))?;
         }
         let (messages, _, _) = read_messages(path)?;
         let mut codes: BTreeMap<String, usize> = BTreeMap::new();
@@ -144,16 +153,16 @@ pub fn run(a: LogArgs) -> Result<()> {
         }
         if !codes.is_empty() {
             let list: Vec<String> = codes.iter().map(|(k, v)| format!("{k} {v}")).collect();
-            println!("  events: {}", list.join(", "));
+            writeln!(out, "  events: {}", list.join(", "))?;
         }
         for w in &warnings {
-            println!("    {w}");
+            writeln!(out, "    {w}")?;
         }
     }
     for (w, p) in [(export.as_mut(), &a.export), (refit.as_mut(), &a.refit)] {
         if let (Some(w), Some(p)) = (w, p) {
             w.flush()?;
-            println!("afmfit log: {rows} rows written to {}", p.display());
+            writeln!(out, "afmfit log: {rows} rows written to {}", p.display())?;
         }
     }
     Ok(())

@@ -75,7 +75,7 @@ pub use reader::{
     LoggedMessage, MetadataList,
 };
 pub use recover::{recover_dir, recover_file, RecoveryReport};
-pub use writer::{LogOptions, LogSender, LogStatus, LogWriter, TrySendError};
+pub use writer::{utc_from_ns, LogOptions, LogSender, LogStatus, LogWriter, TrySendError};
 
 /// A schema attached to a channel (e.g. name `"afmfit.Segment"`, encoding
 /// `"jsonschema"`, data = the JSON Schema bytes).

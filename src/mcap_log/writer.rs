@@ -935,6 +935,25 @@ fn utc_stamp(t: SystemTime) -> String {
     )
 }
 
+/// ISO 8601 UTC time of `ns` nanoseconds since the Unix epoch, to the
+/// millisecond: `2026-12-13T09:34:36.015Z`.
+///
+/// ```
+/// assert_eq!(afmfit::mcap_log::utc_from_ns(1_797_154_476_015_000_000), "2026-12-13T09:34:36.015Z");
+/// ```
+pub fn utc_from_ns(ns: u64) -> String {
+    let secs = ns / 1_000_000_000;
+    let ms = ns % 1_000_000_000 / 1_000_000;
+    let (y, m, d) = civil_from_days(secs / 86_400);
+    let sod = secs % 86_400;
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{ms:03}Z",
+        sod / 3600,
+        sod % 3600 / 60,
+        sod % 60
+    )
+}
+
 /// (year, month 1-12, day 1-31) of the day `days` after 1970-01-01, from
 /// Howard Hinnant's `civil_from_days` (proleptic Gregorian calendar).
 fn civil_from_days(days: u64) -> (u64, u64, u64) {

@@ -3,8 +3,9 @@
 
 Written only from the JSON Schemas in `schemas/` (the wire contract): a
 Python client that knows nothing of the Rust code talks to the daemon over
-zenoh with the official Python binding, then reads the daemon's MCAP log
-with the official Python reader.
+zenoh with the official Python binding (segments as JSON, and one curve as
+CBOR with RFC 8746 typed arrays built with cbor2), then reads the daemon's
+MCAP log with the official Python reader.
 
     scripts/python_env.sh
     .venv-interop/bin/python tests/python/interop.py --afmfit target/release/afmfit
@@ -24,6 +25,7 @@ import random
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -86,6 +88,17 @@ def load_schema(title: str) -> dict:
 def schema_errors(instance, schema: dict) -> list[str]:
     v = jsonschema.Draft202012Validator(schema)
     return [f"{'/'.join(map(str, e.absolute_path)) or '<root>'}: {e.message}" for e in v.iter_errors(instance)]
+
+
+def to_cbor(m: dict) -> bytes:
+    """A segment as CBOR: float arrays as RFC 8746 typed arrays (tag 86)."""
+    out = {}
+    for k, v in m.items():
+        if isinstance(v, list) and v and all(isinstance(x, float) for x in v):
+            out[k] = cbor2.CBORTag(86, struct.pack(f"<{len(v)}d", *v))
+        else:
+            out[k] = v
+    return cbor2.dumps(out)
 
 
 def free_port() -> int:
@@ -275,7 +288,12 @@ def run(args, c: Checks) -> None:
         assert not errs, f"our own segment fails afmfit.Segment: {errs[:3]}"
     bad = dict(good[0], curve_id="interop/bad", curve_index=99, kind="sideways", seq=len(good))
     c.check(bool(schema_errors(bad, seg_schema)), "the bad segment (kind 'sideways') is invalid per afmfit.Segment")
-    sent = [json.dumps(m, separators=(",", ":")).encode() for m in good]
+    # The last curve goes as CBOR, sample arrays as RFC 8746 typed arrays
+    # (tag 86: float64 little endian), built with cbor2 from the same keys.
+    cbor_from = len(good) - 2
+    sent = [json.dumps(m, separators=(",", ":")).encode() for m in good[:cbor_from]]
+    sent += [to_cbor(m) for m in good[cbor_from:]]
+    encodings = [zenoh.Encoding.APPLICATION_JSON] * cbor_from + [zenoh.Encoding.APPLICATION_CBOR] * 2
     sent_bad = json.dumps(bad, separators=(",", ":")).encode()
 
     port = args.port or free_port()
@@ -301,8 +319,8 @@ def run(args, c: Checks) -> None:
 
         seg_key = f"{PREFIX}/{INSTRUMENT}/segments"
         pub = session.declare_publisher(seg_key, encoding=zenoh.Encoding.APPLICATION_JSON)
-        for payload in sent:
-            pub.put(payload)
+        for payload, encoding in zip(sent, encodings):
+            pub.put(payload, encoding=encoding)
             time.sleep(0.02)
         pub.put(sent_bad)
 
