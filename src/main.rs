@@ -40,6 +40,9 @@ enum Command {
     Demo(cmd::demo::DemoArgs),
     /// Summarise an MCAP log; export its fits; re-fit its raw segments.
     Log(Box<cmd::log::LogArgs>),
+    /// Print the analysis profile (TOML) the given options make, for
+    /// `--profile FILE` (e.g. `afmfit profile -m kvm --radius 5um > lab.toml`).
+    Profile(Box<PipelineArgs>),
 }
 
 #[derive(clap::Args, Debug)]
@@ -109,6 +112,11 @@ struct FitArgs {
 /// Preprocessing and fit options, shared by `fit`, `serve` and `log --refit`.
 #[derive(clap::Args, Debug)]
 pub struct PipelineArgs {
+    /// Analysis profile: a TOML file with every preprocessing and fit
+    /// setting (`[preprocess]`, `[[fits]]`), as `afmfit profile` writes it.
+    /// Not combined with the other analysis flags.
+    #[arg(long, value_name = "FILE.toml")]
+    profile: Option<PathBuf>,
     /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
     /// sneddon_spher, hertz_cone, hertz_pyr3s, ding, kvm) [default: kvm;
     /// serve: kvm and hertz_para].
@@ -211,13 +219,22 @@ fn main() -> std::process::ExitCode {
     use clap::{Args, CommandFactory, FromArgMatches};
     let matches = Cli::command().get_matches();
     // Pipeline flags given to `serve` replace the config file's pipeline.
-    let pipeline_given = matches.subcommand_matches("serve").is_some_and(|m| {
-        PipelineArgs::augment_args(clap::Command::new("x"))
-            .get_arguments()
-            .any(|a| {
-                m.value_source(a.get_id().as_str()) == Some(clap::parser::ValueSource::CommandLine)
-            })
-    });
+    // Which pipeline flags were typed (not defaults): a profile file and
+    // flags do not mix, and for `serve` either replaces the config file's.
+    let typed = |with_profile: bool| {
+        matches.subcommand().is_some_and(|(_, m)| {
+            PipelineArgs::augment_args(clap::Command::new("x"))
+                .get_arguments()
+                .filter(|a| with_profile || a.get_id() != "profile")
+                .any(|a| {
+                    m.try_get_raw(a.get_id().as_str()).is_ok()
+                        && m.value_source(a.get_id().as_str())
+                            == Some(clap::parser::ValueSource::CommandLine)
+                })
+        })
+    };
+    let _ = PIPELINE_FLAGS_TYPED.set(typed(false));
+    let pipeline_given = typed(true);
     let cli = match Cli::from_arg_matches(&matches) {
         Ok(c) => c,
         Err(e) => e.exit(),
@@ -236,8 +253,19 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// Whether any pipeline flag other than `--profile` was typed.
+static PIPELINE_FLAGS_TYPED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+
 fn run(cli: Cli, pipeline_given: bool) -> Result<()> {
     match cli.command {
+        Command::Profile(args) => {
+            let opts = pipeline_options(&args, &[ModelKind::Kvm])?;
+            print!(
+                "{}",
+                toml::to_string(&opts).context("writing the profile as TOML")?
+            );
+            Ok(())
+        }
         Command::Serve(args) => cmd::serve::run(*args, pipeline_given),
         Command::Demo(args) => cmd::demo::run(args),
         Command::Log(args) => cmd::log::run(*args),
@@ -264,6 +292,22 @@ pub(crate) fn pipeline_options(
     a: &PipelineArgs,
     default_models: &[ModelKind],
 ) -> Result<PipelineOptions> {
+    if let Some(path) = &a.profile {
+        if PIPELINE_FLAGS_TYPED.get().copied().unwrap_or(false) {
+            bail!(
+                "--profile {} and analysis flags (models, radius, …) do not mix: put the settings in the profile",
+                path.display()
+            );
+        }
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading profile {}", path.display()))?;
+        let opts: PipelineOptions =
+            toml::from_str(&text).with_context(|| format!("profile {}", path.display()))?;
+        if opts.fits.is_empty() {
+            bail!("profile {}: no [[fits]] entry", path.display());
+        }
+        return Ok(opts);
+    }
     let mut fixed = FixedParams::default();
     for f in &a.fixes {
         let (name, value) = f

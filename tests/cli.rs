@@ -299,3 +299,72 @@ fn info_describes_files_and_fit_walks_directories() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(text.lines().count(), 4, "header + 3 curves:\n{text}");
 }
+
+/// An analysis profile written by `afmfit profile` gives the same results
+/// as the flags that made it; a profile mixed with flags is refused; a
+/// profile with a typo names it.
+#[test]
+fn profiles_reproduce_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    synth_into(dir.path(), 2);
+    let flags = [
+        "-m",
+        "kvm",
+        "-m",
+        "ding",
+        "--radius",
+        "4um",
+        "--poisson",
+        "0.45",
+    ];
+    let out = afmfit().arg("profile").args(flags).output().unwrap();
+    assert!(out.status.success());
+    let profile = dir.path().join("lab.toml");
+    std::fs::write(&profile, &out.stdout).unwrap();
+    let table = |extra: &[&str], name: &str| {
+        let path = dir.path().join(name);
+        let st = afmfit()
+            .args(["fit", "-q", "-o"])
+            .arg(&path)
+            .arg(dir.path().join("synth_001.csv"))
+            .arg(dir.path().join("synth_002.csv"))
+            .args(extra)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let mut rows = crate::util::read_table(&path);
+        for r in &mut rows {
+            r.remove("fit_time_s");
+        }
+        rows
+    };
+    let a = table(&flags, "flags.csv");
+    let b = table(&["--profile", profile.to_str().unwrap()], "profile.csv");
+    assert_eq!(a.len(), 4);
+    assert_eq!(a, b);
+    assert!(
+        a[0]["options"].contains("4e-6") || a[0]["options"].contains("0.000004"),
+        "{}",
+        a[0]["options"]
+    );
+    let mixed = afmfit()
+        .args(["fit", "--profile", profile.to_str().unwrap(), "-m", "kvm"])
+        .arg(dir.path().join("synth_001.csv"))
+        .output()
+        .unwrap();
+    assert!(!mixed.status.success());
+    assert!(String::from_utf8_lossy(&mixed.stderr).contains("do not mix"));
+    let typo = dir.path().join("typo.toml");
+    std::fs::write(
+        &typo,
+        "[preprocess]\npoison = 0.4\n[[fits]]\nmodel = \"kvm\"\n",
+    )
+    .unwrap();
+    let bad = afmfit()
+        .args(["fit", "--profile", typo.to_str().unwrap()])
+        .arg(dir.path().join("synth_001.csv"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("poison"));
+}

@@ -153,6 +153,44 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
         );
     }
     assert!(finals.iter().filter(|f| f.result.is_ok()).count() >= finals.len() - 2);
+    // And equal to the `afmfit fit` command on the shipped files, field by
+    // field as JSON (every f64 exact), the fit's wall time aside.
+    let files: Vec<String> = curves
+        .iter()
+        .map(|c| c.source.clone())
+        .filter(|s| !s.starts_with("synth:"))
+        .collect();
+    let table = dir.path().join("batch.jsonl");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_afmfit"))
+        .args(["fit", "-q", "-m", "kvm", "-m", "hertz_para", "-o"])
+        .arg(&table)
+        .args(&files)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut compared = 0;
+    for line in std::fs::read_to_string(&table).unwrap().lines() {
+        let row: serde_json::Value = serde_json::from_str(line).unwrap();
+        for f in finals.iter().filter(|f| {
+            f.source.as_deref() == row["source"].as_str()
+                && Some(f.curve_index) == row["curve"].as_u64()
+                && f.result.model == row["model"].as_str().unwrap()
+        }) {
+            let serde_json::Value::Object(fields) = serde_json::to_value(&f.result).unwrap() else {
+                panic!()
+            };
+            for (k, v) in fields.iter().filter(|(k, _)| *k != "fit_time_s") {
+                let want = row.get(k).unwrap_or(&serde_json::Value::Null);
+                assert_eq!(v, want, "{} {} {k}", f.curve_id, f.result.model);
+            }
+            compared += 1;
+        }
+    }
+    assert_eq!(
+        compared,
+        2 * files.len() * models,
+        "JSON and CBOR copy of each"
+    );
     // Per instrument, results leave in arrival order.
     for inst in ["json-inst", "cbor-inst"] {
         let seqs: Vec<u64> = all

@@ -46,6 +46,12 @@ use std::time::Duration;
 use work::{Job, JobQueue};
 use zenoh::bytes::Encoding;
 
+/// The zenoh release this build speaks (from Cargo.toml; Python and other
+/// clients should use the same).
+pub const ZENOH_VERSION: &str = "1.10.2";
+/// The mcap crate writing the log.
+pub const MCAP_VERSION: &str = "0.26.0";
+
 /// Wall clock, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -284,6 +290,9 @@ impl Daemon {
         if let Some(log) = &shared.log {
             let mut entries = BTreeMap::new();
             entries.insert("afmfit_version".into(), env!("CARGO_PKG_VERSION").into());
+            entries.insert("schema_version".into(), SCHEMA_VERSION.to_string());
+            entries.insert("zenoh_version".into(), ZENOH_VERSION.into());
+            entries.insert("mcap_crate_version".into(), MCAP_VERSION.into());
             entries.insert("fitter_id".into(), config.fitter_id.clone());
             entries.insert("key_prefix".into(), config.key_prefix.clone());
             entries.insert(
@@ -786,5 +795,32 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             shed_since_report = 0;
             last_shed_report = std::time::Instant::now();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The versions written into every log are the ones built with.
+    #[test]
+    fn recorded_versions_match_the_manifest_and_the_python_pins() {
+        let manifest = include_str!("../../Cargo.toml");
+        assert!(manifest.contains(&format!("zenoh = {{ version = \"{ZENOH_VERSION}\"")));
+        assert!(manifest.contains(&format!("mcap = {{ version = \"{MCAP_VERSION}\"")));
+        let pins = include_str!("../../tests/python/requirements.txt");
+        assert!(pins.contains(&format!("eclipse-zenoh=={ZENOH_VERSION}")));
+    }
+
+    #[test]
+    fn keys_have_one_shape() {
+        let k = Keys::new("lab/afm", "f1");
+        assert_eq!(k.segments_all(), "lab/afm/*/segments");
+        assert_eq!(k.instrument_of("lab/afm/i7/segments"), Some("i7"));
+        assert_eq!(k.instrument_of("lab/afm/a/b/segments"), None);
+        assert_eq!(k.instrument_of("other/i7/segments"), None);
+        assert_eq!(k.fits("i7", "kvm"), "lab/afm/i7/fits/kvm");
+        assert_eq!(k.events(None), "lab/afm/fitter/f1/events");
+        assert_eq!(k.fitter("status"), "lab/afm/fitter/f1/status");
     }
 }

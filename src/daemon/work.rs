@@ -3,7 +3,7 @@
 //! and the messages each job produces.
 //!
 //! Every job carries a ticket per instrument and stage; results are put
-//! out in ticket order (see [`super::publish`]), so results of one
+//! out in ticket order (see the `publish` module), so results of one
 //! instrument leave in the order its curves arrived even though any
 //! thread may fit any curve.
 //!
