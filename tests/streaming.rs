@@ -462,3 +462,187 @@ fn kill_9_then_restart_recovers_the_log() {
     let file = printed.lines().last().expect("serve prints its log file");
     assert!(summarize(Path::new(file)).unwrap().finished, "{file}");
 }
+
+/// Bad samples (empty, one point, NaN, no contact, absurd metadata) and an
+/// oversized message: each is logged raw, answered with an event naming
+/// the curve and the reason, counted; the fitter goes on and fits the good
+/// curve that follows. Then the log directory disappears: fitting and
+/// publishing go on, the status reports the log error, and logging
+/// resumes in a new file once the directory is back.
+#[test]
+fn bad_samples_and_a_vanishing_log_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let port = free_port();
+    let cfg = ServeConfig {
+        max_message_bytes: 200_000,
+        ..config(port, &logs, "t3")
+    };
+    let good = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 8);
+    let rt = runtime();
+    rt.block_on(async {
+        let daemon = Daemon::start(cfg).await.unwrap();
+        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
+            .await
+            .unwrap();
+        client.wait_for_fitter(T).await.unwrap();
+        let events = client.events("*").await.unwrap();
+        let fits = client.fits("*").await.unwrap();
+        let p = client
+            .segment_publisher("lab", WireEncoding::Cbor)
+            .await
+            .unwrap();
+        p.wait_matching(T).await.unwrap();
+        let mut seq = 0;
+        let mut send = |m: SegmentMsg| {
+            let mut m = m;
+            m.seq = seq;
+            seq += 1;
+            m
+        };
+        let approach = |id: &str| SegmentMsg::from_curve(&good, "lab", id, 0).remove(0);
+        let mut cases = Vec::new();
+        let mut m = approach("empty");
+        for f in [
+            "time_s",
+            "height_measured_m",
+            "force_N",
+            "tip_position_m",
+            "deflection_m",
+        ] {
+            if let Some(Some(c)) = m.column_mut(f) {
+                c.clear();
+            }
+        }
+        m.last = Some(true);
+        cases.push((m, "empty"));
+        let mut m = approach("one-point");
+        for f in [
+            "time_s",
+            "height_measured_m",
+            "force_N",
+            "tip_position_m",
+            "deflection_m",
+        ] {
+            if let Some(Some(c)) = m.column_mut(f) {
+                c.truncate(1);
+            }
+        }
+        m.last = Some(true);
+        cases.push((m, "too_few_points"));
+        let mut m = approach("nan");
+        if let Some(f) = m.force_N.as_mut() {
+            f.iter_mut().for_each(|x| *x = f64::NAN);
+        }
+        m.deflection_m = None;
+        m.last = Some(true);
+        cases.push((m, "nan"));
+        let mut m = approach("flat");
+        if let Some(f) = m.force_N.as_mut() {
+            f.iter_mut().for_each(|x| *x = 1e-12);
+        }
+        m.deflection_m = None;
+        m.last = Some(true);
+        cases.push((m, "no_contact"));
+        let mut m = approach("absurd");
+        m.speed_m_per_s = Some(3e3);
+        m.last = Some(true);
+        cases.push((m, "absurd_metadata"));
+        for (m, _) in &cases {
+            p.send(&send(m.clone())).await.unwrap();
+        }
+        // Oversized: 30,000 samples per column is ~1 MB of CBOR.
+        let mut big = approach("big");
+        big.force_N = Some(vec![0.0; 30_000]);
+        big.height_measured_m = Some(vec![0.0; 30_000]);
+        big.time_s = None;
+        big.tip_position_m = None;
+        big.deflection_m = None;
+        p.send(&send(big)).await.unwrap();
+        for m in SegmentMsg::from_curve(&good, "lab", "good", 0) {
+            p.send(&send(m)).await.unwrap();
+        }
+        let mut got: Vec<EventMsg> = Vec::new();
+        let t0 = Instant::now();
+        while got.iter().filter(|e| e.code == "fit_failed").count() < cases.len()
+            && t0.elapsed() < T
+        {
+            if let Some(e) = events.next(Duration::from_secs(1)).await {
+                got.push(e);
+            }
+        }
+        for (m, want) in &cases {
+            let e = got
+                .iter()
+                .find(|e| e.curve_id.as_deref() == Some(m.curve_id.as_str()))
+                .unwrap_or_else(|| panic!("no event for {}: {got:?}", m.curve_id));
+            assert_eq!(e.code, "fit_failed");
+            assert!(
+                e.message.contains(&format!("lab/{}", m.curve_id)),
+                "{}",
+                e.message
+            );
+            assert!(e.message.contains(want), "{want}: {}", e.message);
+        }
+        while !got.iter().any(|e| e.code == "too_large") && t0.elapsed() < T {
+            match events.next(Duration::from_secs(1)).await {
+                Some(e) => got.push(e),
+                None => break,
+            }
+        }
+        let codes: Vec<&str> = got.iter().map(|e| e.code.as_str()).collect();
+        let big = got
+            .iter()
+            .find(|e| e.code == "too_large")
+            .unwrap_or_else(|| panic!("no too_large event: {codes:?}"));
+        assert!(big.message.contains("max_message_bytes"), "{}", big.message);
+        let (finals, _) = collect_finals(&fits, 2 * (cases.len() + 1)).await;
+        let ok: Vec<_> = finals.iter().filter(|f| f.curve_id == "good").collect();
+        assert_eq!(ok.len(), 2);
+        assert!(ok.iter().all(|f| f.result.is_ok()), "{ok:?}");
+        let st = client.status("t3").await.unwrap();
+        assert_eq!(st.counters.segments_received, cases.len() as u64 + 3);
+        assert_eq!(st.counters.segments_rejected, 1);
+        assert_eq!(st.counters.fits_failed, 2 * cases.len() as u64);
+
+        // The log directory vanishes.
+        let first_file = daemon.log_file().unwrap();
+        std::fs::remove_dir_all(&logs).unwrap();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        for m in SegmentMsg::from_curve(&good, "lab", "while-gone", seq) {
+            seq += 1;
+            p.send(&m).await.unwrap();
+        }
+        let (finals, _) = collect_finals(&fits, 2).await;
+        assert_eq!(
+            finals.len(),
+            2,
+            "fitting and publishing go on without a log"
+        );
+        let st = client.status("t3").await.unwrap();
+        assert!(st.log.errors > 0, "{:?}", st.log);
+        assert!(st.log.last_error.is_some());
+        // It comes back.
+        std::fs::create_dir_all(&logs).unwrap();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        for m in SegmentMsg::from_curve(&good, "lab", "after", seq) {
+            p.send(&m).await.unwrap();
+        }
+        let (finals, _) = collect_finals(&fits, 2).await;
+        assert_eq!(finals.len(), 2);
+        client.close().await;
+        let report = daemon.stop().await.unwrap();
+        let last = report.log_files.last().unwrap();
+        assert_ne!(last, &first_file);
+        let (messages, _, _) = read_messages(last).unwrap();
+        let segs: Vec<SegmentMsg> = messages
+            .iter()
+            .filter(|m| m.topic == "/afm/lab/segments")
+            .map(|m| SegmentMsg::decode(&m.data, WireEncoding::Cbor).unwrap())
+            .collect();
+        assert!(
+            segs.iter().any(|s| s.curve_id == "after"),
+            "logging resumed"
+        );
+    });
+}

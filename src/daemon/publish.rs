@@ -104,11 +104,15 @@ impl Outbox {
         let Ok(mut st) = self.state.lock() else {
             return;
         };
+        self.event_locked(&mut st, shared, ev);
+    }
+
+    fn event_locked(&self, st: &mut State, shared: &Shared, ev: EventMsg) {
         super::AtomicCounters::add(&shared.status.counters.events, 1);
         let key = shared.keys.events(ev.instrument.as_deref());
         let t = ev.time_ns;
         self.put(
-            &mut st,
+            st,
             shared,
             key,
             serde_json::to_vec(&ev).unwrap_or_default(),
@@ -155,6 +159,38 @@ impl Outbox {
                 return;
             }
             Stage::Approach => {}
+        }
+        // A final fit that failed on its input (not shed) is also an event
+        // naming the curve and the reason, once per curve.
+        let failed: Vec<String> = done
+            .fits
+            .iter()
+            .filter(|(f, _)| {
+                f.stage == Stage::Final && !f.result.is_ok() && f.result.status != "shed"
+            })
+            .map(|(f, _)| {
+                format!(
+                    "{} {}: {}",
+                    f.result.model, f.result.status, f.result.reason
+                )
+            })
+            .collect();
+        if let (false, Some((f, _))) = (failed.is_empty(), done.fits.first()) {
+            shared
+                .status
+                .error(format!("fit_failed: {}", failed.join("; ")));
+            let ev = EventMsg {
+                schema_version: crate::wire::SCHEMA_VERSION,
+                fitter: shared.config.fitter_id.clone(),
+                time_ns: now_ns(),
+                level: crate::wire::EventLevel::Warning,
+                code: "fit_failed".into(),
+                instrument: Some(f.instrument.clone()),
+                curve_id: Some(f.curve_id.clone()),
+                seq: Some(f.seq),
+                message: format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
+            };
+            self.event_locked(st, shared, ev);
         }
         // Fit messages first (what clients wait for), then the curves.
         let mut curves = Vec::new();

@@ -271,7 +271,9 @@ impl SegmentMsg {
         }
     }
 
-    pub(crate) fn column_mut(&mut self, name: &str) -> Option<&mut Option<Vec<f64>>> {
+    /// The column called `name` (`force_N`, `time_s`, …), to change it in
+    /// place; `None` for a name that is not a column.
+    pub fn column_mut(&mut self, name: &str) -> Option<&mut Option<Vec<f64>>> {
         Some(match name {
             "time_s" => &mut self.time_s,
             "height_measured_m" => &mut self.height_measured_m,
@@ -284,7 +286,8 @@ impl SegmentMsg {
         })
     }
 
-    pub(crate) fn column(&self, name: &str) -> Option<&Vec<f64>> {
+    /// The column called `name`, if present.
+    pub fn column(&self, name: &str) -> Option<&Vec<f64>> {
         match name {
             "time_s" => self.time_s.as_ref(),
             "height_measured_m" => self.height_measured_m.as_ref(),
