@@ -66,7 +66,7 @@ pub struct ServeConfig {
     pub fit_queue: usize,
     /// Largest segment payload accepted, bytes; default 64 MiB.
     pub max_message_bytes: usize,
-    /// Points per fitted-curve message (decimated); default 200.
+    /// Points per fitted-curve message (decimated); default 100.
     pub fitted_curve_points: usize,
     /// Publish an approach-stage result before the retract arrives
     /// (default true).
@@ -95,7 +95,7 @@ impl Default for ServeConfig {
             intake_queue: 8_192,
             fit_queue: 1_024,
             max_message_bytes: 64 << 20,
-            fitted_curve_points: 200,
+            fitted_curve_points: 100,
             approach_results: true,
             pipeline: PipelineOptions {
                 fits: vec![

@@ -184,7 +184,6 @@ pub fn fitted_curve(
         curve_index: job.curve.index as u64,
         model: result.model.clone(),
         stage: job.stage,
-        tip_position_m: Vec::with_capacity(idx.len()),
         indentation_m: Vec::with_capacity(idx.len()),
         force_N: Vec::with_capacity(idx.len()),
         model_force_N: Vec::with_capacity(idx.len()),
@@ -196,7 +195,6 @@ pub fn fitted_curve(
         if !(x.is_finite() && f.is_finite() && m.is_finite()) {
             continue;
         }
-        msg.tip_position_m.push(x);
         msg.indentation_m.push(c - x);
         msg.force_N.push(f);
         msg.model_force_N.push(m);

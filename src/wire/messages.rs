@@ -50,7 +50,9 @@ pub struct FitMsg {
 }
 
 /// The measured curve and the fitted model, decimated for plotting
-/// (at most a few hundred points), on `<prefix>/<instrument>/fitted/<model>`.
+/// (`fitted_curve_points`, default 100), on
+/// `<prefix>/<instrument>/fitted/<model>`. In Foxglove: an XY plot of
+/// `force_N` and `model_force_N` against `indentation_m`.
 #[allow(non_snake_case)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -68,8 +70,6 @@ pub struct FittedCurveMsg {
     pub model: String,
     /// Stage of the fit drawn.
     pub stage: Stage,
-    /// Tip position, m (after the deformation factor K, as fitted).
-    pub tip_position_m: Vec<f64>,
     /// Indentation `contact_point - tip_position`, m (negative before contact).
     pub indentation_m: Vec<f64>,
     /// Measured force after baseline correction, N.
