@@ -14,6 +14,7 @@
 //! - [`fit`]: the separable solver, the reference Nelder-Mead, results;
 //! - [`pipeline`]: curve → results, the only path front ends call;
 //! - [`output`]: result tables (CSV, TSV, JSON lines);
+//! - [`plots`]: PNG pictures of fits and of parameter maps;
 //! - [`mcap_log`]: the MCAP log: writer thread, rotation, recovery, reading;
 //! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
@@ -50,6 +51,7 @@ pub mod mcap_log;
 pub mod models;
 pub mod output;
 pub mod pipeline;
+pub mod plots;
 pub mod preprocess;
 pub mod synth;
 pub mod wire;

@@ -8,7 +8,7 @@ use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
 use afmfit::formats::{read_path, ReadOptions};
 use afmfit::models::{BottomEffect, ModelKind};
 use afmfit::output::{Provenance, Row, TableFormat, TableWriter};
-use afmfit::pipeline::{run_curve, PipelineOptions};
+use afmfit::pipeline::PipelineOptions;
 use afmfit::preprocess::{ContactPointMethod, FitRange, PreprocessOptions, SplitMode};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -105,6 +105,11 @@ struct FitArgs {
     /// No progress bar.
     #[arg(long, short = 'q')]
     quiet: bool,
+    /// Write pictures to this directory: per curve and model a PNG of force
+    /// against indentation with the fit and its residuals; for force maps a
+    /// heat map per fitted parameter.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
     #[command(flatten)]
     pipeline: PipelineArgs,
 }
@@ -413,6 +418,7 @@ fn fit_file(
     read: &ReadOptions,
     opts: &PipelineOptions,
     options: &[String],
+    plots: Option<&std::path::Path>,
 ) -> Vec<Row> {
     let source = path.display().to_string();
     let provenance = |c: Option<&afmfit::curve::Curve>, k: usize| Provenance {
@@ -425,15 +431,18 @@ fn fit_file(
         Ok(curves) => curves
             .iter()
             .flat_map(|c| {
-                run_curve(c, opts)
-                    .into_iter()
-                    .enumerate()
-                    .map(|(k, fit)| Row {
-                        source: source.clone(),
-                        curve: c.index,
-                        fit,
-                        provenance: provenance(Some(c), k),
-                    })
+                let fits = afmfit::pipeline::run_curve_keep(c, opts);
+                if let Some(dir) = plots {
+                    for p in cmd::plots::curve_pngs(dir, &source, c, &fits) {
+                        tracing::warn!("plot: {p}");
+                    }
+                }
+                fits.results.into_iter().enumerate().map(|(k, fit)| Row {
+                    source: source.clone(),
+                    curve: c.index,
+                    fit,
+                    provenance: provenance(Some(c), k),
+                })
             })
             .collect(),
         Err(e) => opts
@@ -551,6 +560,9 @@ fn info(a: InfoArgs) -> Result<()> {
 fn fit_files(mut a: FitArgs) -> Result<()> {
     a.files = expand(&a.files)?;
     let opts = pipeline_options(&a.pipeline, &[ModelKind::Kvm])?;
+    if let Some(dir) = &a.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let options: Vec<String> = opts
         .fits
         .iter()
@@ -588,12 +600,26 @@ fn fit_files(mut a: FitArgs) -> Result<()> {
         .files
         .par_iter()
         .map(|p| {
-            let r = fit_file(p, &read, &opts, &options);
+            let r = fit_file(p, &read, &opts, &options, a.plots.as_deref());
             bar.inc(1);
             r
         })
         .collect();
     bar.finish_and_clear();
+    if let Some(dir) = &a.plots {
+        let flat: Vec<Row> = rows.iter().flatten().cloned().collect();
+        let (maps, problems) = cmd::plots::map_pngs(dir, &flat);
+        for p in problems {
+            tracing::warn!("plot: {p}");
+        }
+        if !a.quiet {
+            eprintln!(
+                "afmfit: pictures in {} ({} heat map(s))",
+                dir.display(),
+                maps.len()
+            );
+        }
+    }
     if a.out.is_none() && std::io::stdout().is_terminal() {
         // A person at a terminal gets a readable summary; pipes get CSV.
         let flat: Vec<Row> = rows.into_iter().flatten().collect();

@@ -368,3 +368,39 @@ fn profiles_reproduce_flags() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("poison"));
 }
+
+/// `--plots DIR`: a PNG per curve and model; for a force map (shared
+/// data) also heat maps per parameter.
+#[test]
+fn plots_are_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let pics = dir.path().join("pics");
+    let mut files = vec![crate::util::shipped("fmt-jpk-fd_spot3-0192.jpk-force")];
+    let map = crate::util::shared("plots_are_written (map part)", "real")
+        .map(|d| d.join("fmt-jpk-fd_map2x2_extracted.jpk-force-map"));
+    files.extend(map.clone());
+    let st = afmfit()
+        .args(["fit", "-q", "-m", "kvm", "-m", "hertz_para", "-o"])
+        .arg(dir.path().join("t.csv"))
+        .arg("--plots")
+        .arg(&pics)
+        .args(&files)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let png = |name: &str| {
+        let bytes = std::fs::read(pics.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+        assert!(bytes.len() > 10_000, "{name}: {} bytes", bytes.len());
+    };
+    png("fmt-jpk-fd_spot3-0192.jpk-force_c0_kvm.png");
+    png("fmt-jpk-fd_spot3-0192.jpk-force_c0_hertz_para.png");
+    if map.is_some() {
+        png("fmt-jpk-fd_map2x2_extracted.jpk-force-map_c3_kvm.png");
+        for p in ["kvm_Eapp", "kvm_eta", "kvm_contact_point", "hertz_para_E"] {
+            png(&format!(
+                "fmt-jpk-fd_map2x2_extracted.jpk-force-map_map_{p}.png"
+            ));
+        }
+    }
+}

@@ -192,13 +192,33 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
         "JSON and CBOR copy of each"
     );
     // Per instrument, results leave in arrival order.
+    // Per instrument: finals leave in arrival order, previews too, and a
+    // curve's preview never after its final.
     for inst in ["json-inst", "cbor-inst"] {
-        let seqs: Vec<u64> = all
+        for stage in [Stage::Approach, Stage::Final] {
+            let seqs: Vec<u64> = all
+                .iter()
+                .filter(|f| f.instrument == inst && f.stage == stage)
+                .map(|f| f.seq)
+                .collect();
+            assert!(
+                seqs.windows(2).all(|w| w[0] <= w[1]),
+                "{inst} {stage:?}: {seqs:?}"
+            );
+        }
+        for (i, f) in all
             .iter()
-            .filter(|f| f.instrument == inst)
-            .map(|f| f.seq)
-            .collect();
-        assert!(seqs.windows(2).all(|w| w[0] <= w[1]), "{inst}: {seqs:?}");
+            .enumerate()
+            .filter(|(_, f)| f.stage == Stage::Approach)
+        {
+            assert!(
+                !all[..i].iter().any(|g| g.stage == Stage::Final
+                    && g.curve_id == f.curve_id
+                    && g.instrument == f.instrument),
+                "{inst}: preview of {} after its final",
+                f.curve_id
+            );
+        }
     }
     // The log.
     assert_eq!(report.log_files.len(), 1);

@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod log;
+pub mod plots;
 pub mod serve;
 
 /// A multi-thread tokio runtime (zenoh refuses the current-thread one).
