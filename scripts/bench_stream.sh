@@ -16,7 +16,7 @@ secs="${1:-60}"
 cargo build --release --workspace --quiet
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 logs=$(mktemp -d)
-/usr/bin/time -f "fitter peak RSS %M KB" target/release/afmfit serve \
+target/release/afmfit serve \
     --listen "tcp/127.0.0.1:$port" --log-dir "$logs" >/dev/null 2>"$logs/serve.err" &
 pid=$!
 trap 'kill $pid 2>/dev/null || true; sleep 1; rm -rf "$logs"' EXIT
@@ -30,7 +30,8 @@ run() {
 run "500 curves/s" --rate 500
 run "max (window 256)" --speed max
 run "2000 curves/s" --rate 2000
+# Peak memory of the fitter (VmHWM), then a clean stop.
+echo "fitter peak RSS $(awk '/VmHWM/ {print $2, $3}' /proc/$pid/status)"
 kill -INT $pid
 wait $pid || true
-grep "peak RSS" "$logs/serve.err"
 du -sh "$logs" | sed 's/^/log size /'

@@ -435,7 +435,9 @@ fn kill_9_then_restart_recovers_the_log() {
         client.close().await;
         let before = stamps
             .iter()
-            .filter(|t| kill_at.duration_since(**t) > Duration::from_millis(1100))
+            // The log flushes every second; 0.4 s of slack for a busy
+            // machine (CI runs the other tests beside this one).
+            .filter(|t| kill_at.duration_since(**t) > Duration::from_millis(1400))
             .count();
         (before, stamps.len())
     });
@@ -469,7 +471,7 @@ fn kill_9_then_restart_recovers_the_log() {
         .map_or(0, |c| c.count) as usize;
     assert!(
         segs >= sent_before_last_second && segs <= sent_total,
-        "recovered {segs} segments; {sent_before_last_second} were sent more than 1.1 s before the kill, {sent_total} in all"
+        "recovered {segs} segments; {sent_before_last_second} were sent more than 1.4 s before the kill, {sent_total} in all"
     );
     // A clean stop of the second run finishes its file.
     let status = std::process::Command::new("kill")

@@ -84,6 +84,12 @@ struct Args {
     /// Sensitivity (m/V) for files that lack it.
     #[arg(long)]
     sensitivity: Option<f64>,
+    /// Soak mode: after every N-th segment also send a bad one (cycling
+    /// through truncated CBOR, malformed JSON, a wrong schema version and an
+    /// unknown encoding); the good curves are unaffected. The report counts
+    /// them (`bad_sent`) beside the fitter's `segments_rejected`.
+    #[arg(long, value_name = "N")]
+    bad_every: Option<u64>,
     /// Print nothing per curve.
     #[arg(long, short = 'q')]
     quiet: bool,
@@ -245,6 +251,7 @@ async fn run(a: Args) -> Result<bool> {
     let mut sent_ns: HashMap<u64, u64> = HashMap::new();
     let mut curves_sent: Vec<(String, String, u64)> = Vec::new();
     let mut segments = 0u64;
+    let mut bad_sent = 0u64;
     let mut bytes = 0u64;
     let mut seq = a.first_seq;
     let t0 = Instant::now();
@@ -336,6 +343,11 @@ async fn run(a: Args) -> Result<bool> {
                 bytes += o.bytes.len() as u64;
                 let completes = o.completes;
                 let s = o.seq;
+                if a.bad_every.is_some_and(|n| n > 0 && segments % n == n - 1) {
+                    let (bytes, enc) = bad_message(bad_sent, &o.bytes);
+                    publisher.send_raw(bytes, enc).await?;
+                    bad_sent += 1;
+                }
                 publisher.send_raw(o.bytes, &o.encoding).await?;
                 sent_at.insert(s, Instant::now());
                 sent_ns.insert(s, afmfit::daemon::now_ns());
@@ -360,7 +372,7 @@ async fn run(a: Args) -> Result<bool> {
     let mut ok = true;
     let mut report = serde_json::json!({
         "curves_sent": curves_sent.len(), "segments_sent": segments, "bytes_sent": bytes,
-        "send_s": send_s, "models": models,
+        "send_s": send_s, "models": models, "bad_sent": bad_sent,
     });
     if let Some(task) = receiver {
         // Wait for every curve's final fits (or the timeout).
@@ -478,6 +490,19 @@ async fn run(a: Args) -> Result<bool> {
     println!("{report}");
     client.close().await;
     Ok(ok)
+}
+
+/// The `k`-th bad message of a soak run, made from a good payload.
+fn bad_message(k: u64, good: &[u8]) -> (Vec<u8>, &'static str) {
+    match k % 4 {
+        0 => (good[..good.len() / 2].to_vec(), "application/cbor"),
+        1 => (b"{\"schema_version\": 1, \"instrument\": ".to_vec(), "application/json"),
+        2 => (
+            br#"{"schema_version": 99, "instrument": "replay", "curve_id": "x", "curve_index": 0, "segment_index": 0, "kind": "approach", "seq": 0}"#.to_vec(),
+            "application/json",
+        ),
+        _ => (b"not a segment".to_vec(), "text/plain"),
+    }
 }
 
 /// A curve to send: recorded bytes, or messages to encode at send time.
