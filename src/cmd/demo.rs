@@ -7,6 +7,7 @@ use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::formats::{read_bytes, ReadOptions};
 use afmfit::wire::{SegmentMsg, Stage, WireEncoding};
 use anyhow::{Context, Result};
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -87,28 +88,31 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     let models = config.pipeline.fits.len();
     super::runtime()?.block_on(async move {
+        // Written with `?` so a closed pipe (`afmfit demo | head`) ends
+        // the demo quietly instead of panicking.
+        let mut out = std::io::stdout();
         let t0 = Instant::now();
         let daemon = Daemon::start(config).await?;
-        println!(
+        writeln!(out,
             "afmfit demo: fitter on {endpoint} (zenoh peer, loopback only), models {}",
             daemon_models(&daemon)
-        );
+        )?;
         let client = Client::connect(std::slice::from_ref(&endpoint), "afm").await?;
         client.wait_for_fitter(Duration::from_secs(10)).await?;
         let fits = client.fits("*").await?;
         let publisher = client.segment_publisher("demo", encoding).await?;
         publisher.wait_matching(Duration::from_secs(10)).await?;
-        println!(
+        writeln!(out,
             "afmfit demo: replaying {} shipped curves as {} segments on {}, {} ms apart",
             curves.len(),
             a.encoding,
             publisher.key(),
             a.pace_ms
-        );
-        println!(
+        )?;
+        writeln!(out,
             "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>8}  status",
             "curve", "model", "stage", "E/Eapp", "eta", "contact", "rms", "latency"
-        );
+        )?;
         let expected = curves.len() * models;
         let pace = Duration::from_millis(a.pace_ms);
         // Segments go out from their own task, paced like an instrument,
@@ -136,7 +140,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
             let r = &f.result;
             let modulus = r.Eapp_Pa.or(r.E_Pa);
             let latency_ms = f.fitted_ns.saturating_sub(f.received_ns) as f64 * 1e-6;
-            println!(
+            writeln!(out,
                 "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>6.2}ms  {}{}",
                 f.curve_id,
                 r.model,
@@ -148,13 +152,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 latency_ms,
                 r.status,
                 if r.is_ok() { String::new() } else { format!(": {}", r.reason) }
-            );
+            )?;
         }
         sender.await??;
         let status = client.status("demo").await.map_err(anyhow::Error::msg)?;
         client.close().await;
         let report = daemon.stop().await?;
-        println!(
+        writeln!(out,
             "afmfit demo: {} segments, {} curves, {} fits in {:.2} s; latency p50 {:.2} ms, p99 {:.2} ms",
             status.counters.segments_received,
             report.status.counters.curves_completed,
@@ -162,10 +166,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
             t0.elapsed().as_secs_f64(),
             status.latency.p50_ms,
             status.latency.p99_ms
-        );
+        )?;
         for f in &report.log_files {
-            println!("afmfit demo: MCAP log written to {}", f.display());
-            println!("             (inspect: afmfit log {})", f.display());
+            writeln!(out, "afmfit demo: MCAP log written to {}", f.display())?;
+            writeln!(out, "             (inspect: afmfit log {})", f.display())?;
         }
         Ok(())
     })
