@@ -87,6 +87,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
         curves.extend(read_bytes(name, bytes, &ReadOptions::default())?);
     }
     let models = config.pipeline.fits.len();
+    let model_names: Vec<&str> = config.pipeline.fits.iter().map(|f| f.model.key()).collect();
+    let model_names = model_names.join(", ");
     super::runtime()?.block_on(async move {
         // Written with `?` so a closed pipe (`afmfit demo | head`) ends
         // the demo quietly instead of panicking.
@@ -95,7 +97,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let daemon = Daemon::start(config).await?;
         writeln!(out,
             "afmfit demo: fitter on {endpoint} (zenoh peer, loopback only), models {}",
-            daemon_models(&daemon)
+            model_names
         )?;
         let client = Client::connect(std::slice::from_ref(&endpoint), "afm").await?;
         client.wait_for_fitter(Duration::from_secs(10)).await?;
@@ -173,18 +175,4 @@ pub fn run(a: DemoArgs) -> Result<()> {
         }
         Ok(())
     })
-}
-
-fn daemon_models(d: &Daemon) -> String {
-    d.status()
-        .config
-        .get("fits")
-        .and_then(|f| f.as_array())
-        .map(|fits| {
-            fits.iter()
-                .filter_map(|f| f.get("model").and_then(|m| m.as_str()))
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .unwrap_or_default()
 }

@@ -727,9 +727,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             if n.code == "seq_gap" {
                 AtomicCounters::add(&counters.seq_gaps, n.missing);
             }
-            let level = EventLevel::Warning;
             shared.event(
-                level,
+                EventLevel::Warning,
                 n.code,
                 Some(&msg.instrument),
                 n.curve_id.as_deref(),

@@ -172,6 +172,9 @@ pub fn fitted_curve(
     let ind = fits.indentation.as_ref()?;
     let c = result.contact_point_m? * ind.deformation_factor;
     let n = ind.approach.len();
+    if n == 0 {
+        return None;
+    }
     let step = n.div_ceil(points.max(2)).max(1);
     let idx: Vec<usize> = (0..n)
         .step_by(step)
@@ -202,6 +205,23 @@ pub fn fitted_curve(
     Some(msg)
 }
 
+/// The fit message of `job` carrying `result`.
+fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: FitResult) -> FitMsg {
+    FitMsg {
+        schema_version: SCHEMA_VERSION,
+        fitter: fitter.to_string(),
+        instrument: job.instrument.clone(),
+        curve_id: job.curve_id.clone(),
+        curve_index: job.curve.index as u64,
+        source: Some(job.curve.source.clone()),
+        stage: job.stage,
+        seq: job.seq,
+        received_ns: job.received_ns,
+        fitted_ns,
+        result,
+    }
+}
+
 /// Fits one job into its messages.
 pub fn run_job(job: &Job, fitter: &str, curve_points: usize) -> Done {
     let fits = run_curve_keep(&job.curve, &job.opts);
@@ -211,22 +231,7 @@ pub fn run_job(job: &Job, fitter: &str, curve_points: usize) -> Done {
         .iter()
         .map(|r| {
             let curve = fitted_curve(job, &fits, r, curve_points);
-            (
-                FitMsg {
-                    schema_version: SCHEMA_VERSION,
-                    fitter: fitter.to_string(),
-                    instrument: job.instrument.clone(),
-                    curve_id: job.curve_id.clone(),
-                    curve_index: job.curve.index as u64,
-                    source: Some(job.curve.source.clone()),
-                    stage: job.stage,
-                    seq: job.seq,
-                    received_ns: job.received_ns,
-                    fitted_ns,
-                    result: r.clone(),
-                },
-                curve,
-            )
+            (fit_msg(job, fitter, fitted_ns, r.clone()), curve)
         })
         .collect();
     Done {
@@ -280,22 +285,8 @@ pub fn shed(job: &Job, fitter: &str) -> Done {
         .fits
         .iter()
         .map(|f| {
-            (
-                FitMsg {
-                    schema_version: SCHEMA_VERSION,
-                    fitter: fitter.to_string(),
-                    instrument: job.instrument.clone(),
-                    curve_id: job.curve_id.clone(),
-                    curve_index: job.curve.index as u64,
-                    source: Some(job.curve.source.clone()),
-                    stage: job.stage,
-                    seq: job.seq,
-                    received_ns: job.received_ns,
-                    fitted_ns: now,
-                    result: FitResult::failed(f.model.key(), "shed", reason.clone()),
-                },
-                None,
-            )
+            let result = FitResult::failed(f.model.key(), "shed", reason.clone());
+            (fit_msg(job, fitter, now, result), None)
         })
         .collect();
     Done {

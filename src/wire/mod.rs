@@ -316,13 +316,17 @@ impl SegmentMsg {
     /// pipeline, which names the curve.
     pub fn decode(bytes: &[u8], enc: WireEncoding) -> Result<Self, WireError> {
         let msg: SegmentMsg = match enc {
-            WireEncoding::Json => {
-                check_version_json(bytes)?;
-                serde_json::from_slice(bytes).map_err(|e| WireError::Malformed {
-                    encoding: "json",
-                    reason: e.to_string(),
-                })?
-            }
+            // The version is looked at separately only when the message
+            // does not parse (a newer schema may have new fields), so good
+            // messages are parsed once.
+            WireEncoding::Json => serde_json::from_slice(bytes).map_err(|e| {
+                check_version_json(bytes)
+                    .err()
+                    .unwrap_or(WireError::Malformed {
+                        encoding: "json",
+                        reason: e.to_string(),
+                    })
+            })?,
             WireEncoding::Cbor => cbor::decode_segment(bytes)?,
         };
         msg.check()?;
