@@ -5,6 +5,7 @@
 
 mod bad_input;
 mod cli;
+mod nanite_batch;
 mod nanite_objective;
 mod python_interop;
 mod reference_solver;

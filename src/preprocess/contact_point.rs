@@ -214,6 +214,19 @@ pub fn deviation_from_baseline(force: &[f64]) -> Option<(usize, f64, f64)> {
     })
 }
 
+/// nanite's `poc_deviation_from_baseline` called directly on the whole
+/// joined curve, as its `correct_split_approach_retract` does: no clipping
+/// at the maximum and no fallback. `None` when no sample exceeds the
+/// baseline band, when the curve has non-finite values, or when the index
+/// is 0 (nanite's `if idp` then skips the split).
+pub fn deviation_from_baseline_unclipped(force: &[f64]) -> Option<usize> {
+    if force.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let index = baseline_stats(force)?.index?;
+    usize::try_from(index).ok().filter(|&i| i > 0)
+}
+
 // ---------------------------------------------------------------------------
 // common helpers
 

@@ -18,7 +18,9 @@ pub fn split_at_turning_point(approach: &mut Trace, retract: &mut Option<Trace>)
         .copied()
         .collect();
     let mut y: Vec<f64> = approach.force.iter().chain(&r.force).copied().collect();
-    let Some((idp, _, _)) = super::contact_point::deviation_from_baseline(&y) else {
+    // nanite calls the estimator unclipped here and keeps the instrument's
+    // split when it finds no contact (its CannotSplitWarning).
+    let Some(idp) = super::contact_point::deviation_from_baseline_unclipped(&y) else {
         return;
     };
     let Some(&x0) = x.get(idp) else { return };
@@ -74,5 +76,58 @@ pub fn split_at_turning_point(approach: &mut Trace, retract: &mut Option<Trace>)
     } else {
         approach.time.clear();
         r.time.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trace(tip: Vec<f64>, force: Vec<f64>) -> Trace {
+        Trace {
+            tip_position: tip,
+            force,
+            time: Vec::new(),
+        }
+    }
+
+    /// Force still rising for 5 samples after the nominal turn while the
+    /// height lags at its minimum: the split moves to the force maximum
+    /// (the farthest point), as nanite's does.
+    #[test]
+    fn moves_split_to_the_farthest_point() {
+        let n = 100;
+        let tip: Vec<f64> = (0..n).map(|i| 1e-6 - 1e-8 * i as f64).collect();
+        let force: Vec<f64> = (0..n)
+            .map(|i| if i < 50 { 0.0 } else { 1e-10 * (i - 50) as f64 })
+            .collect();
+        let rtip: Vec<f64> = (0..n)
+            .map(|i| tip[n - 1] + 1e-8 * i.saturating_sub(5) as f64)
+            .collect();
+        let rforce: Vec<f64> = (0..n)
+            .map(|i| if i <= 5 { force[n - 1] + 1e-11 * i as f64 } else { 0.0 })
+            .collect();
+        let mut a = trace(tip, force);
+        let mut r = Some(trace(rtip, rforce));
+        split_at_turning_point(&mut a, &mut r);
+        assert_eq!(a.len(), n + 5);
+        assert_eq!(r.map(|r| r.len()), Some(n - 5));
+    }
+
+    /// No sample above the baseline band of the whole joined curve: nanite's
+    /// estimator gives NaN and the instrument's split is kept.
+    #[test]
+    fn keeps_split_without_contact() {
+        let n = 50;
+        let tip: Vec<f64> = (0..n).map(|i| 1e-6 - 1e-8 * i as f64).collect();
+        // alternating noise of equal amplitude everywhere: never > 2× the band
+        let force: Vec<f64> = (0..n)
+            .map(|i| if i % 2 == 0 { 1e-12 } else { -1e-12 })
+            .collect();
+        let mut a = trace(tip.clone(), force.clone());
+        let mut r = Some(trace(tip.iter().rev().copied().collect(), force));
+        split_at_turning_point(&mut a, &mut r);
+        assert_eq!(a.len(), n);
+        assert_eq!(r.map(|r| r.len()), Some(n));
     }
 }
