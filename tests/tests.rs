@@ -5,6 +5,7 @@
 
 mod bad_input;
 mod cli;
+mod faults;
 mod nanite_batch;
 mod nanite_objective;
 mod python_interop;

@@ -37,7 +37,13 @@ impl Client {
         ] {
             c.insert_json5(k, &v).map_err(zerr)?;
         }
-        let session = zenoh::open(c).await.map_err(zerr)?;
+        Self::open(c, prefix).await
+    }
+
+    /// Opens a session with a zenoh configuration of the caller's (TLS
+    /// certificates, a zenoh config file, …) under key prefix `prefix`.
+    pub async fn open(config: zenoh::Config, prefix: &str) -> Result<Client, DaemonError> {
+        let session = zenoh::open(config).await.map_err(zerr)?;
         Ok(Client {
             session,
             prefix: prefix.to_string(),

@@ -175,8 +175,10 @@ pub enum LogError {
         #[source]
         source: std::io::Error,
     },
-    /// The MCAP library refused or failed an operation on `path`.
-    #[error("{action} {path}: {source}")]
+    /// The MCAP library refused or failed an operation on `path`. The
+    /// message carries the OS error under an I/O failure ("No space left
+    /// on device"), which the MCAP library's own message leaves out.
+    #[error("{action} {path}: {}", mcap_detail(.source))]
     Mcap {
         /// What was being done, e.g. "cannot write MCAP header to".
         action: &'static str,
@@ -206,6 +208,14 @@ pub enum LogError {
     /// unfinished and will be recovered at the next start.
     #[error("the MCAP log writer thread panicked")]
     Panicked,
+}
+
+/// The MCAP error's message, with the I/O error inside it when there is one.
+fn mcap_detail(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => format!("{e}: {io}"),
+        _ => e.to_string(),
+    }
 }
 
 impl LogError {

@@ -105,7 +105,13 @@ mod tests {
             .map(|i| tip[n - 1] + 1e-8 * i.saturating_sub(5) as f64)
             .collect();
         let rforce: Vec<f64> = (0..n)
-            .map(|i| if i <= 5 { force[n - 1] + 1e-11 * i as f64 } else { 0.0 })
+            .map(|i| {
+                if i <= 5 {
+                    force[n - 1] + 1e-11 * i as f64
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let mut a = trace(tip, force);
         let mut r = Some(trace(rtip, rforce));
