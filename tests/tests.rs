@@ -7,6 +7,7 @@ mod access;
 mod bad_input;
 mod cli;
 mod faults;
+mod fuzz_regressions;
 mod nanite_batch;
 mod nanite_objective;
 mod python_interop;
