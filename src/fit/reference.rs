@@ -23,6 +23,10 @@ struct Cost<'a> {
     c_fixed: Option<f64>,
     lambda_free: bool,
     bounded: Vec<bool>,
+    /// 1 / Σ y² (1/N²): the simplex sees χ² relative to the data's scale.
+    /// In N² a χ² is ~1e-19, below any absolute tolerance, and the
+    /// Nelder-Mead would stop before its first step.
+    norm: f64,
 }
 
 impl Cost<'_> {
@@ -66,6 +70,7 @@ impl CostFunction for Cost<'_> {
             let r = y - self.p.model_force(*x, c, lambda, &model, off, slope);
             s += w * w * r * r;
         }
+        let s = s * self.norm;
         Ok(if s.is_finite() { s } else { f64::MAX })
     }
 }
@@ -133,6 +138,12 @@ pub(crate) fn fit(
         c_fixed,
         lambda_free,
         bounded,
+        norm: 1.0
+            / p.y_raw
+                .iter()
+                .map(|y| y * y)
+                .sum::<f64>()
+                .max(f64::MIN_POSITIVE),
     };
     let fixed_lambda = opts.fixed.lambda.unwrap_or(f64::NAN);
     let mut best = z0;
