@@ -19,6 +19,7 @@
 //! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
 //! - [`synth`]: seeded synthetic curves with known parameters;
+//! - [`synth_jpk`]: synthetic JPK force maps of such curves (reader tests, benchmarks);
 //! - [`linefit`]: the small straight-line fits several steps share.
 //!
 //! ```
@@ -54,4 +55,5 @@ pub mod pipeline;
 pub mod plots;
 pub mod preprocess;
 pub mod synth;
+pub mod synth_jpk;
 pub mod wire;

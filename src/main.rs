@@ -5,7 +5,7 @@ mod cmd;
 mod units;
 
 use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
-use afmfit::formats::{read_path, ReadOptions};
+use afmfit::formats::{read_path_each, ReadOptions};
 use afmfit::models::{BottomEffect, ModelKind};
 use afmfit::output::{Provenance, Row, TableFormat, TableWriter};
 use afmfit::pipeline::PipelineOptions;
@@ -427,24 +427,28 @@ fn fit_file(
         grid_index: c.and_then(|c| c.meta.grid_index),
         options: options.get(k).cloned().unwrap_or_default(),
     };
-    match read_path(path, read) {
-        Ok(curves) => curves
-            .iter()
-            .flat_map(|c| {
-                let fits = afmfit::pipeline::run_curve_keep(c, opts);
-                if let Some(dir) = plots {
-                    for p in cmd::plots::curve_pngs(dir, &source, c, &fits) {
-                        tracing::warn!("plot: {p}");
-                    }
-                }
-                fits.results.into_iter().enumerate().map(|(k, fit)| Row {
-                    source: source.clone(),
-                    curve: c.index,
-                    fit,
-                    provenance: provenance(Some(c), k),
-                })
+    // Curves are fitted as they are decoded (in parallel for force maps);
+    // the rows stay in curve order.
+    let rows = read_path_each(path, read, |c| {
+        let fits = afmfit::pipeline::run_curve_keep(&c, opts);
+        if let Some(dir) = plots {
+            for p in cmd::plots::curve_pngs(dir, &source, &c, &fits) {
+                tracing::warn!("plot: {p}");
+            }
+        }
+        fits.results
+            .into_iter()
+            .enumerate()
+            .map(|(k, fit)| Row {
+                source: source.clone(),
+                curve: c.index,
+                fit,
+                provenance: provenance(Some(&c), k),
             })
-            .collect(),
+            .collect::<Vec<Row>>()
+    });
+    match rows {
+        Ok(rows) => rows.into_iter().flatten().collect(),
         Err(e) => opts
             .fits
             .iter()
@@ -496,15 +500,18 @@ fn info(a: InfoArgs) -> Result<()> {
     let mut out = std::io::stdout().lock();
     for path in expand(&a.paths)? {
         let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-        match read_path(&path, &read) {
+        // Every curve is decoded; the first three are kept to show.
+        match read_path_each(&path, &read, |c| (c.index < 3).then_some(c)) {
             Err(e) => writeln!(out, "{}: cannot read: {e}", path.display())?,
             Ok(curves) => {
+                let total = curves.len();
+                let curves: Vec<afmfit::curve::Curve> = curves.into_iter().flatten().collect();
                 writeln!(
                     out,
                     "{} ({} bytes): {} curve(s)",
                     path.display(),
                     size,
-                    curves.len()
+                    total
                 )?;
                 for c in curves.iter().take(3) {
                     let segs: Vec<String> = c
@@ -548,8 +555,8 @@ fn info(a: InfoArgs) -> Result<()> {
                         )?;
                     }
                 }
-                if curves.len() > 3 {
-                    writeln!(out, "  … {} more curve(s)", curves.len() - 3)?;
+                if total > 3 {
+                    writeln!(out, "  … {} more curve(s)", total - 3)?;
                 }
             }
         }

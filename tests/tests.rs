@@ -8,6 +8,7 @@ mod bad_input;
 mod cli;
 mod faults;
 mod fuzz_regressions;
+mod jpk_map;
 mod nanite_batch;
 mod nanite_objective;
 mod python_interop;

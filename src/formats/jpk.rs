@@ -78,11 +78,41 @@ const MAX_DEFLATE_RATIO: u64 = 1032;
 /// [`FormatError::MissingMetadata`] when the spring constant or the
 /// sensitivity is neither in the file nor in `opts`.
 pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    read_each(name, bytes, opts, |c| c)
+}
+
+/// Reads every curve of a JPK archive like [`read`] and hands each to `f`
+/// as soon as it is decoded, returning what `f` returns, in curve order.
+///
+/// Archives of eight curves or more are decoded in parallel (rayon, one
+/// zip reader per worker) and `f` runs on the worker that decoded the
+/// curve, so a force map is decoded and, say, fitted in one pass, holding
+/// only the curves in flight rather than the whole map (a 256 × 256 map of
+/// 1,000-point segments is about 4 GB of samples).
+///
+/// # Errors
+///
+/// As [`read`]; when a curve fails, the error of the first failing curve
+/// (in curve order) is returned and the other results are dropped.
+pub fn read_each<T, F>(
+    name: &str,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    f: F,
+) -> Result<Vec<T>, FormatError>
+where
+    T: Send,
+    F: Fn(Curve) -> T + Sync,
+{
     let zip = ZipArchive::new(Cursor::new(bytes)).map_err(|e| {
         FormatError::malformed(name, format!("not a readable JPK (zip) archive: {e}"))
     })?;
     let layout = Layout::scan(&zip, name)?;
-    let mut arc = Archive { zip, name };
+    let mut arc = Archive {
+        zip,
+        name,
+        scratch: Vec::new(),
+    };
 
     let top = match layout.top {
         Some(i) => arc.props(i, "header.properties")?,
@@ -101,40 +131,43 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         grid: grid.as_ref(),
         indexed: layout.indexed,
     };
+    let finish = |index: usize, result: Result<Curve, FormatError>| {
+        result.map(|mut curve| {
+            curve.source = name.to_string();
+            curve.index = index;
+            curve.meta.format = Some(format.clone());
+            f(curve)
+        })
+    };
 
     let jobs: Vec<(u64, &CurveNode)> = layout.curves.iter().map(|(n, c)| (*n, c)).collect();
-    let results: Vec<Result<Curve, FormatError>> = if jobs.len() >= PARALLEL_MIN_CURVES {
+    let results: Vec<Result<T, FormatError>> = if jobs.len() >= PARALLEL_MIN_CURVES {
         // Maps: curves are independent; each worker has its own reader.
         let zip = &arc.zip;
         jobs.par_iter()
+            .enumerate()
             .map_init(
                 || Archive {
                     zip: zip.clone(),
                     name,
+                    scratch: Vec::new(),
                 },
-                |arc, &(number, node)| file.curve(arc, number, node),
+                |arc, (index, &(number, node))| finish(index, file.curve(arc, number, node)),
             )
             .collect()
     } else {
         jobs.iter()
-            .map(|&(number, node)| file.curve(&mut arc, number, node))
+            .enumerate()
+            .map(|(index, &(number, node))| finish(index, file.curve(&mut arc, number, node)))
             .collect()
     };
-    let mut curves = Vec::with_capacity(results.len());
-    for (index, result) in results.into_iter().enumerate() {
-        let mut curve = result?;
-        curve.source = name.to_string();
-        curve.index = index;
-        curve.meta.format = Some(format.clone());
-        curves.push(curve);
-    }
-    if curves.is_empty() {
+    if results.is_empty() {
         return Err(FormatError::malformed(
             name,
             "the archive holds no force curve",
         ));
     }
-    Ok(curves)
+    results.into_iter().collect()
 }
 
 /// What every curve of a file shares.
@@ -290,12 +323,16 @@ impl Layout {
 struct Archive<'a> {
     zip: ZipArchive<Cursor<&'a [u8]>>,
     name: &'a str,
+    /// Decompressed bytes of the last entry read (reused: one allocation
+    /// per worker rather than one per entry).
+    scratch: Vec<u8>,
 }
 
 impl Archive<'_> {
-    /// Decompresses entry `index`, reading at most `limit + 1` bytes (so
-    /// that the caller can tell an over-long entry).
-    fn read_entry(&mut self, index: usize, limit: u64, what: &str) -> Result<Vec<u8>, FormatError> {
+    /// Decompresses entry `index` into [`Archive::scratch`], reading at
+    /// most `limit + 1` bytes (so that the caller can tell an over-long
+    /// entry).
+    fn read_entry(&mut self, index: usize, limit: u64, what: &str) -> Result<&[u8], FormatError> {
         let name = self.name;
         let file = self
             .zip
@@ -307,23 +344,25 @@ impl Archive<'_> {
                 .saturating_mul(MAX_DEFLATE_RATIO)
                 .saturating_add(64),
         );
-        let mut buf = Vec::with_capacity(usize::try_from(cap).unwrap_or(0));
+        self.scratch.clear();
+        self.scratch.reserve(usize::try_from(cap).unwrap_or(0));
         file.take(limit.saturating_add(1))
-            .read_to_end(&mut buf)
+            .read_to_end(&mut self.scratch)
             .map_err(|e| FormatError::malformed(name, format!("{what}: corrupted entry: {e}")))?;
-        Ok(buf)
+        Ok(&self.scratch)
     }
 
     /// Reads and parses a `.properties` entry.
     fn props(&mut self, index: usize, what: &str) -> Result<Props, FormatError> {
+        let name = self.name;
         let bytes = self.read_entry(index, MAX_PROPERTIES_BYTES, what)?;
         if bytes.len() as u64 > MAX_PROPERTIES_BYTES {
             return Err(FormatError::malformed(
-                self.name,
+                name,
                 format!("{what}: larger than {MAX_PROPERTIES_BYTES} bytes"),
             ));
         }
-        Ok(Props::parse(&bytes))
+        Ok(Props::parse(bytes))
     }
 }
 
@@ -1020,7 +1059,7 @@ impl Conv<'_, '_> {
                 data
             }
         };
-        Ok(decode(&data, enc, &steps))
+        Ok(decode(data, enc, &steps))
     }
 }
 
@@ -1488,7 +1527,11 @@ mod tests {
         let bytes = std::fs::read(data_file("fmt-jpk-fd_spot3-0192.jpk-force")).expect("file");
         let zip = ZipArchive::new(Cursor::new(bytes.as_slice())).expect("zip");
         let layout = Layout::scan(&zip, "spot3").expect("layout");
-        let mut arc = Archive { zip, name: "spot3" };
+        let mut arc = Archive {
+            zip,
+            name: "spot3",
+            scratch: Vec::new(),
+        };
         let top = arc
             .props(layout.top.expect("top"), "top")
             .expect("top props");
@@ -1995,7 +2038,11 @@ mod tests {
         let bytes = std::fs::read(path).expect("file");
         let zip = ZipArchive::new(Cursor::new(bytes.as_slice())).expect("zip");
         let layout = Layout::scan(&zip, "qi").expect("layout");
-        let mut arc = Archive { zip, name: "qi" };
+        let mut arc = Archive {
+            zip,
+            name: "qi",
+            scratch: Vec::new(),
+        };
         let top = arc.props(layout.top.expect("top"), "top").expect("top");
         let shared = arc
             .props(layout.shared.expect("shared"), "shared")

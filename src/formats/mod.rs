@@ -105,6 +105,59 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatEr
     read_bytes(&name, &bytes, opts)
 }
 
+/// Reads every curve in `path` like [`read_path`] and hands each to `f`,
+/// returning what `f` returns, in curve order.
+///
+/// JPK archives are decoded in parallel and `f` runs as each curve is
+/// decoded (see [`jpk::read_each`]), so only the curves in flight are held
+/// in memory; other formats are read whole first and `f` then runs on the
+/// curves in parallel (rayon).
+///
+/// ```no_run
+/// use afmfit::formats::{read_path_each, ReadOptions};
+/// let points = read_path_each("map.jpk-force-map".as_ref(), &ReadOptions::default(), |c| {
+///     c.segments.iter().map(|s| s.len()).sum::<usize>()
+/// })?;
+/// println!("{} curves, {} samples", points.len(), points.iter().sum::<usize>());
+/// # Ok::<(), afmfit::formats::FormatError>(())
+/// ```
+///
+/// # Errors
+///
+/// As [`read_path`].
+pub fn read_path_each<T, F>(path: &Path, opts: &ReadOptions, f: F) -> Result<Vec<T>, FormatError>
+where
+    T: Send,
+    F: Fn(Curve) -> T + Sync + Send,
+{
+    use rayon::prelude::*;
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    if is_jpk(&name) {
+        jpk::read_each(&name, &bytes, opts, f)
+    } else {
+        Ok(read_bytes(&name, &bytes, opts)?
+            .into_par_iter()
+            .map(f)
+            .collect())
+    }
+}
+
+fn is_jpk(name: &str) -> bool {
+    let lower = name.to_ascii_lowercase();
+    [
+        ".jpk-force",
+        ".jpk-force-map",
+        ".jpk-qi-data",
+        ".jpk-qi-series",
+    ]
+    .iter()
+    .any(|s| lower.ends_with(s))
+}
+
 /// True when a reader knows the suffix of `path` (for directory scans).
 pub fn is_known_suffix(path: &Path) -> bool {
     let lower = path.to_string_lossy().to_ascii_lowercase();
@@ -125,11 +178,7 @@ pub fn is_known_suffix(path: &Path) -> bool {
 /// chooses the reader and labels the curves).
 pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
     let lower = name.to_ascii_lowercase();
-    if lower.ends_with(".jpk-force")
-        || lower.ends_with(".jpk-force-map")
-        || lower.ends_with(".jpk-qi-data")
-        || lower.ends_with(".jpk-qi-series")
-    {
+    if is_jpk(name) {
         jpk::read(name, bytes, opts)
     } else if lower.ends_with(".tab") {
         tab::read(name, bytes, opts)
