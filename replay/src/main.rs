@@ -426,6 +426,10 @@ async fn run(a: Args) -> Result<bool> {
             report["fitter_segments_rejected"] = st.counters.segments_rejected.into();
             report["fitter_seq_gaps"] = st.counters.seq_gaps.into();
             report["fitter_approach_fits_coalesced"] = st.counters.approach_fits_coalesced.into();
+            report["fitter_segments_dropped"] = st.counters.segments_dropped.into();
+            report["fitter_curves_shed"] = st.counters.curves_shed.into();
+            report["fitter_log_messages_dropped"] = st.log.messages_dropped.into();
+            report["fitter_log_errors"] = st.log.errors.into();
         }
         if !a.quiet {
             for g in &finals {
