@@ -50,7 +50,11 @@ fn separable_never_worse_than_reference_nelder_mead() {
             // (up to 3.9 % above the reference on 2 of these 6 curves, where
             // the reference finds another (λ, η) basin; BENCHMARKS.md §3);
             // bounded here so that it cannot grow unnoticed.
-            let limit = if model == ModelKind::Kvm { 1.05 } else { 1.0 + 1e-4 };
+            let limit = if model == ModelKind::Kvm {
+                1.05
+            } else {
+                1.0 + 1e-4
+            };
             assert!(
                 ratio <= limit,
                 "{model} seed {seed}: separable chi2 / Nelder-Mead chi2 = {ratio}"
