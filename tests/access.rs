@@ -7,6 +7,7 @@
 //! certificate but no role, and a peer without a certificate, change
 //! nothing: the counters, the configuration and the MCAP log show it.
 
+use super::util::free_port;
 use afmfit::daemon::client::{Client, FitStream};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
@@ -25,14 +26,6 @@ const REFUSED: Duration = Duration::from_millis(1500);
 const FITTER: &str = "acl";
 /// A valid change (one model instead of two) that refused peers try.
 const DENIED_PATCH: &str = r#"{"fits": [{"model": "sneddon_spher"}]}"#;
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// A CA, the fitter's certificate (SAN 127.0.0.1 and localhost) and one
 /// client certificate per common name, as PEM files `NAME.pem` and

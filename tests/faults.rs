@@ -2,6 +2,7 @@
 //! parts: a full file system (a size-limited tmpfs), a zenoh router that
 //! goes away and comes back, SIGTERM while curves pour in.
 
+use super::util::{free_port, runtime};
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::{read_messages, summarize};
@@ -11,22 +12,6 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap()
-}
 
 /// Waits for `n` final fits of `curve_id`s starting with `prefix`.
 async fn finals(fits: &afmfit::daemon::client::FitStream, prefix: &str, n: usize) -> usize {

@@ -2,6 +2,7 @@
 //! the daemon in this process or as `afmfit serve`, curves published as
 //! segments, fits received, the MCAP log read back.
 
+use super::util::{free_port, runtime};
 use afmfit::curve::Curve;
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
@@ -14,22 +15,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap()
-}
 
 fn config(port: u16, log_dir: &Path, id: &str) -> ServeConfig {
     ServeConfig {

@@ -62,3 +62,21 @@ pub fn read_table(path: &std::path::Path) -> Vec<std::collections::HashMap<Strin
 pub fn num(s: &str) -> f64 {
     s.trim().parse().unwrap_or(f64::NAN)
 }
+
+/// A TCP port free on loopback right now (for a zenoh endpoint).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("address")
+        .port()
+}
+
+/// A two-thread tokio runtime for the streaming tests.
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime")
+}
