@@ -9,6 +9,7 @@
 //! the neighbouring data points as contact point, where the √δ term makes
 //! the profile a sawtooth). Nothing is carried from one curve to the next.
 
+pub mod contact_sums;
 pub mod eta_jump;
 pub mod evaluate;
 pub mod linear;

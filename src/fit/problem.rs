@@ -9,6 +9,7 @@
 //! pass over the contact points only (plus the points inside the
 //! contact-point weighting window, when that is on).
 
+use super::contact_sums;
 use super::linear::{self, Constraints, Normal, Solution, MAXP};
 use super::{FitOptions, KvmConstraints};
 use crate::models::{elastic_shape, kvm, Geometry, ModelKind};
@@ -33,7 +34,11 @@ pub struct Problem {
     pub y: Vec<f64>,
     /// Raw forces (N) in the same order.
     pub y_raw: Vec<f64>,
-    /// suffix[i] = Σ_{j≥i} [1, x, x², y, x·y, y²].
+    /// Σ over all points of [1, x, x², y, x·y, y²].
+    totals: [f64; 6],
+    /// suffix[i] = Σ_{j≥i} [1, x, x², y, x·y, y²]; built only for the
+    /// general loop (weighting, bottom effect, exact Sneddon), empty
+    /// otherwise.
     suffix: Vec<[f64; 6]>,
     /// The model.
     pub model: ModelKind,
@@ -73,6 +78,7 @@ impl Problem {
             x: pairs.iter().map(|q| q.0).collect(),
             y: Vec::new(),
             y_raw: pairs.iter().map(|q| q.1).collect(),
+            totals: [0.0; 6],
             suffix: Vec::new(),
             model,
             geometry,
@@ -159,13 +165,38 @@ impl Problem {
         self.layout = layout;
         self.constraints = constraints;
         self.weight_cp = opts.weight_cp.max(0.0);
-        self.suffix = suffix_sums(&self.x, &self.y);
+        self.totals = range_sums(&self.x, &self.y);
+        self.suffix = if self.needs_suffix() {
+            suffix_sums(&self.x, &self.y)
+        } else {
+            Vec::new()
+        };
+    }
+
+    /// Whether evaluations take the vectorised path ([`contact_sums`]):
+    /// Hertz, Ding or KVM, no contact-point weighting, no bottom effect.
+    fn fast_path(&self) -> bool {
+        self.weight_cp <= 0.0
+            && self.geometry.bottom_effect.is_none()
+            && matches!(
+                self.model,
+                ModelKind::HertzPara | ModelKind::Ding | ModelKind::Kvm
+            )
+    }
+
+    /// The general loop reads suffix sums; the fast path only totals.
+    fn needs_suffix(&self) -> bool {
+        !self.fast_path()
     }
 
     /// Σ over points with index ≥ i (sorted order) of
     /// [1, x, x², y, x·y, y²], y being the forces less fixed baseline parts.
     pub fn suffix_at(&self, i: usize) -> [f64; 6] {
-        self.suffix[i.min(self.x.len())]
+        let i = i.min(self.x.len());
+        match self.suffix.get(i) {
+            Some(s) => *s,
+            None => range_sums(&self.x[i..], &self.y[i..]),
+        }
     }
 
     /// Number of points.
@@ -237,6 +268,39 @@ impl Problem {
             }
             return with_p!(3, |d: f64| kvm::columns(d, self.velocity, lambda, g));
         }
+        if self.fast_path() {
+            let kvm = self.model == ModelKind::Kvm;
+            let law = contact_sums::Law {
+                hertz,
+                ding: if self.model == ModelKind::HertzPara {
+                    0.0
+                } else {
+                    ding
+                },
+                a: if kvm {
+                    kvm::ALPHA1 / (self.velocity * lambda)
+                } else {
+                    0.0
+                },
+                visc: if kvm {
+                    kvm::ALPHA2 * g.radius.sqrt() * self.velocity
+                } else {
+                    0.0
+                },
+            };
+            macro_rules! fast {
+                ($m:literal) => {
+                    match self.layout.len() {
+                        1 => self.eval_fast::<$m, 1>(c, &law),
+                        2 => self.eval_fast::<$m, 2>(c, &law),
+                        3 => self.eval_fast::<$m, 3>(c, &law),
+                        4 => self.eval_fast::<$m, 4>(c, &law),
+                        _ => self.eval_fast::<$m, 5>(c, &law),
+                    }
+                };
+            }
+            return if kvm { fast!(3) } else { fast!(1) };
+        }
         match self.model {
             ModelKind::HertzPara => with_p!(1, |d: f64| [hertz * d * d.sqrt()]),
             ModelKind::Ding => with_p!(1, |d: f64| [hertz * d * d.sqrt() * (1.0 - ding * d)]),
@@ -285,7 +349,6 @@ impl Problem {
         mut cols_of: impl FnMut(f64) -> [f64; M],
     ) -> Solution {
         const N: usize = 5;
-        let nn = M + 2;
         let mut m = [[0.0; N]; N];
         let mut b = [0.0; N];
         let mut yy = 0.0;
@@ -338,6 +401,48 @@ impl Problem {
         b[M] += s[3];
         b[M + 1] += s[4];
         yy += s[5];
+        self.solve_normal::<M, P>(m, b, yy)
+    }
+
+    /// The vectorised path ([`contact_sums`]) for Hertz, Ding and KVM
+    /// without weighting or bottom effect: only the model rows are summed
+    /// over the contact points; the baseline block is the data's totals.
+    fn eval_fast<const M: usize, const P: usize>(
+        &self,
+        c: f64,
+        law: &contact_sums::Law,
+    ) -> Solution {
+        let k = self.x.partition_point(|&x| x < c);
+        let s = contact_sums::contact_sums::<M>(&self.x[..k], &self.y[..k], c, law);
+        let t = self.totals;
+        let mut m = [[0.0; 5]; 5];
+        let mut b = [0.0; 5];
+        for a in 0..M {
+            m[a][a..M].copy_from_slice(&s.ff[a][a..M]);
+            m[a][M] = s.f1[a];
+            m[a][M + 1] = s.fx[a];
+            b[a] = s.fy[a];
+        }
+        m[M][M] = t[0];
+        m[M][M + 1] = t[1];
+        m[M + 1][M + 1] = t[2];
+        b[M] = t[3];
+        b[M + 1] = t[4];
+        self.solve_normal::<M, P>(m, b, t[5])
+    }
+
+    /// Solves the normal equations of all columns (upper triangle of `m`
+    /// filled) for the free unknowns: fixed model columns are removed
+    /// algebraically (y' = y − v·a_j ⇒ b' = b − v·M[:, j],
+    /// yy' = yy − 2v·b_j + v²·M_jj).
+    #[inline(always)]
+    fn solve_normal<const M: usize, const P: usize>(
+        &self,
+        mut m: [[f64; 5]; 5],
+        mut b: [f64; 5],
+        mut yy: f64,
+    ) -> Solution {
+        let nn = M + 2;
         for a in 0..nn {
             for bb in 0..a {
                 m[a][bb] = m[bb][a];
@@ -417,46 +522,37 @@ impl Problem {
             }
         }
         let k = self.x.partition_point(|&x| x < c);
+        let law = contact_sums::Law {
+            hertz,
+            ding,
+            a,
+            visc: cv,
+        };
+        let at = contact_sums::GnPoint {
+            model,
+            off,
+            slope,
+            dlnl_dc,
+            delta_floor,
+        };
+        let gs = contact_sums::gauss_newton_sums(&self.x[..k], &self.y_raw[..k], c, &law, &at);
+        // Rows [g, g·e, h, 1, x]: the baseline block from the totals.
+        let t = self.totals;
         let mut ata = [[0.0; 5]; 5];
         let mut atd = [[0.0; 2]; 5];
-        let mut dtd = [[0.0; 2]; 2];
-        let mut dtr = [0.0; 2];
-        for i in 0..k {
-            let xi = self.x[i];
-            let d = c - xi;
-            let s = d.sqrt();
-            let gi = hertz * d * s * (1.0 - ding * d);
-            let gp = hertz * s * (1.5 - 2.5 * ding * d);
-            let e = (-a * d).exp();
-            let de_dc = -e * a * (1.0 - d * dlnl_dc);
-            let de_drho = a * d * e;
-            let hi = cv * s;
-            // ∂√δ/∂δ is infinite where a point enters contact: taken at
-            // δ ≥ `delta_floor` so steps can cross those kinks (the cost
-            // decides whether a step is taken).
-            let hp = cv / (2.0 * d.max(delta_floor).sqrt());
-            let dc = model[0] * gp + model[1] * (gp * e + gi * de_dc) + model[2] * hp;
-            let drho = model[1] * gi * de_drho;
-            let f = model[0] * gi + model[1] * gi * e + model[2] * hi + off + slope * xi;
-            let r = self.y_raw[i] - f;
-            let row = [gi, gi * e, hi, 1.0, xi];
-            for u in 0..5 {
-                for v in u..5 {
-                    ata[u][v] += row[u] * row[v];
-                }
-                atd[u][0] += row[u] * dc;
-                atd[u][1] += row[u] * drho;
-            }
-            dtd[0][0] += dc * dc;
-            dtd[0][1] += dc * drho;
-            dtd[1][1] += drho * drho;
-            dtr[0] += dc * r;
-            dtr[1] += drho * r;
+        for u in 0..3 {
+            ata[u][u..3].copy_from_slice(&gs.aa[u][u..3]);
+            ata[u][3] = gs.a1[u];
+            ata[u][4] = gs.ax[u];
+            atd[u] = gs.ad[u];
         }
-        let sfx = self.suffix[k];
-        ata[3][3] += sfx[0];
-        ata[3][4] += sfx[1];
-        ata[4][4] += sfx[2];
+        ata[3][3] = t[0];
+        ata[3][4] = t[1];
+        ata[4][4] = t[2];
+        atd[3] = gs.d1;
+        atd[4] = gs.dx;
+        let dtd = [[gs.dd[0][0], gs.dd[0][1]], [gs.dd[0][1], gs.dd[1][1]]];
+        let dtr = gs.dr;
         // M⁻¹·(AᵀD) over the free unknowns, with Jacobi scaling.
         let mut m = [[0.0; MAXP]; MAXP];
         let mut scale = [1.0; MAXP];
@@ -497,6 +593,7 @@ impl Problem {
             x: Vec::new(),
             y: Vec::new(),
             y_raw: Vec::new(),
+            totals: [0.0; 6],
             suffix: Vec::new(),
             model: self.model,
             geometry: self.geometry,
@@ -517,11 +614,17 @@ impl Problem {
         let step = step.max(1);
         let x: Vec<f64> = self.x.iter().step_by(step).copied().collect();
         let y: Vec<f64> = self.y.iter().step_by(step).copied().collect();
-        let suffix = suffix_sums(&x, &y);
+        let totals = range_sums(&x, &y);
+        let suffix = if self.needs_suffix() {
+            suffix_sums(&x, &y)
+        } else {
+            Vec::new()
+        };
         Problem {
             x,
             y,
             y_raw: self.y_raw.iter().step_by(step).copied().collect(),
+            totals,
             suffix,
             layout: self.layout.clone(),
             ..self.small_fields()
@@ -568,6 +671,20 @@ impl Problem {
         }
         f
     }
+}
+
+/// Σ [1, x, x², y, x·y, y²] over the points.
+fn range_sums(x: &[f64], y: &[f64]) -> [f64; 6] {
+    let mut s = [0.0; 6];
+    for (&a, &b) in x.iter().zip(y) {
+        s[0] += 1.0;
+        s[1] += a;
+        s[2] += a * a;
+        s[3] += b;
+        s[4] += a * b;
+        s[5] += b * b;
+    }
+    s
 }
 
 /// suffix[i] = Σ_{j≥i} [1, x, x², y, x·y, y²].

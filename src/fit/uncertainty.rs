@@ -132,40 +132,23 @@ pub(crate) fn finish(
     let weighted = p.weight_cp > 0.0;
     let k_contact = p.x.partition_point(|&x| x < c);
     let n_loop = if weighted { n } else { k_contact };
-    let mut row = [0.0; NP];
-    for i in 0..n_loop {
-        let xi = p.x[i];
-        let w = p.weight(xi, c);
-        let delta = c - xi;
-        let inside = delta > 0.0;
-        let (cols, dcols) = if inside {
-            kern.columns_and_derivatives(delta)
-        } else {
-            ([0.0; 3], [0.0; 3])
-        };
-        let dot = |a: [f64; 3]| (0..m_cols).map(|j| model[j] * a[j]).sum::<f64>();
-        let res = p.y_raw[i] - (off + slope * xi + dot(cols));
-        chi2 += (w * res).powi(2);
-        ss += res * res;
-        if !use_jac {
-            continue;
-        }
-        for (a, kind) in kinds.iter().enumerate() {
-            row[a] = w * match *kind {
-                K::Col(j) => cols[j],
-                K::One => 1.0,
-                K::X => xi,
-                K::Dc if inside => dot(dcols),
-                K::Dl if inside => dot(kern.lambda_derivative(delta, &cols)),
-                K::Dc | K::Dl => 0.0,
-            };
-        }
-        for a in 0..np {
-            for b in a..np {
-                jtj[a][b] += row[a] * row[b];
-            }
-        }
-    }
+    // JᵀWJ over a fixed column order [model columns, 1, x, ∂/∂c, ∂/∂λ]
+    // (no per-point dispatch), then picked out for the parameters.
+    let m3 = m_cols == 3;
+    let full_index = |k: K| match k {
+        K::Col(j) => j,
+        K::One => m_cols,
+        K::X => m_cols + 1,
+        K::Dc => m_cols + 2,
+        K::Dl => m_cols + 3,
+    };
+    let (c2, s2, mut full) = if m3 {
+        jacobian_pass::<3, 7>(p, &kern, c, &model, off, slope, n_loop, use_jac)
+    } else {
+        jacobian_pass::<1, 4>(p, &kern, c, &model, off, slope, n_loop, use_jac)
+    };
+    chi2 += c2;
+    ss += s2;
     if !weighted {
         // Residual r = y − a − b·x with y the forces less the fixed
         // baseline parts and (a, b) the free parts of offset and slope.
@@ -175,17 +158,16 @@ pub(crate) fn finish(
         let tail = syy - 2.0 * a * sy - 2.0 * b * sxy + a * a * s0 + 2.0 * a * b * sx + b * b * sxx;
         chi2 += tail.max(0.0);
         ss += tail.max(0.0);
-        if use_jac {
-            let sum = |ka: K, kb: K| match (ka, kb) {
-                (K::One, K::One) => s0,
-                (K::One, K::X) | (K::X, K::One) => sx,
-                (K::X, K::X) => sxx,
-                _ => 0.0,
-            };
-            for a in 0..np {
-                for b in a..np {
-                    jtj[a][b] += sum(kinds[a], kinds[b]);
-                }
+        let (one, x) = (m_cols, m_cols + 1);
+        full[one][one] += s0;
+        full[one][x] += sx;
+        full[x][x] += sxx;
+    }
+    if use_jac {
+        for a in 0..np {
+            for b in a..np {
+                let (ia, ib) = (full_index(kinds[a]), full_index(kinds[b]));
+                jtj[a][b] = full[ia.min(ib)][ia.max(ib)];
             }
         }
     }
@@ -319,4 +301,68 @@ pub(crate) fn finish(
         _ => 0.0,
     });
     r
+}
+
+/// One pass over the first `n_loop` points: weighted χ² (N²), unweighted
+/// residual sum of squares (N²) and JᵀWJ in the column order [M model
+/// columns, 1, x, ∂/∂c, ∂/∂λ] (upper triangle, `ND` = M + 3 or M + 4
+/// columns used), at contact point `c` (m) with model values `model`,
+/// offset `off` (N) and slope `slope` (N/m). Sizes are compile-time so the
+/// accumulators stay in registers.
+#[allow(clippy::too_many_arguments)]
+fn jacobian_pass<const M: usize, const ND: usize>(
+    p: &Problem,
+    kern: &super::problem::Kernel,
+    c: f64,
+    model: &[f64; 3],
+    off: f64,
+    slope: f64,
+    n_loop: usize,
+    use_jac: bool,
+) -> (f64, f64, [[f64; 7]; 7]) {
+    let (mut chi2, mut ss) = (0.0, 0.0);
+    let mut acc = [[0.0; ND]; ND];
+    for i in 0..n_loop {
+        let xi = p.x[i];
+        let w = p.weight(xi, c);
+        let delta = c - xi;
+        let inside = delta > 0.0;
+        let (cols, dcols) = if inside {
+            kern.columns_and_derivatives(delta)
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
+        let mut fit = 0.0;
+        let mut dfc = 0.0;
+        for j in 0..M {
+            fit += model[j] * cols[j];
+            dfc += model[j] * dcols[j];
+        }
+        let res = p.y_raw[i] - (off + slope * xi + fit);
+        chi2 += (w * res).powi(2);
+        ss += res * res;
+        if !use_jac {
+            continue;
+        }
+        let mut g = [0.0; ND];
+        for j in 0..M {
+            g[j] = w * cols[j];
+        }
+        g[M] = w;
+        g[M + 1] = w * xi;
+        g[M + 2] = w * dfc;
+        if M == 3 && inside {
+            g[ND - 1] = w * kern.lambda_derivative(delta, &cols)[1] * model[1];
+        }
+        for a in 0..ND {
+            for b in a..ND {
+                acc[a][b] += g[a] * g[b];
+            }
+        }
+    }
+    let mut full = [[0.0; 7]; 7];
+    for a in 0..ND {
+        full[a][..ND].copy_from_slice(&acc[a]);
+    }
+    (chi2, ss, full)
 }

@@ -1,0 +1,448 @@
+//! The hot loop of every separable fit: sums over the points in contact of
+//! the model columns' products with each other, with 1, x and y (the
+//! normal equations' model rows). Written for the vector units: four
+//! points at a time in independent lanes, a branch-free exponential, the
+//! tail padded with δ = 0 (where every column is 0), and compiled twice,
+//! for the baseline x86-64 target and for AVX2 + FMA, chosen at run time.
+//!
+//! Hand-written rather than a crate because it is the one place where the
+//! fit's speed is decided (each fit runs it 10-100 times) and the force
+//! laws must be inlined into it; a generic SIMD crate would not remove the
+//! need to write the exponential and the lane layout.
+//!
+//! Only the force laws without bottom-effect correction are here (Hertz,
+//! Ding, KVM); the other cases go through the general loop of
+//! [`super::problem`].
+
+/// Lanes per step.
+const L: usize = 4;
+
+/// The force law of the columns, constants precomputed (SI: N per Pa, N
+/// per Pa·s).
+#[derive(Debug, Clone, Copy)]
+pub struct Law {
+    /// 4/(3(1−ν²))·√R (N/(Pa·m^1.5)).
+    pub hertz: f64,
+    /// Ding factor coefficient 0.15/R (1/m); 0 for plain Hertz.
+    pub ding: f64,
+    /// KVM: α1/(v·λ) (1/m).
+    pub a: f64,
+    /// KVM: α2·√R·v (N/(Pa·s·m^0.5)).
+    pub visc: f64,
+}
+
+/// Sums over the contact points for `M` model columns (1: Hertz or Ding,
+/// 3: KVM's E0, E1, η): `ff[a][b]` = Σ f_a f_b (upper triangle), `f1` =
+/// Σ f_a, `fx` = Σ f_a·x, `fy` = Σ f_a·y.
+#[derive(Debug, Clone, Copy)]
+pub struct Sums<const M: usize> {
+    /// Σ f_a·f_b (a ≤ b), N²/Pa² (and the η column's units).
+    pub ff: [[f64; M]; M],
+    /// Σ f_a, N/Pa.
+    pub f1: [f64; M],
+    /// Σ f_a·x, N·m/Pa.
+    pub fx: [f64; M],
+    /// Σ f_a·y, N²/Pa.
+    pub fy: [f64; M],
+}
+
+/// The sums over points `x[..k]`, `y[..k]` (m, N) for contact point `c`
+/// (m), every x below c.
+pub fn contact_sums<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above), the
+            // only requirement of this target-feature function.
+            return unsafe { sums_avx2_fma::<M>(x, y, c, law) };
+        }
+    }
+    sums_body::<M, false>(x, y, c, law)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sums_avx2_fma<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
+    sums_body::<M, true>(x, y, c, law)
+}
+
+/// a·b + c, fused where the target has FMA (`F`).
+#[inline(always)]
+fn madd<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if F {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// e^x for x ≤ 0 (clamped at −700, where e^x ≈ 1e-304 is 0 for the fit),
+/// branch-free so that it vectorises: x = k·ln2 + r, |r| ≤ ln2/2, a
+/// degree-12 Taylor polynomial for e^r (relative error < 2e-16) and 2^k
+/// built in the exponent bits.
+#[inline(always)]
+pub fn exp_nonpositive<const F: bool>(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    // ln 2 split (fdlibm): the high part has trailing zero bits, so k·LN2_HI
+    // is exact.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    // 1.5·2^52: adding it rounds to an integer held in the low bits.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    let x = x.clamp(-700.0, 0.0);
+    let t = madd::<F>(x, LOG2E, SHIFT);
+    let k = t - SHIFT;
+    let r = madd::<F>(-k, LN2_LO, madd::<F>(-k, LN2_HI, x));
+    // Horner, 1/n! coefficients.
+    const C: [f64; 13] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+    ];
+    let mut p = C[12];
+    for j in (0..12).rev() {
+        p = madd::<F>(p, r, C[j]);
+    }
+    // k is an integer in [−1010, 0]; its two's complement sits in the low
+    // bits of t.
+    let kb = t.to_bits().wrapping_sub(SHIFT.to_bits());
+    let scale = f64::from_bits(kb.wrapping_add(1023) << 52);
+    p * scale
+}
+
+/// Lane accumulators of [`Sums`].
+struct Acc<const M: usize> {
+    ff: [[[f64; L]; M]; M],
+    f1: [[f64; L]; M],
+    fx: [[f64; L]; M],
+    fy: [[f64; L]; M],
+}
+
+impl<const M: usize> Acc<M> {
+    /// Adds four points (x m, y N) for contact point `c` (m).
+    #[inline(always)]
+    fn add<const F: bool>(&mut self, xs: &[f64; L], ys: &[f64; L], c: f64, law: &Law) {
+        let mut cols = [[0.0f64; L]; M];
+        for l in 0..L {
+            let d = (c - xs[l]).max(0.0);
+            let s = d.sqrt();
+            let fd = law.hertz * d * s * madd::<F>(-law.ding, d, 1.0);
+            cols[0][l] = fd;
+            if M == 3 {
+                cols[1][l] = fd * exp_nonpositive::<F>(-law.a * d);
+                cols[2][l] = law.visc * s;
+            }
+        }
+        for a in 0..M {
+            for l in 0..L {
+                let fa = cols[a][l];
+                self.f1[a][l] += fa;
+                self.fx[a][l] = madd::<F>(fa, xs[l], self.fx[a][l]);
+                self.fy[a][l] = madd::<F>(fa, ys[l], self.fy[a][l]);
+                for b in a..M {
+                    self.ff[a][b][l] = madd::<F>(fa, cols[b][l], self.ff[a][b][l]);
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn sums_body<const M: usize, const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
+    let n = x.len().min(y.len());
+    let mut acc = Acc::<M> {
+        ff: [[[0.0; L]; M]; M],
+        f1: [[0.0; L]; M],
+        fx: [[0.0; L]; M],
+        fy: [[0.0; L]; M],
+    };
+    let (xc, yc) = (x[..n].chunks_exact(L), y[..n].chunks_exact(L));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (xs, ys) in xc.zip(yc) {
+        let xs: &[f64; L] = xs.try_into().unwrap_or(&[0.0; L]);
+        let ys: &[f64; L] = ys.try_into().unwrap_or(&[0.0; L]);
+        acc.add::<F>(xs, ys, c, law);
+    }
+    if !xr.is_empty() {
+        // Padding at x = c: δ = 0, every column 0, no contribution.
+        let mut xs = [c; L];
+        let mut ys = [0.0; L];
+        xs[..xr.len()].copy_from_slice(xr);
+        ys[..yr.len()].copy_from_slice(yr);
+        acc.add::<F>(&xs, &ys, c, law);
+    }
+    let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
+    let mut out = Sums {
+        ff: [[0.0; M]; M],
+        f1: [0.0; M],
+        fx: [0.0; M],
+        fy: [0.0; M],
+    };
+    for a in 0..M {
+        out.f1[a] = sum(acc.f1[a]);
+        out.fx[a] = sum(acc.fx[a]);
+        out.fy[a] = sum(acc.fy[a]);
+        for b in a..M {
+            out.ff[a][b] = sum(acc.ff[a][b]);
+        }
+    }
+    out
+}
+
+/// The Gauss-Newton sums of the KVM profile in (c, ρ) over the contact
+/// points (see `Problem::kvm_gauss_newton`): rows A = [g, g·e, h] of the
+/// model columns, D = [∂f/∂c, ∂f/∂ρ] at the linear solution, residual r.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GnSums {
+    /// Σ A_a·A_b (a ≤ b).
+    pub aa: [[f64; 3]; 3],
+    /// Σ A_a and Σ A_a·x.
+    pub a1: [f64; 3],
+    /// Σ A_a·x.
+    pub ax: [f64; 3],
+    /// Σ A_a·D_j.
+    pub ad: [[f64; 2]; 3],
+    /// Σ D_j and Σ x·D_j (the baseline rows).
+    pub d1: [f64; 2],
+    /// Σ x·D_j.
+    pub dx: [f64; 2],
+    /// Σ D_i·D_j.
+    pub dd: [[f64; 2]; 2],
+    /// Σ D_j·r.
+    pub dr: [f64; 2],
+}
+
+/// The point at which [`gauss_newton_sums`] linearises: linear parameters
+/// (E0, E1 Pa; η Pa·s; offset N; slope N/m), ∂ln λ/∂c (1/m) and the
+/// floor of δ (m) for the viscous term's derivative.
+#[derive(Debug, Clone, Copy)]
+pub struct GnPoint {
+    /// E0, E1, η.
+    pub model: [f64; 3],
+    /// Baseline offset (N) and slope (N/m).
+    pub off: f64,
+    /// Baseline slope (N/m).
+    pub slope: f64,
+    /// ∂ln λ/∂c at fixed ρ (1/m).
+    pub dlnl_dc: f64,
+    /// δ floor for ∂√δ/∂δ (m).
+    pub delta_floor: f64,
+}
+
+/// [`GnSums`] over points `x`, `y` (m, N; raw forces) below contact point
+/// `c` (m) for the KVM law `law`.
+pub fn gauss_newton_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { gn_avx2_fma(x, y, c, law, at) };
+        }
+    }
+    gn_body::<false>(x, y, c, law, at)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gn_avx2_fma(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
+    gn_body::<true>(x, y, c, law, at)
+}
+
+#[derive(Default)]
+struct GnAcc {
+    aa: [[[f64; L]; 3]; 3],
+    a1: [[f64; L]; 3],
+    ax: [[f64; L]; 3],
+    ad: [[[f64; L]; 2]; 3],
+    d1: [[f64; L]; 2],
+    dx: [[f64; L]; 2],
+    dd: [[[f64; L]; 2]; 2],
+    dr: [[f64; L]; 2],
+}
+
+impl GnAcc {
+    #[inline(always)]
+    fn add<const F: bool>(
+        &mut self,
+        xs: &[f64; L],
+        ys: &[f64; L],
+        c: f64,
+        law: &Law,
+        at: &GnPoint,
+    ) {
+        let mut rows = [[0.0f64; L]; 3];
+        let mut ds = [[0.0f64; L]; 2];
+        let mut rs = [0.0f64; L];
+        let [m0, m1, m2] = at.model;
+        for l in 0..L {
+            let d = (c - xs[l]).max(0.0);
+            let s = d.sqrt();
+            let g = law.hertz * d * s * madd::<F>(-law.ding, d, 1.0);
+            let gp = law.hertz * s * madd::<F>(-2.5 * law.ding, d, 1.5);
+            let e = exp_nonpositive::<F>(-law.a * d);
+            let de_dc = -e * law.a * madd::<F>(-d, at.dlnl_dc, 1.0);
+            let de_drho = law.a * d * e;
+            let h = law.visc * s;
+            // ∂√δ/∂δ is infinite where a point enters contact: taken at
+            // δ ≥ the floor so steps can cross those kinks. Padding lanes
+            // (δ = 0) must add nothing: their derivative is masked.
+            let hp = if d > 0.0 {
+                0.5 * law.visc / d.max(at.delta_floor).sqrt()
+            } else {
+                0.0
+            };
+            let gpe = if d > 0.0 { gp } else { 0.0 };
+            let dc = m0 * gpe + m1 * madd::<F>(gpe, e, g * de_dc) + m2 * hp;
+            let drho = m1 * g * de_drho;
+            let ge = g * e;
+            let f = madd::<F>(
+                m0,
+                g,
+                madd::<F>(m1, ge, madd::<F>(m2, h, madd::<F>(at.slope, xs[l], at.off))),
+            );
+            rs[l] = if d > 0.0 { ys[l] - f } else { 0.0 };
+            rows[0][l] = g;
+            rows[1][l] = ge;
+            rows[2][l] = h;
+            ds[0][l] = dc;
+            ds[1][l] = drho;
+        }
+        for l in 0..L {
+            for a in 0..3 {
+                let ra = rows[a][l];
+                self.a1[a][l] += ra;
+                self.ax[a][l] = madd::<F>(ra, xs[l], self.ax[a][l]);
+                for b in a..3 {
+                    self.aa[a][b][l] = madd::<F>(ra, rows[b][l], self.aa[a][b][l]);
+                }
+                for j in 0..2 {
+                    self.ad[a][j][l] = madd::<F>(ra, ds[j][l], self.ad[a][j][l]);
+                }
+            }
+            for j in 0..2 {
+                let dj = ds[j][l];
+                self.d1[j][l] += dj;
+                self.dx[j][l] = madd::<F>(dj, xs[l], self.dx[j][l]);
+                self.dr[j][l] = madd::<F>(dj, rs[l], self.dr[j][l]);
+                for i in j..2 {
+                    self.dd[j][i][l] = madd::<F>(dj, ds[i][l], self.dd[j][i][l]);
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn gn_body<const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
+    let n = x.len().min(y.len());
+    let mut acc = GnAcc::default();
+    let (xc, yc) = (x[..n].chunks_exact(L), y[..n].chunks_exact(L));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (xs, ys) in xc.zip(yc) {
+        let xs: &[f64; L] = xs.try_into().unwrap_or(&[0.0; L]);
+        let ys: &[f64; L] = ys.try_into().unwrap_or(&[0.0; L]);
+        acc.add::<F>(xs, ys, c, law, at);
+    }
+    if !xr.is_empty() {
+        let mut xs = [c; L];
+        let mut ys = [0.0; L];
+        xs[..xr.len()].copy_from_slice(xr);
+        ys[..yr.len()].copy_from_slice(yr);
+        acc.add::<F>(&xs, &ys, c, law, at);
+    }
+    let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
+    let mut out = GnSums::default();
+    for a in 0..3 {
+        out.a1[a] = sum(acc.a1[a]);
+        out.ax[a] = sum(acc.ax[a]);
+        for b in a..3 {
+            out.aa[a][b] = sum(acc.aa[a][b]);
+        }
+        for j in 0..2 {
+            out.ad[a][j] = sum(acc.ad[a][j]);
+        }
+    }
+    for j in 0..2 {
+        out.d1[j] = sum(acc.d1[j]);
+        out.dx[j] = sum(acc.dx[j]);
+        out.dr[j] = sum(acc.dr[j]);
+        for i in j..2 {
+            out.dd[j][i] = sum(acc.dd[j][i]);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponential_matches_std_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            let x = -(i as f64) * 3.5e-3;
+            let (a, b) = (exp_nonpositive::<false>(x), x.exp());
+            worst = worst.max(((a - b) / b).abs());
+        }
+        assert!(worst < 1e-15, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpositive::<false>(0.0), 1.0);
+        assert!(exp_nonpositive::<false>(-1e6) < 1e-300);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("fma") {
+            for i in 0..1000 {
+                let x = -(i as f64) * 0.7;
+                let (a, b) = (exp_nonpositive::<true>(x), x.exp());
+                assert!(((a - b) / b).abs() < 1e-15, "{x}");
+            }
+        }
+    }
+
+    #[test]
+    fn sums_equal_a_plain_loop_for_every_tail_length() {
+        let law = Law {
+            hertz: 1.3e-3,
+            ding: 0.15 / 5e-6,
+            a: 3.0e6,
+            visc: 7.25 * (5e-6f64).sqrt() * 2e-6,
+        };
+        for n in 0..12 {
+            let x: Vec<f64> = (0..n).map(|i| 1e-7 * i as f64).collect();
+            let y: Vec<f64> = (0..n).map(|i| 1e-9 * ((i * 7 % 5) as f64)).collect();
+            let c = 1.3e-6;
+            let s = contact_sums::<3>(&x, &y, c, &law);
+            // The portable body (used without AVX2/FMA) agrees too.
+            let portable = sums_body::<3, false>(&x, &y, c, &law);
+            for a in 0..3 {
+                let tol = 1e-12 * s.fy[a].abs().max(1e-300);
+                assert!((portable.fy[a] - s.fy[a]).abs() <= tol, "n={n}");
+            }
+            let mut want = [0.0; 3];
+            let mut want_ff01 = 0.0;
+            for i in 0..n {
+                let d = c - x[i];
+                let fd = law.hertz * d * d.sqrt() * (1.0 - law.ding * d);
+                let cols = [fd, fd * (-law.a * d).exp(), law.visc * d.sqrt()];
+                want[0] += cols[0] * y[i];
+                want[1] += cols[1] * x[i];
+                want[2] += cols[2];
+                want_ff01 += cols[0] * cols[1];
+            }
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
+            assert!(close(s.fy[0], want[0]), "n={n}");
+            assert!(close(s.fx[1], want[1]), "n={n}");
+            assert!(close(s.f1[2], want[2]), "n={n}");
+            assert!(close(s.ff[0][1], want_ff01), "n={n}");
+        }
+    }
+}
