@@ -130,12 +130,40 @@ where
     T: Send,
     F: Fn(Curve) -> T + Sync + Send,
 {
+    read_path_each_mapped_from(path, opts, f, MMAP_MIN_BYTES)
+}
+
+/// [`read_path_each`] with JPK files of `mmap_min` bytes or more mapped.
+fn read_path_each_mapped_from<T, F>(
+    path: &Path,
+    opts: &ReadOptions,
+    f: F,
+    mmap_min: u64,
+) -> Result<Vec<T>, FormatError>
+where
+    T: Send,
+    F: Fn(Curve) -> T + Sync + Send,
+{
     use rayon::prelude::*;
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
+    let io = |source| FormatError::Io {
         path: name.clone(),
         source,
-    })?;
+    };
+    if is_jpk(&name) {
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        if len >= mmap_min {
+            // SAFETY: the map is read-only and private to this call; the
+            // one hazard, another process truncating the file while it is
+            // read, is the same as for any reader of a file being rewritten
+            // (here it would end the process with SIGBUS). Instrument files
+            // are not rewritten in place.
+            let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+            return jpk::read_each(&name, &map, opts, f);
+        }
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
     if is_jpk(&name) {
         jpk::read_each(&name, &bytes, opts, f)
     } else {
@@ -145,6 +173,10 @@ where
             .collect())
     }
 }
+
+/// JPK files from this size (bytes) on are memory-mapped rather than read
+/// whole (a 1.6 GB map: the read was a serial second before any decoding).
+const MMAP_MIN_BYTES: u64 = 64 << 20;
 
 fn is_jpk(name: &str) -> bool {
     let lower = name.to_ascii_lowercase();
@@ -222,5 +254,29 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
             path: name.to_string(),
             suffix,
         })
+    }
+}
+
+#[cfg(test)]
+mod mapped_tests {
+    use super::*;
+
+    #[test]
+    fn mapped_and_read_jpk_files_give_the_same_curves() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data/fmt-jpk-fd_spot3-0192.jpk-force");
+        let opts = ReadOptions::default();
+        let summary = |c: Curve| {
+            let s: Vec<(usize, f64)> = c
+                .segments
+                .iter()
+                .map(|s| (s.len(), s.force.iter().sum::<f64>()))
+                .collect();
+            s
+        };
+        let read = read_path_each_mapped_from(&path, &opts, summary, u64::MAX).unwrap();
+        let mapped = read_path_each_mapped_from(&path, &opts, summary, 0).unwrap();
+        assert!(!read.is_empty() && !read[0].is_empty());
+        assert_eq!(read, mapped);
     }
 }
