@@ -220,6 +220,10 @@ pub struct GnSums {
     pub dd: [[f64; 2]; 2],
     /// Σ D_j·r.
     pub dr: [f64; 2],
+    /// Σ r² (N²).
+    pub rr: f64,
+    /// Number of contact points, Σ x (m) and Σ x² (m²).
+    pub n1x: [f64; 3],
 }
 
 /// The point at which [`gauss_newton_sums`] linearises: linear parameters
@@ -268,6 +272,8 @@ struct GnAcc {
     dx: [[f64; L]; 2],
     dd: [[[f64; L]; 2]; 2],
     dr: [[f64; L]; 2],
+    rr: [f64; L],
+    n1x: [[f64; L]; 3],
 }
 
 impl GnAcc {
@@ -318,6 +324,11 @@ impl GnAcc {
             ds[1][l] = drho;
         }
         for l in 0..L {
+            self.rr[l] = madd::<F>(rs[l], rs[l], self.rr[l]);
+            let inside = if c - xs[l] > 0.0 { 1.0 } else { 0.0 };
+            self.n1x[0][l] += inside;
+            self.n1x[1][l] = madd::<F>(inside, xs[l], self.n1x[1][l]);
+            self.n1x[2][l] = madd::<F>(inside * xs[l], xs[l], self.n1x[2][l]);
             for a in 0..3 {
                 let ra = rows[a][l];
                 self.a1[a][l] += ra;
@@ -361,7 +372,11 @@ fn gn_body<const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint)
         acc.add::<F>(&xs, &ys, c, law, at);
     }
     let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
-    let mut out = GnSums::default();
+    let mut out = GnSums {
+        rr: sum(acc.rr),
+        n1x: [sum(acc.n1x[0]), sum(acc.n1x[1]), sum(acc.n1x[2])],
+        ..GnSums::default()
+    };
     for a in 0..3 {
         out.a1[a] = sum(acc.a1[a]);
         out.ax[a] = sum(acc.ax[a]);

@@ -175,7 +175,7 @@ impl Problem {
 
     /// Whether evaluations take the vectorised path ([`contact_sums`]):
     /// Hertz, Ding or KVM, no contact-point weighting, no bottom effect.
-    fn fast_path(&self) -> bool {
+    pub(crate) fn fast_path(&self) -> bool {
         self.weight_cp <= 0.0
             && self.geometry.bottom_effect.is_none()
             && matches!(

@@ -6,6 +6,7 @@
 //! within 0.5 % of its bound range) count as fixed: they get no standard
 //! error and are flagged.
 
+use super::contact_sums;
 use super::problem::{Linear, Problem};
 use super::{FitOptions, FitResult, LambdaMap, Optimum};
 use crate::models::{kvm, ModelKind};
@@ -142,7 +143,9 @@ pub(crate) fn finish(
         K::Dc => m_cols + 2,
         K::Dl => m_cols + 3,
     };
-    let (c2, s2, mut full) = if m3 {
+    let (c2, s2, mut full) = if p.fast_path() {
+        vectorised_pass(p, c, lambda, &model, off, slope, k_contact)
+    } else if m3 {
         jacobian_pass::<3, 7>(p, &kern, c, &model, off, slope, n_loop, use_jac)
     } else {
         jacobian_pass::<1, 4>(p, &kern, c, &model, off, slope, n_loop, use_jac)
@@ -365,4 +368,77 @@ fn jacobian_pass<const M: usize, const ND: usize>(
         full[a][..ND].copy_from_slice(&acc[a]);
     }
     (chi2, ss, full)
+}
+
+/// [`jacobian_pass`] for Hertz, Ding and KVM without weighting or bottom
+/// effect, through the vectorised sums of [`contact_sums`] (the KVM
+/// Gauss-Newton sums at fixed λ: ∂/∂ρ = λ·∂/∂λ; elastic models as KVM with
+/// E1 = η = 0). Same outputs, over the `k` contact points.
+fn vectorised_pass(
+    p: &Problem,
+    c: f64,
+    lambda: f64,
+    model: &[f64; 3],
+    off: f64,
+    slope: f64,
+    k: usize,
+) -> (f64, f64, [[f64; 7]; 7]) {
+    let g = &p.geometry;
+    let m = p.m_cols;
+    let kvm_model = p.model == ModelKind::Kvm;
+    let law = contact_sums::Law {
+        hertz: 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt(),
+        ding: if p.model == ModelKind::HertzPara {
+            0.0
+        } else {
+            0.15 / g.radius
+        },
+        a: if kvm_model {
+            kvm::ALPHA1 / (p.velocity * lambda)
+        } else {
+            0.0
+        },
+        visc: if kvm_model {
+            kvm::ALPHA2 * g.radius.sqrt() * p.velocity
+        } else {
+            0.0
+        },
+    };
+    let at = contact_sums::GnPoint {
+        model: if kvm_model {
+            *model
+        } else {
+            [model[0], 0.0, 0.0]
+        },
+        off,
+        slope,
+        dlnl_dc: 0.0,
+        delta_floor: 0.0,
+    };
+    let s = contact_sums::gauss_newton_sums(&p.x[..k], &p.y_raw[..k], c, &law, &at);
+    // Order [model columns, 1, x, ∂/∂c, ∂/∂λ]; ∂/∂λ = (∂/∂ρ)/λ.
+    let (one, x, dc, dl) = (m, m + 1, m + 2, m + 3);
+    let mut full = [[0.0; 7]; 7];
+    for a in 0..m {
+        full[a][a..m].copy_from_slice(&s.aa[a][a..m]);
+        full[a][one] = s.a1[a];
+        full[a][x] = s.ax[a];
+        full[a][dc] = s.ad[a][0];
+        if kvm_model {
+            full[a][dl] = s.ad[a][1] / lambda;
+        }
+    }
+    full[one][one] = s.n1x[0];
+    full[one][x] = s.n1x[1];
+    full[x][x] = s.n1x[2];
+    full[one][dc] = s.d1[0];
+    full[x][dc] = s.dx[0];
+    full[dc][dc] = s.dd[0][0];
+    if kvm_model {
+        full[one][dl] = s.d1[1] / lambda;
+        full[x][dl] = s.dx[1] / lambda;
+        full[dc][dl] = s.dd[0][1] / lambda;
+        full[dl][dl] = s.dd[1][1] / (lambda * lambda);
+    }
+    (s.rr, s.rr, full)
 }
