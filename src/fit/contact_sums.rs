@@ -52,8 +52,43 @@ pub fn contact_sums<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> 
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above), the
-            // only requirement of this target-feature function.
+            if M == 3 {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above),
+                // the only requirement of this target-feature function.
+                let s = unsafe { avx2::kvm_sums(x, y, c, law) };
+                // M == 3: the same type; copied field by field.
+                let mut out = Sums::<M> {
+                    ff: [[0.0; M]; M],
+                    f1: [0.0; M],
+                    fx: [0.0; M],
+                    fy: [0.0; M],
+                };
+                for a in 0..M {
+                    out.f1[a] = s.f1[a];
+                    out.fx[a] = s.fx[a];
+                    out.fy[a] = s.fy[a];
+                    for b in 0..M {
+                        out.ff[a][b] = s.ff[a][b];
+                    }
+                }
+                return out;
+            }
+            if M == 1 {
+                // SAFETY: as above.
+                let s = unsafe { avx2::elastic_sums(x, y, c, law) };
+                let mut out = Sums::<M> {
+                    ff: [[0.0; M]; M],
+                    f1: [0.0; M],
+                    fx: [0.0; M],
+                    fy: [0.0; M],
+                };
+                out.ff[0][0] = s[0];
+                out.f1[0] = s[1];
+                out.fx[0] = s[2];
+                out.fy[0] = s[3];
+                return out;
+            }
+            // SAFETY: as above.
             return unsafe { sums_avx2_fma::<M>(x, y, c, law) };
         }
     }
@@ -250,16 +285,10 @@ pub fn gauss_newton_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) 
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { gn_avx2_fma(x, y, c, law, at) };
+            return unsafe { avx2::gauss_newton_sums(x, y, c, law, at) };
         }
     }
     gn_body::<false>(x, y, c, law, at)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn gn_avx2_fma(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
-    gn_body::<true>(x, y, c, law, at)
 }
 
 #[derive(Default)]
@@ -398,6 +427,309 @@ fn gn_body<const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint)
     out
 }
 
+/// The KVM sums written with AVX2/FMA intrinsics: the auto-vectorised
+/// body spilled its 15 accumulators and split lanes (6 ns per point
+/// against about 1.5 here).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{GnPoint, GnSums, Law, Sums};
+    use std::arch::x86_64::*;
+
+    /// e^x for x ≤ 0, four lanes ([`super::exp_nonpositive`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn exp4(x: __m256d) -> __m256d {
+        let x = _mm256_min_pd(
+            _mm256_max_pd(x, _mm256_set1_pd(-700.0)),
+            _mm256_setzero_pd(),
+        );
+        let shift = _mm256_set1_pd(6_755_399_441_055_744.0);
+        let t = _mm256_fmadd_pd(x, _mm256_set1_pd(std::f64::consts::LOG2_E), shift);
+        let k = _mm256_sub_pd(t, shift);
+        let ln2_hi = f64::from_bits(0x3fe6_2e42_fee0_0000);
+        let ln2_lo = f64::from_bits(0x3dea_39ef_3579_3c76);
+        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(ln2_hi), x);
+        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(ln2_lo), r);
+        const C: [f64; 13] = [
+            1.0,
+            1.0,
+            1.0 / 2.0,
+            1.0 / 6.0,
+            1.0 / 24.0,
+            1.0 / 120.0,
+            1.0 / 720.0,
+            1.0 / 5040.0,
+            1.0 / 40_320.0,
+            1.0 / 362_880.0,
+            1.0 / 3_628_800.0,
+            1.0 / 39_916_800.0,
+            1.0 / 479_001_600.0,
+        ];
+        let mut p = _mm256_set1_pd(C[12]);
+        for j in (0..12).rev() {
+            p = _mm256_fmadd_pd(p, r, _mm256_set1_pd(C[j]));
+        }
+        let kb = _mm256_sub_epi64(
+            _mm256_castpd_si256(t),
+            _mm256_set1_epi64x(6_755_399_441_055_744.0f64.to_bits() as i64),
+        );
+        let scale = _mm256_slli_epi64::<52>(_mm256_add_epi64(kb, _mm256_set1_epi64x(1023)));
+        _mm256_mul_pd(p, _mm256_castsi256_pd(scale))
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn hsum(v: __m256d) -> f64 {
+        let mut a = [0.0f64; 4];
+        // SAFETY: `a` holds four f64.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
+        (a[0] + a[1]) + (a[2] + a[3])
+    }
+
+    /// Four lanes of x and y from index `i` (padded at x = c, y = 0).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn load(x: &[f64], y: &[f64], i: usize, n: usize, c: f64) -> (__m256d, __m256d) {
+        if i + 4 <= n {
+            // SAFETY: i + 4 ≤ n ≤ len of both slices.
+            unsafe {
+                (
+                    _mm256_loadu_pd(x.as_ptr().add(i)),
+                    _mm256_loadu_pd(y.as_ptr().add(i)),
+                )
+            }
+        } else {
+            // Padding at x = c: δ = 0, every column 0.
+            let mut xa = [c; 4];
+            let mut ya = [0.0; 4];
+            xa[..n - i].copy_from_slice(&x[i..n]);
+            ya[..n - i].copy_from_slice(&y[i..n]);
+            // SAFETY: arrays of four f64.
+            unsafe { (_mm256_loadu_pd(xa.as_ptr()), _mm256_loadu_pd(ya.as_ptr())) }
+        }
+    }
+
+    /// [`super::contact_sums`] for one elastic column: [Σf², Σf, Σf·x, Σf·y].
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn elastic_sums(x: &[f64], y: &[f64], c: f64, law: &Law) -> [f64; 4] {
+        let n = x.len().min(y.len());
+        let z = _mm256_setzero_pd();
+        let (mut ff, mut f1, mut fx, mut fy) = (z, z, z, z);
+        let cv = _mm256_set1_pd(c);
+        let hertz = _mm256_set1_pd(law.hertz);
+        let nding = _mm256_set1_pd(-law.ding);
+        let one = _mm256_set1_pd(1.0);
+        let mut i = 0;
+        while i < n {
+            let (xs, ys) = load(x, y, i, n, c);
+            i += 4;
+            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
+            let s = _mm256_sqrt_pd(d);
+            let f = _mm256_mul_pd(
+                _mm256_mul_pd(_mm256_mul_pd(hertz, d), s),
+                _mm256_fmadd_pd(nding, d, one),
+            );
+            ff = _mm256_fmadd_pd(f, f, ff);
+            f1 = _mm256_add_pd(f1, f);
+            fx = _mm256_fmadd_pd(f, xs, fx);
+            fy = _mm256_fmadd_pd(f, ys, fy);
+        }
+        [hsum(ff), hsum(f1), hsum(fx), hsum(fy)]
+    }
+
+    /// [`super::gauss_newton_sums`] in four lanes.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn gauss_newton_sums(
+        x: &[f64],
+        y: &[f64],
+        c: f64,
+        law: &Law,
+        at: &GnPoint,
+    ) -> GnSums {
+        let n = x.len().min(y.len());
+        let z = _mm256_setzero_pd();
+        let set = _mm256_set1_pd;
+        let (cv, hertz, ding, a, visc) = (
+            set(c),
+            set(law.hertz),
+            set(law.ding),
+            set(law.a),
+            set(law.visc),
+        );
+        let (m0, m1, m2) = (set(at.model[0]), set(at.model[1]), set(at.model[2]));
+        let (off, slope, dlnl, floor) = (
+            set(at.off),
+            set(at.slope),
+            set(at.dlnl_dc),
+            set(at.delta_floor),
+        );
+        let one = set(1.0);
+        let mut aa = [z; 6];
+        let mut a1 = [z; 3];
+        let mut ax = [z; 3];
+        let mut ad = [z; 6];
+        let mut d1 = [z; 2];
+        let mut dx = [z; 2];
+        let mut dd = [z; 3];
+        let mut dr = [z; 2];
+        let mut rr = z;
+        let mut n1x = [z; 3];
+        let mut i = 0;
+        while i < n {
+            let (xs, ys) = load(x, y, i, n, c);
+            i += 4;
+            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
+            let inside = _mm256_cmp_pd::<_CMP_GT_OQ>(d, z);
+            let s = _mm256_sqrt_pd(d);
+            let hs = _mm256_mul_pd(hertz, s);
+            let g = _mm256_mul_pd(_mm256_mul_pd(hs, d), _mm256_fnmadd_pd(ding, d, one));
+            let gp = _mm256_and_pd(
+                _mm256_mul_pd(
+                    hs,
+                    _mm256_fnmadd_pd(_mm256_mul_pd(set(2.5), ding), d, set(1.5)),
+                ),
+                inside,
+            );
+            let e = exp4(_mm256_mul_pd(_mm256_sub_pd(z, a), d));
+            let ae = _mm256_mul_pd(a, e);
+            let de_dc = _mm256_sub_pd(z, _mm256_mul_pd(ae, _mm256_fnmadd_pd(d, dlnl, one)));
+            let de_drho = _mm256_mul_pd(ae, d);
+            let h = _mm256_mul_pd(visc, s);
+            let hp = _mm256_and_pd(
+                _mm256_div_pd(
+                    _mm256_mul_pd(set(0.5), visc),
+                    _mm256_sqrt_pd(_mm256_max_pd(d, floor)),
+                ),
+                inside,
+            );
+            let ge = _mm256_mul_pd(g, e);
+            let dc = _mm256_fmadd_pd(
+                m2,
+                hp,
+                _mm256_fmadd_pd(
+                    m1,
+                    _mm256_fmadd_pd(gp, e, _mm256_mul_pd(g, de_dc)),
+                    _mm256_mul_pd(m0, gp),
+                ),
+            );
+            let drho = _mm256_mul_pd(_mm256_mul_pd(m1, g), de_drho);
+            let f = _mm256_fmadd_pd(
+                m0,
+                g,
+                _mm256_fmadd_pd(
+                    m1,
+                    ge,
+                    _mm256_fmadd_pd(m2, h, _mm256_fmadd_pd(slope, xs, off)),
+                ),
+            );
+            let r = _mm256_and_pd(_mm256_sub_pd(ys, f), inside);
+            rr = _mm256_fmadd_pd(r, r, rr);
+            let ins = _mm256_and_pd(one, inside);
+            n1x[0] = _mm256_add_pd(n1x[0], ins);
+            n1x[1] = _mm256_fmadd_pd(ins, xs, n1x[1]);
+            n1x[2] = _mm256_fmadd_pd(_mm256_mul_pd(ins, xs), xs, n1x[2]);
+            let rows = [g, ge, h];
+            let ds = [dc, drho];
+            let mut k = 0;
+            for u in 0..3 {
+                a1[u] = _mm256_add_pd(a1[u], rows[u]);
+                ax[u] = _mm256_fmadd_pd(rows[u], xs, ax[u]);
+                for v in u..3 {
+                    aa[k] = _mm256_fmadd_pd(rows[u], rows[v], aa[k]);
+                    k += 1;
+                }
+                ad[2 * u] = _mm256_fmadd_pd(rows[u], dc, ad[2 * u]);
+                ad[2 * u + 1] = _mm256_fmadd_pd(rows[u], drho, ad[2 * u + 1]);
+            }
+            for j in 0..2 {
+                d1[j] = _mm256_add_pd(d1[j], ds[j]);
+                dx[j] = _mm256_fmadd_pd(ds[j], xs, dx[j]);
+                dr[j] = _mm256_fmadd_pd(ds[j], r, dr[j]);
+            }
+            dd[0] = _mm256_fmadd_pd(dc, dc, dd[0]);
+            dd[1] = _mm256_fmadd_pd(dc, drho, dd[1]);
+            dd[2] = _mm256_fmadd_pd(drho, drho, dd[2]);
+        }
+        let mut out = GnSums {
+            rr: hsum(rr),
+            n1x: [hsum(n1x[0]), hsum(n1x[1]), hsum(n1x[2])],
+            ..GnSums::default()
+        };
+        let mut k = 0;
+        for u in 0..3 {
+            out.a1[u] = hsum(a1[u]);
+            out.ax[u] = hsum(ax[u]);
+            for v in u..3 {
+                out.aa[u][v] = hsum(aa[k]);
+                k += 1;
+            }
+            out.ad[u] = [hsum(ad[2 * u]), hsum(ad[2 * u + 1])];
+        }
+        for j in 0..2 {
+            out.d1[j] = hsum(d1[j]);
+            out.dx[j] = hsum(dx[j]);
+            out.dr[j] = hsum(dr[j]);
+        }
+        out.dd = [[hsum(dd[0]), hsum(dd[1])], [0.0, hsum(dd[2])]];
+        out
+    }
+
+    /// [`super::contact_sums`] for the three KVM columns.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn kvm_sums(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<3> {
+        let n = x.len().min(y.len());
+        let z = _mm256_setzero_pd();
+        let (mut s0, mut s1, mut s2) = (z, z, z);
+        let (mut x0, mut x1, mut x2) = (z, z, z);
+        let (mut y0, mut y1, mut y2) = (z, z, z);
+        let (mut f00, mut f01, mut f02, mut f11, mut f12, mut f22) = (z, z, z, z, z, z);
+        let cv = _mm256_set1_pd(c);
+        let hertz = _mm256_set1_pd(law.hertz);
+        let nding = _mm256_set1_pd(-law.ding);
+        let na = _mm256_set1_pd(-law.a);
+        let visc = _mm256_set1_pd(law.visc);
+        let one = _mm256_set1_pd(1.0);
+        let mut i = 0;
+        while i < n {
+            let (xs, ys) = load(x, y, i, n, c);
+            i += 4;
+            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
+            let s = _mm256_sqrt_pd(d);
+            let fd = _mm256_mul_pd(
+                _mm256_mul_pd(_mm256_mul_pd(hertz, d), s),
+                _mm256_fmadd_pd(nding, d, one),
+            );
+            let g1 = _mm256_mul_pd(fd, exp4(_mm256_mul_pd(na, d)));
+            let g2 = _mm256_mul_pd(visc, s);
+            s0 = _mm256_add_pd(s0, fd);
+            s1 = _mm256_add_pd(s1, g1);
+            s2 = _mm256_add_pd(s2, g2);
+            x0 = _mm256_fmadd_pd(fd, xs, x0);
+            x1 = _mm256_fmadd_pd(g1, xs, x1);
+            x2 = _mm256_fmadd_pd(g2, xs, x2);
+            y0 = _mm256_fmadd_pd(fd, ys, y0);
+            y1 = _mm256_fmadd_pd(g1, ys, y1);
+            y2 = _mm256_fmadd_pd(g2, ys, y2);
+            f00 = _mm256_fmadd_pd(fd, fd, f00);
+            f01 = _mm256_fmadd_pd(fd, g1, f01);
+            f02 = _mm256_fmadd_pd(fd, g2, f02);
+            f11 = _mm256_fmadd_pd(g1, g1, f11);
+            f12 = _mm256_fmadd_pd(g1, g2, f12);
+            f22 = _mm256_fmadd_pd(g2, g2, f22);
+        }
+        Sums {
+            ff: [
+                [hsum(f00), hsum(f01), hsum(f02)],
+                [0.0, hsum(f11), hsum(f12)],
+                [0.0, 0.0, hsum(f22)],
+            ],
+            f1: [hsum(s0), hsum(s1), hsum(s2)],
+            fx: [hsum(x0), hsum(x1), hsum(x2)],
+            fy: [hsum(y0), hsum(y1), hsum(y2)],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -419,6 +751,49 @@ mod tests {
                 let x = -(i as f64) * 0.7;
                 let (a, b) = (exp_nonpositive::<true>(x), x.exp());
                 assert!(((a - b) / b).abs() < 1e-15, "{x}");
+            }
+        }
+    }
+
+    #[test]
+    fn gauss_newton_sums_agree_with_the_portable_body() {
+        let law = Law {
+            hertz: 1.3e-3,
+            ding: 0.15 / 5e-6,
+            a: 3.0e6,
+            visc: 7.25 * (5e-6f64).sqrt() * 2e-6,
+        };
+        let at = GnPoint {
+            model: [800.0, 400.0, 3.0],
+            off: 1e-10,
+            slope: 1e-4,
+            dlnl_dc: 2e6,
+            delta_floor: 1e-9,
+        };
+        for n in 0..14 {
+            let x: Vec<f64> = (0..n).map(|i| 1e-7 * i as f64).collect();
+            let y: Vec<f64> = (0..n).map(|i| 1e-9 * ((i * 7 % 5) as f64)).collect();
+            let c = 1.25e-6;
+            let v = gauss_newton_sums(&x, &y, c, &law, &at);
+            let p = gn_body::<false>(&x, &y, c, &law, &at);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
+            for u in 0..3 {
+                assert!(close(v.a1[u], p.a1[u]) && close(v.ax[u], p.ax[u]), "n={n}");
+                for j in 0..2 {
+                    assert!(close(v.ad[u][j], p.ad[u][j]), "n={n} ad[{u}][{j}]");
+                }
+                for w in u..3 {
+                    assert!(close(v.aa[u][w], p.aa[u][w]), "n={n}");
+                }
+            }
+            for j in 0..2 {
+                assert!(close(v.d1[j], p.d1[j]) && close(v.dx[j], p.dx[j]), "n={n}");
+                assert!(close(v.dr[j], p.dr[j]), "n={n} dr[{j}]");
+            }
+            assert!(close(v.dd[0][0], p.dd[0][0]) && close(v.dd[0][1], p.dd[0][1]));
+            assert!(close(v.dd[1][1], p.dd[1][1]) && close(v.rr, p.rr), "n={n}");
+            for j in 0..3 {
+                assert!(close(v.n1x[j], p.n1x[j]), "n={n}");
             }
         }
     }
