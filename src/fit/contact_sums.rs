@@ -291,6 +291,30 @@ pub fn gauss_newton_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) 
     gn_body::<false>(x, y, c, law, at)
 }
 
+/// [`GnSums`] for one elastic column (Hertz, Ding: `law.a` and
+/// `law.visc` unused) at modulus `at.model[0]`; only the entries of the
+/// first row, `d1`, `dx`, `dd[0][0]`, `rr` and `n1x` are used (the
+/// derivative is ∂f/∂c).
+pub fn elastic_jacobian_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { avx2::elastic_jacobian_sums(x, y, c, law, at) };
+        }
+    }
+    let elastic = Law {
+        a: 0.0,
+        visc: 0.0,
+        ..*law
+    };
+    let at = GnPoint {
+        model: [at.model[0], 0.0, 0.0],
+        ..*at
+    };
+    gn_body::<false>(x, y, c, &elastic, &at)
+}
+
 #[derive(Default)]
 struct GnAcc {
     aa: [[[f64; L]; 3]; 3],
@@ -535,6 +559,71 @@ mod avx2 {
             fy = _mm256_fmadd_pd(f, ys, fy);
         }
         [hsum(ff), hsum(f1), hsum(fx), hsum(fy)]
+    }
+
+    /// [`super::elastic_jacobian_sums`] in four lanes.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn elastic_jacobian_sums(
+        x: &[f64],
+        y: &[f64],
+        c: f64,
+        law: &Law,
+        at: &GnPoint,
+    ) -> GnSums {
+        let n = x.len().min(y.len());
+        let z = _mm256_setzero_pd();
+        let set = _mm256_set1_pd;
+        let (cv, hertz, ding) = (set(c), set(law.hertz), set(law.ding));
+        let (m0, off, slope) = (set(at.model[0]), set(at.off), set(at.slope));
+        let one = set(1.0);
+        let (mut gg, mut g1, mut gx, mut gd) = (z, z, z, z);
+        let (mut d1, mut dx, mut dd, mut rr) = (z, z, z, z);
+        let (mut n0, mut n1, mut n2) = (z, z, z);
+        let mut i = 0;
+        while i < n {
+            let (xs, ys) = load(x, y, i, n, c);
+            i += 4;
+            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
+            let inside = _mm256_cmp_pd::<_CMP_GT_OQ>(d, z);
+            let s = _mm256_sqrt_pd(d);
+            let hs = _mm256_mul_pd(hertz, s);
+            let g = _mm256_mul_pd(_mm256_mul_pd(hs, d), _mm256_fnmadd_pd(ding, d, one));
+            let gp = _mm256_and_pd(
+                _mm256_mul_pd(
+                    hs,
+                    _mm256_fnmadd_pd(_mm256_mul_pd(set(2.5), ding), d, set(1.5)),
+                ),
+                inside,
+            );
+            let dc = _mm256_mul_pd(m0, gp);
+            let f = _mm256_fmadd_pd(m0, g, _mm256_fmadd_pd(slope, xs, off));
+            let r = _mm256_and_pd(_mm256_sub_pd(ys, f), inside);
+            let ins = _mm256_and_pd(one, inside);
+            gg = _mm256_fmadd_pd(g, g, gg);
+            g1 = _mm256_add_pd(g1, g);
+            gx = _mm256_fmadd_pd(g, xs, gx);
+            gd = _mm256_fmadd_pd(g, dc, gd);
+            d1 = _mm256_add_pd(d1, dc);
+            dx = _mm256_fmadd_pd(dc, xs, dx);
+            dd = _mm256_fmadd_pd(dc, dc, dd);
+            rr = _mm256_fmadd_pd(r, r, rr);
+            n0 = _mm256_add_pd(n0, ins);
+            n1 = _mm256_fmadd_pd(ins, xs, n1);
+            n2 = _mm256_fmadd_pd(_mm256_mul_pd(ins, xs), xs, n2);
+        }
+        let mut out = GnSums {
+            rr: hsum(rr),
+            n1x: [hsum(n0), hsum(n1), hsum(n2)],
+            ..GnSums::default()
+        };
+        out.aa[0][0] = hsum(gg);
+        out.a1[0] = hsum(g1);
+        out.ax[0] = hsum(gx);
+        out.ad[0][0] = hsum(gd);
+        out.d1[0] = hsum(d1);
+        out.dx[0] = hsum(dx);
+        out.dd[0][0] = hsum(dd);
+        out
     }
 
     /// [`super::gauss_newton_sums`] in four lanes.
@@ -794,6 +883,44 @@ mod tests {
             assert!(close(v.dd[1][1], p.dd[1][1]) && close(v.rr, p.rr), "n={n}");
             for j in 0..3 {
                 assert!(close(v.n1x[j], p.n1x[j]), "n={n}");
+            }
+        }
+    }
+
+    #[test]
+    fn elastic_jacobian_sums_agree_with_the_portable_body() {
+        let law = Law {
+            hertz: 1.3e-3,
+            ding: 0.15 / 5e-6,
+            a: 0.0,
+            visc: 0.0,
+        };
+        let at = GnPoint {
+            model: [800.0, 0.0, 0.0],
+            off: 1e-10,
+            slope: 1e-4,
+            dlnl_dc: 0.0,
+            delta_floor: 0.0,
+        };
+        for n in 0..14 {
+            let x: Vec<f64> = (0..n).map(|i| 1e-7 * i as f64).collect();
+            let y: Vec<f64> = (0..n).map(|i| 1e-9 * ((i * 7 % 5) as f64)).collect();
+            let v = elastic_jacobian_sums(&x, &y, 1.25e-6, &law, &at);
+            let p = gn_body::<false>(&x, &y, 1.25e-6, &law, &at);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
+            let pairs = [
+                (v.aa[0][0], p.aa[0][0]),
+                (v.a1[0], p.a1[0]),
+                (v.ax[0], p.ax[0]),
+                (v.ad[0][0], p.ad[0][0]),
+                (v.d1[0], p.d1[0]),
+                (v.dx[0], p.dx[0]),
+                (v.dd[0][0], p.dd[0][0]),
+                (v.rr, p.rr),
+                (v.n1x[2], p.n1x[2]),
+            ];
+            for (k, (a, b)) in pairs.iter().enumerate() {
+                assert!(close(*a, *b), "n={n} entry {k}: {a:e} vs {b:e}");
             }
         }
     }

@@ -415,7 +415,11 @@ fn vectorised_pass(
         dlnl_dc: 0.0,
         delta_floor: 0.0,
     };
-    let s = contact_sums::gauss_newton_sums(&p.x[..k], &p.y_raw[..k], c, &law, &at);
+    let s = if kvm_model {
+        contact_sums::gauss_newton_sums(&p.x[..k], &p.y_raw[..k], c, &law, &at)
+    } else {
+        contact_sums::elastic_jacobian_sums(&p.x[..k], &p.y_raw[..k], c, &law, &at)
+    };
     // Order [model columns, 1, x, ∂/∂c, ∂/∂λ]; ∂/∂λ = (∂/∂ρ)/λ.
     let (one, x, dc, dl) = (m, m + 1, m + 2, m + 3);
     let mut full = [[0.0; 7]; 7];
