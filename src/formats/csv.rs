@@ -56,6 +56,111 @@ fn parse_value(field: &str) -> Result<f64, String> {
         .map_err(|_| format!("{t:?} is not a number"))
 }
 
+/// Byte offset just past the header row (`header` is a slice of `text`).
+fn header_end(text: &str, header: &str) -> Option<usize> {
+    let start = (header.as_ptr() as usize).checked_sub(text.as_ptr() as usize)?;
+    let end = start + header.len();
+    let rest = text.as_bytes().get(end..)?;
+    Some(
+        end + rest
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(rest.len(), |i| i + 1),
+    )
+}
+
+/// The data rows of a plain numeric table, scanned once byte by byte: each
+/// numeric field parsed straight from the bytes (fast-float2), no split,
+/// trim and re-scan per field (that was most of an end-to-end batch run on
+/// the synthetic set). `None` at anything else (the general loop then
+/// reads the file and names the problem).
+#[allow(clippy::type_complexity)]
+fn fast_rows(
+    body: &[u8],
+    sep: u8,
+    columns: &[Option<Column>],
+) -> Option<Vec<(Option<SegmentKind>, [f64; 7])>> {
+    let blank = |b: u8| b == b' ' || (b == b'\t' && sep != b'\t') || b == b'\r';
+    let mut rows = Vec::with_capacity(body.len() / 64);
+    let mut i = 0;
+    let n = body.len();
+    while i < n {
+        while i < n && blank(body[i]) {
+            i += 1;
+        }
+        if i < n && body[i] == b'\n' {
+            i += 1;
+            continue;
+        }
+        if i < n && body[i] == b'#' {
+            i += body[i..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .map_or(n - i, |k| k + 1);
+            continue;
+        }
+        if i >= n {
+            break;
+        }
+        let mut values = [f64::NAN; 7];
+        let mut kind = None;
+        for (j, col) in columns.iter().enumerate() {
+            while i < n && blank(body[i]) {
+                i += 1;
+            }
+            let end_of_field = |k: usize| k >= n || body[k] == sep || body[k] == b'\n';
+            match col {
+                Some(Column::Segment) | None => {
+                    let start = i;
+                    while !end_of_field(i) {
+                        i += 1;
+                    }
+                    if *col == Some(Column::Segment) {
+                        let field = std::str::from_utf8(&body[start..i]).ok()?;
+                        kind = Some(parse_segment(field).ok()?);
+                    }
+                }
+                Some(c) => {
+                    if !end_of_field(i) {
+                        let (v, used) = fast_float2::parse_partial::<f64, _>(&body[i..]).ok()?;
+                        values[slot_of(*c)] = v;
+                        i += used;
+                        while i < n && blank(body[i]) {
+                            i += 1;
+                        }
+                    }
+                }
+            }
+            let last = j + 1 == columns.len();
+            if last {
+                if i < n && body[i] != b'\n' {
+                    return None;
+                }
+                i += 1;
+            } else if i < n && body[i] == sep {
+                i += 1;
+            } else {
+                return None;
+            }
+        }
+        rows.push((kind, values));
+    }
+    Some(rows)
+}
+
+/// Slot of a numeric column in a parsed row.
+fn slot_of(c: Column) -> usize {
+    match c {
+        Column::Time => 0,
+        Column::HeightMeasured => 1,
+        Column::HeightPiezo => 2,
+        Column::Deflection => 3,
+        Column::DeflectionVolts => 4,
+        Column::Force => 5,
+        Column::TipPosition | Column::Segment => 6,
+    }
+}
+
 fn parse_segment(field: &str) -> Result<SegmentKind, String> {
     match field.trim().to_ascii_lowercase().as_str() {
         "0" | "0.0" | "approach" | "extend" => Ok(SegmentKind::Approach),
@@ -93,6 +198,16 @@ fn apply_meta(meta: &mut Metadata, key: &str, value: &str) {
 
 /// Reads one curve from CSV/TSV bytes. `name` labels the curve and errors.
 pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    read_scanning(name, bytes, opts, true)
+}
+
+/// [`read`]; `fast` allows the byte scanner for plain numeric rows.
+fn read_scanning(
+    name: &str,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    fast: bool,
+) -> Result<Vec<Curve>, FormatError> {
     let text = std::str::from_utf8(bytes)
         .map_err(|e| FormatError::malformed(name, format!("not UTF-8 text ({e})")))?;
     let mut meta = Metadata {
@@ -211,6 +326,11 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
             parse_row(&mut record.iter(), row)?;
             row += 1;
         }
+    } else if let Some(fast) = header_end(text, header_line)
+        .filter(|_| fast)
+        .and_then(|at| fast_rows(bytes.get(at..).unwrap_or_default(), delimiter, &columns))
+    {
+        rows = fast;
     } else {
         // Plain numeric tables (every file we write or ship): split lines
         // and fields of the already validated text. With the csv crate's
@@ -343,6 +463,29 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("row 2"), "{e}");
+    }
+
+    #[test]
+    fn byte_scanner_reads_like_the_general_loop() {
+        let texts = [
+            "# spring_constant: 0.1\ntime_s,force_N,tip_position_m,segment\n0,1e-9,2e-7,0\n0.5, 2.5e-9 ,1e-7,approach\n1,nan,,1\n",
+            "time_s\tforce_N\ttip_position_m\r\n0\t1.5e-10\t3e-7\r\n1\t-2e-10\t1e-7\r\n# note\n2\t4e-10\t2e-7",
+            "force_N;tip_position_m;other\n1e-9;3e-7;x\n+2e-9;1E-7;y\n\n3e-9;2e-7;z\n",
+        ];
+        let opts = ReadOptions::default();
+        for text in texts {
+            let a = read_scanning("t.csv", text.as_bytes(), &opts, true).unwrap();
+            let b = read_scanning("t.csv", text.as_bytes(), &opts, false).unwrap();
+            let dump = |c: &[Curve]| format!("{:?}", c[0].segments);
+            assert_eq!(dump(&a), dump(&b), "{text}");
+            assert!(!a[0].segments.is_empty());
+        }
+        // Rows the scanner does not take fall back and keep their errors.
+        let bad = "force_N,tip_position_m\n1e-9,3e-7\n2e-9x,1e-7\n";
+        let e = read("t.csv", bad.as_bytes(), &opts)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("row 3") && e.contains("not a number"), "{e}");
     }
 
     #[test]
