@@ -143,9 +143,30 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
             };
         }
     }
+    // Bounds θ_j ≥ 0 only (the physical constraint set): an active set
+    // fixes those unknowns at 0 and the rest solve a smaller
+    // positive-definite system (Cholesky), instead of the general KKT
+    // system by elimination.
+    let unit_of = |k: usize| {
+        let row = &cons.rows[k];
+        let mut at = None;
+        for (j, &v) in row.iter().enumerate().take(p) {
+            if v == 1.0 && at.is_none() {
+                at = Some(j);
+            } else if v != 0.0 {
+                return None;
+            }
+        }
+        at
+    };
+    let units: Option<Vec<usize>> = (0..cons.n).map(unit_of).collect();
     let mut best: Option<Solution> = None;
     for mask in 1u32..(1u32 << cons.n) {
-        let Some(ts) = kkt_solve(&ms, &bs, &cs, p, cons.n, mask) else {
+        let solved = match &units {
+            Some(units) => bounded_solve(&ms, &bs, p, units, mask),
+            None => kkt_solve(&ms, &bs, &cs, p, cons.n, mask),
+        };
+        let Some(ts) = solved else {
             continue;
         };
         if !feasible(&ts, mask) {
@@ -165,6 +186,49 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
         cost: n.yy,
         active: (1u32 << cons.n) - 1,
     })
+}
+
+/// The optimum with θ_j = 0 for the unknowns `units[k]` of the constraints
+/// in `mask` and the others free: Cholesky on the free block.
+fn bounded_solve(
+    ms: &[[f64; MAXP]; MAXP],
+    bs: &[f64; MAXP],
+    p: usize,
+    units: &[usize],
+    mask: u32,
+) -> Option<[f64; MAXP]> {
+    let mut fixed = [false; MAXP];
+    for (k, &j) in units.iter().enumerate() {
+        if mask & (1 << k) != 0 {
+            fixed[j] = true;
+        }
+    }
+    let mut free = [0usize; MAXP];
+    let mut nf = 0;
+    for j in 0..p {
+        if !fixed[j] {
+            free[nf] = j;
+            nf += 1;
+        }
+    }
+    let mut a = [[0.0; MAXP]; MAXP];
+    let mut b = [0.0; MAXP];
+    for u in 0..nf {
+        b[u] = bs[free[u]];
+        for v in 0..nf {
+            a[u][v] = ms[free[u]][free[v]];
+        }
+    }
+    let z = if nf > 0 {
+        cholesky_solve(&a, &b, nf)?
+    } else {
+        [0.0; MAXP]
+    };
+    let mut x = [0.0; MAXP];
+    for u in 0..nf {
+        x[free[u]] = z[u];
+    }
+    Some(x)
 }
 
 /// Solves a symmetric positive definite system of size `p` (full matrix).
@@ -307,6 +371,60 @@ mod tests {
             assert!((s.theta[j] - truth[j]).abs() < 1e-9, "{:?}", s.theta);
         }
         assert!(s.cost.abs() < 1e-9);
+    }
+
+    #[test]
+    fn bound_constraints_match_the_general_kkt_path() {
+        // Random-ish problems with three bounded unknowns and two free:
+        // the Cholesky path for bounds and the KKT elimination agree.
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        for _ in 0..200 {
+            let rows: Vec<[f64; 5]> = (0..12).map(|_| [rnd(), rnd(), rnd(), 1.0, rnd()]).collect();
+            let y: Vec<f64> = (0..12).map(|_| rnd()).collect();
+            let mut n = Normal {
+                p: 5,
+                ..Normal::default()
+            };
+            for (r, &yi) in rows.iter().zip(&y) {
+                for i in 0..5 {
+                    for j in 0..5 {
+                        n.m[i][j] += r[i] * r[j];
+                    }
+                    n.b[i] += r[i] * yi;
+                }
+                n.yy += yi * yi;
+            }
+            let mut bounds = Constraints::default();
+            for j in 0..3 {
+                bounds.nonnegative(j);
+            }
+            // The same constraints written so the unit-row test fails
+            // (scaled rows): the general path.
+            let mut general = Constraints::default();
+            for j in 0..3 {
+                let mut row = [0.0; MAXP];
+                row[j] = 2.0;
+                general.push(row);
+            }
+            let a = solve(&n, &bounds);
+            let b = solve(&n, &general);
+            assert!(
+                (a.cost - b.cost).abs() <= 1e-9 * b.cost.abs().max(1e-12),
+                "{} {}",
+                a.cost,
+                b.cost
+            );
+            assert_eq!(a.active, b.active);
+            for j in 0..5 {
+                assert!((a.theta[j] - b.theta[j]).abs() <= 1e-7 * (1.0 + b.theta[j].abs()));
+            }
+        }
     }
 
     #[test]

@@ -93,11 +93,12 @@ pub struct LogOptions {
     /// Library string in the MCAP header, e.g. `"afmfit 0.1.0"`.
     /// Default `"afmfit"`.
     pub library: String,
-    /// zstd level of the chunks. Default 1: raw float samples barely
-    /// compress at higher levels, and the writer thread shares the cores
-    /// with the fits (measured: level 3 cost more CPU than either fitting
-    /// thread at 1,100 curves/s; BENCHMARKS.md).
-    pub compression_level: u32,
+    /// zstd level of the chunks; negative levels are zstd's fast levels
+    /// (no entropy coding of literals). Default −3: raw float samples
+    /// barely compress at any level, and the writer thread shares the
+    /// cores with the fits (measured: at level 1 it was the busiest thread
+    /// of the daemon at 2,000 curves/s, 60 % of it in zstd; BENCHMARKS.md).
+    pub compression_level: i32,
 }
 
 impl Default for LogOptions {
@@ -111,7 +112,7 @@ impl Default for LogOptions {
             queue_capacity: 4096,
             chunk_size: 1024 * 1024,
             library: "afmfit".to_owned(),
-            compression_level: 1,
+            compression_level: -3,
         }
     }
 }
@@ -677,7 +678,9 @@ impl State {
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(self.opts.chunk_size.max(1)))
-            .compression_level(self.opts.compression_level)
+            // The mcap crate takes the level as u32 and hands it to zstd as
+            // `level as i32`: the round trip keeps negative levels.
+            .compression_level(self.opts.compression_level as u32)
             .profile("")
             .library(self.opts.library.clone())
             // Compress on this thread only: one writer thread by design, and
