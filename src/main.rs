@@ -213,6 +213,11 @@ struct SynthArgs {
     seed: u64,
 }
 
+/// mimalloc instead of the system allocator: readers and results allocate
+/// per curve, and glibc malloc was ~8 % of a force-map batch run (perf).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -650,15 +655,16 @@ fn fit_files(mut a: FitArgs) -> Result<()> {
     };
     let mut w = TableWriter::new(out, format);
     let (mut ok, mut failed) = (0usize, 0usize);
-    for row in rows.iter().flatten() {
+    let all: Vec<&Row> = rows.iter().flatten().collect();
+    for row in &all {
         if row.fit.is_ok() {
             ok += 1;
         } else {
             failed += 1;
             tracing::warn!(source = %row.source, curve = row.curve, model = %row.fit.model, status = %row.fit.status, "{}", row.fit.reason);
         }
-        w.write(row)?;
     }
+    w.write_many(&all)?;
     w.flush()?;
     if a.out.is_some() && !a.quiet {
         eprintln!("afmfit: {ok} fits ok, {failed} failed");

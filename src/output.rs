@@ -127,6 +127,36 @@ impl<W: Write> TableWriter<W> {
         }
     }
 
+    /// Writes `rows` as repeated [`TableWriter::write`] would, formatting
+    /// them on all cores first (rayon; formatting 131,072 rows of a force
+    /// map was 1.6 s of serial time after the parallel fits).
+    pub fn write_many(&mut self, rows: &[&Row]) -> std::io::Result<()> {
+        use rayon::prelude::*;
+        let Some((first, rest)) = rows.split_first() else {
+            return Ok(());
+        };
+        self.write(first)?;
+        let format = self.format;
+        let parts: Vec<std::io::Result<Vec<u8>>> = rest
+            .par_chunks(512)
+            .map(|chunk| {
+                let mut w = TableWriter {
+                    out: Vec::new(),
+                    format,
+                    header_written: true,
+                };
+                for row in chunk {
+                    w.write(row)?;
+                }
+                Ok(w.out)
+            })
+            .collect();
+        for part in parts {
+            self.out.write_all(&part?)?;
+        }
+        Ok(())
+    }
+
     /// Flushes the output.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
@@ -241,5 +271,31 @@ mod tests {
         );
         assert!(lines[2].contains("no_contact") && lines[2].contains("never rises"));
         assert!(lines[3].contains("2 fits"));
+    }
+
+    #[test]
+    fn write_many_writes_what_write_writes() {
+        let rows: Vec<Row> = (0..1500)
+            .map(|i| {
+                let mut fit = FitResult::failed("hertz_para", "ok", "");
+                fit.E_Pa = Some(1000.0 + i as f64);
+                Row {
+                    source: format!("m{}.csv", i % 7),
+                    curve: i,
+                    fit,
+                    provenance: Provenance::default(),
+                }
+            })
+            .collect();
+        let refs: Vec<&Row> = rows.iter().collect();
+        for format in [TableFormat::Csv, TableFormat::Tsv, TableFormat::JsonLines] {
+            let mut one = TableWriter::new(Vec::new(), format);
+            for r in &rows {
+                one.write(r).expect("writes");
+            }
+            let mut many = TableWriter::new(Vec::new(), format);
+            many.write_many(&refs).expect("writes");
+            assert_eq!(one.out, many.out);
+        }
     }
 }

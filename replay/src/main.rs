@@ -121,6 +121,11 @@ fn percentiles(mut v: Vec<f64>) -> serde_json::Value {
     })
 }
 
+/// mimalloc, as the daemon: the replay shares the cores with the fitter in
+/// the streaming benchmark.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
