@@ -101,6 +101,9 @@ impl Client {
             .session
             .declare_publisher(key.clone())
             .congestion_control(CongestionControl::Block)
+            // Sent at once, not held for a batch: a segment is the
+            // instrument's latest data.
+            .express(true)
             .await
             .map_err(zerr)?;
         Ok(SegmentPublisher {

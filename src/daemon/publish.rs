@@ -69,6 +69,9 @@ impl Outbox {
                 .session
                 .declare_publisher(key.clone())
                 .congestion_control(CongestionControl::Block)
+                // No batching: results are small and their latency is
+                // what an instrument operator sees.
+                .express(true)
                 .encoding(Encoding::APPLICATION_JSON)
                 .wait()
             {
