@@ -52,63 +52,42 @@ pub fn contact_sums<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> 
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above), the
+            // only requirement of these target-feature functions.
             if M == 3 {
-                // SAFETY: the CPU has AVX2 and FMA (checked just above),
-                // the only requirement of this target-feature function.
-                let s = unsafe { avx2::kvm_sums(x, y, c, law) };
-                // M == 3: the same type; copied field by field.
-                let mut out = Sums::<M> {
-                    ff: [[0.0; M]; M],
-                    f1: [0.0; M],
-                    fx: [0.0; M],
-                    fy: [0.0; M],
-                };
-                for a in 0..M {
-                    out.f1[a] = s.f1[a];
-                    out.fx[a] = s.fx[a];
-                    out.fy[a] = s.fy[a];
-                    for b in 0..M {
-                        out.ff[a][b] = s.ff[a][b];
-                    }
-                }
-                return out;
+                return resized(unsafe { avx2::kvm_sums(x, y, c, law) });
             }
             if M == 1 {
-                // SAFETY: as above.
-                let s = unsafe { avx2::elastic_sums(x, y, c, law) };
-                let mut out = Sums::<M> {
-                    ff: [[0.0; M]; M],
-                    f1: [0.0; M],
-                    fx: [0.0; M],
-                    fy: [0.0; M],
-                };
-                out.ff[0][0] = s[0];
-                out.f1[0] = s[1];
-                out.fx[0] = s[2];
-                out.fy[0] = s[3];
-                return out;
+                return resized(unsafe { avx2::elastic_sums(x, y, c, law) });
             }
-            // SAFETY: as above.
-            return unsafe { sums_avx2_fma::<M>(x, y, c, law) };
         }
     }
-    sums_body::<M, false>(x, y, c, law)
+    sums_body::<M>(x, y, c, law)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn sums_avx2_fma<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
-    sums_body::<M, true>(x, y, c, law)
-}
-
-/// a·b + c, fused where the target has FMA (`F`).
-#[inline(always)]
-fn madd<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
-    if F {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
+/// `s` as `Sums<B>` (A = B at the call sites; copies the common part).
+fn resized<const A: usize, const B: usize>(s: Sums<A>) -> Sums<B> {
+    let mut out = Sums::<B> {
+        ff: [[0.0; B]; B],
+        f1: [0.0; B],
+        fx: [0.0; B],
+        fy: [0.0; B],
+    };
+    for a in 0..A.min(B) {
+        out.f1[a] = s.f1[a];
+        out.fx[a] = s.fx[a];
+        out.fy[a] = s.fy[a];
+        for b in 0..A.min(B) {
+            out.ff[a][b] = s.ff[a][b];
+        }
     }
+    out
+}
+
+/// a·b + c (the portable bodies; the AVX2 ones use FMA intrinsics).
+#[inline(always)]
+fn madd(a: f64, b: f64, c: f64) -> f64 {
+    a * b + c
 }
 
 /// e^x for x ≤ 0 (clamped at −700, where e^x ≈ 1e-304 is 0 for the fit),
@@ -116,7 +95,7 @@ fn madd<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
 /// degree-12 Taylor polynomial for e^r (relative error < 2e-16) and 2^k
 /// built in the exponent bits.
 #[inline(always)]
-pub fn exp_nonpositive<const F: bool>(x: f64) -> f64 {
+pub fn exp_nonpositive(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     // ln 2 split (fdlibm): the high part has trailing zero bits, so k·LN2_HI
     // is exact.
@@ -125,9 +104,9 @@ pub fn exp_nonpositive<const F: bool>(x: f64) -> f64 {
     // 1.5·2^52: adding it rounds to an integer held in the low bits.
     const SHIFT: f64 = 6_755_399_441_055_744.0;
     let x = x.clamp(-700.0, 0.0);
-    let t = madd::<F>(x, LOG2E, SHIFT);
+    let t = madd(x, LOG2E, SHIFT);
     let k = t - SHIFT;
-    let r = madd::<F>(-k, LN2_LO, madd::<F>(-k, LN2_HI, x));
+    let r = madd(-k, LN2_LO, madd(-k, LN2_HI, x));
     // Horner, 1/n! coefficients.
     const C: [f64; 13] = [
         1.0,
@@ -146,7 +125,7 @@ pub fn exp_nonpositive<const F: bool>(x: f64) -> f64 {
     ];
     let mut p = C[12];
     for j in (0..12).rev() {
-        p = madd::<F>(p, r, C[j]);
+        p = madd(p, r, C[j]);
     }
     // k is an integer in [−1010, 0]; its two's complement sits in the low
     // bits of t.
@@ -166,15 +145,15 @@ struct Acc<const M: usize> {
 impl<const M: usize> Acc<M> {
     /// Adds four points (x m, y N) for contact point `c` (m).
     #[inline(always)]
-    fn add<const F: bool>(&mut self, xs: &[f64; L], ys: &[f64; L], c: f64, law: &Law) {
+    fn add(&mut self, xs: &[f64; L], ys: &[f64; L], c: f64, law: &Law) {
         let mut cols = [[0.0f64; L]; M];
         for l in 0..L {
             let d = (c - xs[l]).max(0.0);
             let s = d.sqrt();
-            let fd = law.hertz * d * s * madd::<F>(-law.ding, d, 1.0);
+            let fd = law.hertz * d * s * madd(-law.ding, d, 1.0);
             cols[0][l] = fd;
             if M == 3 {
-                cols[1][l] = fd * exp_nonpositive::<F>(-law.a * d);
+                cols[1][l] = fd * exp_nonpositive(-law.a * d);
                 cols[2][l] = law.visc * s;
             }
         }
@@ -182,10 +161,10 @@ impl<const M: usize> Acc<M> {
             for l in 0..L {
                 let fa = cols[a][l];
                 self.f1[a][l] += fa;
-                self.fx[a][l] = madd::<F>(fa, xs[l], self.fx[a][l]);
-                self.fy[a][l] = madd::<F>(fa, ys[l], self.fy[a][l]);
+                self.fx[a][l] = madd(fa, xs[l], self.fx[a][l]);
+                self.fy[a][l] = madd(fa, ys[l], self.fy[a][l]);
                 for b in a..M {
-                    self.ff[a][b][l] = madd::<F>(fa, cols[b][l], self.ff[a][b][l]);
+                    self.ff[a][b][l] = madd(fa, cols[b][l], self.ff[a][b][l]);
                 }
             }
         }
@@ -193,7 +172,7 @@ impl<const M: usize> Acc<M> {
 }
 
 #[inline(always)]
-fn sums_body<const M: usize, const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
+fn sums_body<const M: usize>(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<M> {
     let n = x.len().min(y.len());
     let mut acc = Acc::<M> {
         ff: [[[0.0; L]; M]; M],
@@ -206,7 +185,7 @@ fn sums_body<const M: usize, const F: bool>(x: &[f64], y: &[f64], c: f64, law: &
     for (xs, ys) in xc.zip(yc) {
         let xs: &[f64; L] = xs.try_into().unwrap_or(&[0.0; L]);
         let ys: &[f64; L] = ys.try_into().unwrap_or(&[0.0; L]);
-        acc.add::<F>(xs, ys, c, law);
+        acc.add(xs, ys, c, law);
     }
     if !xr.is_empty() {
         // Padding at x = c: δ = 0, every column 0, no contribution.
@@ -214,7 +193,7 @@ fn sums_body<const M: usize, const F: bool>(x: &[f64], y: &[f64], c: f64, law: &
         let mut ys = [0.0; L];
         xs[..xr.len()].copy_from_slice(xr);
         ys[..yr.len()].copy_from_slice(yr);
-        acc.add::<F>(&xs, &ys, c, law);
+        acc.add(&xs, &ys, c, law);
     }
     let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
     let mut out = Sums {
@@ -288,7 +267,7 @@ pub fn gauss_newton_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) 
             return unsafe { avx2::gauss_newton_sums(x, y, c, law, at) };
         }
     }
-    gn_body::<false>(x, y, c, law, at)
+    gn_body(x, y, c, law, at)
 }
 
 /// [`GnSums`] for one elastic column (Hertz, Ding: `law.a` and
@@ -312,7 +291,7 @@ pub fn elastic_jacobian_sums(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoi
         model: [at.model[0], 0.0, 0.0],
         ..*at
     };
-    gn_body::<false>(x, y, c, &elastic, &at)
+    gn_body(x, y, c, &elastic, &at)
 }
 
 #[derive(Default)]
@@ -331,14 +310,7 @@ struct GnAcc {
 
 impl GnAcc {
     #[inline(always)]
-    fn add<const F: bool>(
-        &mut self,
-        xs: &[f64; L],
-        ys: &[f64; L],
-        c: f64,
-        law: &Law,
-        at: &GnPoint,
-    ) {
+    fn add(&mut self, xs: &[f64; L], ys: &[f64; L], c: f64, law: &Law, at: &GnPoint) {
         let mut rows = [[0.0f64; L]; 3];
         let mut ds = [[0.0f64; L]; 2];
         let mut rs = [0.0f64; L];
@@ -346,10 +318,10 @@ impl GnAcc {
         for l in 0..L {
             let d = (c - xs[l]).max(0.0);
             let s = d.sqrt();
-            let g = law.hertz * d * s * madd::<F>(-law.ding, d, 1.0);
-            let gp = law.hertz * s * madd::<F>(-2.5 * law.ding, d, 1.5);
-            let e = exp_nonpositive::<F>(-law.a * d);
-            let de_dc = -e * law.a * madd::<F>(-d, at.dlnl_dc, 1.0);
+            let g = law.hertz * d * s * madd(-law.ding, d, 1.0);
+            let gp = law.hertz * s * madd(-2.5 * law.ding, d, 1.5);
+            let e = exp_nonpositive(-law.a * d);
+            let de_dc = -e * law.a * madd(-d, at.dlnl_dc, 1.0);
             let de_drho = law.a * d * e;
             let h = law.visc * s;
             // ∂√δ/∂δ is infinite where a point enters contact: taken at
@@ -361,13 +333,13 @@ impl GnAcc {
                 0.0
             };
             let gpe = if d > 0.0 { gp } else { 0.0 };
-            let dc = m0 * gpe + m1 * madd::<F>(gpe, e, g * de_dc) + m2 * hp;
+            let dc = m0 * gpe + m1 * madd(gpe, e, g * de_dc) + m2 * hp;
             let drho = m1 * g * de_drho;
             let ge = g * e;
-            let f = madd::<F>(
+            let f = madd(
                 m0,
                 g,
-                madd::<F>(m1, ge, madd::<F>(m2, h, madd::<F>(at.slope, xs[l], at.off))),
+                madd(m1, ge, madd(m2, h, madd(at.slope, xs[l], at.off))),
             );
             rs[l] = if d > 0.0 { ys[l] - f } else { 0.0 };
             rows[0][l] = g;
@@ -377,29 +349,29 @@ impl GnAcc {
             ds[1][l] = drho;
         }
         for l in 0..L {
-            self.rr[l] = madd::<F>(rs[l], rs[l], self.rr[l]);
+            self.rr[l] = madd(rs[l], rs[l], self.rr[l]);
             let inside = if c - xs[l] > 0.0 { 1.0 } else { 0.0 };
             self.n1x[0][l] += inside;
-            self.n1x[1][l] = madd::<F>(inside, xs[l], self.n1x[1][l]);
-            self.n1x[2][l] = madd::<F>(inside * xs[l], xs[l], self.n1x[2][l]);
+            self.n1x[1][l] = madd(inside, xs[l], self.n1x[1][l]);
+            self.n1x[2][l] = madd(inside * xs[l], xs[l], self.n1x[2][l]);
             for a in 0..3 {
                 let ra = rows[a][l];
                 self.a1[a][l] += ra;
-                self.ax[a][l] = madd::<F>(ra, xs[l], self.ax[a][l]);
+                self.ax[a][l] = madd(ra, xs[l], self.ax[a][l]);
                 for b in a..3 {
-                    self.aa[a][b][l] = madd::<F>(ra, rows[b][l], self.aa[a][b][l]);
+                    self.aa[a][b][l] = madd(ra, rows[b][l], self.aa[a][b][l]);
                 }
                 for j in 0..2 {
-                    self.ad[a][j][l] = madd::<F>(ra, ds[j][l], self.ad[a][j][l]);
+                    self.ad[a][j][l] = madd(ra, ds[j][l], self.ad[a][j][l]);
                 }
             }
             for j in 0..2 {
                 let dj = ds[j][l];
                 self.d1[j][l] += dj;
-                self.dx[j][l] = madd::<F>(dj, xs[l], self.dx[j][l]);
-                self.dr[j][l] = madd::<F>(dj, rs[l], self.dr[j][l]);
+                self.dx[j][l] = madd(dj, xs[l], self.dx[j][l]);
+                self.dr[j][l] = madd(dj, rs[l], self.dr[j][l]);
                 for i in j..2 {
-                    self.dd[j][i][l] = madd::<F>(dj, ds[i][l], self.dd[j][i][l]);
+                    self.dd[j][i][l] = madd(dj, ds[i][l], self.dd[j][i][l]);
                 }
             }
         }
@@ -407,7 +379,7 @@ impl GnAcc {
 }
 
 #[inline(always)]
-fn gn_body<const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
+fn gn_body(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
     let n = x.len().min(y.len());
     let mut acc = GnAcc::default();
     let (xc, yc) = (x[..n].chunks_exact(L), y[..n].chunks_exact(L));
@@ -415,14 +387,14 @@ fn gn_body<const F: bool>(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint)
     for (xs, ys) in xc.zip(yc) {
         let xs: &[f64; L] = xs.try_into().unwrap_or(&[0.0; L]);
         let ys: &[f64; L] = ys.try_into().unwrap_or(&[0.0; L]);
-        acc.add::<F>(xs, ys, c, law, at);
+        acc.add(xs, ys, c, law, at);
     }
     if !xr.is_empty() {
         let mut xs = [c; L];
         let mut ys = [0.0; L];
         xs[..xr.len()].copy_from_slice(xr);
         ys[..yr.len()].copy_from_slice(yr);
-        acc.add::<F>(&xs, &ys, c, law, at);
+        acc.add(&xs, &ys, c, law, at);
     }
     let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
     let mut out = GnSums {
@@ -535,7 +507,7 @@ mod avx2 {
 
     /// [`super::contact_sums`] for one elastic column: [Σf², Σf, Σf·x, Σf·y].
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn elastic_sums(x: &[f64], y: &[f64], c: f64, law: &Law) -> [f64; 4] {
+    pub(super) fn elastic_sums(x: &[f64], y: &[f64], c: f64, law: &Law) -> Sums<1> {
         let n = x.len().min(y.len());
         let z = _mm256_setzero_pd();
         let (mut ff, mut f1, mut fx, mut fy) = (z, z, z, z);
@@ -558,7 +530,61 @@ mod avx2 {
             fx = _mm256_fmadd_pd(f, xs, fx);
             fy = _mm256_fmadd_pd(f, ys, fy);
         }
-        [hsum(ff), hsum(f1), hsum(fx), hsum(fy)]
+        Sums {
+            ff: [[hsum(ff)]],
+            f1: [hsum(f1)],
+            fx: [hsum(fx)],
+            fy: [hsum(fy)],
+        }
+    }
+
+    /// [`exp4`] on an array (tests).
+    #[cfg(test)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn exp4_lanes(x: [f64; 4]) -> [f64; 4] {
+        let mut out = [0.0; 4];
+        // SAFETY: both arrays hold four f64.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), exp4(_mm256_loadu_pd(x.as_ptr()))) };
+        out
+    }
+
+    /// The Ding-corrected Hertz column and its δ-derivative in four lanes
+    /// at tip positions `xs` for contact point `cv` (all lanes): δ (0 out
+    /// of contact), the in-contact mask, √δ, g = H·δ^1.5·(1 − dδ) and
+    /// g' (masked to 0 out of contact).
+    struct Shape {
+        d: __m256d,
+        inside: __m256d,
+        s: __m256d,
+        g: __m256d,
+        gp: __m256d,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn shape(cv: __m256d, hertz: __m256d, ding: __m256d, xs: __m256d) -> Shape {
+        let z = _mm256_setzero_pd();
+        let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
+        let inside = _mm256_cmp_pd::<_CMP_GT_OQ>(d, z);
+        let s = _mm256_sqrt_pd(d);
+        let hs = _mm256_mul_pd(hertz, s);
+        let g = _mm256_mul_pd(
+            _mm256_mul_pd(hs, d),
+            _mm256_fnmadd_pd(ding, d, _mm256_set1_pd(1.0)),
+        );
+        let dg = _mm256_fnmadd_pd(
+            _mm256_mul_pd(_mm256_set1_pd(2.5), ding),
+            d,
+            _mm256_set1_pd(1.5),
+        );
+        let gp = _mm256_and_pd(_mm256_mul_pd(hs, dg), inside);
+        Shape {
+            d,
+            inside,
+            s,
+            g,
+            gp,
+        }
     }
 
     /// [`super::elastic_jacobian_sums`] in four lanes.
@@ -583,18 +609,7 @@ mod avx2 {
         while i < n {
             let (xs, ys) = load(x, y, i, n, c);
             i += 4;
-            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
-            let inside = _mm256_cmp_pd::<_CMP_GT_OQ>(d, z);
-            let s = _mm256_sqrt_pd(d);
-            let hs = _mm256_mul_pd(hertz, s);
-            let g = _mm256_mul_pd(_mm256_mul_pd(hs, d), _mm256_fnmadd_pd(ding, d, one));
-            let gp = _mm256_and_pd(
-                _mm256_mul_pd(
-                    hs,
-                    _mm256_fnmadd_pd(_mm256_mul_pd(set(2.5), ding), d, set(1.5)),
-                ),
-                inside,
-            );
+            let Shape { inside, g, gp, .. } = shape(cv, hertz, ding, xs);
             let dc = _mm256_mul_pd(m0, gp);
             let f = _mm256_fmadd_pd(m0, g, _mm256_fmadd_pd(slope, xs, off));
             let r = _mm256_and_pd(_mm256_sub_pd(ys, f), inside);
@@ -667,18 +682,13 @@ mod avx2 {
         while i < n {
             let (xs, ys) = load(x, y, i, n, c);
             i += 4;
-            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
-            let inside = _mm256_cmp_pd::<_CMP_GT_OQ>(d, z);
-            let s = _mm256_sqrt_pd(d);
-            let hs = _mm256_mul_pd(hertz, s);
-            let g = _mm256_mul_pd(_mm256_mul_pd(hs, d), _mm256_fnmadd_pd(ding, d, one));
-            let gp = _mm256_and_pd(
-                _mm256_mul_pd(
-                    hs,
-                    _mm256_fnmadd_pd(_mm256_mul_pd(set(2.5), ding), d, set(1.5)),
-                ),
+            let Shape {
+                d,
                 inside,
-            );
+                s,
+                g,
+                gp,
+            } = shape(cv, hertz, ding, xs);
             let e = exp4(_mm256_mul_pd(_mm256_sub_pd(z, a), d));
             let ae = _mm256_mul_pd(a, e);
             let de_dc = _mm256_sub_pd(z, _mm256_mul_pd(ae, _mm256_fnmadd_pd(d, dlnl, one)));
@@ -828,18 +838,23 @@ mod tests {
         let mut worst = 0.0f64;
         for i in 0..200_000 {
             let x = -(i as f64) * 3.5e-3;
-            let (a, b) = (exp_nonpositive::<false>(x), x.exp());
+            let (a, b) = (exp_nonpositive(x), x.exp());
             worst = worst.max(((a - b) / b).abs());
         }
         assert!(worst < 1e-15, "worst relative error {worst:e}");
-        assert_eq!(exp_nonpositive::<false>(0.0), 1.0);
-        assert!(exp_nonpositive::<false>(-1e6) < 1e-300);
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1e6) < 1e-300);
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("fma") {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // The four-lane exponential of the AVX2 bodies.
             for i in 0..1000 {
-                let x = -(i as f64) * 0.7;
-                let (a, b) = (exp_nonpositive::<true>(x), x.exp());
-                assert!(((a - b) / b).abs() < 1e-15, "{x}");
+                let x = [0.0, 1.0, 2.0, 3.0].map(|k: f64| -(4.0 * i as f64 + k) * 0.17);
+                // SAFETY: AVX2 and FMA checked above.
+                let v = unsafe { avx2::exp4_lanes(x) };
+                for l in 0..4 {
+                    let want = x[l].exp();
+                    assert!(((v[l] - want) / want).abs() < 1e-15, "{}", x[l]);
+                }
             }
         }
     }
@@ -864,7 +879,7 @@ mod tests {
             let y: Vec<f64> = (0..n).map(|i| 1e-9 * ((i * 7 % 5) as f64)).collect();
             let c = 1.25e-6;
             let v = gauss_newton_sums(&x, &y, c, &law, &at);
-            let p = gn_body::<false>(&x, &y, c, &law, &at);
+            let p = gn_body(&x, &y, c, &law, &at);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
             for u in 0..3 {
                 assert!(close(v.a1[u], p.a1[u]) && close(v.ax[u], p.ax[u]), "n={n}");
@@ -906,7 +921,7 @@ mod tests {
             let x: Vec<f64> = (0..n).map(|i| 1e-7 * i as f64).collect();
             let y: Vec<f64> = (0..n).map(|i| 1e-9 * ((i * 7 % 5) as f64)).collect();
             let v = elastic_jacobian_sums(&x, &y, 1.25e-6, &law, &at);
-            let p = gn_body::<false>(&x, &y, 1.25e-6, &law, &at);
+            let p = gn_body(&x, &y, 1.25e-6, &law, &at);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
             let pairs = [
                 (v.aa[0][0], p.aa[0][0]),
@@ -939,7 +954,7 @@ mod tests {
             let c = 1.3e-6;
             let s = contact_sums::<3>(&x, &y, c, &law);
             // The portable body (used without AVX2/FMA) agrees too.
-            let portable = sums_body::<3, false>(&x, &y, c, &law);
+            let portable = sums_body::<3>(&x, &y, c, &law);
             for a in 0..3 {
                 let tol = 1e-12 * s.fy[a].abs().max(1e-300);
                 assert!((portable.fy[a] - s.fy[a]).abs() <= tol, "n={n}");

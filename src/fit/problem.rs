@@ -184,6 +184,32 @@ impl Problem {
             )
     }
 
+    /// The force law of the fast path ([`contact_sums`]) at relaxation time
+    /// `lambda` (s): Hertz has no Ding term, elastic models no Maxwell or
+    /// viscous column.
+    pub(crate) fn law(&self, lambda: f64) -> contact_sums::Law {
+        let g = &self.geometry;
+        let kvm = self.model == ModelKind::Kvm;
+        contact_sums::Law {
+            hertz: 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt(),
+            ding: if self.model == ModelKind::HertzPara {
+                0.0
+            } else {
+                0.15 / g.radius
+            },
+            a: if kvm {
+                kvm::ALPHA1 / (self.velocity * lambda)
+            } else {
+                0.0
+            },
+            visc: if kvm {
+                kvm::ALPHA2 * g.radius.sqrt() * self.velocity
+            } else {
+                0.0
+            },
+        }
+    }
+
     /// The general loop reads suffix sums; the fast path only totals.
     fn needs_suffix(&self) -> bool {
         !self.fast_path()
@@ -270,24 +296,7 @@ impl Problem {
         }
         if self.fast_path() {
             let kvm = self.model == ModelKind::Kvm;
-            let law = contact_sums::Law {
-                hertz,
-                ding: if self.model == ModelKind::HertzPara {
-                    0.0
-                } else {
-                    ding
-                },
-                a: if kvm {
-                    kvm::ALPHA1 / (self.velocity * lambda)
-                } else {
-                    0.0
-                },
-                visc: if kvm {
-                    kvm::ALPHA2 * g.radius.sqrt() * self.velocity
-                } else {
-                    0.0
-                },
-            };
+            let law = self.law(lambda);
             macro_rules! fast {
                 ($m:literal) => {
                     match self.layout.len() {
@@ -503,11 +512,6 @@ impl Problem {
         {
             return None;
         }
-        let g = &self.geometry;
-        let hertz = 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt();
-        let ding = 0.15 / g.radius;
-        let cv = kvm::ALPHA2 * g.radius.sqrt() * self.velocity;
-        let a = kvm::ALPHA1 / (self.velocity * lambda);
         let (model, off, slope) = self.unpack(&sol.theta);
         // Free, non-active linear unknowns (positions in the full layout
         // [E0, E1, η, offset, slope]).
@@ -522,12 +526,7 @@ impl Problem {
             }
         }
         let k = self.x.partition_point(|&x| x < c);
-        let law = contact_sums::Law {
-            hertz,
-            ding,
-            a,
-            visc: cv,
-        };
+        let law = self.law(lambda);
         let at = contact_sums::GnPoint {
             model,
             off,

@@ -383,27 +383,9 @@ fn vectorised_pass(
     slope: f64,
     k: usize,
 ) -> (f64, f64, [[f64; 7]; 7]) {
-    let g = &p.geometry;
     let m = p.m_cols;
     let kvm_model = p.model == ModelKind::Kvm;
-    let law = contact_sums::Law {
-        hertz: 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt(),
-        ding: if p.model == ModelKind::HertzPara {
-            0.0
-        } else {
-            0.15 / g.radius
-        },
-        a: if kvm_model {
-            kvm::ALPHA1 / (p.velocity * lambda)
-        } else {
-            0.0
-        },
-        visc: if kvm_model {
-            kvm::ALPHA2 * g.radius.sqrt() * p.velocity
-        } else {
-            0.0
-        },
-    };
+    let law = p.law(lambda);
     let at = contact_sums::GnPoint {
         model: if kvm_model {
             *model

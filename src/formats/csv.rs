@@ -292,13 +292,7 @@ fn read_scanning(
                         })?);
                     continue;
                 }
-                Column::Time => 0,
-                Column::HeightMeasured => 1,
-                Column::HeightPiezo => 2,
-                Column::Deflection => 3,
-                Column::DeflectionVolts => 4,
-                Column::Force => 5,
-                Column::TipPosition => 6,
+                c => slot_of(*c),
             };
             values[slot] = parse_value(field).map_err(|e| {
                 FormatError::malformed(name, format!("row {row}, column {col:?}: {e}"))
