@@ -23,7 +23,7 @@ const FINALS_REMEMBERED: usize = 4096;
 #[derive(Default)]
 struct Order {
     next: u64,
-    waiting: BTreeMap<u64, Done>,
+    waiting: BTreeMap<u64, Ready>,
 }
 
 #[derive(Default)]
@@ -125,27 +125,30 @@ impl Outbox {
     }
 
     /// Takes a job's results; publishes them, and any that waited on them,
-    /// when it is their turn.
+    /// when it is their turn. The messages are serialised here, before
+    /// the outbox's lock is taken, so the fitting threads do not wait on
+    /// each other's JSON.
     pub(super) fn done(&self, shared: &Shared, done: Done) {
+        let ready = Ready::of(shared, done);
         let Ok(mut st) = self.state.lock() else {
             return;
         };
-        let key = (done.instrument.clone(), done.stage);
+        let key = (ready.instrument.clone(), ready.stage);
         let order = st.order.entry(key.clone()).or_default();
-        order.waiting.insert(done.ticket, done);
-        while let Some(done) = st.order.get_mut(&key).and_then(|o| {
+        order.waiting.insert(ready.ticket, ready);
+        while let Some(ready) = st.order.get_mut(&key).and_then(|o| {
             let d = o.waiting.remove(&o.next)?;
             o.next += 1;
             Some(d)
         }) {
-            self.publish(&mut st, shared, done);
+            self.publish(&mut st, shared, ready);
         }
     }
 
-    fn publish(&self, st: &mut State, shared: &Shared, done: Done) {
+    fn publish(&self, st: &mut State, shared: &Shared, ready: Ready) {
         let counters = &shared.status.counters;
-        let curve = (done.instrument.clone(), done.curve_id.clone());
-        match done.stage {
+        let curve = (ready.instrument.clone(), ready.curve_id.clone());
+        match ready.stage {
             Stage::Final => {
                 super::AtomicCounters::add(&counters.curves_completed, 1);
                 if st.finals.insert(curve.clone()) {
@@ -163,6 +166,50 @@ impl Outbox {
             }
             Stage::Approach => {}
         }
+        if let Some(ev) = ready.failed {
+            self.event_locked(st, shared, ev);
+        }
+        // Fit messages first (what clients wait for), then the curves.
+        for fit in ready.fits {
+            if !fit.ok {
+                super::AtomicCounters::add(&counters.fits_failed, 1);
+            }
+            self.put(st, shared, fit.key, fit.bytes, "afmfit.Fit", now_ns());
+            super::AtomicCounters::add(&counters.fits_published, 1);
+            shared
+                .status
+                .latency(now_ns().saturating_sub(fit.received_ns) as f64 * 1e-9);
+        }
+        for (key, bytes) in ready.curves {
+            self.put(st, shared, key, bytes, "afmfit.FittedCurve", now_ns());
+        }
+    }
+}
+
+/// A fit message serialised for publishing.
+struct ReadyFit {
+    key: String,
+    bytes: Vec<u8>,
+    ok: bool,
+    received_ns: u64,
+}
+
+/// A job's results as they go out: keys and JSON bytes, made by the
+/// fitting thread before it takes the outbox's lock.
+struct Ready {
+    instrument: String,
+    curve_id: String,
+    ticket: u64,
+    stage: Stage,
+    /// The `fit_failed` event, when a final fit failed on its input.
+    failed: Option<EventMsg>,
+    fits: Vec<ReadyFit>,
+    /// Fitted curves: key and bytes.
+    curves: Vec<(String, Vec<u8>)>,
+}
+
+impl Ready {
+    fn of(shared: &Shared, done: Done) -> Ready {
         // A final fit that failed on its input (not shed) is also an event
         // naming the curve and the reason, once per curve.
         let failed: Vec<String> = done
@@ -178,56 +225,49 @@ impl Outbox {
                 )
             })
             .collect();
-        if let (false, Some((f, _))) = (failed.is_empty(), done.fits.first()) {
-            shared
-                .status
-                .error(format!("fit_failed: {}", failed.join("; ")));
-            let ev = EventMsg {
-                schema_version: crate::wire::SCHEMA_VERSION,
-                fitter: shared.config.fitter_id.clone(),
-                time_ns: now_ns(),
-                level: crate::wire::EventLevel::Warning,
-                code: "fit_failed".into(),
-                instrument: Some(f.instrument.clone()),
-                curve_id: Some(f.curve_id.clone()),
-                seq: Some(f.seq),
-                message: format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
-            };
-            self.event_locked(st, shared, ev);
-        }
-        // Fit messages first (what clients wait for), then the curves.
+        let failed = match (failed.is_empty(), done.fits.first()) {
+            (false, Some((f, _))) => {
+                shared
+                    .status
+                    .error(format!("fit_failed: {}", failed.join("; ")));
+                Some(EventMsg {
+                    schema_version: crate::wire::SCHEMA_VERSION,
+                    fitter: shared.config.fitter_id.clone(),
+                    time_ns: now_ns(),
+                    level: crate::wire::EventLevel::Warning,
+                    code: "fit_failed".into(),
+                    instrument: Some(f.instrument.clone()),
+                    curve_id: Some(f.curve_id.clone()),
+                    seq: Some(f.seq),
+                    message: format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
+                })
+            }
+            _ => None,
+        };
+        let mut fits = Vec::with_capacity(done.fits.len());
         let mut curves = Vec::new();
         for (fit, fitted) in done.fits {
-            let t = now_ns();
-            if !fit.result.is_ok() {
-                super::AtomicCounters::add(&counters.fits_failed, 1);
+            fits.push(ReadyFit {
+                key: shared.keys.fits(&fit.instrument, &fit.result.model),
+                bytes: serde_json::to_vec(&fit).unwrap_or_default(),
+                ok: fit.result.is_ok(),
+                received_ns: fit.received_ns,
+            });
+            if let Some(c) = fitted {
+                curves.push((
+                    shared.keys.fitted(&c.instrument, &c.model),
+                    serde_json::to_vec(&c).unwrap_or_default(),
+                ));
             }
-            let key = shared.keys.fits(&fit.instrument, &fit.result.model);
-            let received = fit.received_ns;
-            self.put(
-                st,
-                shared,
-                key,
-                serde_json::to_vec(&fit).unwrap_or_default(),
-                "afmfit.Fit",
-                t,
-            );
-            super::AtomicCounters::add(&counters.fits_published, 1);
-            shared
-                .status
-                .latency(now_ns().saturating_sub(received) as f64 * 1e-9);
-            curves.extend(fitted.map(|c| (c, t)));
         }
-        for (c, t) in curves {
-            let key = shared.keys.fitted(&c.instrument, &c.model);
-            self.put(
-                st,
-                shared,
-                key,
-                serde_json::to_vec(&c).unwrap_or_default(),
-                "afmfit.FittedCurve",
-                t,
-            );
+        Ready {
+            instrument: done.instrument,
+            curve_id: done.curve_id,
+            ticket: done.ticket,
+            stage: done.stage,
+            failed,
+            fits,
+            curves,
         }
     }
 }
