@@ -271,6 +271,38 @@ impl SegmentMsg {
         }
     }
 
+    /// A copy without the sample columns (the CBOR writer's scalars).
+    /// Every field is named, so a new field cannot be forgotten here.
+    pub(crate) fn clone_scalars(&self) -> SegmentMsg {
+        SegmentMsg {
+            schema_version: self.schema_version,
+            instrument: self.instrument.clone(),
+            curve_id: self.curve_id.clone(),
+            curve_index: self.curve_index,
+            segment_index: self.segment_index,
+            kind: self.kind,
+            seq: self.seq,
+            last: self.last,
+            timestamp_ns: self.timestamp_ns,
+            sampling_rate_Hz: self.sampling_rate_Hz,
+            time_s: None,
+            height_measured_m: None,
+            height_piezo_m: None,
+            deflection_m: None,
+            deflection_V: None,
+            force_N: None,
+            tip_position_m: None,
+            spring_constant_N_per_m: self.spring_constant_N_per_m,
+            sensitivity_m_per_V: self.sensitivity_m_per_V,
+            tip_radius_m: self.tip_radius_m,
+            speed_m_per_s: self.speed_m_per_s,
+            position_x_m: self.position_x_m,
+            position_y_m: self.position_y_m,
+            grid_index: self.grid_index,
+            source: self.source.clone(),
+        }
+    }
+
     /// The column called `name` (`force_N`, `time_s`, …), to change it in
     /// place; `None` for a name that is not a column.
     pub fn column_mut(&mut self, name: &str) -> Option<&mut Option<Vec<f64>>> {
