@@ -27,7 +27,10 @@
 //! [`LogOptions::max_file_bytes`] bytes (bytes handed to the file, checked
 //! after each message; the open chunk counts once it is closed) or is older
 //! than [`LogOptions::max_file_age`] (checked per message and on the timer,
-//! the timer only rotating files that hold messages). The next file is
+//! the timer only rotating files that hold messages). A rotated file's
+//! fsync runs on a second thread ("afmfit-mcap-sync"), so the writer goes
+//! on with the next file at once; the file is listed as finished once it
+//! is synced. At a close, every file is synced before `close` returns. The next file is
 //! opened with the next record. Every file gets all channels seen so far
 //! (same ids in every file) and the latest metadata record of every name.
 //!
@@ -400,11 +403,14 @@ struct State {
     failing: bool,
     /// Bytes of finished or abandoned files.
     closed_bytes: u64,
+    /// Syncs rotated files off this thread.
+    syncer: Syncer,
 }
 
 impl State {
     fn new(opts: LogOptions, shared: Arc<Shared>) -> Self {
         State {
+            syncer: Syncer::new(Arc::clone(&shared)),
             opts,
             shared,
             file: None,
@@ -449,7 +455,9 @@ impl State {
                 Command::Close => {}
             }
         }
-        let last = self.finish_file();
+        // Earlier files first, so `files_finished` stays in file order.
+        self.syncer.join();
+        let last = self.finish_file(true);
         let status = self.shared.lock();
         tracing::info!(
             files = status.files_finished.len(),
@@ -492,7 +500,7 @@ impl State {
         if let Some(f) = &self.file {
             if f.messages > 0 && now.duration_since(f.opened_at) >= self.opts.max_file_age {
                 // The error, if any, is recorded in the status.
-                let _ = self.finish_file();
+                let _ = self.finish_file(false);
                 return;
             }
             if now.duration_since(f.last_flush) >= self.opts.flush_interval {
@@ -537,7 +545,7 @@ impl State {
         let now = Instant::now();
         if let Some(f) = &self.file {
             if now.duration_since(f.opened_at) >= self.opts.max_file_age {
-                let _ = self.finish_file();
+                let _ = self.finish_file(false);
             }
         }
         if !self.ensure_file(now) {
@@ -582,7 +590,7 @@ impl State {
             s.bytes_written = self.closed_bytes + bytes;
         }
         if bytes >= self.opts.max_file_bytes {
-            let _ = self.finish_file();
+            let _ = self.finish_file(false);
         } else if flush_due {
             self.flush_now();
         }
@@ -753,43 +761,51 @@ impl State {
     }
 
     /// Finishes the open file, if any (summary, footer, end magic, fsync).
-    fn finish_file(&mut self) -> Result<(), LogError> {
+    /// At rotation (`last` false) the fsync is handed to the [`Syncer`] and
+    /// the file counts as finished once it is synced; the last file at a
+    /// close is synced here, after every earlier one, so its error is the
+    /// close's.
+    fn finish_file(&mut self, last: bool) -> Result<(), LogError> {
         let Some(mut f) = self.file.take() else {
             return Ok(());
         };
-        let result = f
+        let written = f
             .writer
             .finish()
             .map_err(|err| LogError::mcap("cannot finish", &f.path, err))
             .and_then(|_summary| {
-                // finish() wrote everything into the CountingFile; now make
-                // sure it reaches the disk.
+                // finish() wrote everything into the CountingFile; the
+                // buffer goes to the OS here, to the disk at the sync.
                 let sink = f.writer.into_inner();
-                let file = sink
-                    .inner
+                sink.inner
                     .into_inner()
-                    .map_err(|e| LogError::io("cannot write", &f.path, e.into_error()))?;
-                file.sync_all()
-                    .map_err(|e| LogError::io("cannot sync", &f.path, e))
+                    .map_err(|e| LogError::io("cannot write", &f.path, e.into_error()))
             });
         let bytes = f.bytes.load(Ordering::Relaxed);
         self.closed_bytes += bytes;
-        let mut s = self.shared.lock();
-        s.current_file = None;
-        s.current_file_bytes = 0;
-        s.bytes_written = self.closed_bytes;
-        match &result {
-            Ok(()) => {
-                tracing::info!(file = %f.path.display(), messages = f.messages, bytes, "MCAP log file finished");
-                s.files_finished.push(f.path);
-            }
-            Err(_) => {
-                s.files_failed.push(f.path);
-                s.messages_written -= f.unflushed.min(s.messages_written);
-                s.messages_dropped += f.unflushed;
-            }
+        {
+            let mut s = self.shared.lock();
+            s.current_file = None;
+            s.current_file_bytes = 0;
+            s.bytes_written = self.closed_bytes;
         }
-        drop(s);
+        let job = SyncJob {
+            path: f.path,
+            messages: f.messages,
+            bytes,
+            unflushed: f.unflushed,
+        };
+        let result = match written {
+            Ok(file) if !last => {
+                self.syncer.send(job, file);
+                Ok(())
+            }
+            Ok(file) => sync_and_record(&self.shared, job, file),
+            Err(err) => {
+                job.record(&self.shared, Err(&err));
+                Err(err)
+            }
+        };
         if let Err(err) = &result {
             self.record_error(err);
             self.retry_at = Some(Instant::now() + RETRY_INTERVAL);
@@ -842,6 +858,105 @@ impl State {
         let mut s = self.shared.lock();
         s.last_error = Some(err.to_string());
         s.error_count += 1;
+    }
+}
+
+/// A finished file waiting for its fsync.
+struct SyncJob {
+    path: PathBuf,
+    messages: u64,
+    bytes: u64,
+    /// Messages of its last chunk (lost if the file fails now).
+    unflushed: u64,
+}
+
+impl SyncJob {
+    /// Books the file as finished, or as failed with its last chunk's
+    /// messages dropped.
+    fn record(self, shared: &Shared, result: Result<(), &LogError>) {
+        let mut s = shared.lock();
+        match result {
+            Ok(()) => {
+                tracing::info!(file = %self.path.display(), messages = self.messages, bytes = self.bytes, "MCAP log file finished");
+                s.files_finished.push(self.path);
+            }
+            Err(_) => {
+                s.files_failed.push(self.path);
+                s.messages_written -= self.unflushed.min(s.messages_written);
+                s.messages_dropped += self.unflushed;
+            }
+        }
+    }
+}
+
+fn sync_and_record(shared: &Shared, job: SyncJob, file: File) -> Result<(), LogError> {
+    let result = file
+        .sync_all()
+        .map_err(|e| LogError::io("cannot sync", &job.path, e));
+    job.record(shared, result.as_ref().map(|_| ()));
+    result
+}
+
+/// [`sync_and_record`] for a rotated file, its error recorded as the
+/// writer records its own.
+fn sync_rotated(shared: &Shared, job: SyncJob, file: File) {
+    if let Err(err) = sync_and_record(shared, job, file) {
+        tracing::warn!(error = %err, "MCAP log file could not be synced");
+        let mut s = shared.lock();
+        s.last_error = Some(err.to_string());
+        s.error_count += 1;
+    }
+}
+
+/// The fsync of rotated files, on its own thread ("afmfit-mcap-sync").
+/// Syncing a 512 MiB file kept the writer away from its queue for up to
+/// half a second; at 2,000 curves/s the queue filled, the intake waited on
+/// it, and the burst that followed every rotation overflowed the fit queue
+/// (fits shed). Files are synced in the order they were finished.
+struct Syncer {
+    tx: Option<mpsc::Sender<(SyncJob, File)>>,
+    handle: Option<JoinHandle<()>>,
+    shared: Arc<Shared>,
+}
+
+impl Syncer {
+    fn new(shared: Arc<Shared>) -> Self {
+        let (tx, rx) = mpsc::channel::<(SyncJob, File)>();
+        let sh = Arc::clone(&shared);
+        let handle = std::thread::Builder::new()
+            .name("afmfit-mcap-sync".to_owned())
+            .spawn(move || {
+                for (job, file) in rx {
+                    sync_rotated(&sh, job, file);
+                }
+            })
+            .ok();
+        Syncer {
+            tx: handle.is_some().then_some(tx),
+            handle,
+            shared,
+        }
+    }
+
+    /// Queues `file` for its fsync (synced here when no thread could be
+    /// started).
+    fn send(&mut self, job: SyncJob, file: File) {
+        let job = match &self.tx {
+            Some(tx) => match tx.send((job, file)) {
+                Ok(()) => return,
+                Err(mpsc::SendError(back)) => back,
+            },
+            None => (job, file),
+        };
+        sync_rotated(&self.shared, job.0, job.1);
+    }
+
+    /// Waits until every queued file is synced.
+    fn join(&mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
     }
 }
 
@@ -1242,6 +1357,41 @@ mod tests {
             // at most one chunk plus the summary.
             assert!(fs::metadata(f).unwrap().len() < 20_000 + 4096 + 8192);
         }
+        check_rotated(&files, &sent);
+    }
+
+    /// Rotated files are synced off the writer thread and then listed as
+    /// finished while the writer runs on; they read back complete.
+    #[test]
+    fn rotated_files_are_finished_while_writing_goes_on() {
+        let tmp = tempfile::tempdir().unwrap();
+        let o = LogOptions {
+            max_file_bytes: 20_000,
+            chunk_size: 4096,
+            ..opts(tmp.path())
+        };
+        let (log, _) = LogWriter::start(o).unwrap();
+        let schema = json_schema();
+        log.send(run_metadata()).unwrap();
+        let sent: Vec<LogRecord> = (0..500).map(|i| message(i, &schema)).collect();
+        for rec in &sent {
+            log.send(rec.clone()).unwrap();
+        }
+        log.flush().unwrap();
+        let t0 = Instant::now();
+        let finished = loop {
+            let st = log.status();
+            if st.files_finished.len() >= 2 || t0.elapsed() > Duration::from_secs(20) {
+                break st.files_finished;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        assert!(finished.len() >= 2, "{finished:?}");
+        for f in &finished {
+            assert!(is_finished(f).unwrap(), "{}", f.display());
+        }
+        let files = log.close().unwrap();
+        assert_eq!(&files[..finished.len()], &finished[..]);
         check_rotated(&files, &sent);
     }
 
