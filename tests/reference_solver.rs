@@ -1,6 +1,7 @@
 //! The fast separable solver against the reference Nelder-Mead over all
 //! parameters (model.md §6): the same or a lower residual for the elastic
-//! models; for KVM with η fitted, within a bound (a known shortfall).
+//! models and for KVM with η fixed; for KVM with η fitted, within 1e-3
+//! (the Nelder-Mead polish of a flat valley, after the λ-basin probe).
 
 use afmfit::fit::{fit, EtaMode, FitOptions, Solver};
 use afmfit::models::ModelKind;
@@ -10,19 +11,25 @@ use afmfit::synth::{synthesize, SynthParams};
 #[test]
 fn separable_never_worse_than_reference_nelder_mead() {
     let mut ratios = Vec::new();
-    for seed in 0..6u64 {
+    for seed in 0..12u64 {
         let curve = synthesize(&SynthParams::varied(seed), seed);
         let ind = preprocess(&curve, &PreprocessOptions::default()).expect("preprocesses");
-        for model in [
-            ModelKind::HertzPara,
-            ModelKind::SneddonSpherApprox,
-            ModelKind::Ding,
-            ModelKind::Kvm,
+        // η as the default `eta = jump` measures it, then fixed for both
+        // solvers (the reference fits every parameter it is not given).
+        let eta_jump = fit(&ind, &FitOptions::for_model(ModelKind::Kvm)).eta_Pa_s;
+        assert!(eta_jump.is_some(), "seed {seed}: no jump viscosity");
+        for (model, eta_fixed) in [
+            (ModelKind::HertzPara, None),
+            (ModelKind::SneddonSpherApprox, None),
+            (ModelKind::Ding, None),
+            (ModelKind::Kvm, None),
+            (ModelKind::Kvm, eta_jump),
         ] {
-            let opts = FitOptions {
+            let mut opts = FitOptions {
                 eta_mode: EtaMode::Fit,
                 ..FitOptions::for_model(model)
             };
+            opts.fixed.eta = eta_fixed;
             let fast = fit(&ind, &opts);
             let slow = fit(
                 &ind,
@@ -44,14 +51,18 @@ fn separable_never_worse_than_reference_nelder_mead() {
                 slow.evaluations
             );
             let ratio = fast.chi2_N2.unwrap_or(f64::NAN) / slow.chi2_N2.unwrap_or(f64::NAN);
-            println!("{model} seed {seed}: separable/Nelder-Mead chi2 {ratio:.8}");
-            // Elastic: the separable solver reaches the reference's optimum.
-            // KVM with a free η: a known shortfall of the separable search
-            // (up to 3.9 % above the reference on 2 of these 6 curves, where
-            // the reference finds another (λ, η) basin; BENCHMARKS.md §3);
-            // bounded here so that it cannot grow unnoticed.
-            let limit = if model == ModelKind::Kvm {
-                1.05
+            let eta = if eta_fixed.is_some() {
+                " (eta fixed)"
+            } else {
+                ""
+            };
+            println!("{model}{eta} seed {seed}: separable/Nelder-Mead chi2 {ratio:.8}");
+            // The separable solver reaches the reference's optimum. KVM with
+            // a free η: within 1e-3 (2e-4 at worst when measured; before the
+            // λ-basin probe of fit::other_lambda_basin up to 3.9 % above,
+            // in another λ basin; BENCHMARKS.md §3).
+            let limit = if model == ModelKind::Kvm && eta_fixed.is_none() {
+                1.0 + 1e-3
             } else {
                 1.0 + 1e-4
             };

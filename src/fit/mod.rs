@@ -372,6 +372,12 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     let final_opts = with_eta(eta_fixed);
     let problem = ding.reconfigured(ModelKind::Kvm, v, &final_opts);
     let mut opt = search_kvm(&problem, &final_opts, seed.c, warm.as_ref(), false);
+    if final_opts.fixed.eta.is_none()
+        && final_opts.fixed.contact_point.is_none()
+        && final_opts.fixed.lambda.is_none()
+    {
+        opt = other_lambda_basin(&problem, &final_opts, seed.c, opt);
+    }
     opt.evals += evals;
     let mut r = uncertainty::finish(&problem, &opt, &final_opts, ind, jump_info);
     r.velocity_m_per_s = Some(v);
@@ -487,6 +493,14 @@ pub(crate) fn search_elastic(
             } else {
                 (z - a) / 2.0
             };
+            // On more points the optimum can sit just past the coarse
+            // bracket (2 nm past it, 0.24 % lower in χ², on one of the
+            // twelve reference-test curves): the finer stages may widen
+            // their window up to the next candidates.
+            let wide = (
+                cands[b.saturating_sub(2)],
+                cands[(b + 2).min(cands.len() - 1)],
+            );
             // Long curves: an intermediate level (every √step-th point)
             // narrows the bracket before the full data.
             let mut cc = cc;
@@ -501,7 +515,7 @@ pub(crate) fn search_elastic(
                     },
                     cc,
                     half,
-                    (a, z),
+                    wide,
                     0.2 * dx * ms as f64,
                 );
                 evals += n_mid as f64 / ms as f64;
@@ -515,7 +529,7 @@ pub(crate) fn search_elastic(
                 },
                 cc,
                 half,
-                (a, z),
+                wide,
                 1e-2 * dx,
             );
             if fc < best.1 {
@@ -835,6 +849,78 @@ fn search_kvm(
         opts.fixed.contact_point.is_none(),
         (lo, hi),
     )
+}
+
+/// With η free (`eta = fit`) the KVM profile in (c, λ) has separate λ
+/// basins that the scan of [`search_kvm`] can miss: against the reference
+/// Nelder-Mead over all parameters it ended 3.9 % and 0.44 % higher in χ²
+/// on 2 of 6 synthetic curves, each time in another λ basin (the profile
+/// at the reference's λ, c free, reaches the reference's χ²). Here λ is
+/// probed on six levels across its bounds away from the optimum's, each
+/// with a short Brent search of c nearby on all points (coarse data do
+/// not tell these basins apart: on one curve the reference's optimum is
+/// the worse one there); the full search is restarted from the best probe
+/// and kept when its χ² is lower (then at most 2e-4 above the reference
+/// on 12 seeded curves). Only for a free η: with η fixed (as `eta = jump`
+/// fixes it) the search was at or below the reference on all 12, and the
+/// probe would nearly double the fit's cost.
+fn other_lambda_basin(p: &Problem, opts: &FitOptions, c_seed: f64, opt: Optimum) -> Optimum {
+    // Six levels and twelve Brent steps each: eight and twenty reached the
+    // same basins on the test curves (tests/reference_solver.rs).
+    const LEVELS: usize = 6;
+    const STEPS: usize = 12;
+    let map = LambdaMap::new(opts, p.x[0], p.velocity);
+    let (lo, hi) = c_range(&p.x);
+    let xmin = p.x[0];
+    let cost = |c: f64, rho: f64| {
+        if !(c > xmin && c <= hi + (hi - lo)) {
+            return f64::INFINITY;
+        }
+        p.eval(c, map.t_ind(c) * rho.exp()).cost
+    };
+    let width = (map.rho_hi - map.rho_lo) / LEVELS as f64;
+    let rho_opt = (opt.lambda / map.t_ind(opt.c)).ln();
+    let w = (0.1 * (opt.c - xmin)).max(5.0 * (hi - lo) / p.len() as f64);
+    let mut evals = 0usize;
+    let mut probe: Option<(f64, f64, f64)> = None;
+    for i in 0..LEVELS {
+        let rho = map.rho_lo + width * (i as f64 + 0.5);
+        if (rho - rho_opt).abs() < width {
+            continue;
+        }
+        let (c, f) = search::brent(
+            |c| {
+                evals += 1;
+                cost(c, rho)
+            },
+            opt.c - w,
+            opt.c + w,
+            1e-3 * w,
+            STEPS,
+        );
+        if probe.is_none_or(|(_, _, fb)| f < fb) {
+            probe = Some((c, rho, f));
+        }
+    }
+    let mut opt = opt;
+    let Some((c, rho, _)) = probe else {
+        return opt;
+    };
+    let warm = Optimum {
+        c,
+        lambda: map.t_ind(c) * rho.exp(),
+        ..opt
+    };
+    let other = search_kvm(p, opts, c_seed, Some(&warm), false);
+    opt.evals += evals + other.evals + 2;
+    if p.eval(other.c, other.lambda).cost < p.eval(opt.c, opt.lambda).cost {
+        Optimum {
+            evals: opt.evals,
+            ..other
+        }
+    } else {
+        opt
+    }
 }
 
 /// Levenberg-Marquardt refinement of a KVM optimum in (c, ρ) from
