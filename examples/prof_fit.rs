@@ -1,4 +1,4 @@
-use afmfit::fit::{fit, FitOptions};
+use afmfit::fit::{fit, EtaMode, FitOptions};
 use afmfit::models::ModelKind;
 use afmfit::preprocess::{preprocess, PreprocessOptions};
 use afmfit::synth::{synthesize, SynthParams};
@@ -22,7 +22,16 @@ fn main() {
         "ding" => ModelKind::Ding,
         _ => ModelKind::Kvm,
     };
-    let opts = FitOptions::for_model(m);
+    // `kvm-fit`: η fitted from the approach (`--eta fit`) instead of the
+    // default jump estimate.
+    let opts = FitOptions {
+        eta_mode: if model == "kvm-fit" {
+            EtaMode::Fit
+        } else {
+            FitOptions::for_model(m).eta_mode
+        },
+        ..FitOptions::for_model(m)
+    };
     let t = std::time::Instant::now();
     let mut ev = 0usize;
     for i in 0..iters {
