@@ -1333,22 +1333,29 @@ mod tests {
         }
     }
 
-    /// Test 2a: rotation by size.
-    #[test]
-    fn rotation_by_size() {
-        let tmp = tempfile::tempdir().unwrap();
+    /// A log in `dir` rotating at 20,000 bytes (4 KiB chunks), fed the run
+    /// metadata and `n` messages; returns it and the messages.
+    fn rotating_log(dir: &Path, n: u32) -> (LogWriter, Vec<LogRecord>) {
         let o = LogOptions {
             max_file_bytes: 20_000,
             chunk_size: 4096,
-            ..opts(tmp.path())
+            ..opts(dir)
         };
         let (log, _) = LogWriter::start(o).unwrap();
         let schema = json_schema();
         log.send(run_metadata()).unwrap();
-        let sent: Vec<LogRecord> = (0..2000).map(|i| message(i, &schema)).collect();
+        let sent: Vec<LogRecord> = (0..n).map(|i| message(i, &schema)).collect();
         for rec in &sent {
             log.send(rec.clone()).unwrap();
         }
+        (log, sent)
+    }
+
+    /// Test 2a: rotation by size.
+    #[test]
+    fn rotation_by_size() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (log, sent) = rotating_log(tmp.path(), 2000);
         let files = log.close().unwrap();
         assert!(files.len() >= 5, "only {} files", files.len());
         assert_eq!(mcap_files(tmp.path()), files);
@@ -1365,18 +1372,7 @@ mod tests {
     #[test]
     fn rotated_files_are_finished_while_writing_goes_on() {
         let tmp = tempfile::tempdir().unwrap();
-        let o = LogOptions {
-            max_file_bytes: 20_000,
-            chunk_size: 4096,
-            ..opts(tmp.path())
-        };
-        let (log, _) = LogWriter::start(o).unwrap();
-        let schema = json_schema();
-        log.send(run_metadata()).unwrap();
-        let sent: Vec<LogRecord> = (0..500).map(|i| message(i, &schema)).collect();
-        for rec in &sent {
-            log.send(rec.clone()).unwrap();
-        }
+        let (log, sent) = rotating_log(tmp.path(), 500);
         log.flush().unwrap();
         let t0 = Instant::now();
         let finished = loop {
