@@ -2,7 +2,7 @@
 //! parts: a full file system (a size-limited tmpfs), a zenoh router that
 //! goes away and comes back, SIGTERM while curves pour in.
 
-use super::util::{free_port, runtime};
+use super::util::{cbor_publisher, connected, free_port, runtime};
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::{read_messages, summarize};
@@ -127,16 +127,9 @@ fn disk_full_then_space_returns() {
     let rt = runtime();
     rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
-        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
-            .await
-            .unwrap();
-        client.wait_for_fitter(T).await.unwrap();
+        let client = connected(port, T).await;
         let fits = client.fits("*").await.unwrap();
-        let p = client
-            .segment_publisher("disk", WireEncoding::Cbor)
-            .await
-            .unwrap();
-        p.wait_matching(T).await.unwrap();
+        let p = cbor_publisher(&client, "disk", T).await;
         let mut seq = 0;
         let mut send_curves = |id: &str, n: usize| {
             let mut out = Vec::new();
@@ -253,11 +246,7 @@ fn router_goes_away_and_comes_back() {
         client.wait_for_fitter(T).await.unwrap();
         let fits = client.fits("*").await.unwrap();
         let events = client.events("*").await.unwrap();
-        let p = client
-            .segment_publisher("rt", WireEncoding::Cbor)
-            .await
-            .unwrap();
-        p.wait_matching(T).await.unwrap();
+        let p = cbor_publisher(&client, "rt", T).await;
         let mut seq = 0;
         let mut next = |id: &str| {
             let m = SegmentMsg::from_curve(&curve, "rt", id, seq);
@@ -344,15 +333,8 @@ fn sigterm_under_load_finishes_the_log() {
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 7);
     let rt = runtime();
     let sent = rt.block_on(async {
-        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
-            .await
-            .unwrap();
-        client.wait_for_fitter(T).await.unwrap();
-        let p = client
-            .segment_publisher("load", WireEncoding::Cbor)
-            .await
-            .unwrap();
-        p.wait_matching(T).await.unwrap();
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "load", T).await;
         let t0 = Instant::now();
         let mut seq = 0;
         let mut sent = 0;

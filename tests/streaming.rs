@@ -2,7 +2,7 @@
 //! the daemon in this process or as `afmfit serve`, curves published as
 //! segments, fits received, the MCAP log read back.
 
-use super::util::{free_port, runtime};
+use super::util::{cbor_publisher, connected, free_port, runtime};
 use afmfit::curve::Curve;
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
@@ -84,10 +84,7 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
     let rt = runtime();
     let (sent, finals, all, report) = rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
-        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
-            .await
-            .unwrap();
-        client.wait_for_fitter(T).await.unwrap();
+        let client = connected(port, T).await;
         let fits = client.fits("*").await.unwrap();
         let mut sent: Vec<(String, Vec<u8>)> = Vec::new();
         let mut seq = 0;
@@ -390,15 +387,8 @@ fn kill_9_then_restart_recovers_the_log() {
     let rt = runtime();
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 4);
     let (sent_before_last_second, sent_total) = rt.block_on(async {
-        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
-            .await
-            .unwrap();
-        client.wait_for_fitter(T).await.unwrap();
-        let p = client
-            .segment_publisher("k", WireEncoding::Cbor)
-            .await
-            .unwrap();
-        p.wait_matching(T).await.unwrap();
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "k", T).await;
         let t0 = Instant::now();
         let mut stamps = Vec::new();
         let mut seq = 0;
@@ -489,17 +479,10 @@ fn bad_samples_and_a_vanishing_log_directory() {
     let rt = runtime();
     rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
-        let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
-            .await
-            .unwrap();
-        client.wait_for_fitter(T).await.unwrap();
+        let client = connected(port, T).await;
         let events = client.events("*").await.unwrap();
         let fits = client.fits("*").await.unwrap();
-        let p = client
-            .segment_publisher("lab", WireEncoding::Cbor)
-            .await
-            .unwrap();
-        p.wait_matching(T).await.unwrap();
+        let p = cbor_publisher(&client, "lab", T).await;
         let mut seq = 0;
         let mut send = |m: SegmentMsg| {
             let mut m = m;

@@ -80,3 +80,28 @@ pub fn runtime() -> tokio::runtime::Runtime {
         .build()
         .expect("tokio runtime")
 }
+
+/// A client of the fitter on loopback `port` (key prefix `afm`), once it
+/// sees the fitter's liveliness token (waiting at most `t`).
+pub async fn connected(port: u16, t: std::time::Duration) -> afmfit::daemon::client::Client {
+    let client = afmfit::daemon::client::Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
+        .await
+        .expect("client connects");
+    client.wait_for_fitter(t).await.expect("fitter seen");
+    client
+}
+
+/// A CBOR segment publisher for `instrument`, once the fitter subscribes
+/// (waiting at most `t`).
+pub async fn cbor_publisher(
+    client: &afmfit::daemon::client::Client,
+    instrument: &str,
+    t: std::time::Duration,
+) -> afmfit::daemon::client::SegmentPublisher {
+    let p = client
+        .segment_publisher(instrument, afmfit::wire::WireEncoding::Cbor)
+        .await
+        .expect("publisher");
+    p.wait_matching(t).await.expect("fitter subscribed");
+    p
+}
