@@ -90,42 +90,44 @@ fn madd(a: f64, b: f64, c: f64) -> f64 {
     a * b + c
 }
 
+// Constants of both e^x bodies (scalar and four-lane).
+const LOG2E: f64 = std::f64::consts::LOG2_E;
+// ln 2 split (fdlibm): the high part has trailing zero bits, so k·LN2_HI
+// is exact.
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+// 1.5·2^52: adding it rounds to an integer held in the low bits.
+const SHIFT: f64 = 6_755_399_441_055_744.0;
+// Horner coefficients 1/n! of the degree-12 Taylor polynomial.
+const EXP_TAYLOR: [f64; 13] = [
+    1.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+];
+
 /// e^x for x ≤ 0 (clamped at −700, where e^x ≈ 1e-304 is 0 for the fit),
 /// branch-free so that it vectorises: x = k·ln2 + r, |r| ≤ ln2/2, a
 /// degree-12 Taylor polynomial for e^r (relative error < 2e-16) and 2^k
 /// built in the exponent bits.
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
-    const LOG2E: f64 = std::f64::consts::LOG2_E;
-    // ln 2 split (fdlibm): the high part has trailing zero bits, so k·LN2_HI
-    // is exact.
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    // 1.5·2^52: adding it rounds to an integer held in the low bits.
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
     let x = x.clamp(-700.0, 0.0);
     let t = madd(x, LOG2E, SHIFT);
     let k = t - SHIFT;
     let r = madd(-k, LN2_LO, madd(-k, LN2_HI, x));
-    // Horner, 1/n! coefficients.
-    const C: [f64; 13] = [
-        1.0,
-        1.0,
-        1.0 / 2.0,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5040.0,
-        1.0 / 40_320.0,
-        1.0 / 362_880.0,
-        1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
-    ];
-    let mut p = C[12];
+    let mut p = EXP_TAYLOR[12];
     for j in (0..12).rev() {
-        p = madd(p, r, C[j]);
+        p = madd(p, r, EXP_TAYLOR[j]);
     }
     // k is an integer in [−1010, 0]; its two's complement sits in the low
     // bits of t.
@@ -428,7 +430,7 @@ fn gn_body(x: &[f64], y: &[f64], c: f64, law: &Law, at: &GnPoint) -> GnSums {
 /// against about 1.5 here).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{GnPoint, GnSums, Law, Sums};
+    use super::{GnPoint, GnSums, Law, Sums, EXP_TAYLOR, LN2_HI, LN2_LO, LOG2E, SHIFT};
     use std::arch::x86_64::*;
 
     /// e^x for x ≤ 0, four lanes ([`super::exp_nonpositive`]).
@@ -439,28 +441,12 @@ mod avx2 {
             _mm256_max_pd(x, _mm256_set1_pd(-700.0)),
             _mm256_setzero_pd(),
         );
-        let shift = _mm256_set1_pd(6_755_399_441_055_744.0);
-        let t = _mm256_fmadd_pd(x, _mm256_set1_pd(std::f64::consts::LOG2_E), shift);
+        let shift = _mm256_set1_pd(SHIFT);
+        let t = _mm256_fmadd_pd(x, _mm256_set1_pd(LOG2E), shift);
         let k = _mm256_sub_pd(t, shift);
-        let ln2_hi = f64::from_bits(0x3fe6_2e42_fee0_0000);
-        let ln2_lo = f64::from_bits(0x3dea_39ef_3579_3c76);
-        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(ln2_hi), x);
-        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(ln2_lo), r);
-        const C: [f64; 13] = [
-            1.0,
-            1.0,
-            1.0 / 2.0,
-            1.0 / 6.0,
-            1.0 / 24.0,
-            1.0 / 120.0,
-            1.0 / 720.0,
-            1.0 / 5040.0,
-            1.0 / 40_320.0,
-            1.0 / 362_880.0,
-            1.0 / 3_628_800.0,
-            1.0 / 39_916_800.0,
-            1.0 / 479_001_600.0,
-        ];
+        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(LN2_HI), x);
+        let r = _mm256_fnmadd_pd(k, _mm256_set1_pd(LN2_LO), r);
+        const C: [f64; 13] = EXP_TAYLOR;
         let mut p = _mm256_set1_pd(C[12]);
         for j in (0..12).rev() {
             p = _mm256_fmadd_pd(p, r, _mm256_set1_pd(C[j]));
