@@ -500,17 +500,11 @@ mod avx2 {
         let cv = _mm256_set1_pd(c);
         let hertz = _mm256_set1_pd(law.hertz);
         let nding = _mm256_set1_pd(-law.ding);
-        let one = _mm256_set1_pd(1.0);
         let mut i = 0;
         while i < n {
             let (xs, ys) = load(x, y, i, n, c);
             i += 4;
-            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
-            let s = _mm256_sqrt_pd(d);
-            let f = _mm256_mul_pd(
-                _mm256_mul_pd(_mm256_mul_pd(hertz, d), s),
-                _mm256_fmadd_pd(nding, d, one),
-            );
+            let (_, _, f) = ding_hertz(cv, hertz, nding, xs);
             ff = _mm256_fmadd_pd(f, f, ff);
             f1 = _mm256_add_pd(f1, f);
             fx = _mm256_fmadd_pd(f, xs, fx);
@@ -544,6 +538,27 @@ mod avx2 {
         s: __m256d,
         g: __m256d,
         gp: __m256d,
+    }
+
+    /// Indentation d = max(c − x, 0), √d and the Ding force
+    /// hertz·d·√d·(1 − ding·d) (`nding` = −ding), four lanes: the force
+    /// sums' common first step (the Jacobian's [`shape`] multiplies in
+    /// another order, so it keeps its own).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn ding_hertz(
+        cv: __m256d,
+        hertz: __m256d,
+        nding: __m256d,
+        xs: __m256d,
+    ) -> (__m256d, __m256d, __m256d) {
+        let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), _mm256_setzero_pd());
+        let s = _mm256_sqrt_pd(d);
+        let f = _mm256_mul_pd(
+            _mm256_mul_pd(_mm256_mul_pd(hertz, d), s),
+            _mm256_fmadd_pd(nding, d, _mm256_set1_pd(1.0)),
+        );
+        (d, s, f)
     }
 
     #[inline]
@@ -773,17 +788,11 @@ mod avx2 {
         let nding = _mm256_set1_pd(-law.ding);
         let na = _mm256_set1_pd(-law.a);
         let visc = _mm256_set1_pd(law.visc);
-        let one = _mm256_set1_pd(1.0);
         let mut i = 0;
         while i < n {
             let (xs, ys) = load(x, y, i, n, c);
             i += 4;
-            let d = _mm256_max_pd(_mm256_sub_pd(cv, xs), z);
-            let s = _mm256_sqrt_pd(d);
-            let fd = _mm256_mul_pd(
-                _mm256_mul_pd(_mm256_mul_pd(hertz, d), s),
-                _mm256_fmadd_pd(nding, d, one),
-            );
+            let (d, s, fd) = ding_hertz(cv, hertz, nding, xs);
             let g1 = _mm256_mul_pd(fd, exp4(_mm256_mul_pd(na, d)));
             let g2 = _mm256_mul_pd(visc, s);
             s0 = _mm256_add_pd(s0, fd);
