@@ -10,7 +10,8 @@ pub struct ServeArgs {
     /// TOML configuration file (see `--print-config` for every key).
     #[arg(long, short = 'c')]
     pub config: Option<PathBuf>,
-    /// Zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1:7447].
+    /// Zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1:7447,
+    /// or the endpoints a --zenoh-config file names].
     #[arg(long)]
     pub listen: Vec<String>,
     /// Zenoh endpoint to connect to: a router or another peer (repeatable).

@@ -35,6 +35,8 @@ pub struct ServeConfig {
     /// First chunk(s) of every key expression; default `afm`.
     pub key_prefix: String,
     /// Zenoh endpoints to listen on; default `["tcp/127.0.0.1:7447"]`.
+    /// With a zenoh configuration file that lists listen endpoints, the
+    /// file's are used unless this names others than the default.
     pub listen: Vec<String>,
     /// Zenoh endpoints to connect to (routers, other peers); default none.
     pub connect: Vec<String>,
@@ -82,7 +84,7 @@ impl Default for ServeConfig {
         ServeConfig {
             fitter_id: "afmfit".into(),
             key_prefix: "afm".into(),
-            listen: vec!["tcp/127.0.0.1:7447".into()],
+            listen: vec![DEFAULT_LISTEN.into()],
             connect: Vec::new(),
             mode: "peer".into(),
             zenoh_config: None,
@@ -178,7 +180,16 @@ impl ServeConfig {
                 .map_err(|e| ConfigError(format!("zenoh setting {k} = {v}: {e}")))
         };
         set(&mut c, "mode", format!("{:?}", self.mode))?;
-        if self.zenoh_config.is_none() || !self.listen.is_empty() {
+        // The default endpoint stands back for one the file names (a TLS
+        // endpoint, say: listen endpoints other than zenoh's defaults);
+        // endpoints given here replace the file's.
+        let endpoints = |c: &zenoh::Config| c.get_json("listen/endpoints").ok();
+        let file_listens =
+            self.zenoh_config.is_some() && endpoints(&c) != endpoints(&zenoh::Config::default());
+        let default_listen = self.listen.len() == 1 && self.listen[0] == DEFAULT_LISTEN;
+        if (self.zenoh_config.is_none() || !self.listen.is_empty())
+            && !(file_listens && default_listen)
+        {
             set(&mut c, "listen/endpoints", json_list(&self.listen))?;
         }
         if self.zenoh_config.is_none() || !self.connect.is_empty() {
@@ -193,6 +204,9 @@ impl ServeConfig {
         Ok(c)
     }
 }
+
+/// The fitter's listen endpoint when none is configured.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
@@ -280,6 +294,45 @@ mod tests {
             ..ServeConfig::default()
         };
         assert!(c.zenoh().is_err());
+    }
+
+    /// The listen endpoints of a zenoh config file stay unless others are
+    /// given; without any in the file, the default applies.
+    #[test]
+    fn zenoh_file_listen_endpoints_are_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let with = dir.path().join("with.json5");
+        std::fs::write(
+            &with,
+            r#"{ listen: { endpoints: ["tcp/127.0.0.1:17448"] } }"#,
+        )
+        .unwrap();
+        let without = dir.path().join("without.json5");
+        std::fs::write(&without, "{ }").unwrap();
+        let listen = |file: &std::path::Path, listen: &[&str]| {
+            let c = ServeConfig {
+                zenoh_config: Some(file.to_path_buf()),
+                listen: listen.iter().map(|s| s.to_string()).collect(),
+                ..ServeConfig::default()
+            };
+            let z = c.zenoh().unwrap();
+            let v: serde_json::Value =
+                serde_json::from_str(&z.get_json("listen/endpoints").unwrap()).unwrap();
+            v.to_string()
+        };
+        assert!(listen(&with, &[DEFAULT_LISTEN]).contains("17448"));
+        assert!(!listen(&with, &[DEFAULT_LISTEN]).contains("7447\""));
+        let other = listen(&with, &["tcp/127.0.0.1:17449"]);
+        assert!(
+            other.contains("17449") && !other.contains("17448"),
+            "{other}"
+        );
+        assert!(listen(&without, &[DEFAULT_LISTEN]).contains("127.0.0.1:7447"));
+        let none = ServeConfig::default().zenoh().unwrap();
+        assert!(none
+            .get_json("listen/endpoints")
+            .unwrap()
+            .contains("127.0.0.1:7447"));
     }
 
     #[test]
