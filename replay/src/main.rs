@@ -18,6 +18,9 @@ use std::collections::{HashMap, HashSet};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
+
+/// Where the fitter listens by default (`afmfit serve`).
+const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 use std::time::{Duration, Instant};
 
 /// Replays AFM force curves over zenoh to an afmfit fitter.
@@ -28,9 +31,17 @@ struct Args {
     /// `afmfit fit` reads), or `synth:N[:POINTS]` synthetic curves.
     #[arg(required = true)]
     inputs: Vec<String>,
-    /// Zenoh endpoint of the fitter (or a router).
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    /// Zenoh endpoint of the fitter (or a router), repeatable [default:
+    /// tcp/127.0.0.1:7447, or the endpoints a --zenoh-config file names].
+    #[arg(long)]
     connect: Vec<String>,
+    /// Zenoh configuration file (JSON5) to start from: TLS certificates,
+    /// credentials; it then also decides listening and scouting.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// Any zenoh setting, KEY=JSON5 (repeatable), applied last.
+    #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
+    zenoh_set: Vec<String>,
     /// Key prefix.
     #[arg(long, default_value = "afm")]
     prefix: String,
@@ -211,7 +222,23 @@ async fn run(a: Args) -> Result<bool> {
     let wait = a.wait || a.expect.is_some();
     let timeout = Duration::from_secs_f64(a.timeout);
 
-    let client = Client::connect(&a.connect, &a.prefix).await?;
+    let settings = a
+        .zenoh_set
+        .iter()
+        .map(|kv| {
+            kv.split_once('=')
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .with_context(|| format!("--zenoh-set {kv:?}: expected KEY=JSON5"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let connect = if a.connect.is_empty() && a.zenoh_config.is_none() {
+        vec![DEFAULT_ENDPOINT.to_string()]
+    } else {
+        a.connect.clone()
+    };
+    let client =
+        Client::connect_configured(&connect, &a.prefix, a.zenoh_config.as_deref(), &settings)
+            .await?;
     let fitters = client.wait_for_fitter(timeout).await?;
     let models = match client.configure(&fitters[0], "").await {
         Ok(cfg) => cfg

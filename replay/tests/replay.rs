@@ -132,6 +132,53 @@ fn files_then_log_replayed_and_checked_by_a_separate_process() {
     assert_eq!(a, b, "the replayed log's segments are byte-identical");
 }
 
+/// Connection from a zenoh configuration file (the way TLS or
+/// credentials are given): its endpoint is used when `--connect` is not,
+/// and `--zenoh-set` applies on top.
+#[test]
+fn zenoh_config_file_gives_the_endpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cfg = ServeConfig {
+        fitter_id: "zc".into(),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        log_enabled: false,
+        ..ServeConfig::default()
+    };
+    let file = dir.path().join("peer.json5");
+    std::fs::write(
+        &file,
+        format!(
+            "{{ mode: \"peer\", connect: {{ endpoints: [\"tcp/127.0.0.1:{port}\"] }}, \
+             listen: {{ endpoints: [] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"
+        ),
+    )
+    .unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let daemon = rt.block_on(Daemon::start(cfg)).unwrap();
+    let f = file.to_str().unwrap();
+    let (ok, report, text) = replay(&[
+        "--zenoh-config",
+        f,
+        "--zenoh-set",
+        "scouting/gossip/enabled=false",
+        "--wait",
+        "-q",
+        "synth:2",
+    ]);
+    assert!(ok, "replay failed:\n{text}");
+    assert_eq!(report["curves_sent"], 2, "{report}");
+    assert_eq!(report["curves_missing"], 0, "{report}");
+    let (ok, _, text) = replay(&["--zenoh-config", f, "--zenoh-set", "nonsense", "synth:1"]);
+    assert!(!ok);
+    assert!(text.contains("KEY=JSON5"), "{text}");
+    rt.block_on(daemon.stop()).unwrap();
+}
+
 #[test]
 fn bad_arguments_are_explained() {
     let (ok, _, text) = replay(&["--speed", "warp", "synth:1"]);

@@ -27,6 +27,51 @@ impl Client {
     /// Connects to `endpoints` (e.g. `tcp/127.0.0.1:7447`) under key
     /// prefix `prefix`.
     pub async fn connect(endpoints: &[String], prefix: &str) -> Result<Client, DaemonError> {
+        Self::open(Self::config_for(endpoints)?, prefix).await
+    }
+
+    /// [`Client::connect`] from a zenoh configuration file (JSON5: TLS
+    /// certificates, credentials, …), with `settings` (key, JSON5 value)
+    /// applied last. `endpoints`, when not empty, replace the file's
+    /// connect endpoints; the file decides listening and scouting.
+    ///
+    /// ```no_run
+    /// # async fn f() -> Result<(), afmfit::daemon::DaemonError> {
+    /// use afmfit::daemon::client::Client;
+    /// let file = std::path::Path::new("peer-tls.json5");
+    /// let set = [("transport/link/tls/root_ca_certificate".to_string(), "\"ca.pem\"".to_string())];
+    /// let client = Client::connect_configured(&[], "afm", Some(file), &set).await?;
+    /// # Ok(()) }
+    /// ```
+    pub async fn connect_configured(
+        endpoints: &[String],
+        prefix: &str,
+        file: Option<&std::path::Path>,
+        settings: &[(String, String)],
+    ) -> Result<Client, DaemonError> {
+        let Some(file) = file else {
+            let mut c = Self::config_for(endpoints)?;
+            for (k, v) in settings {
+                c.insert_json5(k, v)
+                    .map_err(|e| zerr(format!("{k} = {v}: {e}")))?;
+            }
+            return Self::open(c, prefix).await;
+        };
+        let mut c = zenoh::Config::from_file(file)
+            .map_err(|e| zerr(format!("zenoh config {}: {e}", file.display())))?;
+        if !endpoints.is_empty() {
+            let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
+            c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
+        }
+        for (k, v) in settings {
+            c.insert_json5(k, v)
+                .map_err(|e| zerr(format!("{k} = {v}: {e}")))?;
+        }
+        Self::open(c, prefix).await
+    }
+
+    /// The configuration of [`Client::connect`].
+    fn config_for(endpoints: &[String]) -> Result<zenoh::Config, DaemonError> {
         let mut c = zenoh::Config::default();
         let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
         for (k, v) in [
@@ -37,7 +82,7 @@ impl Client {
         ] {
             c.insert_json5(k, &v).map_err(zerr)?;
         }
-        Self::open(c, prefix).await
+        Ok(c)
     }
 
     /// Opens a session with a zenoh configuration of the caller's (TLS
