@@ -35,6 +35,9 @@ pub struct Constraints {
     pub n: usize,
     /// Constraint rows over the unknowns.
     pub rows: [[f64; MAXP]; MAXC],
+    /// For a bound added by [`Constraints::nonnegative`], its unknown
+    /// (the solve then takes the Cholesky path).
+    bound: [Option<usize>; MAXC],
 }
 
 impl Constraints {
@@ -42,15 +45,30 @@ impl Constraints {
     pub fn nonnegative(&mut self, j: usize) {
         let mut row = [0.0; MAXP];
         row[j] = 1.0;
-        self.push(row);
+        if self.n < MAXC {
+            self.bound[self.n] = Some(j);
+        }
+        self.push_row(row);
     }
 
     /// Adds `row · θ ≥ 0`.
     pub fn push(&mut self, row: [f64; MAXP]) {
         if self.n < MAXC {
+            self.bound[self.n] = None;
+        }
+        self.push_row(row);
+    }
+
+    fn push_row(&mut self, row: [f64; MAXP]) {
+        if self.n < MAXC {
             self.rows[self.n] = row;
             self.n += 1;
         }
+    }
+
+    /// Whether every constraint in use is a bound θ_j ≥ 0.
+    fn bounds_only(&self) -> bool {
+        self.bound[..self.n].iter().all(Option::is_some)
     }
 }
 
@@ -147,24 +165,13 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
     // fixes those unknowns at 0 and the rest solve a smaller
     // positive-definite system (Cholesky), instead of the general KKT
     // system by elimination.
-    let unit_of = |k: usize| {
-        let row = &cons.rows[k];
-        let mut at = None;
-        for (j, &v) in row.iter().enumerate().take(p) {
-            if v == 1.0 && at.is_none() {
-                at = Some(j);
-            } else if v != 0.0 {
-                return None;
-            }
-        }
-        at
-    };
-    let units: Option<Vec<usize>> = (0..cons.n).map(unit_of).collect();
+    let bounds_only = cons.bounds_only();
     let mut best: Option<Solution> = None;
     for mask in 1u32..(1u32 << cons.n) {
-        let solved = match &units {
-            Some(units) => bounded_solve(&ms, &bs, p, units, mask),
-            None => kkt_solve(&ms, &bs, &cs, p, cons.n, mask),
+        let solved = if bounds_only {
+            bounded_solve(&ms, &bs, p, &cons.bound[..cons.n], mask)
+        } else {
+            kkt_solve(&ms, &bs, &cs, p, cons.n, mask)
         };
         let Some(ts) = solved else {
             continue;
@@ -188,19 +195,19 @@ pub fn solve(n: &Normal, cons: &Constraints) -> Solution {
     })
 }
 
-/// The optimum with θ_j = 0 for the unknowns `units[k]` of the constraints
-/// in `mask` and the others free: Cholesky on the free block.
+/// The optimum with θ_j = 0 for the unknowns `bound[k]` of the
+/// constraints in `mask` and the others free: Cholesky on the free block.
 fn bounded_solve(
     ms: &[[f64; MAXP]; MAXP],
     bs: &[f64; MAXP],
     p: usize,
-    units: &[usize],
+    bound: &[Option<usize>],
     mask: u32,
 ) -> Option<[f64; MAXP]> {
     let mut fixed = [false; MAXP];
-    for (k, &j) in units.iter().enumerate() {
-        if mask & (1 << k) != 0 {
-            fixed[j] = true;
+    for (k, j) in bound.iter().enumerate() {
+        if let (true, Some(j)) = (mask & (1 << k) != 0, j) {
+            fixed[*j] = true;
         }
     }
     let mut free = [0usize; MAXP];
@@ -404,8 +411,8 @@ mod tests {
             for j in 0..3 {
                 bounds.nonnegative(j);
             }
-            // The same constraints written so the unit-row test fails
-            // (scaled rows): the general path.
+            // The same constraints as general rows (scaled, added with
+            // push): the KKT path.
             let mut general = Constraints::default();
             for j in 0..3 {
                 let mut row = [0.0; MAXP];

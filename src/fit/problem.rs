@@ -188,25 +188,17 @@ impl Problem {
     /// `lambda` (s): Hertz has no Ding term, elastic models no Maxwell or
     /// viscous column.
     pub(crate) fn law(&self, lambda: f64) -> contact_sums::Law {
-        let g = &self.geometry;
+        let k = self.kernel(lambda);
         let kvm = self.model == ModelKind::Kvm;
         contact_sums::Law {
-            hertz: 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt(),
+            hertz: k.hertz,
             ding: if self.model == ModelKind::HertzPara {
                 0.0
             } else {
-                0.15 / g.radius
+                k.ding
             },
-            a: if kvm {
-                kvm::ALPHA1 / (self.velocity * lambda)
-            } else {
-                0.0
-            },
-            visc: if kvm {
-                kvm::ALPHA2 * g.radius.sqrt() * self.velocity
-            } else {
-                0.0
-            },
+            a: if kvm { k.a } else { 0.0 },
+            visc: if kvm { k.visc } else { 0.0 },
         }
     }
 
@@ -286,8 +278,6 @@ impl Problem {
             };
         }
         let g = &self.geometry;
-        let hertz = 4.0 / 3.0 / (1.0 - g.poisson * g.poisson) * g.radius.sqrt();
-        let ding = 0.15 / g.radius;
         if g.bottom_effect.is_some() || self.model == ModelKind::SneddonSpher {
             if self.m_cols == 1 {
                 return with_p!(1, |d: f64| [elastic_shape(self.model, d, g)]);
@@ -310,12 +300,17 @@ impl Problem {
             }
             return if kvm { fast!(3) } else { fast!(1) };
         }
+        let Kernel {
+            hertz,
+            ding,
+            a,
+            visc: cv,
+            ..
+        } = self.kernel(lambda);
         match self.model {
             ModelKind::HertzPara => with_p!(1, |d: f64| [hertz * d * d.sqrt()]),
             ModelKind::Ding => with_p!(1, |d: f64| [hertz * d * d.sqrt() * (1.0 - ding * d)]),
             ModelKind::Kvm => {
-                let a = kvm::ALPHA1 / (self.velocity * lambda);
-                let cv = kvm::ALPHA2 * g.radius.sqrt() * self.velocity;
                 // exp(−a·δ) along the contact points (δ decreasing): a
                 // recurrence e ← e·exp(a·Δδ) with a degree-6 Taylor factor
                 // for small steps (relative error < 2e-13 per step), reset
