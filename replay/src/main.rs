@@ -225,12 +225,8 @@ async fn run(a: Args) -> Result<bool> {
     let settings = a
         .zenoh_set
         .iter()
-        .map(|kv| {
-            kv.split_once('=')
-                .map(|(k, v)| (k.to_string(), v.to_string()))
-                .with_context(|| format!("--zenoh-set {kv:?}: expected KEY=JSON5"))
-        })
-        .collect::<Result<Vec<_>>>()?;
+        .map(|kv| afmfit::daemon::config::zenoh_setting(kv))
+        .collect::<Result<Vec<_>, _>>()?;
     let connect = if a.connect.is_empty() && a.zenoh_config.is_none() {
         vec![DEFAULT_ENDPOINT.to_string()]
     } else {

@@ -79,11 +79,8 @@ pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
         c.zenoh_config = a.zenoh_config.clone();
     }
     for kv in &a.zenoh_set {
-        let (k, v) = kv
-            .split_once('=')
-            .with_context(|| format!("--zenoh-set {kv:?}: expected KEY=JSON5"))?;
-        c.zenoh_set
-            .insert(k.trim().to_string(), v.trim().to_string());
+        let (k, v) = afmfit::daemon::config::zenoh_setting(kv)?;
+        c.zenoh_set.insert(k, v);
     }
     if pipeline_given {
         use afmfit::models::ModelKind;

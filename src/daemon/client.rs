@@ -49,20 +49,18 @@ impl Client {
         file: Option<&std::path::Path>,
         settings: &[(String, String)],
     ) -> Result<Client, DaemonError> {
-        let Some(file) = file else {
-            let mut c = Self::config_for(endpoints)?;
-            for (k, v) in settings {
-                c.insert_json5(k, v)
-                    .map_err(|e| zerr(format!("{k} = {v}: {e}")))?;
+        let mut c = match file {
+            None => Self::config_for(endpoints)?,
+            Some(file) => {
+                let mut c = zenoh::Config::from_file(file)
+                    .map_err(|e| zerr(format!("zenoh config {}: {e}", file.display())))?;
+                if !endpoints.is_empty() {
+                    let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
+                    c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
+                }
+                c
             }
-            return Self::open(c, prefix).await;
         };
-        let mut c = zenoh::Config::from_file(file)
-            .map_err(|e| zerr(format!("zenoh config {}: {e}", file.display())))?;
-        if !endpoints.is_empty() {
-            let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
-            c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
-        }
         for (k, v) in settings {
             c.insert_json5(k, v)
                 .map_err(|e| zerr(format!("{k} = {v}: {e}")))?;

@@ -205,6 +205,14 @@ impl ServeConfig {
     }
 }
 
+/// A `KEY=JSON5` zenoh setting as the command lines take it
+/// (`--zenoh-set scouting/gossip/enabled=false`): key and value, trimmed.
+pub fn zenoh_setting(kv: &str) -> Result<(String, String), ConfigError> {
+    kv.split_once('=')
+        .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+        .ok_or_else(|| ConfigError(format!("--zenoh-set {kv:?}: expected KEY=JSON5")))
+}
+
 /// The fitter's listen endpoint when none is configured.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
