@@ -318,13 +318,18 @@ mod fast {
                 .filter(|&n| n <= self.b.len() - self.i)
         }
 
+        /// A text string of `arg` bytes (its head already read).
+        fn str_of(&mut self, arg: u64) -> Option<&'a str> {
+            let n = self.len(arg)?;
+            std::str::from_utf8(self.take(n)?).ok()
+        }
+
         fn text(&mut self) -> Option<&'a str> {
             let (major, _, arg) = self.head()?;
             if major != 3 {
                 return None;
             }
-            let n = self.len(arg)?;
-            std::str::from_utf8(self.take(n)?).ok()
+            self.str_of(arg)
         }
 
         fn scalar(&mut self, depth: usize) -> Option<serde_json::Value> {
@@ -336,10 +341,7 @@ mod fast {
             Some(match major {
                 0 => J::from(arg),
                 1 => J::from(-1 - i64::try_from(arg).ok()?),
-                3 => {
-                    let n = self.len(arg)?;
-                    J::String(std::str::from_utf8(self.take(n)?).ok()?.to_string())
-                }
+                3 => J::String(self.str_of(arg)?.to_string()),
                 4 => {
                     let n = self.len(arg)?;
                     J::Array(
