@@ -56,34 +56,64 @@ fn parse_value(field: &str) -> Result<f64, String> {
         .map_err(|_| format!("{t:?} is not a number"))
 }
 
-/// Byte offset just past the header row (`header` is a slice of `text`).
-fn header_end(text: &str, header: &str) -> Option<usize> {
-    let start = (header.as_ptr() as usize).checked_sub(text.as_ptr() as usize)?;
-    let end = start + header.len();
-    let rest = text.as_bytes().get(end..)?;
-    Some(
-        end + rest
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(rest.len(), |i| i + 1),
-    )
+/// Parsed data rows, column by column: `cols[slot]` holds the values of a
+/// present column (see [`slot_of`]), `kinds` the segment of each row when
+/// the file has a `segment` column.
+struct Table {
+    cols: [Vec<f64>; 7],
+    present: [bool; 7],
+    kinds: Vec<Option<SegmentKind>>,
+    rows: usize,
+}
+
+impl Table {
+    fn new(columns: &[Option<Column>], capacity: usize) -> Self {
+        let mut present = [false; 7];
+        for c in columns.iter().flatten() {
+            if *c != Column::Segment {
+                present[slot_of(*c)] = true;
+            }
+        }
+        let cols = std::array::from_fn(|i| {
+            if present[i] {
+                Vec::with_capacity(capacity)
+            } else {
+                Vec::new()
+            }
+        });
+        Table {
+            cols,
+            present,
+            kinds: Vec::new(),
+            rows: 0,
+        }
+    }
+
+    /// Appends one row given as a value per slot (NaN where unknown).
+    fn push_row(&mut self, kind: Option<SegmentKind>, values: [f64; 7]) {
+        for (i, v) in values.into_iter().enumerate() {
+            if self.present[i] {
+                self.cols[i].push(v);
+            }
+        }
+        self.kinds.push(kind);
+        self.rows += 1;
+    }
 }
 
 /// The data rows of a plain numeric table, scanned once byte by byte: each
-/// numeric field parsed straight from the bytes (fast-float2), no split,
-/// trim and re-scan per field (that was most of an end-to-end batch run on
-/// the synthetic set). `None` at anything else (the general loop then
-/// reads the file and names the problem).
-#[allow(clippy::type_complexity)]
-fn fast_rows(
-    body: &[u8],
-    sep: u8,
-    columns: &[Option<Column>],
-) -> Option<Vec<(Option<SegmentKind>, [f64; 7])>> {
+/// numeric field parsed straight from the bytes (fast-float2) into its
+/// column, no split, trim and re-scan per field and no row buffer (that
+/// was most of an end-to-end batch run on the synthetic set). Fields of
+/// ignored columns are skipped unparsed (but must be ASCII, unquoted). `None` at
+/// anything else (the general loop then reads the file and names the
+/// problem). Needs each column at most once in the header.
+fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> {
     let blank = |b: u8| b == b' ' || (b == b'\t' && sep != b'\t') || b == b'\r';
-    let mut rows = Vec::with_capacity(body.len() / 64);
-    let mut i = 0;
+    let mut table = Table::new(columns, body.len() / 64);
+    let with_kinds = columns.contains(&Some(Column::Segment));
     let n = body.len();
+    let mut i = 0;
     while i < n {
         while i < n && blank(body[i]) {
             i += 1;
@@ -93,16 +123,17 @@ fn fast_rows(
             continue;
         }
         if i < n && body[i] == b'#' {
-            i += body[i..]
+            let line_end = body[i..]
                 .iter()
                 .position(|&b| b == b'\n')
-                .map_or(n - i, |k| k + 1);
+                .map_or(n, |k| i + k + 1);
+            std::str::from_utf8(&body[i..line_end]).ok()?;
+            i = line_end;
             continue;
         }
         if i >= n {
             break;
         }
-        let mut values = [f64::NAN; 7];
         let mut kind = None;
         for (j, col) in columns.iter().enumerate() {
             while i < n && blank(body[i]) {
@@ -113,6 +144,9 @@ fn fast_rows(
                 Some(Column::Segment) | None => {
                     let start = i;
                     while !end_of_field(i) {
+                        if !body[i].is_ascii() || body[i] == b'"' {
+                            return None;
+                        }
                         i += 1;
                     }
                     if *col == Some(Column::Segment) {
@@ -121,14 +155,17 @@ fn fast_rows(
                     }
                 }
                 Some(c) => {
-                    if !end_of_field(i) {
+                    let v = if end_of_field(i) {
+                        f64::NAN
+                    } else {
                         let (v, used) = fast_float2::parse_partial::<f64, _>(&body[i..]).ok()?;
-                        values[slot_of(*c)] = v;
                         i += used;
                         while i < n && blank(body[i]) {
                             i += 1;
                         }
-                    }
+                        v
+                    };
+                    table.cols[slot_of(*c)].push(v);
                 }
             }
             let last = j + 1 == columns.len();
@@ -143,9 +180,93 @@ fn fast_rows(
                 return None;
             }
         }
-        rows.push((kind, values));
+        if with_kinds {
+            table.kinds.push(kind);
+        }
+        table.rows += 1;
     }
-    Some(rows)
+    Some(table)
+}
+
+/// The data rows by the general loop: the csv crate's reader for quoted
+/// fields, else split lines and fields of the text. Names the row and
+/// column of the first field that is not a number.
+fn general_rows(
+    name: &str,
+    bytes: &[u8],
+    reader: Option<&mut ::csv::Reader<&[u8]>>,
+    delimiter: u8,
+    columns: &[Option<Column>],
+) -> Result<Table, FormatError> {
+    let text = std::str::from_utf8(bytes)
+        .map_err(|e| FormatError::malformed(name, format!("not UTF-8 text ({e})")))?;
+    let mut table = Table::new(columns, 0);
+    let n_fields = columns.len();
+    let mut parse_row = |fields: &mut dyn Iterator<Item = &str>,
+                         row: usize|
+     -> Result<(), FormatError> {
+        let mut values = [f64::NAN; 7];
+        let mut kind = None;
+        let mut count = 0usize;
+        for (field, col) in fields.zip(columns) {
+            count += 1;
+            let Some(col) = col else { continue };
+            let slot = match col {
+                Column::Segment => {
+                    kind =
+                        Some(parse_segment(field).map_err(|e| {
+                            FormatError::malformed(name, format!("row {row}: {e}"))
+                        })?);
+                    continue;
+                }
+                c => slot_of(*c),
+            };
+            values[slot] = parse_value(field).map_err(|e| {
+                FormatError::malformed(name, format!("row {row}, column {col:?}: {e}"))
+            })?;
+        }
+        if count != n_fields {
+            return Err(FormatError::malformed(
+                name,
+                format!("row {row}: found {count} fields, expected {n_fields} as in the header"),
+            ));
+        }
+        table.push_row(kind, values);
+        Ok(())
+    };
+    if let Some(reader) = reader {
+        // Quoted fields: the csv crate's full reader.
+        let mut record = ::csv::StringRecord::new();
+        let mut row = 2usize;
+        loop {
+            match reader.read_record(&mut record) {
+                Ok(true) => {}
+                Ok(false) => break,
+                Err(e) => return Err(FormatError::malformed(name, format!("row {row}: {e}"))),
+            }
+            parse_row(&mut record.iter(), row)?;
+            row += 1;
+        }
+    } else {
+        // Plain numeric tables the byte scanner did not take: split lines
+        // and fields of the validated text.
+        let mut row = 1usize;
+        let mut header_seen = false;
+        let sep = delimiter as char;
+        for line in text.lines() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            if !header_seen {
+                header_seen = true;
+                continue;
+            }
+            row += 1;
+            parse_row(&mut line.split(sep).map(str::trim), row)?;
+        }
+    }
+    Ok(table)
 }
 
 /// Slot of a numeric column in a parsed row.
@@ -208,25 +329,35 @@ fn read_scanning(
     opts: &ReadOptions,
     fast: bool,
 ) -> Result<Vec<Curve>, FormatError> {
-    let text = std::str::from_utf8(bytes)
-        .map_err(|e| FormatError::malformed(name, format!("not UTF-8 text ({e})")))?;
+    // Only the lines up to the header need to be text here: the byte
+    // scanner checks the rest as it goes, and the general loop below
+    // validates the whole file.
+    let not_text =
+        |e: std::str::Utf8Error| FormatError::malformed(name, format!("not UTF-8 text ({e})"));
     let mut meta = Metadata {
         format: Some("csv".into()),
         ..Metadata::default()
     };
     let mut header_line = None;
-    for line in text.lines() {
+    let mut line_start = 0;
+    while line_start < bytes.len() {
+        let line_end = bytes[line_start..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |k| line_start + k);
+        let line = std::str::from_utf8(&bytes[line_start..line_end]).map_err(not_text)?;
         let t = line.trim();
         if let Some(rest) = t.strip_prefix('#') {
             if let Some((k, v)) = rest.split_once(':') {
                 apply_meta(&mut meta, k, v);
             }
         } else if !t.is_empty() {
-            header_line = Some(t);
+            header_line = Some((t, line_end));
             break;
         }
+        line_start = line_end + 1;
     }
-    let header_line =
+    let (header_line, header_end) =
         header_line.ok_or_else(|| FormatError::malformed(name, "no header row (file is empty)"))?;
     let delimiter = if header_line.contains('\t') {
         b'\t'
@@ -235,17 +366,18 @@ fn read_scanning(
     } else {
         b','
     };
-    let quoted = bytes.contains(&b'"');
     // The csv crate's reader only for quoted fields (building it costs
-    // more than splitting a small file).
-    let mut reader = quoted.then(|| {
+    // more than splitting a small file); the byte scanner stops at any
+    // quote in the body, and the general loop then takes this reader.
+    let csv_reader = || {
         ::csv::ReaderBuilder::new()
             .delimiter(delimiter)
             .comment(Some(b'#'))
             .flexible(false)
             .trim(::csv::Trim::All)
             .from_reader(bytes)
-    });
+    };
+    let mut reader = header_line.contains('"').then(csv_reader);
     let columns: Vec<Option<Column>> = match reader.as_mut() {
         Some(r) => {
             let headers = r
@@ -273,80 +405,32 @@ fn read_scanning(
         ));
     }
 
-    let mut rows: Vec<(Option<SegmentKind>, [f64; 7])> = Vec::new();
-    let n_fields = columns.len();
-    let mut parse_row = |fields: &mut dyn Iterator<Item = &str>,
-                         row: usize|
-     -> Result<(), FormatError> {
-        let mut values = [f64::NAN; 7];
-        let mut kind = None;
-        let mut count = 0usize;
-        for (field, col) in fields.zip(&columns) {
-            count += 1;
-            let Some(col) = col else { continue };
-            let slot = match col {
-                Column::Segment => {
-                    kind =
-                        Some(parse_segment(field).map_err(|e| {
-                            FormatError::malformed(name, format!("row {row}: {e}"))
-                        })?);
-                    continue;
-                }
-                c => slot_of(*c),
-            };
-            values[slot] = parse_value(field).map_err(|e| {
-                FormatError::malformed(name, format!("row {row}, column {col:?}: {e}"))
-            })?;
-        }
-        if count != n_fields {
-            return Err(FormatError::malformed(
-                name,
-                format!("row {row}: found {count} fields, expected {n_fields} as in the header"),
-            ));
-        }
-        rows.push((kind, values));
-        Ok(())
-    };
-    if let Some(reader) = reader.as_mut() {
-        // Quoted fields: the csv crate's full reader.
-        let mut record = ::csv::StringRecord::new();
-        let mut row = 2usize;
-        loop {
-            match reader.read_record(&mut record) {
-                Ok(true) => {}
-                Ok(false) => break,
-                Err(e) => return Err(FormatError::malformed(name, format!("row {row}: {e}"))),
-            }
-            parse_row(&mut record.iter(), row)?;
-            row += 1;
-        }
-    } else if let Some(fast) = header_end(text, header_line)
-        .filter(|_| fast)
-        .and_then(|at| fast_rows(bytes.get(at..).unwrap_or_default(), delimiter, &columns))
-    {
-        rows = fast;
+    // Each column at most once: the byte scanner pushes a value per field,
+    // the general loop keeps the last of repeated columns.
+    let unique = columns
+        .iter()
+        .flatten()
+        .enumerate()
+        .all(|(i, c)| !columns.iter().flatten().skip(i + 1).any(|d| d == c));
+    let scanned = if fast && unique && reader.is_none() {
+        fast_rows(
+            bytes.get(header_end + 1..).unwrap_or_default(),
+            delimiter,
+            &columns,
+        )
     } else {
-        // Plain numeric tables (every file we write or ship): split lines
-        // and fields of the already validated text. With the csv crate's
-        // reader, reading took ~42 % of the CPU of an end-to-end batch run
-        // on the synthetic set (perf); this way ~30 %.
-        let mut row = 1usize;
-        let mut header_seen = false;
-        let sep = delimiter as char;
-        for line in text.lines() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
+        None
+    };
+    let mut table = match scanned {
+        Some(table) => table,
+        None => {
+            if reader.is_none() && bytes.contains(&b'"') {
+                reader = Some(csv_reader());
             }
-            if !header_seen {
-                header_seen = true;
-                continue;
-            }
-            row += 1;
-            parse_row(&mut line.split(sep).map(str::trim), row)?;
+            general_rows(name, bytes, reader.as_mut(), delimiter, &columns)?
         }
-    }
-    if rows.is_empty() {
+    };
+    if table.rows == 0 {
         return Err(FormatError::malformed(name, "header but no data rows"));
     }
 
@@ -360,45 +444,49 @@ fn read_scanning(
         } else {
             2
         };
-        let turn = rows
+        let turn = table.cols[slot]
             .iter()
             .enumerate()
-            .filter(|(_, r)| r.1[slot].is_finite())
-            .min_by(|a, b| a.1 .1[slot].total_cmp(&b.1 .1[slot]))
+            .filter(|(_, v)| v.is_finite())
+            .min_by(|a, b| a.1.total_cmp(b.1))
             .map(|(i, _)| i)
-            .unwrap_or(rows.len() - 1);
-        for (i, r) in rows.iter_mut().enumerate() {
-            r.0 = Some(if i <= turn {
-                SegmentKind::Approach
-            } else {
-                SegmentKind::Retract
-            });
-        }
+            .unwrap_or(table.rows - 1);
+        table.kinds = (0..table.rows)
+            .map(|i| {
+                Some(if i <= turn {
+                    SegmentKind::Approach
+                } else {
+                    SegmentKind::Retract
+                })
+            })
+            .collect();
     }
 
+    // One segment per run of rows of the same kind.
     let mut segments: Vec<Segment> = Vec::new();
-    for (kind, v) in rows {
-        let kind = kind.unwrap_or(SegmentKind::Approach);
-        if segments.last().map(|s| s.kind) != Some(kind) {
-            segments.push(Segment::new(kind));
+    let mut run_start = 0;
+    for i in 1..=table.rows {
+        let kind_of = |r: usize| table.kinds[r].unwrap_or(SegmentKind::Approach);
+        if i < table.rows && kind_of(i) == kind_of(run_start) {
+            continue;
         }
-        let Some(seg) = segments.last_mut() else {
-            continue; // unreachable: pushed above
-        };
-        let cols: [(&mut Vec<f64>, bool); 7] = [
-            (&mut seg.time, has(Column::Time)),
-            (&mut seg.height_measured, has(Column::HeightMeasured)),
-            (&mut seg.height_piezo, has(Column::HeightPiezo)),
-            (&mut seg.deflection, has(Column::Deflection)),
-            (&mut seg.deflection_volts, has(Column::DeflectionVolts)),
-            (&mut seg.force, has(Column::Force)),
-            (&mut seg.tip_position, has(Column::TipPosition)),
+        let mut seg = Segment::new(kind_of(run_start));
+        let cols: [&mut Vec<f64>; 7] = [
+            &mut seg.time,
+            &mut seg.height_measured,
+            &mut seg.height_piezo,
+            &mut seg.deflection,
+            &mut seg.deflection_volts,
+            &mut seg.force,
+            &mut seg.tip_position,
         ];
-        for ((col, present), value) in cols.into_iter().zip(v) {
-            if present {
-                col.push(value);
+        for (slot, col) in cols.into_iter().enumerate() {
+            if table.present[slot] {
+                *col = table.cols[slot][run_start..i].to_vec();
             }
         }
+        segments.push(seg);
+        run_start = i;
     }
     if let Some(k) = opts.spring_constant {
         meta.spring_constant = Some(k);
@@ -480,6 +568,34 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("row 3") && e.contains("not a number"), "{e}");
+    }
+
+    #[test]
+    fn quotes_repeats_and_bytes_the_scanner_leaves_to_the_general_loop() {
+        let opts = ReadOptions::default();
+        // A quoted field under a plain header: the csv crate's reader.
+        let c = &read(
+            "q.csv",
+            b"tip_position_m,force_N,note\n1e-6,0,\"a,b\"\n0,1e-9,x\n",
+            &opts,
+        )
+        .expect("reads")[0];
+        assert_eq!(c.segments[0].tip_position, vec![1e-6, 0.0]);
+        assert_eq!(c.segments[0].force, vec![0.0, 1e-9]);
+        // A repeated column: the last one counts, as in the general loop.
+        let c = &read(
+            "r.csv",
+            b"tip_position_m,force_N,force_N\n1e-6,1,2\n",
+            &opts,
+        )
+        .expect("reads")[0];
+        assert_eq!(c.segments[0].force, vec![2.0]);
+        // Not UTF-8 in an ignored column is still an error.
+        let e = read("u.csv", b"tip_position_m,force_N,x\n1e-6,0,\xff\n", &opts).unwrap_err();
+        assert!(e.to_string().contains("UTF-8"), "{e}");
+        // A row missing its newline at the end of the file still counts.
+        let c = &read("n.csv", b"tip_position_m,force_N\n1e-6,0\n0,1e-9", &opts).expect("reads")[0];
+        assert_eq!(c.segments[0].len(), 2);
     }
 
     #[test]
