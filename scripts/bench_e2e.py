@@ -3,7 +3,7 @@
 the same run, on the same machine.
 
     scripts/bench_e2e.py [--jobs 2] [--repeat 5] [--models kvm,hertz_para]
-                         [--data ../shared/data/synth]
+                         [--data ../shared/data/synth] [--parts]
 
 afmfit: the whole process (start, read every CSV, preprocess, fit every
 model, write the table), best and median of --repeat runs.
@@ -12,8 +12,48 @@ the same curves and models over the same number of worker processes; its
 pipeline time (load + preprocess + fits, workers already started) and its
 whole process time. The nanite virtual environment is made by
 scripts/nanite/setup.sh when missing. Prints a Markdown table.
+
+--parts: where afmfit's whole-process time goes, instead of the nanite
+comparison: process start alone (/bin/true, `afmfit --version`), the fit
+with Hertz alone and with the models given, on one and on --jobs workers
+(all alternated, --repeat runs each: wall and CPU time, best and median),
+then the `prof_read` example (parsing and the pipeline in one process, one
+thread, files already in memory).
 """
 import argparse, glob, json, os, platform, statistics, subprocess, sys, time
+
+
+def parts(exe, files, models, jobs, repeat):
+    """Times the pieces of an `afmfit fit` run, alternating the commands."""
+    fit = [exe, "fit", *files, "-q", "-o", "/tmp/afmfit_e2e_parts.csv"]
+    mflags = [f for m in models for f in ("-m", m)]
+    cmds = {
+        "/bin/true (process start and exit)": ["/bin/true"],
+        "afmfit --version": [exe, "--version"],
+        "afmfit fit -m hertz_para -j %d" % jobs: [*fit, "-j", str(jobs), "-m", "hertz_para"],
+        "afmfit fit %s -j 1" % " ".join(mflags): [*fit, "-j", "1", *mflags],
+        "afmfit fit %s -j %d" % (" ".join(mflags), jobs): [*fit, "-j", str(jobs), *mflags],
+    }
+    res = {k: ([], []) for k in cmds}
+    for _ in range(repeat):
+        for k, c in cmds.items():
+            t0 = time.perf_counter()
+            p = subprocess.Popen(c, stdout=subprocess.DEVNULL)
+            _, _, ru = os.wait4(p.pid, 0)
+            res[k][0].append(time.perf_counter() - t0)
+            res[k][1].append(ru.ru_utime + ru.ru_stime)
+    print(f"{repeat} runs of each, alternated")
+    print()
+    print("| command | wall best ms | wall median ms | CPU best ms | CPU median ms |")
+    print("|---|---|---|---|---|")
+    for k, (w, c) in res.items():
+        print(f"| `{k}` | {min(w) * 1e3:.2f} | {statistics.median(w) * 1e3:.2f} | "
+              f"{min(c) * 1e3:.2f} | {statistics.median(c) * 1e3:.2f} |")
+    print()
+    subprocess.run(["cargo", "build", "--release", "--quiet", "--example", "prof_read"], cwd=REPO, check=True)
+    prof = os.path.join(REPO, "target", "release", "examples", "prof_read")
+    print("`prof_read %d` (one thread, in memory):" % (4 * repeat))
+    subprocess.run([prof, str(4 * repeat), *files], check=True)
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NANITE_MODELS = {"kvm": "hertz_corr_visco_KVM", "hertz_para": "hertz_para",
@@ -37,6 +77,7 @@ def main():
     ap.add_argument("--models", default="kvm,hertz_para")
     ap.add_argument("--data", default=os.path.join(REPO, "..", "shared", "data", "synth"))
     ap.add_argument("--skip-nanite", action="store_true")
+    ap.add_argument("--parts", action="store_true", help="time the pieces of afmfit's run instead")
     a = ap.parse_args()
     files = sorted(glob.glob(os.path.join(a.data, "curve_*.csv")))
     if not files:
@@ -44,6 +85,11 @@ def main():
     models = a.models.split(",")
     subprocess.run(["cargo", "build", "--release", "--quiet", "--bin", "afmfit"], cwd=REPO, check=True)
     exe = os.path.join(REPO, "target", "release", "afmfit")
+    if a.parts:
+        print(f"machine: {os.cpu_count()} cores, {cpu_name()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+        print(f"curves: {len(files)} from {a.data}")
+        parts(exe, files, models, a.jobs, a.repeat)
+        return
     cmd = [exe, "fit", *files, "-q", "-j", str(a.jobs), "-o", "/tmp/afmfit_e2e.csv"]
     for m in models:
         cmd += ["-m", m]
