@@ -20,7 +20,8 @@
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
 //! - [`synth`]: seeded synthetic curves with known parameters;
 //! - [`synth_jpk`]: synthetic JPK force maps of such curves (reader tests, benchmarks);
-//! - [`linefit`]: the small straight-line fits several steps share.
+//! - [`linefit`]: the small straight-line fits several steps share;
+//! - [`logging`]: the binaries' log set-up (stderr, `RUST_LOG`).
 //!
 //! ```
 //! use afmfit::pipeline::{run_curve, PipelineOptions};
@@ -48,6 +49,7 @@ pub mod daemon;
 pub mod fit;
 pub mod formats;
 pub mod linefit;
+pub mod logging;
 pub mod mcap_log;
 pub mod models;
 pub mod output;

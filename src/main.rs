@@ -219,13 +219,7 @@ struct SynthArgs {
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    afmfit::logging::init();
     use clap::{Args, CommandFactory, FromArgMatches};
     let matches = Cli::command().get_matches();
     // Pipeline flags given to `serve` replace the config file's pipeline.
