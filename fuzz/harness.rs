@@ -26,7 +26,7 @@ use std::io::Write;
 
 /// Every target: (name of the `fuzz_targets/<name>.rs` file and of the
 /// corpus directory, what it does).
-pub const TARGETS: [(&str, Target); 11] = [
+pub const TARGETS: [(&str, Target); 12] = [
     ("segment_json", Target::SegmentJson),
     ("segment_cbor", Target::SegmentCbor),
     ("jpk", Target::Jpk),
@@ -36,6 +36,7 @@ pub const TARGETS: [(&str, Target); 11] = [
     ("ntmdt", Target::Ntmdt),
     ("igor", Target::Igor),
     ("tab", Target::Tab),
+    ("hdf5", Target::Hdf5),
     ("csv_curve", Target::CsvCurve),
     ("any_file", Target::AnyFile),
 ];
@@ -61,6 +62,8 @@ pub enum Target {
     Igor,
     /// `formats::tab::read`.
     Tab,
+    /// `formats::hdf5::read` (afmformats' HDF5 export).
+    Hdf5,
     /// `formats::csv::read`.
     CsvCurve,
     /// `formats::read_bytes`: the first byte picks the file name's suffix,
@@ -110,6 +113,7 @@ pub fn run(target: Target, data: &[u8]) -> usize {
             false,
         ),
         Target::Tab => file(data, "fuzz.tab", formats::tab::read, false),
+        Target::Hdf5 => file(data, "fuzz.h5", formats::hdf5::read, false),
         Target::CsvCurve => file(data, "fuzz.csv", formats::csv::read, false),
         Target::AnyFile => {
             let Some((&pick, rest)) = data.split_first() else {

@@ -223,6 +223,48 @@ def main():
     th = next(i for i, l in enumerate(tl) if l.startswith(b"# force")) + 1
     out("tab", "v0.13.3.tab", decimate(tab, th, 20))
 
+    # ----- hdf5 (afmformats' export; needs h5py, e.g. .venv-nanite) -----
+    try:
+        import h5py
+        import numpy as np
+    except ImportError:
+        print("hdf5: h5py not importable, hdf5 seeds not written")
+    else:
+        # The real export decimated (every 20th sample) with its attributes,
+        # gzip and Fletcher-32 as afmformats writes them.
+        buf = io.BytesIO()
+        with h5py.File(io.BytesIO(real("fmt-hdf5-fd_version_0.13.3.h5")), "r") as src, \
+                h5py.File(buf, "w") as dst:
+            dst.attrs.update(src.attrs)
+            for key, g in src.items():
+                d = dst.create_group(key)
+                d.attrs.update(g.attrs)
+                for col, ds in g.items():
+                    c = d.create_dataset(col, data=ds[::20], compression="gzip", fletcher32=True)
+                    c.attrs.update(ds.attrs)
+        out("hdf5", "v0.13.3-decimated.h5", buf.getvalue())
+        for label, filters in (("plain", {}), ("gzip-fletcher32", {"compression": "gzip", "fletcher32": True})):
+            buf = io.BytesIO()
+            with h5py.File(buf, "w") as h5:
+                h5.attrs["software"] = "afmformats"
+                h5.attrs["software version"] = "0.18.7"
+                for enum in (0, 1):
+                    g = h5.create_group(str(enum))
+                    for k, v in (("imaging mode", "force-distance"), ("spring constant", 0.05),
+                                 ("sensitivity", 5e-8), ("speed approach", 5e-6), ("rate approach", 2000.0),
+                                 ("enum", enum), ("grid index x", enum), ("grid index y", 0)):
+                        g.attrs[k] = v
+                    n = len(t2)
+                    cols = {"force": (list(f2) + list(f2[::-1]), "N"),
+                            "height (measured)": (list(h2) + list(h2[::-1]), "m"),
+                            "time": ([t for t in t2] + [t + 1 for t in t2], "s")}
+                    for col, (v, unit) in cols.items():
+                        d = g.create_dataset(col, data=np.asarray(v, dtype=float), **filters)
+                        d.attrs["unit"] = unit
+                    d = g.create_dataset("segment", data=np.asarray([0] * n + [1] * n, dtype=np.uint8), **filters)
+                    d.attrs["unit"] = ""
+            out("hdf5", "synthetic-%s.h5" % label, buf.getvalue())
+
     # ----- csv_curve (afmfit's own columns; synthetic) -----
     def csv(sep, with_segment=True, meta=True):
         lines = []

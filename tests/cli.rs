@@ -404,3 +404,55 @@ fn plots_are_written() {
         }
     }
 }
+
+#[test]
+fn directory_scan_takes_every_known_suffix() {
+    // A directory of mixed instrument files: every suffix a reader knows
+    // is fitted (HDF5 and JPK here beside afmfit's CSV), other files left.
+    let dir = tempfile::tempdir().expect("temp dir");
+    synth_into(dir.path(), 1);
+    for name in [
+        "fmt-hdf5-fd_version_0.13.3.h5",
+        "fmt-jpk-fd_spot3-0192.jpk-force",
+    ] {
+        std::fs::copy(shipped(name), dir.path().join(name)).expect("copy");
+    }
+    std::fs::write(dir.path().join("notes.md"), "not a curve").expect("write");
+    let out = afmfit()
+        .arg("fit")
+        .arg(dir.path())
+        .args(["-m", "hertz_para", "-q"])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf8");
+    let mut rdr = csv::Reader::from_reader(text.as_bytes());
+    let headers = rdr.headers().expect("header").clone();
+    let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
+    let mut seen: Vec<(String, String)> = rows
+        .iter()
+        .map(|r| {
+            let source = r.get(col("source")).unwrap_or("");
+            let file = std::path::Path::new(source)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            (file, r.get(col("status")).unwrap_or("").to_string())
+        })
+        .collect();
+    seen.sort();
+    let ok = |f: &str| (f.to_string(), "ok".to_string());
+    assert_eq!(
+        seen,
+        vec![
+            ok("fmt-hdf5-fd_version_0.13.3.h5"),
+            ok("fmt-jpk-fd_spot3-0192.jpk-force"),
+            ok("synth_001.csv"),
+        ]
+    );
+}

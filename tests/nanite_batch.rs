@@ -19,8 +19,7 @@
 //!    lower fails the test;
 //! 3. the number that agree does not drop below what it is today.
 //!
-//! The one file afmfit cannot read (`.h5`, afmformats' HDF5 export; the
-//! same curve is compared through its `.tab` export) is counted apart.
+//! Every file must read (afmformats' HDF5 export included).
 
 use super::util::{num, read_table, shared};
 use afmfit::curve::Curve;
@@ -38,7 +37,6 @@ enum Verdict {
     AfmfitLowerChi2,
     Disagree,
     OtherInput,
-    Unreadable,
 }
 
 #[test]
@@ -64,12 +62,7 @@ fn batch_agrees_with_nanite_on_real_files() {
             .entry(row["file"].clone())
             .or_insert_with(|| read_path(&real.join(&row["file"]), &ReadOptions::default()).ok());
         let Some(curves) = curves else {
-            assert!(
-                row["file"].ends_with(".h5"),
-                "{label}: only the HDF5 export is unreadable"
-            );
-            verdicts.push((row["model"].clone(), Verdict::Unreadable));
-            continue;
+            panic!("{label}: afmfit cannot read the file");
         };
         let curve = &curves[row["curve"].parse::<usize>().expect("curve index")];
         let pre = PreprocessOptions {
@@ -199,12 +192,11 @@ fn batch_agrees_with_nanite_on_real_files() {
         "hertz_corr_visco_KVM",
     ] {
         println!(
-            "{model}: within 2 % {}, afmfit lower chi2 {}, disagree {}, other input {}, unreadable {}",
+            "{model}: within 2 % {}, afmfit lower chi2 {}, disagree {}, other input {}",
             count(model, Verdict::Agree),
             count(model, Verdict::AfmfitLowerChi2),
             count(model, Verdict::Disagree),
             count(model, Verdict::OtherInput),
-            count(model, Verdict::Unreadable)
         );
     }
     assert!(
@@ -223,7 +215,7 @@ fn batch_agrees_with_nanite_on_real_files() {
             .join("\n")
     );
     assert!(
-        count("", Verdict::Agree) >= 70,
+        count("", Verdict::Agree) >= 74,
         "only {} of {} within 2 %",
         count("", Verdict::Agree),
         verdicts.len()

@@ -16,8 +16,10 @@
 //! overrides what the file says.
 
 pub mod afm_workshop;
+mod afmformats_export;
 pub mod chiaro;
 pub mod csv;
+pub mod hdf5;
 pub mod igor;
 pub mod jpk;
 pub mod ntmdt;
@@ -51,7 +53,7 @@ pub enum FormatError {
         source: std::io::Error,
     },
     /// No reader knows this suffix.
-    #[error("{path}: unknown file format (suffix {suffix:?}); known: .csv .tsv .txt .tab .zip .ibw .jpk-force .jpk-force-map .jpk-qi-data .jpk-qi-series")]
+    #[error("{path}: unknown file format (suffix {suffix:?}); known: {}", KNOWN_SUFFIXES.join(" "))]
     UnknownFormat {
         /// The file.
         path: String,
@@ -164,6 +166,13 @@ where
         }
     }
     let bytes = std::fs::read(path).map_err(io)?;
+    if is_hdf5(&name) {
+        // The HDF5 decoder keeps the bytes: handed over, not copied.
+        return Ok(hdf5::read_owned(&name, bytes, opts)?
+            .into_par_iter()
+            .map(f)
+            .collect());
+    }
     if is_jpk(&name) {
         jpk::read_each(&name, &bytes, opts, f)
     } else {
@@ -178,6 +187,11 @@ where
 /// whole (a 1.6 GB map: the read was a serial second before any decoding).
 const MMAP_MIN_BYTES: u64 = 64 << 20;
 
+fn is_hdf5(name: &str) -> bool {
+    let lower = name.to_ascii_lowercase();
+    lower.ends_with(".h5") || lower.ends_with(".hdf5")
+}
+
 fn is_jpk(name: &str) -> bool {
     let lower = name.to_ascii_lowercase();
     [
@@ -190,20 +204,26 @@ fn is_jpk(name: &str) -> bool {
     .any(|s| lower.ends_with(s))
 }
 
+/// The file suffixes a reader knows (matched without regard to case).
+pub const KNOWN_SUFFIXES: [&str; 12] = [
+    ".csv",
+    ".tsv",
+    ".txt",
+    ".tab",
+    ".zip",
+    ".ibw",
+    ".h5",
+    ".hdf5",
+    ".jpk-force",
+    ".jpk-force-map",
+    ".jpk-qi-data",
+    ".jpk-qi-series",
+];
+
 /// True when a reader knows the suffix of `path` (for directory scans).
 pub fn is_known_suffix(path: &Path) -> bool {
     let lower = path.to_string_lossy().to_ascii_lowercase();
-    [
-        ".jpk-force",
-        ".jpk-force-map",
-        ".jpk-qi-data",
-        ".jpk-qi-series",
-        ".csv",
-        ".tsv",
-        ".txt",
-    ]
-    .iter()
-    .any(|s| lower.ends_with(s))
+    KNOWN_SUFFIXES.iter().any(|s| lower.ends_with(s))
 }
 
 /// Reads every curve from the bytes of a file called `name` (the name
@@ -216,6 +236,8 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
         tab::read(name, bytes, opts)
     } else if lower.ends_with(".ibw") {
         igor::read(name, bytes, opts)
+    } else if is_hdf5(name) {
+        hdf5::read(name, bytes, opts)
     } else if lower.ends_with(".zip") {
         if afm_workshop::detect(bytes) {
             afm_workshop::read(name, bytes, opts)

@@ -39,8 +39,9 @@
 //! with `force` and a height column, the field count and numbers of every
 //! row, segment numbers valid for the imaging mode, no empty segment.
 
+use super::afmformats_export::{apply_calibration, curve_index, metadata, segment_kinds};
 use super::{FormatError, ReadOptions};
-use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use crate::curve::{Curve, Segment};
 use serde_json::{Map, Value};
 
 const MAGIC: &str = "# afmformats";
@@ -179,26 +180,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         .get("imaging mode")
         .and_then(Value::as_str)
         .unwrap_or("force-distance");
-    let kinds: &[SegmentKind] = match mode {
-        "force-distance" => &[SegmentKind::Approach, SegmentKind::Retract],
-        "creep-compliance" => &[
-            SegmentKind::Approach,
-            SegmentKind::Pause,
-            SegmentKind::Retract,
-        ],
-        "stress-relaxation" => &[
-            SegmentKind::Pause,
-            SegmentKind::Approach,
-            SegmentKind::Pause,
-            SegmentKind::Retract,
-        ],
-        other => {
-            return Err(FormatError::malformed(
-                name,
-                format!("unknown imaging mode {other:?}"),
-            ))
-        }
-    };
+    let kinds = segment_kinds(mode).map_err(|e| FormatError::malformed(name, e))?;
     let mut segments: Vec<Segment> = kinds.iter().map(|&k| Segment::new(k)).collect();
 
     for (no, line) in lines {
@@ -258,71 +240,15 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         ));
     }
 
-    let mut meta = metadata(&meta_json);
-    // Calibration override rescales the force (F = V·sens·k).
-    let mut scale = 1.0;
-    if let Some(k) = opts.spring_constant {
-        if let Some(old) = meta.spring_constant.filter(|v| *v != 0.0) {
-            scale *= k / old;
-        }
-        meta.spring_constant = Some(k);
-    }
-    if let Some(sens) = opts.sensitivity {
-        if let Some(old) = meta.sensitivity.filter(|v| *v != 0.0) {
-            scale *= sens / old;
-        }
-        meta.sensitivity = Some(sens);
-    }
-    if scale != 1.0 {
-        for s in &mut segments {
-            s.force.iter_mut().for_each(|f| *f *= scale);
-        }
-    }
-    let index = meta_json
-        .get("enum")
-        .and_then(Value::as_u64)
-        .and_then(|i| usize::try_from(i).ok())
-        .unwrap_or(0);
+    let mut meta = metadata(&meta_json, "tab");
+    apply_calibration(&mut meta, &mut segments, opts);
+    let index = curve_index(&meta_json).unwrap_or(0);
     Ok(vec![Curve {
         source: name.to_string(),
         index,
         segments,
         meta,
     }])
-}
-
-fn metadata(m: &Map<String, Value>) -> Metadata {
-    let num = |k: &str| m.get(k).and_then(Value::as_f64).filter(|v| v.is_finite());
-    let text = |k: &str| m.get(k).and_then(Value::as_str).map(str::to_string);
-    let grid = |k: &str| {
-        m.get(k)
-            .and_then(Value::as_u64)
-            .and_then(|v| u32::try_from(v).ok())
-    };
-    let software = match (text("software"), text("software version")) {
-        (Some(s), Some(v)) => Some(format!("{s} {v}")),
-        (s, v) => s.or(v),
-    };
-    let date = match (text("date"), text("time")) {
-        (Some(d), Some(t)) => Some(format!("{d} {t}")),
-        (d, t) => d.or(t),
-    };
-    Metadata {
-        spring_constant: num("spring constant"),
-        sensitivity: num("sensitivity"),
-        tip_radius: None,
-        speed_approach: num("speed approach"),
-        speed_retract: num("speed retract"),
-        sampling_rate: num("rate approach"),
-        setpoint: num("setpoint"),
-        position_x: num("position x"),
-        position_y: num("position y"),
-        grid_index: grid("grid index x").zip(grid("grid index y")),
-        instrument: text("instrument"),
-        software,
-        date,
-        format: Some("tab".into()),
-    }
 }
 
 fn truncate(s: &str) -> String {
@@ -332,6 +258,7 @@ fn truncate(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::curve::SegmentKind;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
         approx, assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies,

@@ -1,0 +1,452 @@
+//! afmformats' HDF5 export (`.h5`), the format PyJibe and afmformats save
+//! curves in.
+//!
+//! Layout: root attributes `software` = `afmformats` and `software
+//! version`; one group per curve named `0`, `1`, … (the curve index), its
+//! attributes the curve's metadata under afmformats' keys (SI, as in the
+//! `.tab` export: `spring constant`, `sensitivity`, `speed approach`,
+//! `rate approach`, `position x`, `imaging mode`, …) and one 1-D dataset
+//! per column, each with a `unit` attribute: `force` (N), `height
+//! (measured)` (m), `height (piezo)` (m), `time` (s), `tip position` (m),
+//! `segment` (uint8, the segment number of the imaging mode: force-distance
+//! 0 approach, 1 retract). afmformats writes the datasets chunked with gzip
+//! and Fletcher-32; the decoding (superblock, B-trees, filters, checksums)
+//! is the `hdf5-reader` crate's, pure Rust.
+//!
+//! Checked: the root attributes (nanite's rating containers, also HDF5,
+//! are named as such), group names, the imaging mode, a `force` and a
+//! position column, float64 data of equal length, each unit as above,
+//! segment numbers valid for the mode, no empty segment. A
+//! [`ReadOptions`] spring constant or sensitivity replaces the file's and
+//! rescales the force (as for `.tab`).
+
+use super::afmformats_export::{apply_calibration, curve_index, metadata, segment_kinds};
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Segment};
+use hdf5_reader::{Attribute, Dataset, Datatype, Hdf5File};
+use serde_json::{Map, Value};
+
+/// The HDF5 signature; a file may start with it at 0, 512, 1024, 2048, …
+const SIGNATURE: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
+
+/// True when an HDF5 signature is where the format allows it.
+pub fn detect(bytes: &[u8]) -> bool {
+    std::iter::once(0usize)
+        .chain((9..32).map(|p| 1usize << p))
+        .take_while(|&at| at < bytes.len())
+        .any(|at| bytes[at..].starts_with(SIGNATURE))
+}
+
+/// The columns afmformats exports: name, unit.
+const COLUMNS: [(&str, &str); 6] = [
+    ("force", "N"),
+    ("height (measured)", "m"),
+    ("height (piezo)", "m"),
+    ("time", "s"),
+    ("tip position", "m"),
+    ("segment", ""),
+];
+
+/// Reads every curve of an afmformats HDF5 export (the bytes are copied
+/// once for the decoder; [`read_owned`] takes them without a copy).
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    read_owned(name, bytes.to_vec(), opts)
+}
+
+/// [`read`] on bytes the decoder may keep (a file read whole).
+///
+/// A panic inside the HDF5 decoder becomes this file's error rather than
+/// the end of the batch: fuzzing (`fuzz/`, target `hdf5`) found integer
+/// overflows in `hdf5-reader`'s heap parsing on malformed files — panics
+/// where overflow checks are on (debug builds), caught by its own bounds
+/// checks where they are off (release).
+pub fn read_owned(
+    name: &str,
+    bytes: Vec<u8>,
+    opts: &ReadOptions,
+) -> Result<Vec<Curve>, FormatError> {
+    let decoded =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(name, bytes, opts)));
+    decoded.unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(FormatError::malformed(
+            name,
+            format!(
+                "the HDF5 decoder failed on this file ({what}); \
+                 it is damaged or not an afmformats export"
+            ),
+        ))
+    })
+}
+
+/// The reading behind [`read_owned`].
+fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let bad = |reason: String| FormatError::malformed(name, reason);
+    if !detect(&bytes) {
+        return Err(bad("no HDF5 signature; not an HDF5 file".into()));
+    }
+    let file =
+        Hdf5File::from_vec(bytes).map_err(|e| bad(format!("not a readable HDF5 file ({e})")))?;
+    let root = file
+        .root_group()
+        .map_err(|e| bad(format!("HDF5 root group: {e}")))?;
+    let root_attrs = attributes(
+        &root
+            .attributes()
+            .map_err(|e| bad(format!("HDF5 root attributes: {e}")))?,
+    );
+    let (groups, _) = root
+        .members()
+        .map_err(|e| bad(format!("HDF5 root group members: {e}")))?;
+    match root_attrs.get("software").and_then(Value::as_str) {
+        Some("afmformats") => {}
+        other => {
+            let names: Vec<&str> = groups.iter().map(|g| g.name()).collect();
+            let what = if names.contains(&"analysis") && names.contains(&"data") {
+                " (a nanite rating container, not a curve file)".to_string()
+            } else {
+                String::new()
+            };
+            return Err(bad(format!(
+                "HDF5 file not written by afmformats{what}: root attribute software = {other:?}; \
+                 only afmformats' HDF5 export is read"
+            )));
+        }
+    }
+    let mut numbered = Vec::with_capacity(groups.len());
+    for g in groups {
+        let Ok(no) = g.name().parse::<usize>() else {
+            return Err(bad(format!(
+                "group {:?} is not a curve number (afmformats names them 0, 1, …)",
+                g.name()
+            )));
+        };
+        numbered.push((no, g));
+    }
+    numbered.sort_by_key(|(no, _)| *no);
+    if numbered.is_empty() {
+        return Err(bad("no curve groups (0, 1, …) in the file".into()));
+    }
+    let mut curves = Vec::with_capacity(numbered.len());
+    for (no, g) in numbered {
+        let at = |reason: String| bad(format!("curve {no}: {reason}"));
+        let attrs = attributes(&g.attributes().map_err(|e| at(format!("attributes: {e}")))?);
+        let mode = attrs
+            .get("imaging mode")
+            .and_then(Value::as_str)
+            .ok_or_else(|| at("no \"imaging mode\" attribute".into()))?;
+        let kinds = segment_kinds(mode).map_err(at)?;
+        let datasets = g.datasets().map_err(|e| at(format!("datasets: {e}")))?;
+        let mut columns: [Option<Vec<f64>>; 6] = Default::default();
+        for d in &datasets {
+            let Some(i) = COLUMNS.iter().position(|(n, _)| *n == d.name()) else {
+                continue; // afmformats' `index` or a column it does not know
+            };
+            columns[i] = Some(column(d, COLUMNS[i]).map_err(at)?);
+        }
+        let [force, height_measured, height_piezo, time, tip_position, segment] = columns;
+        let force = force.ok_or_else(|| at("no \"force\" dataset".into()))?;
+        if height_measured.is_none() && height_piezo.is_none() && tip_position.is_none() {
+            return Err(at(
+                "no \"height (measured)\", \"height (piezo)\" or \"tip position\" dataset".into(),
+            ));
+        }
+        let segment = segment.ok_or_else(|| at("no \"segment\" dataset".into()))?;
+        let n = force.len();
+        let named = [
+            ("height (measured)", &height_measured),
+            ("height (piezo)", &height_piezo),
+            ("time", &time),
+            ("tip position", &tip_position),
+        ];
+        for (col, v) in named.iter().filter_map(|(c, v)| Some((c, v.as_ref()?))) {
+            if v.len() != n {
+                return Err(at(format!(
+                    "dataset {col:?} has {} values, \"force\" has {n}",
+                    v.len()
+                )));
+            }
+        }
+        if segment.len() != n {
+            return Err(at(format!(
+                "dataset \"segment\" has {} values, \"force\" has {n}",
+                segment.len()
+            )));
+        }
+        let mut segments: Vec<Segment> = kinds.iter().map(|&k| Segment::new(k)).collect();
+        for (row, &s) in segment.iter().enumerate() {
+            let seg = segments
+                .get_mut(s as usize)
+                .filter(|_| s >= 0.0 && s.fract() == 0.0);
+            let Some(seg) = seg else {
+                return Err(at(format!(
+                    "sample {row}: segment {s} is not one of 0..{} ({mode})",
+                    kinds.len()
+                )));
+            };
+            seg.force.push(force[row]);
+            let targets = [
+                (&mut seg.height_measured, &height_measured),
+                (&mut seg.height_piezo, &height_piezo),
+                (&mut seg.time, &time),
+                (&mut seg.tip_position, &tip_position),
+            ];
+            for (dst, src) in targets {
+                if let Some(src) = src {
+                    dst.push(src[row]);
+                }
+            }
+        }
+        if let Some(s) = segments.iter().find(|s| s.is_empty()) {
+            return Err(at(format!("no sample in the {} segment", s.kind)));
+        }
+        let mut meta = metadata(&attrs, "hdf5");
+        apply_calibration(&mut meta, &mut segments, opts);
+        curves.push(Curve {
+            source: name.to_string(),
+            index: curve_index(&attrs).unwrap_or(no),
+            segments,
+            meta,
+        });
+    }
+    Ok(curves)
+}
+
+/// Numeric and text attributes as a JSON object (what the shared
+/// afmformats metadata mapping reads); others are left out.
+fn attributes(attrs: &[Attribute]) -> Map<String, Value> {
+    let mut m = Map::new();
+    for a in attrs {
+        let v = match &a.datatype {
+            Datatype::FloatingPoint { .. } => a
+                .read_as_f64()
+                .ok()
+                .and_then(serde_json::Number::from_f64)
+                .map(Value::Number),
+            Datatype::FixedPoint { signed: true, .. } => {
+                a.read_scalar::<i64>().ok().map(Value::from)
+            }
+            Datatype::FixedPoint { signed: false, .. } => {
+                a.read_scalar::<u64>().ok().map(Value::from)
+            }
+            _ => a.read_string().ok().map(Value::String),
+        };
+        if let Some(v) = v {
+            m.insert(a.name.clone(), v);
+        }
+    }
+    m
+}
+
+/// The values of a column dataset, checked for shape, type and unit.
+fn column(d: &Dataset, (col, unit): (&str, &str)) -> Result<Vec<f64>, String> {
+    if d.ndim() != 1 {
+        return Err(format!(
+            "dataset {col:?} has shape {:?}, expected one dimension",
+            d.shape()
+        ));
+    }
+    if let Ok(a) = d.attribute("unit") {
+        let found = a.read_string().unwrap_or_default();
+        if found != unit {
+            return Err(format!(
+                "dataset {col:?} has unit {found:?}, expected {unit:?}"
+            ));
+        }
+    }
+    let read_err = |e: hdf5_reader::error::Error| format!("dataset {col:?}: {e}");
+    match d.dtype() {
+        Datatype::FloatingPoint { size: 8, .. } => Ok(d
+            .read_array::<f64>()
+            .map_err(read_err)?
+            .iter()
+            .copied()
+            .collect()),
+        Datatype::FixedPoint {
+            size: 1,
+            signed: false,
+            ..
+        } if col == "segment" => Ok(d
+            .read_array::<u8>()
+            .map_err(read_err)?
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect()),
+        other => Err(format!(
+            "dataset {col:?} holds {other:?}, expected {}",
+            if col == "segment" { "uint8" } else { "float64" }
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::curve::SegmentKind;
+    use crate::formats::test_support::{
+        approx, assert_detects_only, assert_force_matches_reference, flipped_copies, load,
+        repo_file,
+    };
+
+    const FILE: &str = "fmt-hdf5-fd_version_0.13.3.h5";
+
+    /// The file as shipped in tests/data (a copy of the shared one).
+    fn example() -> Vec<u8> {
+        repo_file(&format!("tests/data/{FILE}")).expect("tests/data holds the HDF5 example")
+    }
+
+    #[test]
+    fn reads_the_example_as_afmformats_does() {
+        let bytes = example();
+        assert!(detect(&bytes));
+        let curves = read(FILE, &bytes, &ReadOptions::default()).expect("read");
+        assert_eq!(curves.len(), 1);
+        let c = &curves[0];
+        assert_eq!(c.index, 0);
+        assert_eq!(c.segments.len(), 2);
+        let (a, r) = (&c.segments[0], &c.segments[1]);
+        assert_eq!(a.kind, SegmentKind::Approach);
+        assert_eq!(r.kind, SegmentKind::Retract);
+        // afmformats 0.18.7 (`afmformats.load_data`) on the same file: 5396
+        // approach and 2400 retract samples, first and last of each column.
+        assert_eq!((a.len(), r.len()), (5396, 2400));
+        for s in [a, r] {
+            assert_eq!(s.height_measured.len(), s.len());
+            assert_eq!(s.height_piezo.len(), s.len());
+            assert_eq!(s.time.len(), s.len());
+            assert!(s.tip_position.is_empty());
+        }
+        let ends = |v: &[f64]| (v[0], v[v.len() - 1]);
+        assert_eq!(
+            ends(&a.force),
+            (-7.36223287566781e-10, 5.302704084247911e-09)
+        );
+        assert_eq!(
+            ends(&a.height_measured),
+            (6.637989440338062e-05, 3.946338523171967e-05)
+        );
+        assert_eq!(
+            ends(&a.height_piezo),
+            (4.8831676742721277e-05, 2.5166159946277312e-05)
+        );
+        assert_eq!(ends(&a.time), (0.0, 2.6975000000000002));
+        assert_eq!(
+            ends(&r.force),
+            (5.320958811488987e-09, -7.838136209659785e-10)
+        );
+        assert_eq!(
+            ends(&r.height_measured),
+            (3.9455740689558794e-05, 6.930648809318443e-05)
+        );
+        assert_eq!(
+            ends(&r.height_piezo),
+            (2.5160591473141833e-05, 5.156977445156542e-05)
+        );
+        assert_eq!(ends(&r.time), (2.698, 3.8975));
+        let m = &c.meta;
+        assert!(approx(m.spring_constant, 0.02230065831827453));
+        assert!(approx(m.sensitivity, 9.120708714532604e-08));
+        assert!(approx(m.speed_approach, 1.111934766493699e-05));
+        assert!(approx(m.speed_retract, 2.4999999999999998e-05));
+        assert!(approx(m.sampling_rate, 2000.0));
+        assert!(approx(m.setpoint, 6.000000000000001e-09));
+        assert!(approx(m.position_x, -0.0021390848214285713));
+        assert!(approx(m.position_y, -0.002565485491071429));
+        assert_eq!(m.instrument.as_deref(), Some("JPK00758-CellHesion-200"));
+        assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
+        assert_eq!(m.format.as_deref(), Some("hdf5"));
+    }
+
+    #[test]
+    fn force_matches_reference() {
+        let c = &read(FILE, &example(), &ReadOptions::default()).expect("read")[0];
+        assert_force_matches_reference(FILE, c);
+    }
+
+    #[test]
+    fn the_shipped_copy_is_the_shared_file() {
+        let Some(shared) = load(FILE) else { return };
+        assert_eq!(shared, example());
+    }
+
+    #[test]
+    fn override_rescales_force() {
+        let bytes = example();
+        let base = &read(FILE, &bytes, &ReadOptions::default()).expect("read")[0];
+        let s0 = base.meta.sensitivity.expect("sensitivity");
+        let opts = ReadOptions {
+            spring_constant: None,
+            sensitivity: Some(0.5 * s0),
+        };
+        let c = &read(FILE, &bytes, &opts).expect("read")[0];
+        assert_eq!(c.meta.sensitivity, Some(0.5 * s0));
+        let (f0, f1) = (base.segments[1].force[7], c.segments[1].force[7]);
+        assert!((f1 - 0.5 * f0).abs() <= 1e-12 * f0.abs());
+    }
+
+    #[test]
+    fn nanite_rating_container_is_named() {
+        let Some(bytes) = load("rate-export_1.7.8.h5") else {
+            return;
+        };
+        assert!(detect(&bytes));
+        let e = read("rate.h5", &bytes, &ReadOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("rate.h5") && e.contains("nanite rating container"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn detect_rejects_other_formats() {
+        assert_detects_only(detect, "fmt-hdf5");
+        assert!(!detect(b""));
+        assert!(!detect(b"\x89HDF\r\n"));
+        let mut late = vec![0u8; 600];
+        late[512..520].copy_from_slice(SIGNATURE);
+        assert!(detect(&late));
+    }
+
+    #[test]
+    fn fuzz_findings_are_errors() {
+        // Inputs on which the decoder overflowed (a panic with overflow
+        // checks on): an error naming the file in every build profile.
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/hdf5");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir)
+            .expect("fuzz/regressions/hdf5")
+            .flatten()
+        {
+            let bytes = std::fs::read(e.path()).expect("read");
+            let e = read("crash.h5", &bytes, &ReadOptions::default()).unwrap_err();
+            assert!(e.to_string().contains("crash.h5"), "{e}");
+            n += 1;
+        }
+        assert!(n >= 1);
+    }
+
+    #[test]
+    fn corrupt_inputs_never_panic() {
+        let bytes = example();
+        let n = bytes.len();
+        for cut in (0..n).step_by((n / 300).max(1)) {
+            let r = read("cut", &bytes[..cut], &ReadOptions::default());
+            // Every cut loses data the curve needs: an error, never a panic.
+            assert!(r.is_err(), "cut at {cut} of {n} was read");
+        }
+        for b in flipped_copies(&bytes, 300, 0x0BAD_5EED_1234_5678) {
+            let _ = detect(&b);
+            if let Ok(curves) = read("flip", &b, &ReadOptions::default()) {
+                assert!(curves.iter().all(|c| !c.segments.is_empty()));
+            }
+        }
+        let e = read("x.h5", b"not hdf5 at all", &ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("x.h5"), "{e}");
+    }
+}
