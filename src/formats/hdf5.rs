@@ -89,6 +89,7 @@ fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, 
     if !detect(&bytes) {
         return Err(bad("no HDF5 signature; not an HDF5 file".into()));
     }
+    let file_len = bytes.len() as u64;
     let file =
         Hdf5File::from_vec(bytes).map_err(|e| bad(format!("not a readable HDF5 file ({e})")))?;
     let root = file
@@ -141,12 +142,36 @@ fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, 
             .ok_or_else(|| at("no \"imaging mode\" attribute".into()))?;
         let kinds = segment_kinds(mode).map_err(at)?;
         let datasets = g.datasets().map_err(|e| at(format!("datasets: {e}")))?;
+        let find = |col: &str| datasets.iter().find(|d| d.name() == col);
+        // Sizes are checked before anything is read: a dataset's shape is
+        // only a claim (HDF5 leaves unwritten chunks to a fill value), and
+        // a damaged header claimed 268 million samples in a 100 KB file
+        // (fuzzing). Every column must have the force column's length,
+        // which must fit the file (float64 measurements do not compress
+        // below ~1/2 with gzip; the bound allows 1/16).
+        let force_set = find("force").ok_or_else(|| at("no \"force\" dataset".into()))?;
+        let n = force_set
+            .num_elements()
+            .map_err(|e| at(format!("dataset \"force\": {e}")))?;
+        let most = (16 * file_len).max(1 << 16);
+        if n > most {
+            return Err(at(format!(
+                "dataset \"force\" claims {n} samples, more than a file of {file_len} bytes can hold"
+            )));
+        }
         let mut columns: [Option<Vec<f64>>; 6] = Default::default();
-        for d in &datasets {
-            let Some(i) = COLUMNS.iter().position(|(n, _)| *n == d.name()) else {
-                continue; // afmformats' `index` or a column it does not know
-            };
-            columns[i] = Some(column(d, COLUMNS[i]).map_err(at)?);
+        for (i, spec) in COLUMNS.iter().enumerate() {
+            let Some(d) = find(spec.0) else { continue };
+            let len = d
+                .num_elements()
+                .map_err(|e| at(format!("dataset {:?}: {e}", spec.0)))?;
+            if len != n {
+                return Err(at(format!(
+                    "dataset {:?} has {len} values, \"force\" has {n}",
+                    spec.0
+                )));
+            }
+            columns[i] = Some(column(d, *spec).map_err(at)?);
         }
         let [force, height_measured, height_piezo, time, tip_position, segment] = columns;
         let force = force.ok_or_else(|| at("no \"force\" dataset".into()))?;
@@ -156,26 +181,15 @@ fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, 
             ));
         }
         let segment = segment.ok_or_else(|| at("no \"segment\" dataset".into()))?;
-        let n = force.len();
-        let named = [
-            ("height (measured)", &height_measured),
-            ("height (piezo)", &height_piezo),
-            ("time", &time),
-            ("tip position", &tip_position),
-        ];
-        for (col, v) in named.iter().filter_map(|(c, v)| Some((c, v.as_ref()?))) {
-            if v.len() != n {
-                return Err(at(format!(
-                    "dataset {col:?} has {} values, \"force\" has {n}",
-                    v.len()
-                )));
-            }
-        }
-        if segment.len() != n {
-            return Err(at(format!(
-                "dataset \"segment\" has {} values, \"force\" has {n}",
-                segment.len()
-            )));
+        if [&height_measured, &height_piezo, &time, &tip_position]
+            .iter()
+            .filter_map(|c| c.as_ref())
+            .chain([&segment])
+            .any(|c| c.len() != force.len())
+        {
+            return Err(at(
+                "a column read back with another length than its shape".into()
+            ));
         }
         let mut segments: Vec<Segment> = kinds.iter().map(|&k| Segment::new(k)).collect();
         for (row, &s) in segment.iter().enumerate() {
