@@ -23,6 +23,33 @@ fn synth_into(dir: &std::path::Path, count: u32) {
     );
 }
 
+/// Runs `afmfit fit PATHS -m hertz_para -q`, checks it succeeded, and
+/// returns (source, status, reason) of each row of the CSV on stdout.
+fn hertz_rows<P: AsRef<std::ffi::OsStr>>(paths: &[P]) -> Vec<(String, String, String)> {
+    let out = afmfit()
+        .arg("fit")
+        .args(paths)
+        .args(["-m", "hertz_para", "-q"])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf8");
+    let mut rdr = csv::Reader::from_reader(text.as_bytes());
+    let headers = rdr.headers().expect("header").clone();
+    let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
+    rdr.records()
+        .map(|r| {
+            let r = r.expect("row");
+            let field = |k: &str| r.get(col(k)).unwrap_or("").to_string();
+            (field("source"), field("status"), field("reason"))
+        })
+        .collect()
+}
+
 #[test]
 fn fit_writes_csv_and_jsonl_with_provenance() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -167,32 +194,12 @@ fn bad_files_give_rows_and_the_batch_goes_on() {
     let cut = dir.path().join("cut.jpk-force");
     std::fs::write(&cut, &jpk[..jpk.len() / 2]).expect("write");
     let missing = dir.path().join("missing.csv");
-    let out = afmfit()
-        .arg("fit")
-        .args([&good, &truncated, &cut, &missing])
-        .args(["-m", "hertz_para", "-q"])
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).expect("utf8");
-    let mut rdr = csv::Reader::from_reader(text.as_bytes());
-    let headers = rdr.headers().expect("header").clone();
-    let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
-    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
+    let rows = hertz_rows(&[&good, &truncated, &cut, &missing]);
     assert_eq!(rows.len(), 4);
     let status = |name: &str| {
         rows.iter()
-            .find(|r| r.get(col("source")).is_some_and(|s| s.ends_with(name)))
-            .map(|r| {
-                (
-                    r.get(col("status")).unwrap_or("").to_string(),
-                    r.get(col("reason")).unwrap_or("").to_string(),
-                )
-            })
+            .find(|r| r.0.ends_with(name))
+            .map(|r| (r.1.clone(), r.2.clone()))
             .expect(name)
     };
     assert_eq!(status("good.csv").0, "ok");
@@ -418,31 +425,14 @@ fn directory_scan_takes_every_known_suffix() {
         std::fs::copy(shipped(name), dir.path().join(name)).expect("copy");
     }
     std::fs::write(dir.path().join("notes.md"), "not a curve").expect("write");
-    let out = afmfit()
-        .arg("fit")
-        .arg(dir.path())
-        .args(["-m", "hertz_para", "-q"])
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).expect("utf8");
-    let mut rdr = csv::Reader::from_reader(text.as_bytes());
-    let headers = rdr.headers().expect("header").clone();
-    let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
-    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
-    let mut seen: Vec<(String, String)> = rows
-        .iter()
-        .map(|r| {
-            let source = r.get(col("source")).unwrap_or("");
-            let file = std::path::Path::new(source)
+    let mut seen: Vec<(String, String)> = hertz_rows(&[dir.path()])
+        .into_iter()
+        .map(|(source, status, _)| {
+            let file = std::path::Path::new(&source)
                 .file_name()
                 .map(|f| f.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            (file, r.get(col("status")).unwrap_or("").to_string())
+            (file, status)
         })
         .collect();
     seen.sort();

@@ -302,8 +302,8 @@ mod tests {
     use super::*;
     use crate::curve::SegmentKind;
     use crate::formats::test_support::{
-        approx, assert_detects_only, assert_force_matches_reference, flipped_copies, load,
-        repo_file,
+        assert_cellhesion_example_meta, assert_detects_only, assert_force_matches_reference,
+        flipped_copies, load, repo_file,
     };
 
     const FILE: &str = "fmt-hdf5-fd_version_0.13.3.h5";
@@ -335,44 +335,32 @@ mod tests {
             assert!(s.tip_position.is_empty());
         }
         let ends = |v: &[f64]| (v[0], v[v.len() - 1]);
-        assert_eq!(
-            ends(&a.force),
-            (-7.36223287566781e-10, 5.302704084247911e-09)
-        );
-        assert_eq!(
-            ends(&a.height_measured),
-            (6.637989440338062e-05, 3.946338523171967e-05)
-        );
-        assert_eq!(
-            ends(&a.height_piezo),
-            (4.8831676742721277e-05, 2.5166159946277312e-05)
-        );
-        assert_eq!(ends(&a.time), (0.0, 2.6975000000000002));
-        assert_eq!(
-            ends(&r.force),
-            (5.320958811488987e-09, -7.838136209659785e-10)
-        );
-        assert_eq!(
-            ends(&r.height_measured),
-            (3.9455740689558794e-05, 6.930648809318443e-05)
-        );
-        assert_eq!(
-            ends(&r.height_piezo),
-            (2.5160591473141833e-05, 5.156977445156542e-05)
-        );
-        assert_eq!(ends(&r.time), (2.698, 3.8975));
-        let m = &c.meta;
-        assert!(approx(m.spring_constant, 0.02230065831827453));
-        assert!(approx(m.sensitivity, 9.120708714532604e-08));
-        assert!(approx(m.speed_approach, 1.111934766493699e-05));
-        assert!(approx(m.speed_retract, 2.4999999999999998e-05));
-        assert!(approx(m.sampling_rate, 2000.0));
-        assert!(approx(m.setpoint, 6.000000000000001e-09));
-        assert!(approx(m.position_x, -0.0021390848214285713));
-        assert!(approx(m.position_y, -0.002565485491071429));
-        assert_eq!(m.instrument.as_deref(), Some("JPK00758-CellHesion-200"));
-        assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
-        assert_eq!(m.format.as_deref(), Some("hdf5"));
+        let expected = [
+            (&a.force, (-7.36223287566781e-10, 5.302704084247911e-09)),
+            (
+                &a.height_measured,
+                (6.637989440338062e-05, 3.946338523171967e-05),
+            ),
+            (
+                &a.height_piezo,
+                (4.8831676742721277e-05, 2.5166159946277312e-05),
+            ),
+            (&a.time, (0.0, 2.6975000000000002)),
+            (&r.force, (5.320958811488987e-09, -7.838136209659785e-10)),
+            (
+                &r.height_measured,
+                (3.9455740689558794e-05, 6.930648809318443e-05),
+            ),
+            (
+                &r.height_piezo,
+                (2.5160591473141833e-05, 5.156977445156542e-05),
+            ),
+            (&r.time, (2.698, 3.8975)),
+        ];
+        for (i, (column, first_last)) in expected.into_iter().enumerate() {
+            assert_eq!(ends(column), first_last, "column {i} of the table");
+        }
+        assert_cellhesion_example_meta(&c.meta, "hdf5");
     }
 
     #[test]

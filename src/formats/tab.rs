@@ -261,8 +261,8 @@ mod tests {
     use crate::curve::SegmentKind;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        approx, assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies,
-        load, repo_file,
+        assert_cellhesion_example_meta, assert_detects_only, assert_force_matches_reference,
+        data_dir, flipped_copies, load, repo_file,
     };
 
     const FILE: &str = "fmt-tab-fd_version_0.13.3.tab";
@@ -294,18 +294,7 @@ mod tests {
         assert_eq!(a.time[0], 1.125);
         assert_eq!(r.time[881], 3.1385);
         assert_eq!(r.force[881], -8.1882554e-10);
-        let m = &c.meta;
-        assert!(approx(m.spring_constant, 0.02230065831827453));
-        assert!(approx(m.sensitivity, 9.120708714532604e-08));
-        assert!(approx(m.speed_approach, 1.111934766493699e-05));
-        assert!(approx(m.speed_retract, 2.4999999999999998e-05));
-        assert!(approx(m.sampling_rate, 2000.0));
-        assert!(approx(m.setpoint, 6.000000000000001e-09));
-        assert!(approx(m.position_x, -0.0021390848214285713));
-        assert!(approx(m.position_y, -0.002565485491071429));
-        assert_eq!(m.instrument.as_deref(), Some("JPK00758-CellHesion-200"));
-        assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
-        assert_eq!(m.format.as_deref(), Some("tab"));
+        assert_cellhesion_example_meta(&c.meta, "tab");
         assert_eq!(c.index, 0);
     }
 

@@ -137,3 +137,20 @@ pub fn flipped_copies(
 pub fn approx(a: Option<f64>, b: f64) -> bool {
     a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
 }
+
+/// Asserts the metadata afmformats 0.18.7 gives for the CellHesion curve
+/// its `.tab` and `.h5` example exports hold (same experiment, same
+/// metadata); `format` is the reader's name for the export.
+pub fn assert_cellhesion_example_meta(m: &crate::curve::Metadata, format: &str) {
+    assert!(approx(m.spring_constant, 0.02230065831827453));
+    assert!(approx(m.sensitivity, 9.120708714532604e-08));
+    assert!(approx(m.speed_approach, 1.111934766493699e-05));
+    assert!(approx(m.speed_retract, 2.4999999999999998e-05));
+    assert!(approx(m.sampling_rate, 2000.0));
+    assert!(approx(m.setpoint, 6.000000000000001e-09));
+    assert!(approx(m.position_x, -0.0021390848214285713));
+    assert!(approx(m.position_y, -0.002565485491071429));
+    assert_eq!(m.instrument.as_deref(), Some("JPK00758-CellHesion-200"));
+    assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
+    assert_eq!(m.format.as_deref(), Some(format));
+}
