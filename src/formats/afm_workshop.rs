@@ -434,7 +434,7 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        approx, assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies,
+        approx, assert_detects_only, assert_force_matches_reference, cuts_and_flips, data_dir,
         load, repo_file,
     };
 
@@ -611,17 +611,10 @@ mod tests {
             }
         }
         for bytes in &inputs {
-            let n = bytes.len();
-            let step = (n / 300).max(1);
-            for cut in (0..n).step_by(step) {
-                let b = &bytes[..cut];
+            cuts_and_flips(bytes, 300, 200, 0x9E37_79B9_7F4A_7C15, |b, _| {
                 let _ = detect(b);
-                let _ = read("cut", b, &placeholder());
-            }
-            for b in flipped_copies(bytes, 200, 0x9E37_79B9_7F4A_7C15) {
-                let _ = detect(&b);
-                let _ = read("flip", &b, &placeholder());
-            }
+                let _ = read("corrupt", b, &placeholder());
+            });
         }
         // Truncated map members are Malformed, not panics.
         if let Some(b) = inputs.last() {

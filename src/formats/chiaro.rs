@@ -357,7 +357,7 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        approx, assert_detects_only, data_dir, flipped_copies, load, repo_file,
+        approx, assert_detects_only, cuts_and_flips, data_dir, load, repo_file,
     };
 
     const FILE: &str = "fmt-chiaro-txt_AEBP1_Indentation_002.zip";
@@ -502,15 +502,10 @@ mod tests {
         let Some(zipped) = load(FILE) else { return };
         let txt = member(&zipped);
         for bytes in [&txt, &zipped] {
-            let n = bytes.len();
-            for cut in (0..n).step_by((n / 300).max(1)) {
-                let _ = detect(&bytes[..cut]);
-                let _ = read("cut", &bytes[..cut], &ReadOptions::default());
-            }
-            for b in flipped_copies(bytes, 60, 0x0DDB_1A5E_5BAD_5EED) {
-                let _ = detect(&b);
-                let _ = read("flip", &b, &ReadOptions::default());
-            }
+            cuts_and_flips(bytes, 300, 60, 0x0DDB_1A5E_5BAD_5EED, |b, _| {
+                let _ = detect(b);
+                let _ = read("corrupt", b, &ReadOptions::default());
+            });
         }
         // Header only, no data; cut before the data header.
         assert!(read("cut", &txt[..1000], &ReadOptions::default()).is_err());

@@ -303,7 +303,7 @@ mod tests {
     use crate::curve::SegmentKind;
     use crate::formats::test_support::{
         assert_cellhesion_example_meta, assert_detects_only, assert_force_matches_reference,
-        flipped_copies, load, repo_file,
+        cuts_and_flips, load, repo_file,
     };
 
     const FILE: &str = "fmt-hdf5-fd_version_0.13.3.h5";
@@ -436,18 +436,15 @@ mod tests {
     #[test]
     fn corrupt_inputs_never_panic() {
         let bytes = example();
-        let n = bytes.len();
-        for cut in (0..n).step_by((n / 300).max(1)) {
-            let r = read("cut", &bytes[..cut], &ReadOptions::default());
-            // Every cut loses data the curve needs: an error, never a panic.
-            assert!(r.is_err(), "cut at {cut} of {n} was read");
-        }
-        for b in flipped_copies(&bytes, 300, 0x0BAD_5EED_1234_5678) {
-            let _ = detect(&b);
-            if let Ok(curves) = read("flip", &b, &ReadOptions::default()) {
-                assert!(curves.iter().all(|c| !c.segments.is_empty()));
+        cuts_and_flips(&bytes, 300, 300, 0x0BAD_5EED_1234_5678, |b, cut| {
+            let _ = detect(b);
+            match read("corrupt", b, &ReadOptions::default()) {
+                // Every cut loses data the curve needs: an error.
+                Ok(_) if cut => panic!("a cut to {} of {} bytes was read", b.len(), bytes.len()),
+                Ok(curves) => assert!(curves.iter().all(|c| !c.segments.is_empty())),
+                Err(_) => {}
             }
-        }
+        });
         let e = read("x.h5", b"not hdf5 at all", &ReadOptions::default()).unwrap_err();
         assert!(e.to_string().contains("x.h5"), "{e}");
     }

@@ -175,7 +175,7 @@ mod tests {
     use super::*;
     #[allow(unused_imports)]
     use crate::formats::test_support::{
-        assert_detects_only, assert_force_matches_reference, data_dir, flipped_copies, load,
+        assert_detects_only, assert_force_matches_reference, cuts_and_flips, data_dir, load,
         repo_file,
     };
 
@@ -291,14 +291,9 @@ mod tests {
     #[test]
     fn corrupt_inputs_never_panic() {
         let Some(bytes) = load(FILE) else { return };
-        let n = bytes.len();
-        for cut in (0..n).step_by((n / 400).max(1)) {
-            let _ = detect(&bytes[..cut]);
-            let _ = read("cut", &bytes[..cut], &placeholder());
-        }
-        for b in flipped_copies(&bytes, 300, 0x2545_F491_4F6C_DD1D) {
-            let _ = detect(&b);
-            let _ = read("flip", &b, &placeholder());
-        }
+        cuts_and_flips(&bytes, 400, 300, 0x2545_F491_4F6C_DD1D, |b, _| {
+            let _ = detect(b);
+            let _ = read("corrupt", b, &placeholder());
+        });
     }
 }

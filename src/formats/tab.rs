@@ -262,7 +262,7 @@ mod tests {
     #[allow(unused_imports)]
     use crate::formats::test_support::{
         assert_cellhesion_example_meta, assert_detects_only, assert_force_matches_reference,
-        data_dir, flipped_copies, load, repo_file,
+        cuts_and_flips, data_dir, load, repo_file,
     };
 
     const FILE: &str = "fmt-tab-fd_version_0.13.3.tab";
@@ -358,18 +358,13 @@ mod tests {
     #[test]
     fn corrupt_inputs_never_panic() {
         let Some(bytes) = load(FILE) else { return };
-        let n = bytes.len();
-        for cut in (0..n).step_by((n / 400).max(1)) {
-            let _ = detect(&bytes[..cut]);
-            let _ = read("cut", &bytes[..cut], &ReadOptions::default());
-        }
+        cuts_and_flips(&bytes, 400, 300, 0x1234_5678_9ABC_DEF1, |b, _| {
+            let _ = detect(b);
+            let _ = read("corrupt", b, &ReadOptions::default());
+        });
         // Cuts inside the comment block are errors.
         for cut in [10, 100, 400, 700] {
             assert!(read("cut", &bytes[..cut], &ReadOptions::default()).is_err());
-        }
-        for b in flipped_copies(&bytes, 300, 0x1234_5678_9ABC_DEF1) {
-            let _ = detect(&b);
-            let _ = read("flip", &b, &ReadOptions::default());
         }
     }
 }

@@ -133,6 +133,26 @@ pub fn flipped_copies(
     })
 }
 
+/// A reader's corrupt-input test: calls `check(bytes, true)` on `cuts`
+/// evenly spaced prefixes of `bytes` and `check(bytes, false)` on
+/// [`flipped_copies`]`(bytes, flips, seed)`. A panic in the reader fails
+/// the test; `check` may assert more (e.g. that a cut is an error).
+pub fn cuts_and_flips(
+    bytes: &[u8],
+    cuts: usize,
+    flips: usize,
+    seed: u64,
+    mut check: impl FnMut(&[u8], bool),
+) {
+    let n = bytes.len();
+    for cut in (0..n).step_by((n / cuts.max(1)).max(1)) {
+        check(&bytes[..cut], true);
+    }
+    for b in flipped_copies(bytes, flips, seed) {
+        check(&b, false);
+    }
+}
+
 /// `a` equals `b` to a relative 1e-12.
 pub fn approx(a: Option<f64>, b: f64) -> bool {
     a.is_some_and(|a| (a - b).abs() <= 1e-12 * b.abs())
