@@ -538,10 +538,11 @@ fn info(a: InfoArgs) -> Result<()> {
                     if m.position_x.is_some() || m.grid_index.is_some() {
                         writeln!(
                             out,
-                            "    position x {} y {}, grid index {:?}",
+                            "    position x {} y {}, grid index {}",
                             show(m.position_x, "µm", 1e6),
                             show(m.position_y, "µm", 1e6),
                             m.grid_index
+                                .map_or_else(|| "–".into(), |(x, y)| format!("({x}, {y})"))
                         )?;
                     }
                     if m.instrument.is_some() || m.software.is_some() || m.date.is_some() {

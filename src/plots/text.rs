@@ -273,36 +273,23 @@ pub(super) struct Anchor {
     pub across: VPos,
 }
 
-/// Anchor shorthands.
-pub(super) const TOP_CENTER: Anchor = Anchor {
-    along: HPos::Center,
-    across: VPos::Top,
-};
-/// Anchor shorthands.
-pub(super) const CENTER_LEFT: Anchor = Anchor {
-    along: HPos::Left,
-    across: VPos::Center,
-};
-/// Anchor shorthands.
-pub(super) const CENTER_RIGHT: Anchor = Anchor {
-    along: HPos::Right,
-    across: VPos::Center,
-};
-/// Anchor shorthands.
-pub(super) const TOP_LEFT: Anchor = Anchor {
-    along: HPos::Left,
-    across: VPos::Top,
-};
-/// Anchor shorthands.
-pub(super) const BOTTOM_LEFT: Anchor = Anchor {
-    along: HPos::Left,
-    across: VPos::Bottom,
-};
-/// Anchor shorthands.
-pub(super) const BOTTOM_CENTER: Anchor = Anchor {
-    along: HPos::Center,
-    across: VPos::Bottom,
-};
+/// An anchor from its two positions.
+const fn anchor(along: HPos, across: VPos) -> Anchor {
+    Anchor { along, across }
+}
+
+/// Anchor shorthands (along, across).
+pub(super) const TOP_CENTER: Anchor = anchor(HPos::Center, VPos::Top);
+/// See [`TOP_CENTER`].
+pub(super) const CENTER_LEFT: Anchor = anchor(HPos::Left, VPos::Center);
+/// See [`TOP_CENTER`].
+pub(super) const CENTER_RIGHT: Anchor = anchor(HPos::Right, VPos::Center);
+/// See [`TOP_CENTER`].
+pub(super) const TOP_LEFT: Anchor = anchor(HPos::Left, VPos::Top);
+/// See [`TOP_CENTER`].
+pub(super) const BOTTOM_LEFT: Anchor = anchor(HPos::Left, VPos::Bottom);
+/// See [`TOP_CENTER`].
+pub(super) const BOTTOM_CENTER: Anchor = anchor(HPos::Center, VPos::Bottom);
 
 /// Draws `text` at pixel `at` of `area` (font size `size` px, even).
 pub(super) fn draw<DB: DrawingBackend>(
