@@ -58,11 +58,11 @@ fn parse_value(field: &str) -> Result<f64, String> {
 
 /// Parsed data rows, column by column: `cols[slot]` holds the values of a
 /// present column (see [`slot_of`]), `kinds` the segment of each row when
-/// the file has a `segment` column.
+/// the file has a `segment` column (else it stays empty).
 struct Table {
     cols: [Vec<f64>; 7],
     present: [bool; 7],
-    kinds: Vec<Option<SegmentKind>>,
+    kinds: Vec<SegmentKind>,
     rows: usize,
 }
 
@@ -96,7 +96,7 @@ impl Table {
                 self.cols[i].push(v);
             }
         }
-        self.kinds.push(kind);
+        self.kinds.extend(kind);
         self.rows += 1;
     }
 }
@@ -111,7 +111,6 @@ impl Table {
 fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> {
     let blank = |b: u8| b == b' ' || (b == b'\t' && sep != b'\t') || b == b'\r';
     let mut table = Table::new(columns, body.len() / 64);
-    let with_kinds = columns.contains(&Some(Column::Segment));
     let n = body.len();
     let mut i = 0;
     while i < n {
@@ -180,9 +179,7 @@ fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> 
                 return None;
             }
         }
-        if with_kinds {
-            table.kinds.push(kind);
-        }
+        table.kinds.extend(kind);
         table.rows += 1;
     }
     Some(table)
@@ -434,9 +431,18 @@ fn read_scanning(
         return Err(FormatError::malformed(name, "header but no data rows"));
     }
 
-    // Without a segment column: approach up to the turning point (minimum
-    // height or tip position), retract after it.
-    if !has(Column::Segment) {
+    // The runs of rows of one kind, (kind, first row): from the segment
+    // column, or without one approach up to the turning point (minimum
+    // height or tip position) and retract after it.
+    let runs: Vec<(SegmentKind, usize)> = if has(Column::Segment) {
+        let mut runs: Vec<(SegmentKind, usize)> = Vec::new();
+        for (i, &k) in table.kinds.iter().enumerate() {
+            if runs.last().map(|r| r.0) != Some(k) {
+                runs.push((k, i));
+            }
+        }
+        runs
+    } else {
         let slot = if has(Column::TipPosition) {
             6
         } else if has(Column::HeightMeasured) {
@@ -451,26 +457,18 @@ fn read_scanning(
             .min_by(|a, b| a.1.total_cmp(b.1))
             .map(|(i, _)| i)
             .unwrap_or(table.rows - 1);
-        table.kinds = (0..table.rows)
-            .map(|i| {
-                Some(if i <= turn {
-                    SegmentKind::Approach
-                } else {
-                    SegmentKind::Retract
-                })
-            })
-            .collect();
-    }
-
-    // One segment per run of rows of the same kind.
-    let mut segments: Vec<Segment> = Vec::new();
-    let mut run_start = 0;
-    for i in 1..=table.rows {
-        let kind_of = |r: usize| table.kinds[r].unwrap_or(SegmentKind::Approach);
-        if i < table.rows && kind_of(i) == kind_of(run_start) {
-            continue;
+        let mut runs = vec![(SegmentKind::Approach, 0)];
+        if turn + 1 < table.rows {
+            runs.push((SegmentKind::Retract, turn + 1));
         }
-        let mut seg = Segment::new(kind_of(run_start));
+        runs
+    };
+
+    // One segment per run, from the last back: each takes its rows off the
+    // end of the table's columns (the first one what is left, uncopied).
+    let mut segments: Vec<Segment> = Vec::with_capacity(runs.len());
+    for &(kind, start) in runs.iter().rev() {
+        let mut seg = Segment::new(kind);
         let cols: [&mut Vec<f64>; 7] = [
             &mut seg.time,
             &mut seg.height_measured,
@@ -482,12 +480,16 @@ fn read_scanning(
         ];
         for (slot, col) in cols.into_iter().enumerate() {
             if table.present[slot] {
-                *col = table.cols[slot][run_start..i].to_vec();
+                *col = if start == 0 {
+                    std::mem::take(&mut table.cols[slot])
+                } else {
+                    table.cols[slot].split_off(start)
+                };
             }
         }
         segments.push(seg);
-        run_start = i;
     }
+    segments.reverse();
     if let Some(k) = opts.spring_constant {
         meta.spring_constant = Some(k);
     }
