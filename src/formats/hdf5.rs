@@ -37,14 +37,12 @@ pub fn detect(bytes: &[u8]) -> bool {
         .any(|at| bytes[at..].starts_with(SIGNATURE))
 }
 
-/// The columns afmformats exports: name, unit.
-const COLUMNS: [(&str, &str); 6] = [
-    ("force", "N"),
+/// The float64 columns afmformats exports besides `force` (N): name, unit.
+const COLUMNS: [(&str, &str); 4] = [
     ("height (measured)", "m"),
     ("height (piezo)", "m"),
     ("time", "s"),
     ("tip position", "m"),
-    ("segment", ""),
 ];
 
 /// Reads every curve of an afmformats HDF5 export (the bytes are copied
@@ -159,60 +157,54 @@ fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, 
                 "dataset \"force\" claims {n} samples, more than a file of {file_len} bytes can hold"
             )));
         }
-        let mut columns: [Option<Vec<f64>>; 6] = Default::default();
-        for (i, spec) in COLUMNS.iter().enumerate() {
-            let Some(d) = find(spec.0) else { continue };
+        let sized = |d: &Dataset, col: &str| -> Result<(), FormatError> {
             let len = d
                 .num_elements()
-                .map_err(|e| at(format!("dataset {:?}: {e}", spec.0)))?;
-            if len != n {
-                return Err(at(format!(
-                    "dataset {:?} has {len} values, \"force\" has {n}",
-                    spec.0
-                )));
+                .map_err(|e| at(format!("dataset {col:?}: {e}")))?;
+            if len == n {
+                Ok(())
+            } else {
+                Err(at(format!(
+                    "dataset {col:?} has {len} values, \"force\" has {n}"
+                )))
             }
-            columns[i] = Some(column(d, *spec).map_err(at)?);
+        };
+        let segment_set = find("segment").ok_or_else(|| at("no \"segment\" dataset".into()))?;
+        sized(segment_set, "segment")?;
+        let segment = segment_column(segment_set).map_err(at)?;
+        let mut columns: [Option<Vec<f64>>; 4] = Default::default();
+        for (spec, slot) in COLUMNS.iter().zip(&mut columns) {
+            if let Some(d) = find(spec.0) {
+                sized(d, spec.0)?;
+                *slot = Some(column(d, *spec).map_err(at)?);
+            }
         }
-        let [force, height_measured, height_piezo, time, tip_position, segment] = columns;
-        let force = force.ok_or_else(|| at("no \"force\" dataset".into()))?;
+        let [height_measured, height_piezo, time, tip_position] = columns;
         if height_measured.is_none() && height_piezo.is_none() && tip_position.is_none() {
             return Err(at(
                 "no \"height (measured)\", \"height (piezo)\" or \"tip position\" dataset".into(),
             ));
         }
-        let segment = segment.ok_or_else(|| at("no \"segment\" dataset".into()))?;
-        if [&height_measured, &height_piezo, &time, &tip_position]
-            .iter()
-            .filter_map(|c| c.as_ref())
-            .chain([&segment])
-            .any(|c| c.len() != force.len())
-        {
-            return Err(at(
-                "a column read back with another length than its shape".into()
-            ));
+        let force = column(force_set, ("force", "N")).map_err(at)?;
+        if let Some(row) = segment.iter().position(|&s| usize::from(s) >= kinds.len()) {
+            return Err(at(format!(
+                "sample {row}: segment {} is not one of 0..{} ({mode})",
+                segment[row],
+                kinds.len()
+            )));
         }
+        // Each column's samples to the segment their row names.
         let mut segments: Vec<Segment> = kinds.iter().map(|&k| Segment::new(k)).collect();
-        for (row, &s) in segment.iter().enumerate() {
-            let seg = segments
-                .get_mut(s as usize)
-                .filter(|_| s >= 0.0 && s.fract() == 0.0);
-            let Some(seg) = seg else {
-                return Err(at(format!(
-                    "sample {row}: segment {s} is not one of 0..{} ({mode})",
-                    kinds.len()
-                )));
-            };
-            seg.force.push(force[row]);
-            let targets = [
-                (&mut seg.height_measured, &height_measured),
-                (&mut seg.height_piezo, &height_piezo),
-                (&mut seg.time, &time),
-                (&mut seg.tip_position, &tip_position),
-            ];
-            for (dst, src) in targets {
-                if let Some(src) = src {
-                    dst.push(src[row]);
-                }
+        let named: [(Option<Vec<f64>>, ColumnOf); 5] = [
+            (Some(force), |s| &mut s.force),
+            (height_measured, |s| &mut s.height_measured),
+            (height_piezo, |s| &mut s.height_piezo),
+            (time, |s| &mut s.time),
+            (tip_position, |s| &mut s.tip_position),
+        ];
+        for (values, pick) in named {
+            for (&s, &v) in segment.iter().zip(values.iter().flatten()) {
+                pick(&mut segments[usize::from(s)]).push(v);
             }
         }
         if let Some(s) = segments.iter().find(|s| s.is_empty()) {
@@ -229,6 +221,9 @@ fn decode(name: &str, bytes: Vec<u8>, opts: &ReadOptions) -> Result<Vec<Curve>, 
     }
     Ok(curves)
 }
+
+/// Which column of a segment a dataset fills.
+type ColumnOf = fn(&mut Segment) -> &mut Vec<f64>;
 
 /// Numeric and text attributes as a JSON object (what the shared
 /// afmformats metadata mapping reads); others are left out.
@@ -256,43 +251,62 @@ fn attributes(attrs: &[Attribute]) -> Map<String, Value> {
     m
 }
 
-/// The values of a column dataset, checked for shape, type and unit.
-fn column(d: &Dataset, (col, unit): (&str, &str)) -> Result<Vec<f64>, String> {
+/// Checks that dataset `col` is one-dimensional and, where it says its
+/// unit, that the unit is `unit`.
+fn unit_is(d: &Dataset, col: &str, unit: &str) -> Result<(), String> {
     if d.ndim() != 1 {
         return Err(format!(
             "dataset {col:?} has shape {:?}, expected one dimension",
             d.shape()
         ));
     }
-    if let Ok(a) = d.attribute("unit") {
-        let found = a.read_string().unwrap_or_default();
-        if found != unit {
-            return Err(format!(
-                "dataset {col:?} has unit {found:?}, expected {unit:?}"
-            ));
+    match d.attribute("unit") {
+        Ok(a) => {
+            let found = a.read_string().unwrap_or_default();
+            if found == unit {
+                Ok(())
+            } else {
+                Err(format!(
+                    "dataset {col:?} has unit {found:?}, expected {unit:?}"
+                ))
+            }
         }
+        Err(_) => Ok(()),
     }
-    let read_err = |e: hdf5_reader::error::Error| format!("dataset {col:?}: {e}");
+}
+
+/// The values of a float64 column dataset, checked for shape, type and
+/// unit.
+fn column(d: &Dataset, (col, unit): (&str, &str)) -> Result<Vec<f64>, String> {
+    unit_is(d, col, unit)?;
     match d.dtype() {
         Datatype::FloatingPoint { size: 8, .. } => Ok(d
             .read_array::<f64>()
-            .map_err(read_err)?
+            .map_err(|e| format!("dataset {col:?}: {e}"))?
             .iter()
             .copied()
             .collect()),
+        other => Err(format!("dataset {col:?} holds {other:?}, expected float64")),
+    }
+}
+
+/// The `segment` column (uint8 segment numbers), checked like [`column`].
+fn segment_column(d: &Dataset) -> Result<Vec<u8>, String> {
+    match d.dtype() {
         Datatype::FixedPoint {
             size: 1,
             signed: false,
             ..
-        } if col == "segment" => Ok(d
-            .read_array::<u8>()
-            .map_err(read_err)?
-            .iter()
-            .map(|&v| f64::from(v))
-            .collect()),
+        } => {
+            unit_is(d, "segment", "")?;
+            Ok(d.read_array::<u8>()
+                .map_err(|e| format!("dataset \"segment\": {e}"))?
+                .iter()
+                .copied()
+                .collect())
+        }
         other => Err(format!(
-            "dataset {col:?} holds {other:?}, expected {}",
-            if col == "segment" { "uint8" } else { "float64" }
+            "dataset \"segment\" holds {other:?}, expected uint8"
         )),
     }
 }
