@@ -18,9 +18,6 @@ use std::collections::{HashMap, HashSet};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-
-/// Where the fitter listens by default (`afmfit serve`).
-const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 use std::time::{Duration, Instant};
 
 /// Replays AFM force curves over zenoh to an afmfit fitter.
@@ -222,7 +219,8 @@ async fn run(a: Args) -> Result<bool> {
         .map(|kv| afmfit::daemon::config::zenoh_setting(kv))
         .collect::<Result<Vec<_>, _>>()?;
     let connect = if a.connect.is_empty() && a.zenoh_config.is_none() {
-        vec![DEFAULT_ENDPOINT.to_string()]
+        // Where `afmfit serve` listens by default.
+        vec![afmfit::daemon::config::DEFAULT_LISTEN.to_string()]
     } else {
         a.connect.clone()
     };

@@ -55,7 +55,7 @@ impl Client {
                 let mut c = zenoh::Config::from_file(file)
                     .map_err(|e| zerr(format!("zenoh config {}: {e}", file.display())))?;
                 if !endpoints.is_empty() {
-                    let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
+                    let list = crate::daemon::config::json_list(endpoints);
                     c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
                 }
                 c
@@ -71,7 +71,7 @@ impl Client {
     /// The configuration of [`Client::connect`].
     fn config_for(endpoints: &[String]) -> Result<zenoh::Config, DaemonError> {
         let mut c = zenoh::Config::default();
-        let list = serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
+        let list = crate::daemon::config::json_list(endpoints);
         for (k, v) in [
             ("mode", "\"peer\"".to_string()),
             ("listen/endpoints", "[]".to_string()),

@@ -186,10 +186,11 @@ impl ServeConfig {
         let endpoints = |c: &zenoh::Config| c.get_json("listen/endpoints").ok();
         let file_listens =
             self.zenoh_config.is_some() && endpoints(&c) != endpoints(&zenoh::Config::default());
+        // (A `listen` equal to the default counts as the default.)
         let default_listen = self.listen.len() == 1 && self.listen[0] == DEFAULT_LISTEN;
-        if (self.zenoh_config.is_none() || !self.listen.is_empty())
-            && !(file_listens && default_listen)
-        {
+        let keep_file_listen = self.zenoh_config.is_some()
+            && (self.listen.is_empty() || (file_listens && default_listen));
+        if !keep_file_listen {
             set(&mut c, "listen/endpoints", json_list(&self.listen))?;
         }
         if self.zenoh_config.is_none() || !self.connect.is_empty() {
@@ -216,7 +217,8 @@ pub fn zenoh_setting(kv: &str) -> Result<(String, String), ConfigError> {
 /// The fitter's listen endpoint when none is configured.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
-fn json_list(v: &[String]) -> String {
+/// `v` as a JSON list of strings (zenoh endpoint lists).
+pub(crate) fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
 }
 
