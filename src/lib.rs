@@ -44,18 +44,47 @@
 // Dense small-matrix code reads best with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+// The fitting core: no I/O, no async runtime. A program that needs only
+// this builds afmfit with `default-features = false`
+// (examples/embed-core).
 pub mod curve;
-pub mod daemon;
 pub mod fit;
-pub mod formats;
 pub mod linefit;
-pub mod logging;
-pub mod mcap_log;
 pub mod models;
-pub mod output;
 pub mod pipeline;
-pub mod plots;
 pub mod preprocess;
+pub mod settings;
 pub mod synth;
+#[doc(hidden)]
+pub mod testing;
+
+// Readers (feature `readers`).
+#[cfg(feature = "readers")]
+pub mod formats;
+#[cfg(feature = "readers")]
+pub mod output;
+#[cfg(feature = "readers")]
+#[doc(hidden)]
 pub mod synth_jpk;
+
+// The streaming fitter (feature `stream`).
+#[cfg(feature = "stream")]
+pub mod daemon;
+#[cfg(feature = "stream")]
+pub mod mcap_log;
+#[cfg(feature = "stream")]
 pub mod wire;
+
+// Plots (feature `plots`) and the binaries' log set-up (feature `cli`).
+#[cfg(feature = "cli")]
+pub mod logging;
+#[cfg(feature = "plots")]
+pub mod plots;
+
+pub use curve::Curve;
+pub use fit::{FitOptions, FitResult};
+#[cfg(feature = "readers")]
+pub use formats::{read_path, ReadOptions};
+pub use models::ModelKind;
+pub use pipeline::{run_curve, PipelineOptions};
+pub use settings::SettingError;
