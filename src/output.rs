@@ -31,7 +31,7 @@ impl TableFormat {
 }
 
 /// One output row: where the curve came from and its fit.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Row {
     /// The input path as given.
     pub source: String,
@@ -157,8 +157,33 @@ impl<W: Write> TableWriter<W> {
         Ok(())
     }
 
-    /// Flushes the output.
+    /// Writes the header row now if no row has been written (CSV and TSV;
+    /// JSON lines have none), so that a table without rows still says what
+    /// its columns are.
+    pub fn write_header(&mut self) -> std::io::Result<()> {
+        if self.header_written || self.format == TableFormat::JsonLines {
+            return Ok(());
+        }
+        let sep = if self.format == TableFormat::Csv {
+            b','
+        } else {
+            b'\t'
+        };
+        let mut head = vec!["source".to_string(), "curve".to_string()];
+        head.extend(fields(&Row::default()).keys().cloned());
+        let mut w = csv::WriterBuilder::new()
+            .delimiter(sep)
+            .from_writer(&mut self.out);
+        w.write_record(&head)?;
+        w.flush()?;
+        self.header_written = true;
+        Ok(())
+    }
+
+    /// Flushes the output; a CSV or TSV table gets its header even when it
+    /// has no row.
     pub fn flush(&mut self) -> std::io::Result<()> {
+        self.write_header()?;
         self.out.flush()
     }
 }

@@ -26,18 +26,33 @@ fn synth_into(dir: &std::path::Path, count: u32) {
 /// Runs `afmfit fit PATHS -m hertz_para -q`, checks it succeeded, and
 /// returns (source, status, reason) of each row of the CSV on stdout.
 fn hertz_rows<P: AsRef<std::ffi::OsStr>>(paths: &[P]) -> Vec<(String, String, String)> {
+    let (out, rows) = hertz_run(paths);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    rows
+}
+
+/// Runs `afmfit fit PATHS -m hertz_para -q`; returns the process output
+/// and (source, status, reason) of each row of the CSV on stdout.
+fn hertz_run<P: AsRef<std::ffi::OsStr>>(
+    paths: &[P],
+) -> (std::process::Output, Vec<(String, String, String)>) {
     let out = afmfit()
         .arg("fit")
         .args(paths)
         .args(["-m", "hertz_para", "-q"])
         .output()
         .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).expect("utf8");
+    let rows = csv_rows(&out.stdout);
+    (out, rows)
+}
+
+/// (source, status, reason) of each row of a CSV table.
+fn csv_rows(stdout: &[u8]) -> Vec<(String, String, String)> {
+    let text = String::from_utf8(stdout.to_vec()).expect("utf8");
     let mut rdr = csv::Reader::from_reader(text.as_bytes());
     let headers = rdr.headers().expect("header").clone();
     let col = |k: &str| headers.iter().position(|h| h == k).expect(k);
@@ -194,7 +209,11 @@ fn bad_files_give_rows_and_the_batch_goes_on() {
     let cut = dir.path().join("cut.jpk-force");
     std::fs::write(&cut, &jpk[..jpk.len() / 2]).expect("write");
     let missing = dir.path().join("missing.csv");
-    let rows = hertz_rows(&[&good, &truncated, &cut, &missing]);
+    let (out, rows) = hertz_run(&[&good, &truncated, &cut, &missing]);
+    // Rows for every input, and a failed exit: two inputs could not be read.
+    assert!(!out.status.success(), "exit 0 with unreadable inputs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("could not be read"), "{err}");
     assert_eq!(rows.len(), 4);
     let status = |name: &str| {
         rows.iter()
@@ -291,7 +310,7 @@ fn info_describes_files_and_fit_walks_directories() {
         "{text}"
     );
     assert!(
-        text.contains("spring constant 0.043493666407368466 N/m"),
+        text.contains("spring constant 0.04349 N/m"),
         "{text}"
     );
     assert!(text.contains("synth_002.csv"), "{text}");
@@ -445,4 +464,88 @@ fn directory_scan_takes_every_known_suffix() {
             ok("synth_001.csv"),
         ]
     );
+}
+
+/// Exit codes say whether anything was fitted: a missing file, an empty
+/// directory, every curve failing, a path `info` cannot read are failures,
+/// each with a message naming it; a table always has its header.
+#[test]
+fn nothing_fitted_or_unreadable_input_exits_non_zero() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // A missing file: non-zero, named.
+    let missing = dir.path().join("missing.csv");
+    let (out, rows) = hertz_run(&[&missing]);
+    assert!(!out.status.success());
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0].1, "read_error");
+    assert!(rows[0].2.contains("missing.csv"), "{:?}", rows[0]);
+    // An empty directory: non-zero, says what was looked for.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).expect("mkdir");
+    std::fs::write(empty.join("notes.md"), "not a curve").expect("write");
+    let out = afmfit().arg("fit").arg(&empty).output().expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no curve files found in")
+            && err.contains("empty")
+            && err.contains(".jpk-force"),
+        "{err}"
+    );
+    // Every curve failing (a flat line: no contact), written to a file:
+    // non-zero, and the table has its header and the row.
+    let flat = dir.path().join("flat.csv");
+    let mut text = String::from("time_s,height_measured_m,force_N,segment\n");
+    for i in 0..200 {
+        let seg = if i < 100 { "approach" } else { "retract" };
+        let z = if i < 100 {
+            1e-6 - i as f64 * 1e-8
+        } else {
+            (i - 100) as f64 * 1e-8
+        };
+        text.push_str(&format!("{},{z},0,{seg}\n", i as f64 * 1e-3));
+    }
+    std::fs::write(&flat, text).expect("write");
+    let table = dir.path().join("out.csv");
+    let out = afmfit()
+        .arg("fit")
+        .arg(&flat)
+        .args([
+            "-m",
+            "hertz_para",
+            "-q",
+            "--radius",
+            "2.5um",
+            "--spring-constant",
+            "0.05",
+        ])
+        .arg("-o")
+        .arg(&table)
+        .output()
+        .expect("runs");
+    assert!(!out.status.success(), "exit 0 with no curve fitted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no curve was fitted"), "{err}");
+    let written = std::fs::read_to_string(&table).expect("table written");
+    assert!(
+        written.starts_with("source,curve,model,status"),
+        "{written}"
+    );
+    // info on a path that does not exist: non-zero, the path once.
+    let out = afmfit().arg("info").arg(&missing).output().expect("runs");
+    assert!(!out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.matches("missing.csv").count(), 1, "{text}");
+}
+
+/// A table with no row still has its header (CSV and TSV).
+#[test]
+fn an_empty_table_has_its_header() {
+    let mut buf = Vec::new();
+    let mut w = afmfit::output::TableWriter::new(&mut buf, afmfit::output::TableFormat::Tsv);
+    w.flush().expect("flush");
+    drop(w);
+    let text = String::from_utf8(buf).expect("utf8");
+    assert!(text.starts_with("source\tcurve\tmodel\tstatus\t"), "{text}");
+    assert_eq!(text.lines().count(), 1);
 }

@@ -127,7 +127,10 @@ fn afmformats_reads_the_same_values() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let python = root.join(".venv-nanite/bin/python");
     if !python.exists() {
-        eprintln!("skipped: no nanite venv (scripts/nanite/setup.sh makes .venv-nanite)");
+        afmfit::testing::skip(
+            "jpk_map::afmformats_reads_the_same_values",
+            "no nanite venv (.venv-nanite; `bash scripts/nanite/setup.sh` makes it)",
+        );
         return;
     }
     let spec = small_spec();
@@ -174,6 +177,91 @@ fn afmformats_reads_the_same_values() {
             assert_eq!(floats(&ts["height (measured)"]), s.height_measured);
             assert_eq!(floats(&ts["height (piezo)"]), s.height_piezo);
             assert_eq!(floats(&ts["time"]), s.time);
+        }
+    }
+}
+
+/// A JPK map in which one curve's force channel is damaged (cut short):
+/// `afmfit fit` writes a `read_error` row for that curve, with its index,
+/// and every other curve's row is identical to the undamaged map's.
+#[test]
+fn a_damaged_curve_costs_only_itself() {
+    use std::io::{Read, Write};
+    let spec = MapSpec {
+        grid: (4, 3),
+        points: 300,
+        seed: 11,
+        ..MapSpec::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let good = write(dir.path(), &spec);
+    // Rewrite the archive with curve 5's approach force data cut to 10 bytes.
+    let damaged_index = 5usize;
+    let bad = dir.path().join("damaged.jpk-force-map");
+    {
+        let mut zin = zip::ZipArchive::new(std::fs::File::open(&good).unwrap()).unwrap();
+        let mut zout = zip::ZipWriter::new(std::fs::File::create(&bad).unwrap());
+        let target = format!("index/{damaged_index}/segments/0/channels/vDeflection.dat");
+        let mut hit = false;
+        for i in 0..zin.len() {
+            let mut entry = zin.by_index(i).unwrap();
+            let name = entry.name().to_string();
+            let mut data = Vec::new();
+            entry.read_to_end(&mut data).unwrap();
+            if name == target {
+                data.truncate(10);
+                hit = true;
+            }
+            let opts: zip::write::SimpleFileOptions = zip::write::SimpleFileOptions::default()
+                .compression_method(zip::CompressionMethod::Stored);
+            zout.start_file(name, opts).unwrap();
+            zout.write_all(&data).unwrap();
+        }
+        zout.finish().unwrap();
+        assert!(hit, "{target} not in the archive");
+    }
+    let fit = |path: &Path| -> (bool, Vec<csv::StringRecord>, csv::StringRecord) {
+        let out = Command::new(env!("CARGO_BIN_EXE_afmfit"))
+            .arg("fit")
+            .arg(path)
+            .args(["-m", "hertz_para", "-m", "kvm", "-q"])
+            .output()
+            .unwrap();
+        let mut rdr = csv::Reader::from_reader(&out.stdout[..]);
+        let head = rdr.headers().unwrap().clone();
+        (
+            out.status.success(),
+            rdr.records().map(|r| r.unwrap()).collect(),
+            head,
+        )
+    };
+    let (good_ok, good_rows, head) = fit(&good);
+    let (bad_ok, bad_rows, _) = fit(&bad);
+    assert!(good_ok, "the undamaged map fits");
+    assert!(!bad_ok, "a damaged curve makes the exit code non-zero");
+    let n = spec.curves() as usize * 2;
+    assert_eq!(good_rows.len(), n);
+    assert_eq!(
+        bad_rows.len(),
+        n,
+        "one row per curve and model, damaged or not"
+    );
+    let col = |k: &str| head.iter().position(|h| h == k).unwrap();
+    let (curve, status, reason) = (col("curve"), col("status"), col("reason"));
+    let skip = [col("source"), col("fit_time_s")];
+    for (g, b) in good_rows.iter().zip(&bad_rows) {
+        assert_eq!(g.get(curve), b.get(curve), "rows in curve order");
+        if b.get(curve) == Some(&damaged_index.to_string()) {
+            assert_eq!(b.get(status), Some("read_error"));
+            let why = b.get(reason).unwrap();
+            assert!(why.contains("damaged.jpk-force-map"), "{why}");
+            continue;
+        }
+        assert_eq!(g.get(status), Some("ok"), "{g:?}");
+        for (k, (x, y)) in g.iter().zip(b.iter()).enumerate() {
+            if !skip.contains(&k) {
+                assert_eq!(x, y, "column {} of curve {:?}", &head[k], g.get(curve));
+            }
         }
     }
 }

@@ -30,7 +30,7 @@ pub struct LogArgs {
     #[arg(long)]
     pub all_stages: bool,
     #[command(flatten)]
-    pub pipeline: crate::PipelineArgs,
+    pub pipeline: crate::cmd::args::PipelineArgs,
 }
 
 fn span(first: Option<u64>, last: Option<u64>) -> String {
@@ -59,7 +59,7 @@ pub fn run(a: LogArgs) -> Result<()> {
     let mut out = std::io::stdout().lock();
     let mut export = a.export.as_deref().map(table).transpose()?;
     let mut refit = a.refit.as_deref().map(table).transpose()?;
-    let opts = crate::pipeline_options(
+    let opts = crate::cmd::args::pipeline_options(
         &a.pipeline,
         &[
             afmfit::models::ModelKind::Kvm,
@@ -75,9 +75,19 @@ pub fn run(a: LogArgs) -> Result<()> {
             path.display(),
             s.message_count,
             if s.finished {
-                "finished"
+                "finished".to_string()
             } else {
-                "NOT finished (recover it by starting afmfit serve on its directory)"
+                match afmfit::mcap_log::recover::recovered_copy_of(path) {
+                    Some(copy) => format!(
+                        "NOT finished: the original of a log already recovered into {} (kept as written)",
+                        copy.display()
+                    ),
+                    None if path.to_string_lossy().contains(".mcap.unfinished") => {
+                        "NOT finished: an original kept after recovery (its recovered copy is not beside it)".to_string()
+                    }
+                    None => "NOT finished (recover it by starting afmfit serve on its directory)"
+                        .to_string(),
+                }
             },
             s.stopped_early
                 .as_ref()

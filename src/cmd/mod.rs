@@ -1,9 +1,16 @@
-//! The streaming front ends of the binary: `serve`, `demo`, `log`.
+//! The binary's subcommands, one file each, and what they share: the
+//! arguments and their conversion (`args`), the pictures (`plots`), the
+//! tokio runtime and the shutdown signal of the streaming ones.
 
+pub mod args;
 pub mod demo;
+pub mod fit;
+pub mod info;
 pub mod log;
 pub mod plots;
+pub mod profile;
 pub mod serve;
+pub mod synth;
 
 /// A multi-thread tokio runtime (zenoh refuses the current-thread one).
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

@@ -39,11 +39,16 @@ pub struct ServeArgs {
     /// scouting/gossip/enabled=false.
     #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
     pub zenoh_set: Vec<String>,
+    /// Accept configuration changes from other zenoh peers (the `config`
+    /// queryable with a patch, `config/set`); off by default: any local
+    /// process could otherwise change the fit settings of later curves.
+    #[arg(long)]
+    pub allow_config_changes: bool,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
     #[command(flatten)]
-    pub pipeline: crate::PipelineArgs,
+    pub pipeline: crate::cmd::args::PipelineArgs,
 }
 
 /// The configuration: defaults, then the file, then the flags. Pipeline
@@ -75,6 +80,9 @@ pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
     if let Some(w) = a.workers {
         c.workers = w;
     }
+    if a.allow_config_changes {
+        c.allow_config_changes = true;
+    }
     if a.zenoh_config.is_some() {
         c.zenoh_config = a.zenoh_config.clone();
     }
@@ -84,7 +92,10 @@ pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
     }
     if pipeline_given {
         use afmfit::models::ModelKind;
-        c.pipeline = crate::pipeline_options(&a.pipeline, &[ModelKind::Kvm, ModelKind::HertzPara])?;
+        c.pipeline = crate::cmd::args::pipeline_options(
+            &a.pipeline,
+            &[ModelKind::Kvm, ModelKind::HertzPara],
+        )?;
     }
     c.check()?;
     Ok(c)

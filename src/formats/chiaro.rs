@@ -441,7 +441,7 @@ mod tests {
             .join("../reference/preprocessed")
             .join(format!("{FILE}_{MEMBER}_000.csv"));
         let Ok(text) = std::fs::read_to_string(&path) else {
-            eprintln!("SKIP: no reference {}", path.display());
+            crate::testing::skip("chiaro reference", &format!("no reference {}", path.display()));
             return;
         };
         let rows: Vec<(f64, f64)> = text

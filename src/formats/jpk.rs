@@ -78,11 +78,13 @@ const MAX_DEFLATE_RATIO: u64 = 1032;
 /// [`FormatError::MissingMetadata`] when the spring constant or the
 /// sensitivity is neither in the file nor in `opts`.
 pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
-    read_each(name, bytes, opts, |c| c)
+    read_each(name, bytes, opts, |c| c)?.into_iter().collect()
 }
 
 /// Reads every curve of a JPK archive like [`read`] and hands each to `f`
-/// as soon as it is decoded, returning what `f` returns, in curve order.
+/// as soon as it is decoded, as its own result (a damaged curve of a map
+/// is an `Err` for that curve alone), returning what `f` returns, in curve
+/// order.
 ///
 /// Archives of eight curves or more are decoded in parallel (rayon, one
 /// zip reader per worker) and `f` runs on the worker that decoded the
@@ -92,8 +94,9 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 ///
 /// # Errors
 ///
-/// As [`read`]; when a curve fails, the error of the first failing curve
-/// (in curve order) is returned and the other results are dropped.
+/// [`FormatError::Malformed`] when the archive as a whole cannot be read
+/// (not a zip, no curve, unreadable shared headers); errors of single
+/// curves go to `f`.
 pub fn read_each<T, F>(
     name: &str,
     bytes: &[u8],
@@ -102,10 +105,13 @@ pub fn read_each<T, F>(
 ) -> Result<Vec<T>, FormatError>
 where
     T: Send,
-    F: Fn(Curve) -> T + Sync,
+    F: Fn(Result<Curve, FormatError>) -> T + Sync,
 {
     let zip = ZipArchive::new(Cursor::new(bytes)).map_err(|e| {
-        FormatError::malformed(name, format!("not a readable JPK (zip) archive: {e}"))
+        FormatError::malformed(
+            name,
+            format!("the file looks truncated, or is not a JPK archive (its zip directory cannot be read: {e})"),
+        )
     })?;
     let layout = Layout::scan(&zip, name)?;
     let mut arc = Archive {
@@ -132,16 +138,22 @@ where
         indexed: layout.indexed,
     };
     let finish = |index: usize, result: Result<Curve, FormatError>| {
-        result.map(|mut curve| {
+        f(result.map(|mut curve| {
             curve.source = name.to_string();
             curve.index = index;
             curve.meta.format = Some(format.clone());
-            f(curve)
-        })
+            curve
+        }))
     };
 
     let jobs: Vec<(u64, &CurveNode)> = layout.curves.iter().map(|(n, c)| (*n, c)).collect();
-    let results: Vec<Result<T, FormatError>> = if jobs.len() >= PARALLEL_MIN_CURVES {
+    if jobs.is_empty() {
+        return Err(FormatError::malformed(
+            name,
+            "the archive holds no force curve",
+        ));
+    }
+    let results: Vec<T> = if jobs.len() >= PARALLEL_MIN_CURVES {
         // Maps: curves are independent; each worker has its own reader.
         let zip = &arc.zip;
         jobs.par_iter()
@@ -161,13 +173,7 @@ where
             .map(|(index, &(number, node))| finish(index, file.curve(&mut arc, number, node)))
             .collect()
     };
-    if results.is_empty() {
-        return Err(FormatError::malformed(
-            name,
-            "the archive holds no force curve",
-        ));
-    }
-    results.into_iter().collect()
+    Ok(results)
 }
 
 /// What every curve of a file shares.
@@ -1388,7 +1394,10 @@ mod tests {
             .map(|d| d.join(name))
             .filter(|p| p.exists());
         if found.is_none() {
-            eprintln!("skipped: shared data file {name} not found");
+            crate::testing::skip(
+                "jpk unit tests",
+                &format!("shared data file {name:?} not found"),
+            );
         }
         found
     }

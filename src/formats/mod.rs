@@ -11,9 +11,11 @@
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
 //!
-//! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
-//! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
-//! overrides what the file says.
+//! Every reader implements [`Reader`] and is listed once in
+//! [`registry::READERS`]: [`read_bytes`] and [`read_path_each`] pick the
+//! reader by suffix and, where a suffix is shared (`.csv`, `.txt`, `.zip`),
+//! by content; [`find_files`] walks directories for the suffixes the list
+//! claims. User calibration ([`ReadOptions`]) overrides what the file says.
 
 pub mod afm_workshop;
 mod afmformats_export;
@@ -23,10 +25,15 @@ pub mod hdf5;
 pub mod igor;
 pub mod jpk;
 pub mod ntmdt;
+pub mod registry;
 pub mod tab;
 #[cfg(test)]
 mod test_support;
+mod walk;
 mod zipped;
+
+pub use registry::{CurveRead, Reader};
+pub use walk::find_files;
 
 use crate::curve::Curve;
 use std::path::Path;
@@ -53,7 +60,7 @@ pub enum FormatError {
         source: std::io::Error,
     },
     /// No reader knows this suffix.
-    #[error("{path}: unknown file format (suffix {suffix:?}); known: {}", KNOWN_SUFFIXES.join(" "))]
+    #[error("{path}: unknown file format (suffix {suffix:?}); known: {}", registry::known_suffixes().join(" "))]
     UnknownFormat {
         /// The file.
         path: String,
@@ -67,6 +74,12 @@ pub enum FormatError {
         path: String,
         /// What was expected and what was found.
         reason: String,
+    },
+    /// A directory holds no file that a reader claims.
+    #[error("no curve files found in {dir} (looked for {})", registry::known_suffixes().join(" "))]
+    NoCurveFiles {
+        /// The directory searched (recursively).
+        dir: String,
     },
     /// Calibration the conversion needs is missing.
     #[error("{path}: missing {what}; give it with {flag}")]
@@ -90,7 +103,10 @@ impl FormatError {
     }
 }
 
-/// Reads every curve in `path`, choosing the reader by suffix.
+/// Reads every curve in `path`, choosing the reader by suffix and, where a
+/// suffix is shared, by content (see [`registry`]). Fails on the first
+/// curve that cannot be read; [`read_path_each`] hands each curve as its
+/// own result instead.
 ///
 /// ```no_run
 /// use afmfit::formats::{read_path, ReadOptions};
@@ -98,17 +114,18 @@ impl FormatError {
 /// println!("{} curves", curves.len());
 /// # Ok::<(), afmfit::formats::FormatError>(())
 /// ```
+///
+/// # Errors
+///
+/// [`FormatError`] naming the file and the reason.
 pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| FormatError::Io {
-        path: name.clone(),
-        source,
-    })?;
-    read_bytes(&name, &bytes, opts)
+    read_path_each(path, opts, |c| c)?.into_iter().collect()
 }
 
-/// Reads every curve in `path` like [`read_path`] and hands each to `f`,
-/// returning what `f` returns, in curve order.
+/// Reads every curve in `path` like [`read_path`] and hands each to `f` as
+/// its own result (a damaged curve of a map is an `Err` for that curve
+/// alone), returning what `f` returns, in curve order: the `i`-th value
+/// belongs to curve `i` of the file.
 ///
 /// JPK archives are decoded in parallel and `f` runs as each curve is
 /// decoded (see [`jpk::read_each`]), so only the curves in flight are held
@@ -118,7 +135,7 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatEr
 /// ```no_run
 /// use afmfit::formats::{read_path_each, ReadOptions};
 /// let points = read_path_each("map.jpk-force-map".as_ref(), &ReadOptions::default(), |c| {
-///     c.segments.iter().map(|s| s.len()).sum::<usize>()
+///     c.map(|c| c.segments.iter().map(|s| s.len()).sum::<usize>()).unwrap_or(0)
 /// })?;
 /// println!("{} curves, {} samples", points.len(), points.iter().sum::<usize>());
 /// # Ok::<(), afmfit::formats::FormatError>(())
@@ -126,11 +143,11 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatEr
 ///
 /// # Errors
 ///
-/// As [`read_path`].
+/// [`FormatError`] when the file as a whole cannot be read.
 pub fn read_path_each<T, F>(path: &Path, opts: &ReadOptions, f: F) -> Result<Vec<T>, FormatError>
 where
     T: Send,
-    F: Fn(Curve) -> T + Sync + Send,
+    F: Fn(CurveRead) -> T + Sync + Send,
 {
     read_path_each_mapped_from(path, opts, f, MMAP_MIN_BYTES)
 }
@@ -144,7 +161,7 @@ fn read_path_each_mapped_from<T, F>(
 ) -> Result<Vec<T>, FormatError>
 where
     T: Send,
-    F: Fn(Curve) -> T + Sync + Send,
+    F: Fn(CurveRead) -> T + Sync + Send,
 {
     use rayon::prelude::*;
     let name = path.display().to_string();
@@ -152,7 +169,13 @@ where
         path: name.clone(),
         source,
     };
-    if is_jpk(&name) {
+    // Known suffix first: an unknown one is refused before any read.
+    let claimants = registry::claimants(&name);
+    if claimants.is_empty() {
+        return Err(registry::unknown_format(&name));
+    }
+    let is_jpk = claimants.iter().any(|r| r.name() == "jpk");
+    if is_jpk {
         let file = std::fs::File::open(path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
         if len >= mmap_min {
@@ -166,20 +189,19 @@ where
         }
     }
     let bytes = std::fs::read(path).map_err(io)?;
-    if is_hdf5(&name) {
+    let reader = registry::reader_for(&name, &bytes)?;
+    match reader.name() {
+        "jpk" => jpk::read_each(&name, &bytes, opts, f),
         // The HDF5 decoder keeps the bytes: handed over, not copied.
-        return Ok(hdf5::read_owned(&name, bytes, opts)?
+        "hdf5" => Ok(hdf5::read_owned(&name, bytes, opts)?
+            .into_par_iter()
+            .map(|c| f(Ok(c)))
+            .collect()),
+        _ => Ok(reader
+            .read_curves(&name, &bytes, opts)?
             .into_par_iter()
             .map(f)
-            .collect());
-    }
-    if is_jpk(&name) {
-        jpk::read_each(&name, &bytes, opts, f)
-    } else {
-        Ok(read_bytes(&name, &bytes, opts)?
-            .into_par_iter()
-            .map(f)
-            .collect())
+            .collect()),
     }
 }
 
@@ -187,96 +209,20 @@ where
 /// whole (a 1.6 GB map: the read was a serial second before any decoding).
 const MMAP_MIN_BYTES: u64 = 64 << 20;
 
-fn is_hdf5(name: &str) -> bool {
-    let lower = name.to_ascii_lowercase();
-    lower.ends_with(".h5") || lower.ends_with(".hdf5")
-}
-
-fn is_jpk(name: &str) -> bool {
-    let lower = name.to_ascii_lowercase();
-    [
-        ".jpk-force",
-        ".jpk-force-map",
-        ".jpk-qi-data",
-        ".jpk-qi-series",
-    ]
-    .iter()
-    .any(|s| lower.ends_with(s))
-}
-
-/// The file suffixes a reader knows (matched without regard to case).
-pub const KNOWN_SUFFIXES: [&str; 12] = [
-    ".csv",
-    ".tsv",
-    ".txt",
-    ".tab",
-    ".zip",
-    ".ibw",
-    ".h5",
-    ".hdf5",
-    ".jpk-force",
-    ".jpk-force-map",
-    ".jpk-qi-data",
-    ".jpk-qi-series",
-];
-
-/// True when a reader knows the suffix of `path` (for directory scans).
+/// True when a reader claims the suffix of `path` (for directory scans).
 pub fn is_known_suffix(path: &Path) -> bool {
-    let lower = path.to_string_lossy().to_ascii_lowercase();
-    KNOWN_SUFFIXES.iter().any(|s| lower.ends_with(s))
+    !registry::claimants(&path.to_string_lossy()).is_empty()
 }
 
 /// Reads every curve from the bytes of a file called `name` (the name
-/// chooses the reader and labels the curves).
+/// chooses the reader and labels the curves). Fails on the first curve
+/// that cannot be read.
+///
+/// # Errors
+///
+/// [`FormatError`] naming the file and the reason.
 pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
-    let lower = name.to_ascii_lowercase();
-    if is_jpk(name) {
-        jpk::read(name, bytes, opts)
-    } else if lower.ends_with(".tab") {
-        tab::read(name, bytes, opts)
-    } else if lower.ends_with(".ibw") {
-        igor::read(name, bytes, opts)
-    } else if is_hdf5(name) {
-        hdf5::read(name, bytes, opts)
-    } else if lower.ends_with(".zip") {
-        if afm_workshop::detect(bytes) {
-            afm_workshop::read(name, bytes, opts)
-        } else if chiaro::detect(bytes) {
-            chiaro::read(name, bytes, opts)
-        } else {
-            Err(FormatError::malformed(
-                name,
-                "zip archive of unknown content (expected AFM Workshop CSVs or a Chiaro export)",
-            ))
-        }
-    } else if lower.ends_with(".csv") {
-        if afm_workshop::detect(bytes) {
-            afm_workshop::read(name, bytes, opts)
-        } else {
-            csv::read(name, bytes, opts)
-        }
-    } else if lower.ends_with(".txt") {
-        // NT-MDT's check (rows of three numbers, no header) is the broadest:
-        // after Chiaro, before the generic reader.
-        if chiaro::detect(bytes) {
-            chiaro::read(name, bytes, opts)
-        } else if ntmdt::detect(bytes) {
-            ntmdt::read(name, bytes, opts)
-        } else {
-            csv::read(name, bytes, opts)
-        }
-    } else if lower.ends_with(".tsv") {
-        csv::read(name, bytes, opts)
-    } else {
-        let suffix = Path::new(name)
-            .extension()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        Err(FormatError::UnknownFormat {
-            path: name.to_string(),
-            suffix,
-        })
-    }
+    registry::reader_for(name, bytes)?.read(name, bytes, opts)
 }
 
 #[cfg(test)]
@@ -296,8 +242,9 @@ mod mapped_tests {
                 .collect();
             s
         };
-        let read = read_path_each_mapped_from(&path, &opts, summary, u64::MAX).unwrap();
-        let mapped = read_path_each_mapped_from(&path, &opts, summary, 0).unwrap();
+        let read =
+            read_path_each_mapped_from(&path, &opts, |c| summary(c.unwrap()), u64::MAX).unwrap();
+        let mapped = read_path_each_mapped_from(&path, &opts, |c| summary(c.unwrap()), 0).unwrap();
         assert!(!read.is_empty() && !read[0].is_empty());
         assert_eq!(read, mapped);
     }

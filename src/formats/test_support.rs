@@ -10,9 +10,9 @@ pub fn data_dir() -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!(
-            "SKIP: {} not found (needs ../shared beside the checkout)",
-            dir.display()
+        crate::testing::skip(
+            "formats unit tests",
+            &format!("{} not found (needs ../shared beside the checkout)", dir.display()),
         );
         None
     }
@@ -24,7 +24,7 @@ pub fn load(file: &str) -> Option<Vec<u8>> {
     match std::fs::read(dir.join(file)) {
         Ok(b) => Some(b),
         Err(e) => {
-            eprintln!("SKIP: {file}: {e}");
+            crate::testing::skip("formats unit tests", &format!("{file}: {e}"));
             None
         }
     }
@@ -81,7 +81,10 @@ pub fn reference_force(file: &str, index: usize) -> Option<Vec<f64>> {
                 .collect(),
         ),
         Err(e) => {
-            eprintln!("SKIP: no reference {}: {e}", path.display());
+            crate::testing::skip(
+                "formats unit tests",
+                &format!("no reference {}: {e}", path.display()),
+            );
             None
         }
     }

@@ -1,0 +1,60 @@
+//! Finding the files to read: paths as given, directories searched
+//! recursively for the suffixes a reader claims ([`super::registry`]).
+
+use super::FormatError;
+use std::path::{Path, PathBuf};
+
+/// The files under `paths`: a file is kept as given (reading it later
+/// says what is wrong with it, e.g. that it does not exist); a directory
+/// is searched recursively, in sorted order, for files a reader claims.
+///
+/// ```
+/// let dir = std::env::temp_dir().join("afmfit-find-files-doc");
+/// std::fs::create_dir_all(&dir).unwrap();
+/// std::fs::write(dir.join("a.csv"), "force_N\n").unwrap();
+/// std::fs::write(dir.join("notes.md"), "not a curve").unwrap();
+/// let files = afmfit::formats::find_files(&[dir.clone()]).unwrap();
+/// assert_eq!(files, vec![dir.join("a.csv")]);
+/// ```
+///
+/// # Errors
+///
+/// [`FormatError::Io`] for a directory that cannot be listed;
+/// [`FormatError::NoCurveFiles`] for a directory that holds no file a
+/// reader claims.
+pub fn find_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FormatError> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let before = out.len();
+            walk(p, &mut out)?;
+            if out.len() == before {
+                return Err(FormatError::NoCurveFiles {
+                    dir: p.display().to_string(),
+                });
+            }
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), FormatError> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|source| FormatError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            walk(&p, out)?;
+        } else if super::is_known_suffix(&p) {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
