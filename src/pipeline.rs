@@ -6,6 +6,10 @@ use crate::fit::{fit, FitOptions, FitResult};
 use crate::preprocess::{preprocess, FitRange, Indentation, PreprocessOptions};
 use serde::{Deserialize, Serialize};
 
+/// Flag of a result whose tip radius was neither given nor in the file:
+/// the default 2.5 µm was used, and the modulus depends on it.
+pub const TIP_RADIUS_DEFAULT: &str = "tip_radius_default";
+
 /// Everything that decides a result: preprocessing, then one fit per entry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -56,7 +60,13 @@ pub fn run_curve_keep(curve: &Curve, opts: &PipelineOptions) -> CurveFits {
             results: opts
                 .fits
                 .iter()
-                .map(|f| fit_with_range(&ind, f, &opts.preprocess.range))
+                .map(|f| {
+                    let mut r = fit_with_range(&ind, f, &opts.preprocess.range);
+                    if ind.tip_radius_defaulted && f.model.uses_tip_radius() {
+                        r.flag(TIP_RADIUS_DEFAULT);
+                    }
+                    r
+                })
                 .collect(),
             indentation: Some(ind),
         },

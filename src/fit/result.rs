@@ -82,7 +82,8 @@ pub struct FitResult {
     /// Flags, `;`-separated: `lambda_at_lower_bound`, `lambda_at_upper_bound`,
     /// `E0_at_bound`, `E1_at_bound`, `eta_at_bound`, `E_at_bound`,
     /// `not_converged`, `contact_point_at_range_edge`, `few_points_in_contact`,
-    /// `eta_jump_unavailable`.
+    /// `eta_jump_unavailable`, `tip_radius_default` (no tip radius given
+    /// nor in the file: 2.5 µm used).
     pub flags: String,
     /// Solver used: `separable` or `nelder_mead`.
     pub solver: String,

@@ -85,22 +85,45 @@ impl std::fmt::Display for ModelKind {
     }
 }
 
+impl ModelKind {
+    /// True when the force law uses the tip radius (spheres, paraboloids,
+    /// KVM); false for the cone and the pyramid.
+    pub fn uses_tip_radius(self) -> bool {
+        !matches!(self, ModelKind::HertzCone | ModelKind::HertzPyr3s)
+    }
+
+    /// Other names a model is known by (nanite's model keys, short forms):
+    /// (alias, model key).
+    pub const ALIASES: [(&'static str, &'static str); 4] = [
+        ("hertz", "hertz_para"),
+        ("hertz_paraboloidal", "hertz_para"),
+        ("hertz_ding", "ding"),
+        ("hertz_corr_visco_KVM", "kvm"),
+    ];
+}
+
 impl std::str::FromStr for ModelKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let s = s.trim();
-        let alias = match s {
-            "hertz" | "hertz_paraboloidal" => "hertz_para",
-            "hertz_ding" => "ding",
-            "hertz_corr_visco_KVM" => "kvm",
-            other => other,
-        };
+        let alias = ModelKind::ALIASES
+            .iter()
+            .find(|(a, _)| *a == s)
+            .map_or(s, |(_, key)| key);
         ModelKind::ALL
             .into_iter()
             .find(|m| m.key() == alias)
             .ok_or_else(|| {
                 let keys: Vec<_> = ModelKind::ALL.iter().map(|m| m.key()).collect();
-                format!("unknown model {s:?}; known: {}", keys.join(", "))
+                let aliases: Vec<String> = ModelKind::ALIASES
+                    .iter()
+                    .map(|(a, k)| format!("{a} = {k}"))
+                    .collect();
+                format!(
+                    "unknown model {s:?}; known: {} (also: {})",
+                    keys.join(", "),
+                    aliases.join(", ")
+                )
             })
     }
 }

@@ -59,24 +59,38 @@ pub fn resolve(
     name: &str,
 ) -> Result<(Geometry, f64), PreprocessError> {
     let radius = opts.tip_radius.or(curve.meta.tip_radius).unwrap_or(2.5e-6);
-    let check = |what: &str, v: f64, lo: f64, hi: f64, flag: &str| {
+    let check = |what: &str, v: f64, unit: &str, lo: f64, hi: f64, setting: &str| {
+        use crate::settings::human;
         if v.is_finite() && v > lo && v < hi {
             Ok(v)
         } else {
             Err(PreprocessError::invalid(
                 name,
                 "absurd_metadata",
-                format!("{what} {v:e} is outside ({lo:e}, {hi:e}); set it with {flag}"),
+                format!(
+                    "{what} {} is outside ({}, {}); set {setting}",
+                    human(v, unit),
+                    human(lo, unit),
+                    human(hi, unit)
+                ),
             ))
         }
     };
-    let radius = check("tip radius (m)", radius, 1e-10, 1e-2, "--radius")?;
+    let radius = check(
+        "tip radius",
+        radius,
+        "m",
+        1e-10,
+        1e-2,
+        "preprocess.tip_radius",
+    )?;
     let poisson = check(
         "Poisson's ratio",
         opts.poisson,
+        "",
         -1.0,
         0.5 + 1e-12,
-        "--poisson",
+        "preprocess.poisson",
     )?;
     let mut g = Geometry {
         radius,
@@ -92,22 +106,37 @@ pub fn resolve(
     }
     let mut k = 1.0;
     if let Some(cell) = opts.geometry.cell_radius {
-        let cell = check("cell radius (m)", cell, 1e-9, 1.0, "--cell-radius")?;
+        let cell = check(
+            "cell radius",
+            cell,
+            "m",
+            1e-9,
+            1.0,
+            "preprocess.geometry.cell_radius",
+        )?;
         g.radius = effective_radius(cell, radius);
         if opts.geometry.deformation {
             k = deformation_factor(cell, g.radius);
         }
     }
     if let Some(f) = opts.geometry.deformation_factor {
-        k = check("deformation factor", f, 0.0, 10.0, "--deformation-factor")?;
+        k = check(
+            "deformation factor",
+            f,
+            "",
+            0.0,
+            10.0,
+            "preprocess.geometry.deformation_factor",
+        )?;
     }
     if let Some(b) = g.bottom_effect {
         check(
-            "sample thickness (m)",
+            "sample thickness",
             b.thickness(),
+            "m",
             0.0,
             1.0,
-            "--bottom-thickness",
+            "preprocess.geometry.bottom_effect.thickness",
         )?;
     }
     Ok((g, k))

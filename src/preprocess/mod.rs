@@ -78,6 +78,10 @@ pub struct Indentation {
     pub range: (f64, f64),
     /// Steps applied, for provenance.
     pub steps: Vec<String>,
+    /// True when neither the options nor the file gave a tip radius and
+    /// the default (2.5 µm) was used: results then carry the flag
+    /// `tip_radius_default`.
+    pub tip_radius_defaulted: bool,
 }
 
 /// How to split approach and retract.
@@ -138,14 +142,15 @@ impl Default for PreprocessOptions {
 #[non_exhaustive]
 pub enum PreprocessError {
     /// A quantity the conversion needs is missing.
-    #[error("{curve}: missing {what}; give it with {flag}")]
+    #[error("{curve}: missing {what} (metadata {setting})")]
     MissingMetadata {
         /// Curve name.
         curve: String,
         /// What is missing.
         what: String,
-        /// Flag that supplies it.
-        flag: String,
+        /// The [`crate::curve::Metadata`] field that supplies it
+        /// (`spring_constant`, `sensitivity`).
+        setting: String,
     },
     /// Input that cannot be fitted (empty, too short, NaN, absurd values).
     #[error("{curve}: {reason}")]
@@ -261,7 +266,8 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
             &name,
             "absurd_metadata",
             format!(
-                "approach velocity {v:e} m/s ({}) is outside (1e-10, 1) m/s; set it with --velocity",
+                "approach velocity {} ({}) is outside (100 pm/s, 1 m/s); set preprocess.velocity",
+                crate::settings::human(v, "m/s"),
                 velocity_source.as_deref().unwrap_or("unknown source")
             ),
         ));
@@ -283,5 +289,6 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         contact_estimate,
         range,
         steps,
+        tip_radius_defaulted: opts.tip_radius.is_none() && curve.meta.tip_radius.is_none(),
     })
 }

@@ -9,11 +9,11 @@
 use super::{PreprocessError, Trace};
 use crate::curve::{Curve, Segment, SegmentKind};
 
-fn missing(curve: &str, what: &str, flag: &str) -> PreprocessError {
+fn missing(curve: &str, what: &str, setting: &str) -> PreprocessError {
     PreprocessError::MissingMetadata {
         curve: curve.to_string(),
         what: what.to_string(),
-        flag: flag.to_string(),
+        setting: setting.to_string(),
     }
 }
 
@@ -21,16 +21,23 @@ fn checked_constant(
     value: Option<f64>,
     curve: &str,
     what: &str,
-    flag: &str,
+    setting: &str,
+    unit: &str,
     lo: f64,
     hi: f64,
 ) -> Result<f64, PreprocessError> {
-    let v = value.ok_or_else(|| missing(curve, what, flag))?;
+    let v = value.ok_or_else(|| missing(curve, what, setting))?;
     if !(v.is_finite() && v > lo && v < hi) {
+        use crate::settings::human;
         return Err(PreprocessError::invalid(
             curve,
             "absurd_metadata",
-            format!("{what} {v:e} is outside the physical range ({lo:e}, {hi:e}); override it with {flag}"),
+            format!(
+                "{what} {} is outside the physical range ({}, {}); override metadata {setting}",
+                human(v, unit),
+                human(lo, unit),
+                human(hi, unit)
+            ),
         ));
     }
     Ok(v)
@@ -42,7 +49,8 @@ pub fn spring_constant(curve: &Curve, name: &str) -> Result<f64, PreprocessError
         curve.meta.spring_constant,
         name,
         "spring constant",
-        "--spring-constant",
+        "spring_constant",
+        "N/m",
         1e-5,
         1e4,
     )
@@ -66,7 +74,8 @@ pub fn segment_force(
             curve.meta.sensitivity,
             name,
             "sensitivity",
-            "--sensitivity",
+            "sensitivity",
+            "m/V",
             1e-12,
             1e-3,
         )?;
