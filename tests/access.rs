@@ -93,6 +93,8 @@ fn fitter_config(certs: &Path, port: u16, logs: &Path) -> ServeConfig {
         .collect(),
         log_dir: logs.to_path_buf(),
         workers: 1,
+        // Changes are allowed; the ACL decides who may send one.
+        allow_config_changes: true,
         ..ServeConfig::default()
     }
 }
@@ -228,7 +230,6 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
         .unwrap();
     let (accepted, report) = rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
-        let initial = daemon.status().config;
         let open = |cn: Option<&str>| Client::open(peer_config(certs.path(), port, cn), "afm");
 
         // The viewer finds the fitter and subscribes to fits and events.
@@ -241,12 +242,19 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
         // (a) The instrument's segments are taken and fitted.
         let inst = open(Some("instrument-a")).await.unwrap();
         assert_eq!(inst.wait_for_fitter(T).await.unwrap(), vec![FITTER]);
+        let initial = inst.configure(FITTER, "").await.unwrap();
         let mut accepted = send_curve(&inst, "instrument-a", &curve_a, "a", 0, true).await;
         let got = finals(&fits, models).await;
         assert!(got.iter().all(|f| f.curve_id == "a"), "{got:?}");
         let st = inst.status(FITTER).await.unwrap();
         assert_eq!(st.counters.segments_received, per_curve as u64);
         assert_eq!(st.counters.curves_completed, 1);
+
+        // (a2) The instrument's certificate may not publish on another
+        // instrument's key: the subscription is announced, the puts are
+        // refused by the ACL (counted nowhere, logged nowhere; checked by
+        // the counters and the log below).
+        send_curve(&inst, "instrument-b", &curve_b, "x0", 0, true).await;
 
         // (b) An intruder: its certificate is from the lab's CA, so the TLS
         // link comes up, but its CN has no role: it does not see the
@@ -290,9 +298,23 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
         assert_eq!(st.counters.segments_received, 2 * per_curve as u64);
         assert_eq!(st.counters.segments_rejected, 0);
         assert_eq!(st.counters.curves_completed, 2);
-        assert_eq!(st.config, initial, "configuration unchanged");
-        assert_eq!(inst.configure(FITTER, "").await.unwrap(), initial);
-        assert_eq!(viewer.status(FITTER).await.unwrap().config, initial);
+        assert_eq!(
+            inst.configure(FITTER, "").await.unwrap(),
+            initial,
+            "configuration unchanged"
+        );
+        // The status the viewer reads carries no configuration.
+        let replies = viewer
+            .session()
+            .get(format!("afm/fitter/{FITTER}/status"))
+            .await
+            .unwrap();
+        let reply = replies.recv_async().await.unwrap();
+        let bytes = reply.result().unwrap().payload().to_bytes().into_owned();
+        let status: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        assert!(status.get("config").is_none(), "{status}");
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(!text.contains("lambda_bounds") && !text.contains("poisson"), "{text}");
 
         // The instrument may change the configuration.
         let now = inst
@@ -309,6 +331,12 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
             }
         };
         assert!(changed.message.contains("ding"), "{}", changed.message);
+        // The event the viewer sees names the patch, not the pipeline.
+        assert!(
+            !changed.message.contains("lambda_bounds") && !changed.message.contains("poisson"),
+            "{}",
+            changed.message
+        );
         for c in [inst, viewer, intruder, anonymous] {
             c.close().await;
         }

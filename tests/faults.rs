@@ -65,14 +65,17 @@ impl Tmpfs {
         match out {
             Ok(o) if o.status.success() => Some(Tmpfs(dir.to_path_buf())),
             Ok(o) => {
-                eprintln!(
-                    "SKIP disk_full: cannot mount a tmpfs (needs root): {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
+                afmfit::testing::skip(
+                    "disk_full",
+                    &format!(
+                        "cannot mount a tmpfs (needs root): {}",
+                        String::from_utf8_lossy(&o.stderr).trim()
+                    ),
                 );
                 None
             }
             Err(e) => {
-                eprintln!("SKIP disk_full: no mount command: {e}");
+                afmfit::testing::skip("disk_full", &format!("no mount command: {e}"));
                 None
             }
         }

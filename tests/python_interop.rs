@@ -19,7 +19,10 @@ fn python_interop() {
         .is_ok_and(|s| s.success());
     if !env_ok {
         assert!(!require, "scripts/python_env.sh failed");
-        eprintln!("python_interop: skipped (no Python venv; set AFMFIT_REQUIRE_PYTHON=1 to fail)");
+        afmfit::testing::skip(
+            "python_interop",
+            "no Python venv (scripts/python_env.sh could not make target/venv-interop)",
+        );
         return;
     }
     let out = Command::new(venv.join("bin/python"))

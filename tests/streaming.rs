@@ -259,7 +259,12 @@ fn queryables_config_changes_and_bad_input() {
     let rt = runtime();
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 3);
     let (events, report, finals) = rt.block_on(async {
-        let daemon = Daemon::start(config(port, dir.path(), "t2")).await.unwrap();
+        let daemon = Daemon::start(ServeConfig {
+            allow_config_changes: true,
+            ..config(port, dir.path(), "t2")
+        })
+        .await
+        .unwrap();
         let client = Client::connect(&[format!("tcp/127.0.0.1:{port}")], "afm")
             .await
             .unwrap();
@@ -310,7 +315,9 @@ fn queryables_config_changes_and_bad_input() {
         assert_eq!(status.counters.segments_rejected, 5);
         assert_eq!(status.counters.curves_completed, 1);
         assert!(!status.last_errors.is_empty());
-        assert_eq!(status.config["fits"][0]["model"], "ding");
+        // The configuration is on the config queryable, not in the status
+        // (which the viewer role reads).
+        assert_eq!(client.configure("t2", "").await.unwrap()["fits"][0]["model"], "ding");
         let mut got = Vec::new();
         let t0 = Instant::now();
         while got.len() < 7 && t0.elapsed() < T {

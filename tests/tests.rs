@@ -6,11 +6,15 @@
 mod access;
 mod bad_input;
 mod cli;
+mod config_patches;
+mod core_only;
 mod faults;
 mod fuzz_regressions;
+mod hardening;
 mod jpk_map;
 mod nanite_batch;
 mod nanite_objective;
+mod overload;
 mod python_interop;
 mod reference_solver;
 mod spot3_parity;

@@ -19,9 +19,9 @@ pub fn shared(test: &str, sub: &str) -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!(
-            "SKIP {test}: {} not found (needs ../shared/data beside the checkout)",
-            dir.display()
+        afmfit::testing::skip(
+            test,
+            &format!("{} not found (needs ../shared/data beside the checkout)", dir.display()),
         );
         None
     }

@@ -5,6 +5,7 @@
 use crate::curve::{Curve, Metadata, SegmentKind};
 use crate::wire::SegmentMsg;
 use std::collections::HashMap;
+use std::time::{Duration, Instant};
 
 /// Most curves one instrument may have open at once; beyond it the oldest
 /// is dropped with an `incomplete_curve` notice.
@@ -26,6 +27,9 @@ pub enum Assembled {
 /// Something to report as an event.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Notice {
+    /// Instrument concerned (not always the sender's: evicting the oldest
+    /// open curve may concern another instrument).
+    pub instrument: String,
     /// Event code (`seq_gap`, `seq_repeat`, `orphan_segment`, …).
     pub code: &'static str,
     /// Curve concerned.
@@ -38,23 +42,130 @@ pub struct Notice {
     pub missing: u64,
 }
 
-#[derive(Default)]
 struct Instrument {
     last_seq: Option<u64>,
     calibration: Metadata,
     open: HashMap<String, Open>,
-    opened: u64,
+    /// Bytes of samples held by `open`.
+    open_bytes: usize,
+    last_seen: Instant,
+    /// The assembler's message count when last heard from (least recent
+    /// first when evicting; unlike instants, never equal).
+    last_tick: u64,
+}
+
+impl Instrument {
+    fn new(now: Instant) -> Self {
+        Instrument {
+            last_seq: None,
+            calibration: Metadata::default(),
+            open: HashMap::new(),
+            open_bytes: 0,
+            last_seen: now,
+            last_tick: 0,
+        }
+    }
+
+    /// Takes curve `id` out of the open ones.
+    fn take(&mut self, id: &str) -> Option<Open> {
+        let o = self.open.remove(id)?;
+        self.open_bytes -= o.bytes;
+        Some(o)
+    }
+
+    /// Drops every open curve, with an `incomplete_curve` notice each.
+    fn drop_all(&mut self, instrument: &str, why: &str, notices: &mut Vec<Notice>) {
+        for (id, _) in self.open.drain() {
+            notices.push(Notice {
+                instrument: instrument.to_string(),
+                code: "incomplete_curve",
+                curve_id: Some(id.clone()),
+                seq: None,
+                message: format!("{instrument}/{id}: dropped unfinished, {why}; its segments are in the log"),
+                missing: 0,
+            });
+        }
+        self.open_bytes = 0;
+    }
 }
 
 struct Open {
     curve: Curve,
+    /// Global opening order (oldest first when evicting).
     order: u64,
+    /// Bytes of samples held.
+    bytes: usize,
 }
 
-/// Assembles curves for every instrument.
+/// Bounds of the assembler's state (see [`Assembler::accept`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Bytes of samples that open (incomplete) curves may hold in all;
+    /// beyond it the oldest open curve, of any instrument, is dropped.
+    pub max_open_bytes: usize,
+    /// Instruments tracked at once; a new one beyond it evicts the one
+    /// seen least recently (its open curves and persisted calibration go).
+    pub max_instruments: usize,
+    /// An instrument not heard from for this long is forgotten (open
+    /// curves dropped with `incomplete_curve`, calibration forgotten).
+    pub idle: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_open_bytes: 512 << 20,
+            max_instruments: 1024,
+            idle: Duration::from_secs(600),
+        }
+    }
+}
+
+/// A sequence jump of more than this many segments (either way) is taken
+/// as a new run rather than as a gap or a repeat (see
+/// [`Assembler::accept`]).
+pub const MAX_SEQ_JUMP: u64 = 1_000_000;
+
+/// Assembles curves for every instrument, within [`Limits`].
 #[derive(Default)]
 pub struct Assembler {
     instruments: HashMap<String, Instrument>,
+    limits: Limits,
+    /// Bytes held by open curves, all instruments.
+    open_bytes: usize,
+    opened: u64,
+    ticks: u64,
+    last_sweep: Option<Instant>,
+    expired: Vec<String>,
+}
+
+/// What changed between two persisted calibrations, when a value that
+/// was set before is now different (a first value is not a change).
+fn calibration_change(old: &Metadata, new: &Metadata) -> Option<String> {
+    let mut parts = Vec::new();
+    for (what, unit, a, b) in [
+        ("spring constant", "N/m", old.spring_constant, new.spring_constant),
+        ("sensitivity", "m/V", old.sensitivity, new.sensitivity),
+    ] {
+        if let (Some(a), Some(b)) = (a, b) {
+            if a != b {
+                parts.push(format!("{what} {a:e} → {b:e} {unit}"));
+            }
+        }
+    }
+    (!parts.is_empty()).then(|| parts.join(", "))
+}
+
+/// Bytes of samples a segment message carries.
+fn sample_bytes(msg: &SegmentMsg) -> usize {
+    let len = |c: &Option<Vec<f64>>| c.as_ref().map_or(0, Vec::len);
+    8 * (len(&msg.time_s)
+        + len(&msg.height_measured_m)
+        + len(&msg.height_piezo_m)
+        + len(&msg.deflection_m)
+        + len(&msg.deflection_V)
+        + len(&msg.force_N)
+        + len(&msg.tip_position_m))
 }
 
 /// Only the cantilever calibration (spring constant, sensitivity) carries
@@ -72,28 +183,79 @@ fn calibration_of(m: &Metadata) -> Metadata {
 }
 
 impl Assembler {
-    /// Takes one decoded segment. Sequence rules, per instrument: `seq` 0
-    /// starts a new run (state reset); otherwise it must exceed the last
-    /// one (a repeat or an older number is refused), and a jump is
-    /// reported as a gap.
+    /// Takes one decoded segment. Sequence rules, per instrument:
+    ///
+    /// - `seq` 0 starts a new run (what was open is dropped, with an
+    ///   `incomplete_curve` notice each);
+    /// - a number at most [`MAX_SEQ_JUMP`] behind the last one (or equal
+    ///   to it) is a duplicate or out of order: refused (`seq_repeat`);
+    /// - a number up to [`MAX_SEQ_JUMP`] ahead of the last is accepted, and
+    ///   a jump of more than one is reported as a gap (`seq_gap`, counting
+    ///   the missing segments);
+    /// - a number further away in either direction cannot be a gap or a
+    ///   repeat of this run: it re-bases the sequence there (`seq_restart`,
+    ///   open curves kept, no gap counted). So no single message (say
+    ///   `seq = 2^64 − 1` from another peer) locks an instrument out: its
+    ///   next genuine segment re-bases the sequence again.
     pub fn accept(&mut self, msg: &SegmentMsg) -> (Assembled, Vec<Notice>) {
+        let now = Instant::now();
         let mut notices = Vec::new();
+        self.sweep(now, &mut notices);
+        if !self.instruments.contains_key(&msg.instrument)
+            && self.instruments.len() >= self.limits.max_instruments.max(1)
+        {
+            self.evict_least_recent(&mut notices);
+        }
+        let inst = self
+            .instruments
+            .entry(msg.instrument.clone())
+            .or_insert_with(|| Instrument::new(now));
+        self.ticks += 1;
+        inst.last_seen = now;
+        inst.last_tick = self.ticks;
+        let before = inst.open_bytes;
+        let order = self.opened;
+        let (assembled, opened) = Self::accept_in(inst, msg, order, &mut notices);
+        let after = inst.open_bytes;
+        self.opened += u64::from(opened);
+        self.open_bytes = self.open_bytes - before + after;
+        self.enforce_bytes(&mut notices);
+        (assembled, notices)
+    }
+
+    /// The sequence and assembly rules for one instrument; the bool says
+    /// whether a curve was opened (it took the order number `order`).
+    fn accept_in(
+        inst: &mut Instrument,
+        msg: &SegmentMsg,
+        order: u64,
+        notices: &mut Vec<Notice>,
+    ) -> (Assembled, bool) {
         let name = format!("{}/{}", msg.instrument, msg.curve_id);
-        let inst = self.instruments.entry(msg.instrument.clone()).or_default();
         match inst.last_seq {
             Some(_) if msg.seq == 0 => {
-                for (id, _) in inst.open.drain() {
-                    notices.push(Notice {
-                        code: "incomplete_curve",
-                        curve_id: Some(id.clone()),
-                        seq: Some(0),
-                        message: format!("{}/{id}: dropped unfinished, the instrument restarted its sequence at 0", msg.instrument),
-                        missing: 0,
-                    });
-                }
+                inst.drop_all(
+                    &msg.instrument,
+                    "the instrument restarted its sequence at 0",
+                    notices,
+                );
+            }
+            Some(last) if msg.seq.abs_diff(last) > MAX_SEQ_JUMP => {
+                notices.push(Notice {
+                    instrument: msg.instrument.clone(),
+                    code: "seq_restart",
+                    curve_id: Some(msg.curve_id.clone()),
+                    seq: Some(msg.seq),
+                    message: format!(
+                        "{}: sequence number jumped from {last} to {} (more than {MAX_SEQ_JUMP} away): taken as a new run, not as a gap",
+                        msg.instrument, msg.seq
+                    ),
+                    missing: 0,
+                });
             }
             Some(last) if msg.seq <= last => {
                 notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                     code: "seq_repeat",
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
@@ -103,9 +265,10 @@ impl Assembler {
                     ),
                     missing: 0,
                 });
-                return (Assembled::Rejected, notices);
+                return (Assembled::Rejected, false);
             }
             Some(last) if msg.seq > last + 1 => notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                 code: "seq_gap",
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
@@ -123,8 +286,9 @@ impl Assembler {
 
         let starts = msg.segment_index == 0;
         if starts {
-            if inst.open.remove(&msg.curve_id).is_some() {
+            if inst.take(&msg.curve_id).is_some() {
                 notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                     code: "incomplete_curve",
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
@@ -139,8 +303,9 @@ impl Assembler {
                     .min_by_key(|(_, o)| o.order)
                     .map(|(k, _)| k.clone())
                 {
-                    inst.open.remove(&oldest);
+                    inst.take(&oldest);
                     notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                         code: "incomplete_curve",
                         curve_id: Some(oldest.clone()),
                         seq: Some(msg.seq),
@@ -154,7 +319,6 @@ impl Assembler {
             }
             let mut meta = inst.calibration.clone();
             msg.apply_metadata(&mut meta);
-            inst.opened += 1;
             inst.open.insert(
                 msg.curve_id.clone(),
                 Open {
@@ -164,12 +328,14 @@ impl Assembler {
                         segments: Vec::new(),
                         meta,
                     },
-                    order: inst.opened,
+                    order,
+                    bytes: 0,
                 },
             );
         }
         let Some(open) = inst.open.get_mut(&msg.curve_id) else {
             notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                 code: "orphan_segment",
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
@@ -179,11 +345,12 @@ impl Assembler {
                 ),
                 missing: 0,
             });
-            return (Assembled::Rejected, notices);
+            return (Assembled::Rejected, false);
         };
         let expected = open.curve.segments.len() as u32;
         if msg.segment_index != expected {
             notices.push(Notice {
+                    instrument: msg.instrument.clone(),
                 code: "segment_order",
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
@@ -193,25 +360,149 @@ impl Assembler {
                 ),
                 missing: 0,
             });
-            inst.open.remove(&msg.curve_id);
-            return (Assembled::Rejected, notices);
+            inst.take(&msg.curve_id);
+            return (Assembled::Rejected, starts);
         }
         if !starts {
             msg.apply_metadata(&mut open.curve.meta);
         }
         open.curve.segments.push(msg.to_segment());
-        inst.calibration = calibration_of(&open.curve.meta);
+        let added = sample_bytes(msg);
+        open.bytes += added;
+        inst.open_bytes += added;
+        let calibration = calibration_of(&open.curve.meta);
+        if let Some(change) = calibration_change(&inst.calibration, &calibration) {
+            // Calibration persists for the instrument's later curves: say
+            // who changed it (the segment, on this instrument's key; under
+            // the TLS example's ACL only this instrument's certificate may
+            // publish there).
+            notices.push(Notice {
+                instrument: msg.instrument.clone(),
+                code: "calibration_changed",
+                curve_id: Some(msg.curve_id.clone()),
+                seq: Some(msg.seq),
+                message: format!(
+                    "{name} segment {} (seq {}) changed the instrument's calibration for its later curves: {change}",
+                    msg.segment_index, msg.seq
+                ),
+                missing: 0,
+            });
+        }
+        inst.calibration = calibration;
         if msg.completes_curve() {
-            let done = inst.open.remove(&msg.curve_id).map(|o| o.curve);
+            let done = inst.take(&msg.curve_id).map(|o| o.curve);
             return match done {
-                Some(c) => (Assembled::Complete(c), notices),
-                None => (Assembled::Rejected, notices),
+                Some(c) => (Assembled::Complete(c), starts),
+                None => (Assembled::Rejected, starts),
             };
         }
         match msg.kind {
-            SegmentKind::Approach => (Assembled::Approach(open.curve.clone()), notices),
-            _ => (Assembled::Stored, notices),
+            SegmentKind::Approach => (Assembled::Approach(open.curve.clone()), starts),
+            _ => (Assembled::Stored, starts),
         }
+    }
+
+    /// Forgets instruments not heard from for [`Limits::idle`] (checked
+    /// at most once a second).
+    fn sweep(&mut self, now: Instant, notices: &mut Vec<Notice>) {
+        if self
+            .last_sweep
+            .is_some_and(|t| now.duration_since(t) < Duration::from_secs(1))
+        {
+            return;
+        }
+        self.last_sweep = Some(now);
+        let idle = self.limits.idle;
+        let gone: Vec<String> = self
+            .instruments
+            .iter()
+            .filter(|(_, i)| now.duration_since(i.last_seen) >= idle)
+            .map(|(k, _)| k.clone())
+            .collect();
+        for id in gone {
+            self.forget(&id, &format!("not heard from for {} s", idle.as_secs()), notices);
+        }
+    }
+
+    /// Evicts the instrument seen least recently.
+    fn evict_least_recent(&mut self, notices: &mut Vec<Notice>) {
+        let oldest = self
+            .instruments
+            .iter()
+            .min_by_key(|(_, i)| i.last_tick)
+            .map(|(k, _)| k.clone());
+        if let Some(id) = oldest {
+            let why = format!(
+                "more than {} instruments are tracked (the one seen least recently is forgotten)",
+                self.limits.max_instruments
+            );
+            self.forget(&id, &why, notices);
+        }
+    }
+
+    fn forget(&mut self, id: &str, why: &str, notices: &mut Vec<Notice>) {
+        if let Some(mut inst) = self.instruments.remove(id) {
+            self.open_bytes -= inst.open_bytes;
+            inst.drop_all(id, why, notices);
+            self.expired.push(id.to_string());
+        }
+    }
+
+    /// Drops the oldest open curves, of any instrument, while their samples
+    /// pass [`Limits::max_open_bytes`].
+    fn enforce_bytes(&mut self, notices: &mut Vec<Notice>) {
+        while self.open_bytes > self.limits.max_open_bytes {
+            let oldest = self
+                .instruments
+                .iter()
+                .flat_map(|(i, inst)| inst.open.iter().map(move |(c, o)| (o.order, i, c)))
+                .min_by_key(|(order, _, _)| *order)
+                .map(|(_, i, c)| (i.clone(), c.clone()));
+            let Some((i, c)) = oldest else {
+                self.open_bytes = 0;
+                break;
+            };
+            let Some(inst) = self.instruments.get_mut(&i) else {
+                break;
+            };
+            if let Some(o) = inst.take(&c) {
+                self.open_bytes -= o.bytes;
+                notices.push(Notice {
+                    instrument: i.clone(),
+                    code: "incomplete_curve",
+                    curve_id: Some(c.clone()),
+                    seq: None,
+                    message: format!(
+                        "{i}/{c}: dropped unfinished, open curves held more than {} bytes (the oldest is dropped); its segments are in the log",
+                        self.limits.max_open_bytes
+                    ),
+                    missing: 0,
+                });
+            }
+        }
+    }
+
+    /// An assembler within `limits`.
+    pub fn with_limits(limits: Limits) -> Self {
+        Assembler {
+            limits,
+            ..Assembler::default()
+        }
+    }
+
+    /// Instruments forgotten (idle or evicted) since the last call.
+    pub fn take_expired(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.expired)
+    }
+
+    /// Instruments tracked now.
+    pub fn instruments(&self) -> usize {
+        self.instruments.len()
+    }
+
+    /// Bytes of samples held by open curves now.
+    pub fn open_bytes(&self) -> usize {
+        self.open_bytes
     }
 
     /// Curves started but not complete, per instrument (for status).
@@ -273,6 +564,29 @@ mod tests {
     }
 
     #[test]
+    fn one_huge_number_does_not_lock_an_instrument_out() {
+        let mut a = Assembler::default();
+        a.accept(&seg("c", 0, SegmentKind::Approach, 0));
+        a.accept(&seg("c", 1, SegmentKind::Retract, 1));
+        // Another peer publishes seq = 2^64 - 1 for this instrument.
+        let (_, n) = a.accept(&seg("rogue", 0, SegmentKind::Approach, u64::MAX));
+        assert_eq!(n[0].code, "seq_restart");
+        assert_eq!(n[0].missing, 0);
+        // The instrument goes on with its own numbers: re-based once, then
+        // accepted as usual, no gap counted.
+        let (r, n) = a.accept(&seg("d", 0, SegmentKind::Approach, 2));
+        assert!(matches!(r, Assembled::Approach(_)), "{r:?}");
+        assert_eq!(n[0].code, "seq_restart");
+        let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
+        assert!(matches!(r, Assembled::Complete(_)), "{r:?}");
+        assert!(n.is_empty(), "{:?}", n.iter().map(|n| n.code).collect::<Vec<_>>());
+        // A real repeat is still refused.
+        let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
+        assert_eq!(r, Assembled::Rejected);
+        assert_eq!(n[0].code, "seq_repeat");
+    }
+
+    #[test]
     fn orphans_and_disorder_are_refused() {
         let mut a = Assembler::default();
         let (r, n) = a.accept(&seg("x", 1, SegmentKind::Retract, 1));
@@ -287,6 +601,76 @@ mod tests {
         let mut s = seg("z", 0, SegmentKind::Approach, 4);
         s.last = Some(true);
         assert!(matches!(a.accept(&s).0, Assembled::Complete(_)));
+    }
+
+    fn seg_of(instrument: &str, curve: &str, index: u32, kind: SegmentKind, seq: u64) -> SegmentMsg {
+        let mut m = seg(curve, index, kind, seq);
+        m.instrument = instrument.to_string();
+        m
+    }
+
+    #[test]
+    fn open_curve_bytes_are_bounded_across_instruments_oldest_first() {
+        let one = sample_bytes(&seg("x", 0, SegmentKind::Approach, 0));
+        assert!(one > 0);
+        let mut a = Assembler::with_limits(Limits {
+            max_open_bytes: 2 * one,
+            ..Limits::default()
+        });
+        a.accept(&seg_of("a", "a1", 0, SegmentKind::Approach, 0));
+        a.accept(&seg_of("b", "b1", 0, SegmentKind::Approach, 0));
+        assert_eq!(a.open_bytes(), 2 * one);
+        // A third open curve passes the bound: a's (the oldest) goes.
+        let (_, n) = a.accept(&seg_of("b", "b2", 0, SegmentKind::Approach, 1));
+        assert_eq!(n.len(), 1, "{n:?}");
+        assert_eq!((n[0].code, n[0].instrument.as_str()), ("incomplete_curve", "a"));
+        assert_eq!(n[0].curve_id.as_deref(), Some("a1"));
+        assert!(n[0].message.contains("in the log"), "{}", n[0].message);
+        assert_eq!((a.open_curves(), a.open_bytes()), (2, 2 * one));
+        // Completing a curve frees its bytes.
+        let (r, _) = a.accept(&seg_of("b", "b1", 1, SegmentKind::Retract, 2));
+        assert!(matches!(r, Assembled::Complete(_)));
+        assert_eq!((a.open_curves(), a.open_bytes()), (1, one));
+    }
+
+    #[test]
+    fn instruments_are_bounded_and_idle_ones_forgotten() {
+        let mut a = Assembler::with_limits(Limits {
+            max_instruments: 3,
+            ..Limits::default()
+        });
+        for (i, id) in ["a", "b", "c", "d", "e"].iter().enumerate() {
+            a.accept(&seg_of(id, "k", 0, SegmentKind::Approach, 0));
+            assert!(a.instruments() <= 3, "after {i}");
+        }
+        assert_eq!(a.instruments(), 3);
+        assert_eq!(a.take_expired(), vec!["a".to_string(), "b".to_string()]);
+        assert_eq!(a.open_curves(), 3);
+        let mut a = Assembler::with_limits(Limits {
+            idle: Duration::from_millis(100),
+            ..Limits::default()
+        });
+        a.accept(&seg_of("quiet", "q", 0, SegmentKind::Approach, 0));
+        std::thread::sleep(Duration::from_millis(1100));
+        let (_, n) = a.accept(&seg_of("busy", "b", 0, SegmentKind::Approach, 0));
+        assert_eq!(a.take_expired(), vec!["quiet".to_string()]);
+        assert!(n.iter().any(|n| n.code == "incomplete_curve" && n.instrument == "quiet"));
+        assert_eq!((a.instruments(), a.open_curves()), (1, 1));
+    }
+
+    #[test]
+    fn a_calibration_change_is_reported() {
+        let mut a = Assembler::default();
+        let mut m = seg("c", 0, SegmentKind::Approach, 0);
+        m.spring_constant_N_per_m = Some(0.05);
+        let (_, n) = a.accept(&m);
+        assert!(n.is_empty(), "a first calibration is no change: {n:?}");
+        let mut m = seg("d", 0, SegmentKind::Approach, 1);
+        m.spring_constant_N_per_m = Some(0.5);
+        let (_, n) = a.accept(&m);
+        assert_eq!(n[0].code, "calibration_changed");
+        assert!(n[0].message.contains("5e-2 → 5e-1 N/m"), "{}", n[0].message);
+        assert!(n[0].message.contains("i/d"), "{}", n[0].message);
     }
 
     #[test]

@@ -68,11 +68,35 @@ pub struct ServeConfig {
     pub fit_queue: usize,
     /// Largest segment payload accepted, bytes; default 64 MiB.
     pub max_message_bytes: usize,
+    /// Bytes of messages (fits, fitted curves, events) that may wait for
+    /// the publisher thread, e.g. behind a stalled subscriber; beyond it
+    /// the newest are logged but not sent (`publish_dropped`). Default
+    /// 256 MiB.
+    pub publish_queue_bytes: usize,
+    /// Bytes of samples that curves still being received (approach in,
+    /// retract not yet) may hold in all; beyond it the oldest such curve,
+    /// of any instrument, is dropped with an `incomplete_curve` event (its
+    /// segments are in the log). Default 512 MiB.
+    pub max_open_curve_bytes: usize,
+    /// Instruments tracked at once (sequence, calibration, open curves);
+    /// a new one beyond it makes the fitter forget the one heard from
+    /// least recently. Default 1,024.
+    pub max_instruments: usize,
+    /// An instrument not heard from for this many seconds is forgotten
+    /// (open curves dropped with `incomplete_curve`, its persisted
+    /// calibration too: it must send it again). Default 600.
+    pub instrument_idle_s: f64,
     /// Points per fitted-curve message (decimated); default 100.
     pub fitted_curve_points: usize,
     /// Publish an approach-stage result before the retract arrives
     /// (default true).
     pub approach_results: bool,
+    /// Accept configuration changes from other peers (the `config`
+    /// queryable with a patch, `config/set` puts); default false: the
+    /// configuration is then read-only over zenoh and a patch is refused
+    /// with a reply saying how to allow it. Under TLS, the access-control
+    /// rules decide further who may send one.
+    pub allow_config_changes: bool,
     /// Preprocessing and fits, as in `afmfit fit`.
     pub pipeline: PipelineOptions,
 }
@@ -97,8 +121,13 @@ impl Default for ServeConfig {
             intake_queue: 8_192,
             fit_queue: 1_024,
             max_message_bytes: 64 << 20,
+            publish_queue_bytes: 256 << 20,
+            max_open_curve_bytes: 512 << 20,
+            max_instruments: 1024,
+            instrument_idle_s: 600.0,
             fitted_curve_points: 100,
             approach_results: true,
+            allow_config_changes: false,
             pipeline: PipelineOptions {
                 fits: vec![
                     FitOptions::for_model(ModelKind::Kvm),
@@ -156,11 +185,9 @@ impl ServeConfig {
                 self.key_prefix
             )));
         }
-        if self.pipeline.fits.is_empty() {
-            return Err(ConfigError(
-                "pipeline.fits: at least one model is needed".into(),
-            ));
-        }
+        self.pipeline
+            .validate()
+            .map_err(|e| ConfigError(format!("pipeline.{e}")))?;
         if self.intake_queue == 0 || self.fit_queue == 0 {
             return Err(ConfigError("queue sizes must be at least 1".into()));
         }
@@ -232,21 +259,50 @@ pub(crate) fn json_list(v: &[String]) -> String {
 /// let p = patch_pipeline(&PipelineOptions::default(), r#"{"preprocess": {"poisson": 0.45}}"#).unwrap();
 /// assert_eq!(p.preprocess.poisson, 0.45);
 /// assert!(patch_pipeline(&p, r#"{"preprocess": {"poison": 1}}"#).is_err());
+/// // Values are checked like the command line's; a patch is an object.
+/// let e = patch_pipeline(&p, r#"{"preprocess": {"poisson": 1.5}}"#).unwrap_err();
+/// assert!(e.to_string().contains("preprocess.poisson"));
+/// assert!(patch_pipeline(&p, "[]").is_err());
 /// ```
 pub fn patch_pipeline(
     current: &PipelineOptions,
     patch: &str,
 ) -> Result<PipelineOptions, ConfigError> {
+    if patch.len() > MAX_PATCH_BYTES {
+        return Err(ConfigError(format!(
+            "patch of {} bytes refused: at most {MAX_PATCH_BYTES} bytes",
+            patch.len()
+        )));
+    }
     let patch: serde_json::Value =
         serde_json::from_str(patch).map_err(|e| ConfigError(format!("not JSON: {e}")))?;
+    if !patch.is_object() {
+        return Err(ConfigError(format!(
+            "a config patch is a JSON object (an RFC 7386 merge patch such as {{\"preprocess\": {{\"poisson\": 0.45}}}}), not {}",
+            json_kind(&patch)
+        )));
+    }
     let mut doc = serde_json::to_value(current).map_err(|e| ConfigError(e.to_string()))?;
     merge(&mut doc, patch);
     let opts: PipelineOptions = serde_json::from_value(doc)
         .map_err(|e| ConfigError(format!("not a valid pipeline: {e}")))?;
-    if opts.fits.is_empty() {
-        return Err(ConfigError("fits: at least one model is needed".into()));
-    }
+    opts.validate().map_err(|e| ConfigError(e.to_string()))?;
     Ok(opts)
+}
+
+/// Largest config patch accepted, in bytes (a whole pipeline with every
+/// model is about 3 KB of JSON).
+pub const MAX_PATCH_BYTES: usize = 64 * 1024;
+
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
+    }
 }
 
 fn merge(doc: &mut serde_json::Value, patch: serde_json::Value) {
@@ -357,5 +413,42 @@ mod tests {
         assert_eq!(p.preprocess.tip_radius, None);
         assert!(patch_pipeline(&base, r#"{"fits": []}"#).is_err());
         assert!(patch_pipeline(&base, "{oops").is_err());
+    }
+
+    #[test]
+    fn patches_are_checked_like_the_command_line() {
+        let base = ServeConfig::default().pipeline;
+        for (patch, want) in [
+            (
+                r#"{"preprocess": {"poisson": 1.5}}"#,
+                "preprocess.poisson = 1.5",
+            ),
+            (
+                r#"{"preprocess": {"tip_radius": 0}}"#,
+                "preprocess.tip_radius = 0 m",
+            ),
+            (
+                r#"{"preprocess": {"tip_radius": -1e-6}}"#,
+                "preprocess.tip_radius = -1 µm",
+            ),
+            (
+                r#"{"fits": [{"model": "kvm", "lambda_bounds": [3, 1]}]}"#,
+                "fits[0].lambda_bounds",
+            ),
+            ("[]", "not an array"),
+            ("3", "not a number"),
+            ("null", "not null"),
+        ] {
+            let e = patch_pipeline(&base, patch).unwrap_err().to_string();
+            assert!(e.contains(want), "{patch}: {e}");
+            assert!(!e.contains("--"), "{patch}: names a flag: {e}");
+        }
+        // {} changes nothing.
+        assert_eq!(patch_pipeline(&base, "{}").unwrap(), base);
+        let big = format!(r#"{{"x": "{}"}}"#, "a".repeat(MAX_PATCH_BYTES));
+        assert!(patch_pipeline(&base, &big)
+            .unwrap_err()
+            .to_string()
+            .contains("bytes"));
     }
 }

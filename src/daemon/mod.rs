@@ -1,14 +1,28 @@
 //! `afmfit serve`: the streaming fitter. tokio + zenoh at the edges, std
-//! threads for the work:
+//! threads for the work. The threads that exist and the queues between
+//! them:
 //!
 //! ```text
-//! zenoh subscriber ─try_send─▶ intake queue ─▶ intake thread ──▶ job queue ─▶ fitting threads
-//!   (callback: copy bytes,        (bounded)      log raw segment        (bounded)     │ pipeline::run_curve_keep
-//!    stamp arrival time)                          decode, check, assemble             ▼
-//!                                                     │ events              publisher thread
-//!                                                     └──────────────────▶  (ticket order per instrument)
-//!                                                                           zenoh put + MCAP log
+//!  zenoh rx thread            afmfit-intake             afmfit-fit-N (one per core)
+//!  (subscriber callback) ──▶ [intake queue] ──▶ log raw segment ──▶ [fit queue] ──▶ pipeline::run_curve_keep
+//!   copy bytes, stamp time    8,192 segments    decode, check,       1,024 curves        │
+//!   full: WAIT (backpressure  BLOCK             assemble, events      full: SHED OLDEST  │ results in ticket
+//!   to the instruments)                          │                    (answered `shed`)  │ order per instrument
+//!                                                ▼                                        ▼
+//!                                     afmfit-log writer ◀────────── every message is logged when put out
+//!                                     [writer queue] BLOCK            │
+//!                                     + sync thread (fsync 1 s)       ▼
+//!                                                              [publish queue] 256 MiB ──▶ afmfit-publish
+//!                                                              full: DROP NEWEST, count    owns the zenoh
+//!                                                              (`publish_dropped`)         publishers, put(Block)
+//!  tokio tasks: status queryable, config queryable, config/set applier ([16 patches], full: refuse),
+//!               1 s rate tick
 //! ```
+//!
+//! Fitting threads and the intake never wait on zenoh; a stalled
+//! subscriber fills only the publish queue. Nothing received is dropped
+//! before it is logged: a full intake queue holds zenoh's receive thread,
+//! which slows the instruments' publishers down.
 //!
 //! Keys (prefix `afm` by default): segments arrive on
 //! `afm/<instrument>/segments`; fits leave on `afm/<instrument>/fits/<model>`,
@@ -22,11 +36,15 @@
 //! Every segment is logged to MCAP as received (bytes and encoding) before
 //! it is decoded, so nothing received is lost even when it is rejected.
 
+// Internals, not public API (benches reach `assemble` and `work`).
+#[doc(hidden)]
 pub mod assemble;
 pub mod client;
 pub mod config;
 mod publish;
+#[doc(hidden)]
 pub mod status;
+#[doc(hidden)]
 pub mod work;
 
 pub use config::ServeConfig;
@@ -51,6 +69,9 @@ use zenoh::bytes::Encoding;
 pub const ZENOH_VERSION: &str = "1.10.2";
 /// The mcap crate writing the log.
 pub const MCAP_VERSION: &str = "0.26.0";
+
+/// Config patches (`config/set`) waiting to be applied, at most.
+const CONFIG_QUEUE: usize = 16;
 
 /// Wall clock, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
@@ -79,7 +100,38 @@ pub enum DaemonError {
 }
 
 fn zerr(e: impl std::fmt::Display) -> DaemonError {
-    DaemonError::Zenoh(e.to_string())
+    DaemonError::Zenoh(zenoh_message(&e.to_string()))
+}
+
+/// A zenoh error as a person reads it: zenoh's messages carry the source
+/// file and line of each layer (`… at /…/zenoh-link-tcp/src/unicast.rs:42.`)
+/// and repeat the cause; keep the text, drop the locations and repeats.
+pub(crate) fn zenoh_message(raw: &str) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for line in raw.lines() {
+        let mut text = line.trim().to_string();
+        // " at /path/file.rs:LINE." locations.
+        while let Some(at) = text.find(" at /") {
+            let rest = &text[at + 4..];
+            let end = rest
+                .find(".rs:")
+                .map(|i| {
+                    let tail = &rest[i + 4..];
+                    i + 4 + tail.find(|c: char| !c.is_ascii_digit()).unwrap_or(tail.len())
+                })
+                .unwrap_or(rest.len());
+            text = format!("{}{}", &text[..at], &rest[end..]);
+        }
+        let text = text.trim().trim_end_matches('.').trim().to_string();
+        if !text.is_empty() && !parts.iter().any(|p| p.contains(&text)) {
+            parts.push(text);
+        }
+    }
+    if parts.is_empty() {
+        raw.to_string()
+    } else {
+        parts.join(": ")
+    }
 }
 
 /// A sample as it came off zenoh.
@@ -122,8 +174,11 @@ impl Keys {
         format!("{}/{instrument}/fitted/{model}", self.prefix)
     }
     /// `<prefix>/<instrument>/events`, or the fitter's own events.
+    ///
+    /// Never a key expression with wildcards: an instrument that is not a
+    /// valid id (`*`, `**`, `$*`, …) gets the fitter's own events key.
     pub fn events(&self, instrument: Option<&str>) -> String {
-        match instrument {
+        match instrument.filter(|i| crate::wire::valid_id(i)) {
             Some(i) => format!("{}/{i}/events", self.prefix),
             None => format!("{}/fitter/{}/events", self.prefix, self.fitter),
         }
@@ -132,12 +187,15 @@ impl Keys {
     pub fn fitter(&self, what: &str) -> String {
         format!("{}/fitter/{}/{what}", self.prefix, self.fitter)
     }
-    /// The instrument chunk of a segments key, if the key has the shape.
+    /// The instrument chunk of a segments key, if the key has the shape
+    /// and the chunk is a valid instrument id (no wildcard such as `*`,
+    /// `**` or `$*`: input on such a key is answered on the fitter's own
+    /// events key, never on a wildcard that reaches every instrument).
     fn instrument_of<'a>(&self, key: &'a str) -> Option<&'a str> {
         key.strip_prefix(&self.prefix)?
             .strip_prefix('/')?
             .strip_suffix("/segments")
-            .filter(|i| !i.contains('/'))
+            .filter(|i| !i.contains('/') && crate::wire::valid_id(i))
     }
 }
 
@@ -262,20 +320,28 @@ impl Daemon {
                 }),
             );
         }
+        // zenoh first: a fitter that cannot listen (port in use) stops
+        // before it creates a log file.
+        let zcfg = config.zenoh()?;
+        let session = zenoh::open(zcfg).await.map_err(zerr)?;
         let (log, recovered) = if config.log_enabled {
-            let (w, rec) = LogWriter::start(LogOptions {
+            let w = LogWriter::start(LogOptions {
                 dir: config.log_dir.clone(),
                 max_file_bytes: config.log_max_file_bytes,
                 max_file_age: Duration::from_secs_f64(config.log_max_file_age_s.max(1.0)),
                 library: format!("afmfit {}", env!("CARGO_PKG_VERSION")),
                 ..LogOptions::default()
-            })?;
-            (Some(w), rec)
+            });
+            match w {
+                Ok((w, rec)) => (Some(w), rec),
+                Err(e) => {
+                    let _ = session.close().await;
+                    return Err(e.into());
+                }
+            }
         } else {
             (None, Vec::new())
         };
-        let zcfg = config.zenoh()?;
-        let session = zenoh::open(zcfg).await.map_err(zerr)?;
 
         let log_sender = log.as_ref().map(LogWriter::sender);
         let shared = Arc::new(Shared {
@@ -285,7 +351,11 @@ impl Daemon {
             status: Arc::clone(&status),
             log: log_sender,
             schemas,
-            outbox: publish::Outbox::new(session.clone()),
+            outbox: publish::Outbox::new(
+                session.clone(),
+                Arc::clone(&status),
+                config.publish_queue_bytes,
+            )?,
         });
         if let Some(log) = &shared.log {
             let mut entries = BTreeMap::new();
@@ -370,16 +440,23 @@ impl Daemon {
                         payload,
                         received_ns: now_ns(),
                     };
+                    // Count before sending: the intake thread decrements.
+                    status.counters.queue_intake.fetch_add(1, Ordering::Relaxed);
                     match tx.try_send(rec) {
-                        Ok(()) => {
-                            status.counters.queue_intake.fetch_add(1, Ordering::Relaxed);
+                        Ok(()) => {}
+                        Err(TrySendError::Full(rec)) => {
+                            // Backpressure, not loss: wait for room. This
+                            // holds zenoh's receive thread, so the
+                            // instruments' publishers slow down; every
+                            // segment received reaches the log.
+                            AtomicCounters::add(&status.counters.intake_backpressure, 1);
+                            if tx.send(rec).is_err() {
+                                status.counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
+                            }
                         }
-                        Err(TrySendError::Full(_)) => {
-                            // Never block zenoh's thread: count; the intake
-                            // thread reports it.
-                            AtomicCounters::add(&status.counters.segments_dropped, 1);
+                        Err(TrySendError::Disconnected(_)) => {
+                            status.counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
                         }
-                        Err(TrySendError::Disconnected(_)) => {}
                     }
                 })
                 .await
@@ -441,18 +518,53 @@ impl Daemon {
                 }
             }));
         }
+        // Config patches put on `config/set` are applied by one task, in
+        // order, from a bounded queue: a flood of patches costs at most
+        // CONFIG_QUEUE pending ones (the rest are refused and counted as
+        // dropped), never a thread or a buffer each.
         let config_sub = {
+            let (patch_tx, mut patch_rx) = tokio::sync::mpsc::channel::<Vec<u8>>(CONFIG_QUEUE);
+            let applier = Arc::clone(&shared);
+            tasks.push(tokio::spawn(async move {
+                while let Some(bytes) = patch_rx.recv().await {
+                    let text = String::from_utf8_lossy(&bytes).into_owned();
+                    let shared = Arc::clone(&applier);
+                    let _ = tokio::task::spawn_blocking(move || {
+                        apply_patch(&shared, &text, "config/set")
+                    })
+                    .await;
+                }
+            }));
             let shared = Arc::clone(&shared);
             session
                 .declare_subscriber(keys.fitter("config/set"))
                 .callback(move |sample| {
-                    let text = String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned();
-                    // Applying a patch is quick (no fitting); keep it off
-                    // zenoh's thread anyway.
-                    let shared = Arc::clone(&shared);
-                    std::thread::spawn(move || {
-                        let _ = apply_patch(&shared, &text, "config/set");
-                    });
+                    let payload = sample.payload();
+                    if payload.len() > config::MAX_PATCH_BYTES {
+                        shared.event(
+                            EventLevel::Warning,
+                            "config_rejected",
+                            None,
+                            None,
+                            None,
+                            format!(
+                                "config change via config/set refused: patch of {} bytes, at most {}",
+                                payload.len(),
+                                config::MAX_PATCH_BYTES
+                            ),
+                        );
+                        return;
+                    }
+                    if patch_tx.try_send(payload.to_bytes().into_owned()).is_err() {
+                        shared.event(
+                            EventLevel::Warning,
+                            "config_rejected",
+                            None,
+                            None,
+                            None,
+                            format!("config change via config/set refused: {CONFIG_QUEUE} patches already wait"),
+                        );
+                    }
                 })
                 .await
                 .map_err(zerr)?
@@ -547,6 +659,11 @@ impl Daemon {
         })
         .await
         .map_err(|e| DaemonError::Zenoh(e.to_string()))?;
+        // Everything fitted is queued for zenoh: send it, then stop.
+        let shared = Arc::clone(&self.shared);
+        tokio::task::spawn_blocking(move || shared.outbox.close())
+            .await
+            .map_err(|e| DaemonError::Zenoh(e.to_string()))?;
         for t in &self.tasks {
             t.abort();
         }
@@ -579,14 +696,34 @@ fn status_message(shared: &Shared) -> crate::wire::StatusMsg {
         .unwrap_or_default();
     shared
         .status
-        .message(&shared.keys.fitter, shared.config_json(), log)
+        .message(&shared.keys.fitter, log)
 }
 
+/// Applies a config patch: refused with the reason (naming the setting)
+/// when invalid; a patch that changes nothing is answered with the
+/// pipeline in force and neither announced nor logged. Events carry the
+/// patch only, never the whole pipeline (the viewer role reads events but
+/// not the configuration).
 fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Value, String> {
+    if !shared.config.allow_config_changes {
+        let e = "configuration changes over zenoh are off on this fitter: start it with `afmfit serve --allow-config-changes` (or `allow_config_changes = true` in its TOML)";
+        shared.event(
+            EventLevel::Warning,
+            "config_rejected",
+            None,
+            None,
+            None,
+            format!("config change via {via} refused: {e}"),
+        );
+        return Err(e.to_string());
+    }
     let current = shared.pipeline();
     match config::patch_pipeline(&current, patch) {
         Ok(new) => {
             let json = serde_json::to_value(&new).unwrap_or_default();
+            if new == *current {
+                return Ok(json);
+            }
             if let Ok(mut p) = shared.pipeline.write() {
                 *p = Arc::new(new);
             }
@@ -596,7 +733,7 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
                 None,
                 None,
                 None,
-                format!("pipeline changed via {via}: patch {patch}; now {json}"),
+                format!("pipeline changed via {via}: patch {}", short(patch)),
             );
             if let Some(log) = &shared.log {
                 let mut entries = BTreeMap::new();
@@ -624,29 +761,48 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
     }
 }
 
+/// A patch as events quote it: at most 512 bytes (cut at a char boundary).
+fn short(patch: &str) -> String {
+    const MAX: usize = 512;
+    if patch.len() <= MAX {
+        return patch.to_string();
+    }
+    let mut end = MAX;
+    while !patch.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}… ({} bytes)", &patch[..end], patch.len())
+}
+
 fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
-    let mut assembler = Assembler::default();
+    let mut assembler = Assembler::with_limits(assemble::Limits {
+        max_open_bytes: shared.config.max_open_curve_bytes,
+        max_instruments: shared.config.max_instruments,
+        idle: Duration::from_secs_f64(shared.config.instrument_idle_s.max(1.0)),
+    });
     let mut tickets: HashMap<(String, Stage), u64> = HashMap::new();
     let counters = &shared.status.counters;
-    let mut dropped_reported = 0;
+    let mut waited_reported = 0;
+    let mut last_waited_report = std::time::Instant::now();
     let mut shed_since_report = 0u64;
     let mut last_shed_report = std::time::Instant::now();
     while let Ok(r) = rx.recv() {
-        let dropped = counters.segments_dropped.load(Ordering::Relaxed);
-        if dropped > dropped_reported {
+        let waited = counters.intake_backpressure.load(Ordering::Relaxed);
+        if waited > waited_reported && last_waited_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
-                EventLevel::Error,
-                "overload",
+                EventLevel::Warning,
+                "backpressure",
                 None,
                 None,
                 None,
                 format!(
-                    "intake queue full ({} segments): {} segment(s) dropped before logging ({dropped} since start)",
+                    "intake queue full ({} segments): {} segment(s) waited for room since the last report, so the instruments were slowed down; none was dropped",
                     shared.config.intake_queue,
-                    dropped - dropped_reported
+                    waited - waited_reported
                 ),
             );
-            dropped_reported = dropped;
+            waited_reported = waited;
+            last_waited_report = std::time::Instant::now();
         }
         counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
         AtomicCounters::add(&counters.segments_received, 1);
@@ -727,15 +883,42 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             if n.code == "seq_gap" {
                 AtomicCounters::add(&counters.seq_gaps, n.missing);
             }
+            let level = if n.code == "calibration_changed" {
+                EventLevel::Info
+            } else {
+                EventLevel::Warning
+            };
             shared.event(
-                EventLevel::Warning,
+                level,
                 n.code,
-                Some(&msg.instrument),
+                Some(&n.instrument),
                 n.curve_id.as_deref(),
                 n.seq,
                 n.message,
             );
         }
+        // Forgotten instruments (idle, or evicted beyond max_instruments):
+        // their ticket counters and result order go too, once every result
+        // they were issued has been put out.
+        for id in assembler.take_expired() {
+            let issued = |stage| tickets.get(&(id.clone(), stage)).copied().unwrap_or(0);
+            if shared
+                .outbox
+                .forget_if_drained(&id, issued(Stage::Approach), issued(Stage::Final))
+            {
+                tickets.remove(&(id.clone(), Stage::Approach));
+                tickets.remove(&(id.clone(), Stage::Final));
+            }
+        }
+        counters
+            .instruments
+            .store(assembler.instruments() as u64, Ordering::Relaxed);
+        counters
+            .open_curves
+            .store(assembler.open_curves() as u64, Ordering::Relaxed);
+        counters
+            .open_curve_bytes
+            .store(assembler.open_bytes() as u64, Ordering::Relaxed);
         let (stage, curve) = match assembled {
             Assembled::Approach(c) if shared.config.approach_results => (Stage::Approach, c),
             Assembled::Complete(c) => (Stage::Final, c),
@@ -818,6 +1001,16 @@ mod tests {
         assert_eq!(k.instrument_of("lab/afm/i7/segments"), Some("i7"));
         assert_eq!(k.instrument_of("lab/afm/a/b/segments"), None);
         assert_eq!(k.instrument_of("other/i7/segments"), None);
+        let raw = "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address in use (os error 98) at /root/.cargo/registry/src/index/zenoh-link-tcp-1.10.2/src/unicast.rs:411.\nCan not create a new TCP listener bound to tcp/127.0.0.1:7447: Address in use (os error 98) at /root/x/src/y.rs:9.";
+        let clean = zenoh_message(raw);
+        assert!(!clean.contains(".rs"), "{clean}");
+        assert_eq!(clean.matches("Address in use").count(), 1, "{clean}");
+        for wild in ["lab/afm/*/segments", "lab/afm/**/segments", "lab/afm/$*/segments"] {
+            assert_eq!(k.instrument_of(wild), None, "{wild}");
+        }
+        assert_eq!(k.events(Some("*")), k.events(None));
+        assert_eq!(k.events(Some("**")), k.events(None));
+        assert!(!k.events(Some("a$*")).contains('$'));
         assert_eq!(k.fits("i7", "kvm"), "lab/afm/i7/fits/kvm");
         assert_eq!(k.events(None), "lab/afm/fitter/f1/events");
         assert_eq!(k.fitter("status"), "lab/afm/fitter/f1/status");

@@ -1,5 +1,13 @@
-//! Putting results out: zenoh publishers (one per key, congestion control
-//! `Block`, so no result is dropped on the way) and the MCAP log, in order.
+//! Putting results out: the MCAP log, then zenoh, in order.
+//!
+//! Every message is logged when it is put out (so the log holds it whatever
+//! zenoh does), then handed to the one publisher thread, which owns the
+//! zenoh publishers (one per key, congestion control `Block`: no result is
+//! dropped on the way) and sends in order. Fitting threads and the intake
+//! never wait on zenoh: a slow or stalled subscriber fills the publisher's
+//! queue, bounded in bytes (`publish_queue_bytes`); past the bound, newest
+//! messages are not sent to zenoh and are counted (`publish_dropped`), and
+//! they are still in the log.
 //!
 //! Order, per instrument: final results leave in the order their curves
 //! were completed; approach-stage results in the order their approaches
@@ -12,10 +20,14 @@ use super::work::Done;
 use super::{now_ns, Shared};
 use crate::wire::{EventMsg, Stage};
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
-use std::sync::Mutex;
+use super::status::Status;
+use std::sync::{Arc, Condvar, Mutex};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
+
+/// zenoh publishers kept declared at once (one per key).
+const MAX_PUBLISHERS: usize = 4096;
 
 /// Finals remembered to drop late approach-stage results.
 const FINALS_REMEMBERED: usize = 4096;
@@ -28,7 +40,6 @@ struct Order {
 
 #[derive(Default)]
 struct State {
-    publishers: HashMap<String, zenoh::pubsub::Publisher<'static>>,
     order: HashMap<(String, Stage), Order>,
     finals: HashSet<(String, String)>,
     finals_fifo: VecDeque<(String, String)>,
@@ -36,38 +47,99 @@ struct State {
 
 /// The daemon's way out.
 pub(super) struct Outbox {
-    session: zenoh::Session,
     state: Mutex<State>,
+    queue: Arc<PublishQueue>,
+    thread: Mutex<Option<std::thread::JoinHandle<()>>>,
 }
 
-impl Outbox {
-    pub(super) fn new(session: zenoh::Session) -> Self {
-        Outbox {
-            session,
-            state: Mutex::new(State::default()),
+/// A message for the publisher thread.
+struct Outgoing {
+    key: String,
+    bytes: Vec<u8>,
+    /// For fit messages: arrival of the segment that completed the input,
+    /// ns since the Unix epoch (the latency is measured when it is sent).
+    received_ns: Option<u64>,
+}
+
+/// Messages waiting for the publisher thread, bounded in bytes.
+struct PublishQueue {
+    inner: Mutex<PublishInner>,
+    ready: Condvar,
+    max_bytes: usize,
+}
+
+#[derive(Default)]
+struct PublishInner {
+    items: VecDeque<Outgoing>,
+    bytes: usize,
+    closed: bool,
+}
+
+impl PublishQueue {
+    /// Queues `m`; false (and nothing queued) when that would pass the
+    /// byte bound.
+    fn push(&self, m: Outgoing) -> bool {
+        let Ok(mut q) = self.inner.lock() else {
+            return false;
+        };
+        let size = m.bytes.len() + m.key.len();
+        if q.bytes + size > self.max_bytes && !q.items.is_empty() {
+            return false;
+        }
+        q.bytes += size;
+        q.items.push_back(m);
+        self.ready.notify_one();
+        true
+    }
+
+    /// The next message; `None` once closed and empty.
+    fn pop(&self) -> Option<Outgoing> {
+        let mut q = self.inner.lock().ok()?;
+        loop {
+            if let Some(m) = q.items.pop_front() {
+                q.bytes -= m.bytes.len() + m.key.len();
+                return Some(m);
+            }
+            if q.closed {
+                return None;
+            }
+            q = self.ready.wait(q).ok()?;
         }
     }
 
-    fn put(
-        &self,
-        st: &mut State,
-        shared: &Shared,
-        key: String,
-        bytes: Vec<u8>,
-        schema: &str,
-        time_ns: u64,
-    ) {
-        shared.log(
-            format!("/{key}"),
-            "json",
-            Some(schema),
-            time_ns,
-            bytes.clone(),
-        );
-        if !st.publishers.contains_key(&key) {
-            match self
-                .session
-                .declare_publisher(key.clone())
+    fn close(&self) {
+        if let Ok(mut q) = self.inner.lock() {
+            q.closed = true;
+        }
+        self.ready.notify_all();
+    }
+
+    fn len(&self) -> usize {
+        self.inner.lock().map_or(0, |q| q.items.len())
+    }
+}
+
+/// The publisher thread: sends every queued message in order on its key's
+/// publisher (declared on first use), until the queue is closed and empty.
+fn publisher_loop(session: zenoh::Session, queue: &PublishQueue, status: &Status) {
+    let mut publishers: HashMap<String, zenoh::pubsub::Publisher<'static>> = HashMap::new();
+    // Keys in the order their publishers were declared: past
+    // MAX_PUBLISHERS the oldest is undeclared (one is declared again if
+    // its key comes back), so many instrument ids cost bounded memory.
+    let mut declared: VecDeque<String> = VecDeque::new();
+    while let Some(m) = queue.pop() {
+        if !publishers.contains_key(&m.key) && publishers.len() >= MAX_PUBLISHERS {
+            if let Some(old) = declared.pop_front() {
+                publishers.remove(&old);
+            }
+        }
+        status
+            .counters
+            .queue_publish
+            .store(queue.len() as u64, std::sync::atomic::Ordering::Relaxed);
+        if !publishers.contains_key(&m.key) {
+            match session
+                .declare_publisher(m.key.clone())
                 .congestion_control(CongestionControl::Block)
                 // No batching: results are small and their latency is
                 // what an instrument operator sees.
@@ -76,20 +148,83 @@ impl Outbox {
                 .wait()
             {
                 Ok(p) => {
-                    st.publishers.insert(key.clone(), p);
+                    publishers.insert(m.key.clone(), p);
+                    declared.push_back(m.key.clone());
                 }
                 Err(e) => {
-                    shared
-                        .status
-                        .error(format!("declaring publisher {key}: {e}"));
-                    return;
+                    status.error(format!("declaring publisher {}: {e}", m.key));
+                    continue;
                 }
             }
         }
-        if let Some(p) = st.publishers.get(&key) {
-            if let Err(e) = p.put(bytes).wait() {
-                shared.status.error(format!("publishing on {key}: {e}"));
+        if let Some(p) = publishers.get(&m.key) {
+            if let Err(e) = p.put(m.bytes).wait() {
+                status.error(format!("publishing on {}: {e}", m.key));
             }
+        }
+        if let Some(t) = m.received_ns {
+            status.latency(now_ns().saturating_sub(t) as f64 * 1e-9);
+        }
+    }
+}
+
+impl Outbox {
+    /// An outbox whose publisher thread sends on `session`, buffering at
+    /// most `max_bytes` of messages.
+    pub(super) fn new(
+        session: zenoh::Session,
+        status: Arc<Status>,
+        max_bytes: usize,
+    ) -> std::io::Result<Self> {
+        let queue = Arc::new(PublishQueue {
+            inner: Mutex::new(PublishInner::default()),
+            ready: Condvar::new(),
+            max_bytes: max_bytes.max(1),
+        });
+        let q = Arc::clone(&queue);
+        let thread = std::thread::Builder::new()
+            .name("afmfit-publish".into())
+            .spawn(move || publisher_loop(session, &q, &status))?;
+        Ok(Outbox {
+            state: Mutex::new(State::default()),
+            queue,
+            thread: Mutex::new(Some(thread)),
+        })
+    }
+
+    /// Sends what is queued, then stops the publisher thread.
+    pub(super) fn close(&self) {
+        self.queue.close();
+        let handle = self.thread.lock().ok().and_then(|mut t| t.take());
+        if let Some(h) = handle {
+            let _ = h.join();
+        }
+    }
+
+    /// Logs `bytes` and queues them for zenoh on `key`.
+    fn put(
+        &self,
+        shared: &Shared,
+        key: String,
+        bytes: Vec<u8>,
+        schema: &str,
+        time_ns: u64,
+        received_ns: Option<u64>,
+    ) {
+        shared.log(
+            format!("/{key}"),
+            "json",
+            Some(schema),
+            time_ns,
+            bytes.clone(),
+        );
+        let queued = self.queue.push(Outgoing {
+            key,
+            bytes,
+            received_ns,
+        });
+        if !queued {
+            super::AtomicCounters::add(&shared.status.counters.publish_dropped, 1);
         }
     }
 
@@ -102,6 +237,28 @@ impl Outbox {
         }
     }
 
+    /// Forgets `instrument`'s result order and remembered finals when every
+    /// result it was issued (`approach` and `finals` tickets) has been put
+    /// out; true if it did. A result still waiting keeps everything.
+    pub(super) fn forget_if_drained(&self, instrument: &str, approach: u64, finals: u64) -> bool {
+        let Ok(mut st) = self.state.lock() else {
+            return false;
+        };
+        let drained = |st: &State, stage: Stage, issued: u64| {
+            st.order
+                .get(&(instrument.to_string(), stage))
+                .map_or(issued == 0, |o| o.next == issued && o.waiting.is_empty())
+        };
+        if !(drained(&st, Stage::Approach, approach) && drained(&st, Stage::Final, finals)) {
+            return false;
+        }
+        st.order.remove(&(instrument.to_string(), Stage::Approach));
+        st.order.remove(&(instrument.to_string(), Stage::Final));
+        st.finals.retain(|(i, _)| i != instrument);
+        st.finals_fifo.retain(|(i, _)| i != instrument);
+        true
+    }
+
     /// Publishes and logs an event at once.
     pub(super) fn event(&self, shared: &Shared, ev: EventMsg) {
         let Ok(mut st) = self.state.lock() else {
@@ -110,17 +267,19 @@ impl Outbox {
         self.event_locked(&mut st, shared, ev);
     }
 
-    fn event_locked(&self, st: &mut State, shared: &Shared, ev: EventMsg) {
+    /// Puts `ev` out; `_st` (the held order lock) keeps events and results
+    /// in one order on the publisher's queue.
+    fn event_locked(&self, _st: &mut State, shared: &Shared, ev: EventMsg) {
         super::AtomicCounters::add(&shared.status.counters.events, 1);
         let key = shared.keys.events(ev.instrument.as_deref());
         let t = ev.time_ns;
         self.put(
-            st,
             shared,
             key,
             serde_json::to_vec(&ev).unwrap_or_default(),
             "afmfit.Event",
             t,
+            None,
         );
     }
 
@@ -161,7 +320,13 @@ impl Outbox {
                 }
             }
             Stage::Approach if st.finals.contains(&curve) => {
-                super::AtomicCounters::add(&counters.approach_fits_coalesced, 1);
+                // A fitted preview overtaken by its final result is not
+                // published. A preview taken out of the queue unfitted
+                // (empty fits) was counted when it was taken out: each
+                // curve is counted once.
+                if !ready.fits.is_empty() {
+                    super::AtomicCounters::add(&counters.approach_fits_coalesced, 1);
+                }
                 return;
             }
             Stage::Approach => {}
@@ -174,14 +339,18 @@ impl Outbox {
             if !fit.ok {
                 super::AtomicCounters::add(&counters.fits_failed, 1);
             }
-            self.put(st, shared, fit.key, fit.bytes, "afmfit.Fit", now_ns());
+            self.put(
+                shared,
+                fit.key,
+                fit.bytes,
+                "afmfit.Fit",
+                now_ns(),
+                Some(fit.received_ns),
+            );
             super::AtomicCounters::add(&counters.fits_published, 1);
-            shared
-                .status
-                .latency(now_ns().saturating_sub(fit.received_ns) as f64 * 1e-9);
         }
         for (key, bytes) in ready.curves {
-            self.put(st, shared, key, bytes, "afmfit.FittedCurve", now_ns());
+            self.put(shared, key, bytes, "afmfit.FittedCurve", now_ns(), None);
         }
     }
 }

@@ -37,6 +37,18 @@ pub struct AtomicCounters {
     pub seq_gaps: AtomicU64,
     /// See [`Counters::events`].
     pub events: AtomicU64,
+    /// See [`Counters::intake_backpressure`].
+    pub intake_backpressure: AtomicU64,
+    /// See [`Counters::publish_dropped`].
+    pub publish_dropped: AtomicU64,
+    /// Messages waiting for the publisher thread.
+    pub queue_publish: AtomicU64,
+    /// Instruments tracked by the assembler.
+    pub instruments: AtomicU64,
+    /// Curves started but not complete.
+    pub open_curves: AtomicU64,
+    /// Bytes of samples held by open curves.
+    pub open_curve_bytes: AtomicU64,
     /// Segments waiting in the intake queue.
     pub queue_intake: AtomicU64,
     /// Jobs waiting for a fitting thread.
@@ -44,9 +56,12 @@ pub struct AtomicCounters {
 }
 
 impl AtomicCounters {
-    /// Adds `n` to a counter.
+    /// Adds `n` to a counter, saturating at `u64::MAX` (a counter never
+    /// wraps, whatever a message claims).
     pub fn add(c: &AtomicU64, n: u64) {
-        c.fetch_add(n, Ordering::Relaxed);
+        let _ = c.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |v| {
+            Some(v.saturating_add(n))
+        });
     }
 
     fn snapshot(&self) -> Counters {
@@ -63,6 +78,8 @@ impl AtomicCounters {
             approach_fits_coalesced: g(&self.approach_fits_coalesced),
             seq_gaps: g(&self.seq_gaps),
             events: g(&self.events),
+            intake_backpressure: g(&self.intake_backpressure),
+            publish_dropped: g(&self.publish_dropped),
         }
     }
 }
@@ -131,7 +148,7 @@ impl Status {
     }
 
     /// The status message.
-    pub fn message(&self, fitter: &str, config: serde_json::Value, log: LogState) -> StatusMsg {
+    pub fn message(&self, fitter: &str, log: LogState) -> StatusMsg {
         let counters = self.counters.snapshot();
         let mut sorted: Vec<f64> = self
             .latencies
@@ -161,9 +178,12 @@ impl Status {
             fitter: fitter.to_string(),
             version: env!("CARGO_PKG_VERSION").to_string(),
             uptime_s: self.started.elapsed().as_secs_f64(),
-            config,
             queue_intake: self.counters.queue_intake.load(Ordering::Relaxed),
             queue_fit: self.counters.queue_fit.load(Ordering::Relaxed),
+            queue_publish: self.counters.queue_publish.load(Ordering::Relaxed),
+            instruments: self.counters.instruments.load(Ordering::Relaxed),
+            open_curves: self.counters.open_curves.load(Ordering::Relaxed),
+            open_curve_bytes: self.counters.open_curve_bytes.load(Ordering::Relaxed),
             counters,
             segments_per_s,
             fits_per_s,

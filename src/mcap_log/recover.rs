@@ -107,6 +107,28 @@ pub fn recover_dir(dir: &Path) -> Result<Vec<RecoveryReport>, LogError> {
     Ok(reports)
 }
 
+/// For an original that [`recover_dir`] renamed (`X.mcap.unfinished`,
+/// `X.mcap.unfinished-N`), the recovered copy beside it
+/// (`X.recovered.mcap` or `X.recovered-N.mcap`, whichever exists first);
+/// `None` for any other path or when no copy is there.
+///
+/// ```
+/// let dir = std::env::temp_dir().join("afmfit-recovered-copy-doc");
+/// std::fs::create_dir_all(&dir).unwrap();
+/// std::fs::write(dir.join("run.recovered.mcap"), b"").unwrap();
+/// let copy = afmfit::mcap_log::recover::recovered_copy_of(&dir.join("run.mcap.unfinished"));
+/// assert_eq!(copy, Some(dir.join("run.recovered.mcap")));
+/// ```
+pub fn recovered_copy_of(path: &Path) -> Option<PathBuf> {
+    let name = path.file_name()?.to_string_lossy().into_owned();
+    let (stem, _) = name.split_once(".mcap.unfinished")?;
+    let dir = path.parent()?;
+    std::iter::once(format!("{stem}.recovered.mcap"))
+        .chain((1..100).map(|n| format!("{stem}.recovered-{n}.mcap")))
+        .map(|n| dir.join(n))
+        .find(|p| p.is_file())
+}
+
 /// Copies everything readable of the (finished or unfinished) MCAP file
 /// `path` into a new finished file `out`, written as `<out>.tmp` and renamed
 /// at the end. The header's profile and library are kept; chunks are

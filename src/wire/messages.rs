@@ -133,8 +133,9 @@ pub struct Counters {
     pub bytes_received: u64,
     /// Segments rejected (see events).
     pub segments_rejected: u64,
-    /// Segments dropped at once because the intake queue was full (the
-    /// only ones not logged; see the `overload` events).
+    /// Segments dropped before they were logged. Always 0: a full intake
+    /// queue applies backpressure instead (see `intake_backpressure`);
+    /// kept so that clients reading it go on working.
     pub segments_dropped: u64,
     /// Curves completed (final stage published, fitted or shed).
     pub curves_completed: u64,
@@ -152,6 +153,15 @@ pub struct Counters {
     pub seq_gaps: u64,
     /// Events published.
     pub events: u64,
+    /// Segments that found the intake queue full and waited for room: the
+    /// fitter then holds zenoh's receive thread, so the instruments'
+    /// publishers (congestion control `Block`) slow down. Nothing received
+    /// is dropped before it is logged.
+    pub intake_backpressure: u64,
+    /// Messages (fits, fitted curves, events) logged but not sent to zenoh
+    /// because the publisher's queue was full (`publish_queue_bytes`), e.g.
+    /// behind a stalled subscriber.
+    pub publish_dropped: u64,
 }
 
 /// Publish-to-result latency, ms: from the arrival of the segment that
@@ -200,15 +210,22 @@ pub struct StatusMsg {
     pub version: String,
     /// Seconds since start.
     pub uptime_s: f64,
-    /// The fit configuration in force (same layout as the config file's
-    /// `[pipeline]` table).
-    pub config: serde_json::Value,
     /// Counters since start.
     pub counters: Counters,
     /// Segments waiting to be assembled and fitted.
     pub queue_intake: u64,
     /// Curves waiting for a fitter thread.
     pub queue_fit: u64,
+    /// Messages waiting for the publisher thread.
+    pub queue_publish: u64,
+    /// Instruments the fitter tracks now (at most `max_instruments`; idle
+    /// ones are forgotten after `instrument_idle_s`).
+    pub instruments: u64,
+    /// Curves started but not complete.
+    pub open_curves: u64,
+    /// Bytes of samples held by open curves (at most
+    /// `max_open_curve_bytes`).
+    pub open_curve_bytes: u64,
     /// Segments per second over the last 10 s.
     pub segments_per_s: f64,
     /// Fits published per second over the last 10 s.

@@ -1,0 +1,189 @@
+//! What an outside attack found, each case with real zenoh on loopback
+//! and the real MCAP log: events never go to wildcard keys; one message
+//! cannot lock an instrument out; many instrument ids and open curves
+//! cost bounded state.
+
+use super::util::{cbor_publisher, connected, free_port, runtime};
+use afmfit::daemon::{Daemon, ServeConfig};
+use afmfit::mcap_log::read_messages;
+use afmfit::wire::{EventMsg, SegmentMsg, Stage};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(20);
+
+fn config(port: u16, dir: &std::path::Path, id: &str) -> ServeConfig {
+    ServeConfig {
+        fitter_id: id.into(),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        log_dir: dir.to_path_buf(),
+        ..ServeConfig::default()
+    }
+}
+
+/// Resident memory of this process, in bytes (Linux), for the reports.
+fn rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+#[test]
+fn input_on_wildcard_keys_is_answered_on_the_fitters_own_events_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let (other, own) = rt.block_on(async {
+        let daemon = Daemon::start(config(port, dir.path(), "wk")).await.unwrap();
+        let client = connected(port, T).await;
+        // Another instrument's event subscriber, and the fitter's own.
+        let other = client.events("lab-b").await.unwrap();
+        let own = client
+            .session()
+            .declare_subscriber("afm/fitter/wk/events")
+            .await
+            .unwrap();
+        // Wait until the fitter's segment subscription is matched.
+        let _p = cbor_publisher(&client, "lab-b", T).await;
+        for key in ["afm/*/segments", "afm/**/segments", "afm/$*/segments"] {
+            client.session().put(key, "{").await.unwrap();
+        }
+        let mut own_events: Vec<EventMsg> = Vec::new();
+        let t0 = Instant::now();
+        while own_events.iter().filter(|e| e.code != "started").count() < 2 && t0.elapsed() < T {
+            if let Ok(Some(s)) = own.recv_timeout(Duration::from_millis(500)) {
+                own_events.push(serde_json::from_slice(&s.payload().to_bytes()).unwrap());
+            }
+        }
+        let other_got = other.next(Duration::from_secs(2)).await;
+        client.close().await;
+        daemon.stop().await.unwrap();
+        (other_got, own_events)
+    });
+    assert!(other.is_none(), "another instrument got {other:?}");
+    let rejected: Vec<&EventMsg> = own.iter().filter(|e| e.code == "malformed" || e.code == "key_mismatch").collect();
+    assert!(!rejected.is_empty(), "{own:?}");
+    for e in &rejected {
+        assert!(e.message.contains("afm/"), "names the received key: {}", e.message);
+        assert_eq!(e.instrument, None);
+    }
+}
+
+#[test]
+fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let status = rt.block_on(async {
+        let daemon = Daemon::start(config(port, dir.path(), "sq")).await.unwrap();
+        let client = connected(port, T).await;
+        let fits = client.fits("lab").await.unwrap();
+        let p = cbor_publisher(&client, "lab", T).await;
+        let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 4);
+        let models = 2;
+        let mut seq = 0;
+        let send = |id: &str, from: u64| SegmentMsg::from_curve(&curve, "lab", id, from);
+        for m in send("first", seq) {
+            seq = m.seq + 1;
+            p.send(&m).await.unwrap();
+        }
+        // Another peer: seq = 2^64 - 1 on the same instrument key.
+        let mut rogue = send("rogue", u64::MAX).remove(0);
+        rogue.seq = u64::MAX;
+        p.send(&rogue).await.unwrap();
+        // The instrument goes on with its own numbers.
+        for m in send("second", seq) {
+            p.send(&m).await.unwrap();
+        }
+        let mut finals = std::collections::HashSet::new();
+        let t0 = Instant::now();
+        while finals.len() < 2 * models && t0.elapsed() < T {
+            if let Some(f) = fits.next(T).await {
+                if f.stage == Stage::Final {
+                    finals.insert((f.curve_id.clone(), f.result.model.clone()));
+                }
+            }
+        }
+        assert!(finals.iter().any(|(c, _)| c == "second"), "{finals:?}");
+        let status = client.status("sq").await.unwrap();
+        client.close().await;
+        daemon.stop().await.unwrap();
+        status
+    });
+    let c = &status.counters;
+    assert_eq!(c.segments_rejected, 0, "nothing refused as seq_repeat");
+    assert!(c.seq_gaps < 10, "no gap of 2^64 counted: {}", c.seq_gaps);
+}
+
+/// 2,000 instrument ids that each open a curve and never finish it, then
+/// open curves that pass the byte bound: the fitter's state stays within
+/// `max_instruments` and `max_open_curve_bytes`, the oldest go first with
+/// `incomplete_curve` events, and every segment is in the log.
+#[test]
+fn many_instruments_and_open_curves_stay_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let ids = 2_000usize;
+    let rss_before = rss_bytes();
+    let (status, report, incomplete) = rt.block_on(async {
+        let cfg = ServeConfig {
+            max_instruments: 256,
+            max_open_curve_bytes: 4 << 20,
+            ..config(port, dir.path(), "mem")
+        };
+        let daemon = Daemon::start(cfg).await.unwrap();
+        let client = connected(port, T).await;
+        let events = client.events("*").await.unwrap();
+        let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 6);
+        let p0 = cbor_publisher(&client, "i0", T).await;
+        drop(p0);
+        for i in 0..ids {
+            let approach = SegmentMsg::from_curve(&curve, &format!("i{i}"), "open", 0).remove(0);
+            let bytes = approach.encode(afmfit::wire::WireEncoding::Cbor);
+            client
+                .session()
+                .put(format!("afm/i{i}/segments"), bytes)
+                .encoding("application/cbor")
+                .await
+                .unwrap();
+        }
+        let t0 = Instant::now();
+        let mut status = client.status("mem").await.unwrap();
+        while status.counters.segments_received < ids as u64 && t0.elapsed() < T {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            status = client.status("mem").await.unwrap();
+        }
+        let mut incomplete = 0usize;
+        while let Some(e) = events.next(Duration::from_secs(1)).await {
+            incomplete += usize::from(e.code == "incomplete_curve");
+        }
+        client.close().await;
+        (status, daemon.stop().await.unwrap(), incomplete)
+    });
+    assert_eq!(status.counters.segments_received, ids as u64);
+    assert!(status.instruments <= 256, "{} instruments tracked", status.instruments);
+    assert!(status.open_curve_bytes <= 4 << 20, "{} bytes open", status.open_curve_bytes);
+    assert!(status.open_curves <= 256);
+    assert!(incomplete >= ids - 256, "{incomplete} incomplete_curve events");
+    let logged: usize = report
+        .log_files
+        .iter()
+        .map(|f| {
+            read_messages(f)
+                .unwrap()
+                .0
+                .iter()
+                .filter(|m| m.topic.ends_with("/segments"))
+                .count()
+        })
+        .sum();
+    assert_eq!(logged, ids, "every segment is in the log");
+    if let (Some(a), Some(b)) = (rss_before, rss_bytes()) {
+        eprintln!(
+            "many_instruments: RSS {:.0} MB before, {:.0} MB after {ids} ids",
+            a as f64 / 1e6,
+            b as f64 / 1e6
+        );
+    }
+}
