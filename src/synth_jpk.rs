@@ -39,6 +39,7 @@
 //! ```
 
 use std::io::{Cursor, Seek, Write};
+use std::time::{Duration, UNIX_EPOCH};
 
 use rayon::prelude::*;
 use zip::write::SimpleFileOptions;
@@ -537,28 +538,13 @@ fn software() -> String {
 
 /// `YYYY-MM-DD HH:MM:SS.mmm +0000` of `secs` after 2024-05-01 12:00 UTC.
 fn time_stamp(secs: f64) -> String {
-    // Days from 1970-01-01 to civil date (H. Hinnant's algorithm).
-    fn civil(z: i64) -> (i64, i64, i64) {
-        let z = z + 719_468;
-        let era = z.div_euclid(146_097);
-        let doe = z.rem_euclid(146_097);
-        let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
-        let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-        let mp = (5 * doy + 2) / 153;
-        let d = doy - (153 * mp + 2) / 5 + 1;
-        let m = if mp < 10 { mp + 3 } else { mp - 9 };
-        (yoe + era * 400 + i64::from(m <= 2), m, d)
-    }
-    let millis = (secs.max(0.0) * 1000.0).round() as i64 + 43_200_000;
-    let (days, ms) = (millis.div_euclid(86_400_000), millis.rem_euclid(86_400_000));
-    let (y, m, d) = civil(19_844 + days); // 2024-05-01 is day 19844
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{:03} +0000",
-        ms / 3_600_000,
-        ms / 60_000 % 60,
-        ms / 1000 % 60,
-        ms % 1000
-    )
+    /// 2024-05-01T12:00:00Z, s since the Unix epoch.
+    const START: u64 = 1_714_564_800;
+    let millis = (secs.max(0.0) * 1000.0).round() as u64;
+    let t = UNIX_EPOCH + Duration::from_secs(START) + Duration::from_millis(millis);
+    // `2024-05-01T12:00:00.000Z`
+    let iso = humantime::format_rfc3339_millis(t).to_string();
+    format!("{} {} +0000", &iso[..10], &iso[11..23])
 }
 
 fn top_header(spec: &MapSpec) -> String {

@@ -20,6 +20,8 @@ fn utc_stamps() {
     assert_eq!(at(946_598_400 + 86_399), "19991231T235959Z");
     assert_eq!(at(1_709_164_800 + 3661), "20240229T010101Z");
     assert_eq!(at(4_107_542_400), "21000301T000000Z");
+    // humantime stops at 9999; later clocks print its last second.
+    assert_eq!(at(253_402_300_800), "99991231T235959Z");
 }
 
 fn json_schema() -> Arc<SchemaSpec> {
