@@ -44,7 +44,7 @@ impl Metrics {
         let font = FontRef::try_from_slice(b).ok()?;
         let ascender = f64::from(font.ascent_unscaled());
         let descender = f64::from(font.descent_unscaled());
-        if !(ascender - descender > 0.0) {
+        if ascender - descender <= 0.0 {
             return None;
         }
         Some(Self {
