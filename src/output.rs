@@ -205,7 +205,7 @@ pub fn write_summary(rows: &[Row], out: &mut impl Write) -> std::io::Result<()> 
         "E|Eapp kPa".into(),
         "Eu kPa".into(),
         "eta Pa·s".into(),
-        "contact µm".into(),
+        "contact tip position µm".into(),
         "notes".into(),
     ]];
     for r in rows {

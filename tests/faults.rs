@@ -199,6 +199,96 @@ fn disk_full_then_space_returns() {
     }
 }
 
+/// A fitter that crashed leaves an unfinished log; it is restarted on a
+/// full disk: it starts, fits and publishes anyway (the status names the
+/// error, no zero-byte file is left), and once space returns it recovers
+/// the unfinished file and logs again.
+#[test]
+fn restart_on_a_full_disk_then_recovery_when_space_returns() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let Some(_mount) = Tmpfs::mount(&logs, "4m") else {
+        return;
+    };
+    // The crashed run's file: a finished log cut in half.
+    let first = {
+        let port = free_port();
+        let cfg = ServeConfig {
+            fitter_id: "crash".into(),
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            log_dir: logs.clone(),
+            ..ServeConfig::default()
+        };
+        let rt = runtime();
+        rt.block_on(async { Daemon::start(cfg).await.unwrap().stop().await.unwrap() })
+            .log_files
+            .remove(0)
+    };
+    let bytes = std::fs::read(&first).unwrap();
+    std::fs::write(&first, &bytes[..bytes.len() / 2]).unwrap();
+    let filler = fill(&logs);
+    let port = free_port();
+    let cfg = ServeConfig {
+        fitter_id: "full2".into(),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        log_dir: logs.clone(),
+        ..ServeConfig::default()
+    };
+    let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
+    let rt = runtime();
+    rt.block_on(async {
+        let daemon = Daemon::start(cfg).await.expect("starts on a full disk");
+        let client = connected(port, T).await;
+        let fits = client.fits("*").await.unwrap();
+        let p = cbor_publisher(&client, "disk", T).await;
+        let mut seq = 0;
+        for i in 0..3 {
+            for m in SegmentMsg::from_curve(&curve, "disk", &format!("full{i}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        assert_eq!(finals(&fits, "full", 3).await, 3, "fits with the disk full");
+        let st = client.status("full2").await.unwrap();
+        assert!(st.log.errors > 0, "{:?}", st.log);
+        let zero: Vec<_> = std::fs::read_dir(&logs)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+            .filter(|e| e.metadata().is_ok_and(|m| m.len() == 0))
+            .map(|e| e.path())
+            .collect();
+        assert!(zero.is_empty(), "zero-byte logs left: {zero:?}");
+        std::fs::remove_file(&filler).unwrap();
+        tokio::time::sleep(Duration::from_millis(2500)).await; // a retry
+        for i in 0..3 {
+            for m in SegmentMsg::from_curve(&curve, "disk", &format!("after{i}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        assert_eq!(finals(&fits, "after", 3).await, 3);
+        client.close().await;
+        let report = daemon.stop().await.unwrap();
+        let last = report.log_files.last().expect("a log once space returned");
+        assert!(summarize(last).unwrap().finished, "{last:?}");
+    });
+    let names: Vec<String> = std::fs::read_dir(&logs)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().any(|n| n.contains(".recovered")),
+        "the crashed run's file was recovered once space returned: {names:?}"
+    );
+    let ids = logged_curve_ids(&logs, "/afm/disk/segments");
+    for i in 0..3 {
+        let id = format!("after{i}");
+        assert_eq!(ids.iter().filter(|x| **x == id).count(), 2, "{id} logged");
+    }
+}
+
 /// zenoh config of a session in `mode` connected to (or, for the router,
 /// listening on) `endpoint`, multicast scouting off.
 fn zenoh_config(mode: &str, endpoint: &str) -> zenoh::Config {

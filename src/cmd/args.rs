@@ -75,16 +75,16 @@ pub struct PipelineArgs {
     #[arg(long = "model", short = 'm')]
     models: Vec<ModelKind>,
     /// Tip radius (m) [default: file, else 2.5um].
-    #[arg(long, value_parser = units::parser(Dim::Length))]
+    #[arg(long, value_parser = units::parser(Dim::Length), allow_negative_numbers = true)]
     radius: Option<f64>,
     /// Approach velocity (m/s) [default: file, else estimated from tip position over time].
-    #[arg(long, value_parser = units::parser(Dim::Velocity))]
+    #[arg(long, value_parser = units::parser(Dim::Velocity), allow_negative_numbers = true)]
     velocity: Option<f64>,
     /// Poisson's ratio of the sample.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     poisson: f64,
     /// Contact-point weighting width (m), nanite's weight_cp; 0 = off.
-    #[arg(long, default_value = "0", value_parser = units::parser(Dim::Length))]
+    #[arg(long, default_value = "0", value_parser = units::parser(Dim::Length), allow_negative_numbers = true)]
     weight_cp: f64,
     /// Fix a parameter: NAME=VALUE with NAME among E, E0, E1, eta, lambda,
     /// contact_point, baseline, tilt (repeatable).
@@ -97,7 +97,7 @@ pub struct PipelineArgs {
     #[arg(long, value_enum, default_value_t = EtaArg::Jump)]
     eta: EtaArg,
     /// KVM: indentation time t_ind (s) instead of δ_max/v.
-    #[arg(long, value_parser = units::parser(Dim::Time))]
+    #[arg(long, value_parser = units::parser(Dim::Time), allow_negative_numbers = true)]
     t_ind: Option<f64>,
     /// KVM: λ bounds as multiples of t_ind, LO,HI.
     #[arg(long, default_value = "0.2,10")]
@@ -122,13 +122,13 @@ pub struct PipelineArgs {
     #[arg(long)]
     no_offset_correction: bool,
     /// Fit range in absolute tip position, MIN,MAX (m).
-    #[arg(long, conflicts_with = "range_cp")]
+    #[arg(long, conflicts_with = "range_cp", allow_hyphen_values = true)]
     range_abs: Option<String>,
     /// Fit range relative to the contact point, MIN,MAX (m), e.g. -2um,1um.
     #[arg(long)]
     range_cp: Option<String>,
     /// Round cell radius (m): effective radius 1/R = 1/R_cell + 1/R_tip.
-    #[arg(long, value_parser = units::parser(Dim::Length))]
+    #[arg(long, value_parser = units::parser(Dim::Length), allow_negative_numbers = true)]
     cell_radius: Option<f64>,
     /// With --cell-radius: also scale indentation by the deformation factor K.
     #[arg(long)]
@@ -137,7 +137,7 @@ pub struct PipelineArgs {
     #[arg(long, value_enum, requires = "thickness")]
     bottom_effect: Option<BottomArg>,
     /// Sample thickness (m) for the bottom-effect correction.
-    #[arg(long, value_parser = units::parser(Dim::Length))]
+    #[arg(long, value_parser = units::parser(Dim::Length), allow_negative_numbers = true)]
     thickness: Option<f64>,
     /// Cone half angle in degrees (hertz_cone).
     #[arg(long)]

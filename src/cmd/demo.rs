@@ -113,7 +113,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         )?;
         writeln!(out,
             "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>8}  status",
-            "curve", "model", "stage", "E/Eapp", "eta", "contact", "rms", "latency"
+            "curve", "model", "stage", "E/Eapp", "eta", "contact(tip)", "rms", "latency"
         )?;
         let expected = curves.len() * models;
         let pace = Duration::from_millis(a.pace_ms);
@@ -141,6 +141,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
             }
             let r = &f.result;
             let modulus = r.Eapp_Pa.or(r.E_Pa);
+            // An approach-stage η comes from the approach alone (no force
+            // jump yet): not shown, the final line gives it.
+            let eta = if f.stage == Stage::Final { r.eta_Pa_s } else { None };
             let latency_ms = f.fitted_ns.saturating_sub(f.received_ns) as f64 * 1e-6;
             writeln!(out,
                 "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>6.2}ms  {}{}",
@@ -148,12 +151,16 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 r.model,
                 if f.stage == Stage::Final { "final" } else { "approach" },
                 si(modulus, 1e-3, "kPa"),
-                si(r.eta_Pa_s, 1.0, "Pa·s"),
+                si(eta, 1.0, "Pa·s"),
                 si(r.contact_point_m, 1e6, "µm"),
                 si(r.rms_N, 1e12, "pN"),
                 latency_ms,
-                r.status,
-                if r.is_ok() { String::new() } else { format!(": {}", r.reason) }
+                if f.stage == Stage::Final { r.status.clone() } else { format!("{} (preview)", r.status) },
+                match (r.is_ok(), r.flags.is_empty()) {
+                    (false, _) => format!(": {}", r.reason),
+                    (true, true) => String::new(),
+                    (true, false) => format!(" [{}]", r.flags),
+                }
             )?;
         }
         sender.await??;
@@ -169,9 +176,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
             status.latency.p50_ms,
             status.latency.p99_ms
         )?;
+        // The hint runs as printed, from wherever this binary is.
+        let exe = std::env::current_exe()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|_| "afmfit".into());
         for f in &report.log_files {
             writeln!(out, "afmfit demo: MCAP log written to {}", f.display())?;
-            writeln!(out, "             (inspect: afmfit log {})", f.display())?;
+            writeln!(out, "             (inspect: {exe} log {})", f.display())?;
         }
         Ok(())
     })

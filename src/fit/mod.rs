@@ -17,20 +17,20 @@
 //! `lambda_map`; the end point both searches return in `optimum`; the 1-D
 //! and 2-D minimisers they use in [`search`].
 
-pub mod contact_sums;
+pub(crate) mod contact_sums;
 mod elastic_search;
-pub mod eta_jump;
-pub mod evaluate;
+pub(crate) mod eta_jump;
+pub(crate) mod evaluate;
 mod kvm_search;
 mod lambda_map;
-pub mod linear;
+pub(crate) mod linear;
 mod optimum;
 mod options;
-pub mod problem;
+pub(crate) mod problem;
 pub mod reference;
 pub mod result;
-pub mod search;
-pub mod uncertainty;
+pub(crate) mod search;
+pub(crate) mod uncertainty;
 
 pub use evaluate::model_force;
 pub use options::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};

@@ -222,11 +222,6 @@ impl Problem {
         self.x.len()
     }
 
-    /// True without points.
-    pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
-    }
-
     /// Model columns at indentation `delta` (m) for relaxation time `lambda` (s).
     #[inline]
     pub fn columns(&self, delta: f64, lambda: f64) -> [f64; 3] {

@@ -46,7 +46,9 @@ pub struct FitResult {
     pub t_ind_s: Option<f64>,
     /// Standard error of `t_ind_s`, s (0 when given).
     pub t_ind_s_stderr: Option<f64>,
-    /// Contact point (tip position), m.
+    /// Contact point, m: the tip position where the tip meets the sample,
+    /// in the file's own height coordinate (absolute: e.g. 18 µm for a JPK
+    /// curve, near 0 for the synthetic ones), not relative to the curve.
     pub contact_point_m: Option<f64>,
     /// Standard error of `contact_point_m`, m.
     pub contact_point_m_stderr: Option<f64>,

@@ -53,9 +53,14 @@ pub struct RecoveryReport {
 /// `<name>.mcap.unfinished`. Finished files are not touched. Do not run it
 /// on a directory a writer is writing into: its open file looks unfinished.
 ///
+/// Originals are kept for [`KEEP_ORIGINALS`] beside their recovered copy
+/// (in case a later reader recovers more of them), then removed by the
+/// next run of this function; one whose copy is missing is never removed.
+///
 /// Fails on I/O errors (listing `dir`, writing a recovered file, renaming);
 /// damaged input is never an error, only a [`RecoveryReport::stopped_because`].
 pub fn recover_dir(dir: &Path) -> Result<Vec<RecoveryReport>, LogError> {
+    remove_old_originals(dir, KEEP_ORIGINALS);
     let entries = fs::read_dir(dir).map_err(|e| LogError::io("cannot list", dir, e))?;
     let mut candidates = Vec::new();
     for entry in entries {
@@ -105,6 +110,36 @@ pub fn recover_dir(dir: &Path) -> Result<Vec<RecoveryReport>, LogError> {
         reports.push(report);
     }
     Ok(reports)
+}
+
+/// How long [`recover_dir`] keeps an unfinished original beside its
+/// recovered copy: 7 days.
+pub const KEEP_ORIGINALS: std::time::Duration = std::time::Duration::from_secs(7 * 24 * 3600);
+
+/// Removes `*.mcap.unfinished*` originals older than `keep` (by
+/// modification time) whose recovered copy is beside them. Best effort:
+/// errors leave the file.
+fn remove_old_originals(dir: &Path, keep: std::time::Duration) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let is_original = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().contains(".mcap.unfinished"));
+        let old = entry
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > keep);
+        if is_original && old && recovered_copy_of(&path).is_some() {
+            if fs::remove_file(&path).is_ok() {
+                tracing::info!(file = %path.display(), "removed an unfinished MCAP original kept past its recovery");
+            }
+        }
+    }
 }
 
 /// For an original that [`recover_dir`] renamed (`X.mcap.unfinished`,
@@ -451,6 +486,23 @@ mod tests {
             assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
         }
         assert_eq!(best, 400);
+    }
+
+    #[test]
+    fn old_originals_go_only_beside_their_copy() {
+        let tmp = tempfile::tempdir().unwrap();
+        fs::write(tmp.path().join("a.mcap.unfinished"), b"orphan").unwrap();
+        fs::write(tmp.path().join("b.mcap.unfinished"), b"old").unwrap();
+        fs::write(tmp.path().join("b.recovered.mcap"), b"copy").unwrap();
+        // Young ones stay whatever is beside them.
+        remove_old_originals(tmp.path(), KEEP_ORIGINALS);
+        assert!(tmp.path().join("b.mcap.unfinished").exists());
+        // Past the age: the one with a copy goes, the orphan stays.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        remove_old_originals(tmp.path(), std::time::Duration::from_millis(1));
+        assert!(!tmp.path().join("b.mcap.unfinished").exists());
+        assert!(tmp.path().join("b.recovered.mcap").exists());
+        assert!(tmp.path().join("a.mcap.unfinished").exists());
     }
 
     #[test]

@@ -271,15 +271,34 @@ impl LogWriter {
     pub fn start(opts: LogOptions) -> Result<(LogWriter, Vec<RecoveryReport>), LogError> {
         fs::create_dir_all(&opts.dir)
             .map_err(|e| LogError::io("cannot create log directory", &opts.dir, e))?;
-        let reports = recover_dir(&opts.dir)?;
-
         let shared = Arc::new(Shared {
             status: Mutex::new(LogStatus::default()),
             queued: AtomicUsize::new(0),
         });
         let (tx, rx) = mpsc::sync_channel(opts.queue_capacity.max(1));
-        let mut state = State::new(opts, Arc::clone(&shared));
-        state.open_file()?;
+        let mut state = State::new(opts.clone(), Arc::clone(&shared));
+        // A full disk must not stop the fitter from starting: a failed
+        // recovery, or a first file that cannot be written, is recorded in
+        // the status and tried again (recovery first) when space returns.
+        let reports = match recover_dir(&opts.dir) {
+            Ok(r) => r,
+            Err(err) => {
+                tracing::warn!(error = %err, "recovering unfinished MCAP files failed; will retry");
+                state.pending_recovery = true;
+                let mut s = shared.status.lock().unwrap_or_else(|e| e.into_inner());
+                s.last_error = Some(err.to_string());
+                s.error_count += 1;
+                Vec::new()
+            }
+        };
+        if !state.pending_recovery {
+            if let Err(err) = state.open_file() {
+                tracing::warn!(error = %err, "cannot open the first MCAP file; will retry");
+                let mut s = shared.status.lock().unwrap_or_else(|e| e.into_inner());
+                s.last_error = Some(err.to_string());
+                s.error_count += 1;
+            }
+        }
         let handle = std::thread::Builder::new()
             .name("afmfit-mcap-log".to_owned())
             .spawn(move || state.run(rx))

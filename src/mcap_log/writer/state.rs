@@ -62,6 +62,9 @@ pub(super) struct State {
     closed_bytes: u64,
     /// Syncs rotated files off this thread.
     syncer: Syncer,
+    /// Recovery of the directory's unfinished files failed at start (e.g.
+    /// the disk was full): tried again before the next file is opened.
+    pub(super) pending_recovery: bool,
 }
 
 impl State {
@@ -77,6 +80,7 @@ impl State {
             retry_at: None,
             failing: false,
             closed_bytes: 0,
+            pending_recovery: false,
         }
     }
 
@@ -287,6 +291,18 @@ impl State {
         }
         if self.retry_at.is_some_and(|t| now < t) {
             return false;
+        }
+        if self.pending_recovery {
+            // No file of this writer is open here, so every unfinished file
+            // in the directory is one a crash left.
+            match super::super::recover::recover_dir(&self.opts.dir) {
+                Ok(_) => self.pending_recovery = false,
+                Err(err) => {
+                    self.record_error(&err);
+                    self.retry_at = Some(now + RETRY_INTERVAL);
+                    return false;
+                }
+            }
         }
         match self.open_file() {
             Ok(()) => {
