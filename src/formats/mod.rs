@@ -10,6 +10,7 @@
 //! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro exports |
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
+//! | [`nanoscope`] | `.spm`, `.pfc`, `.000`–`.999` | Bruker NanoScope force files (ramps, force volume, PeakForce capture, holds, scripts) |
 //!
 //! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
 //! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
@@ -22,6 +23,7 @@ pub mod csv;
 pub mod hdf5;
 pub mod igor;
 pub mod jpk;
+pub mod nanoscope;
 pub mod ntmdt;
 pub mod tab;
 #[cfg(test)]
@@ -205,7 +207,7 @@ fn is_jpk(name: &str) -> bool {
 }
 
 /// The file suffixes a reader knows (matched without regard to case).
-pub const KNOWN_SUFFIXES: [&str; 12] = [
+pub const KNOWN_SUFFIXES: [&str; 14] = [
     ".csv",
     ".tsv",
     ".txt",
@@ -218,12 +220,15 @@ pub const KNOWN_SUFFIXES: [&str; 12] = [
     ".jpk-force-map",
     ".jpk-qi-data",
     ".jpk-qi-series",
+    ".spm",
+    ".pfc",
 ];
 
-/// True when a reader knows the suffix of `path` (for directory scans).
+/// True when a reader knows the suffix of `path` (for directory scans):
+/// one of [`KNOWN_SUFFIXES`] or a NanoScope number `.000`–`.999`.
 pub fn is_known_suffix(path: &Path) -> bool {
     let lower = path.to_string_lossy().to_ascii_lowercase();
-    KNOWN_SUFFIXES.iter().any(|s| lower.ends_with(s))
+    KNOWN_SUFFIXES.iter().any(|s| lower.ends_with(s)) || nanoscope::has_suffix(&lower)
 }
 
 /// Reads every curve from the bytes of a file called `name` (the name
@@ -267,6 +272,8 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
         }
     } else if lower.ends_with(".tsv") {
         csv::read(name, bytes, opts)
+    } else if nanoscope::has_suffix(name) {
+        nanoscope::read(name, bytes, opts)
     } else {
         let suffix = Path::new(name)
             .extension()

@@ -174,3 +174,22 @@ pub fn assert_cellhesion_example_meta(m: &crate::curve::Metadata, format: &str) 
     assert_eq!(m.software.as_deref(), Some("JPK 5.0.76"));
     assert_eq!(m.format.as_deref(), Some(format));
 }
+
+/// The bytes of a file in `../shared/data/formats/` (instrument files in
+/// formats added for issue 17), or `None` with `SKIP: <test>: <reason>`
+/// printed.
+pub fn load_format(file: &str) -> Option<Vec<u8>> {
+    let test = std::thread::current().name().unwrap_or("test").to_string();
+    let path = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/formats/"
+    ))
+    .join(file);
+    match std::fs::read(&path) {
+        Ok(b) => Some(b),
+        Err(e) => {
+            eprintln!("SKIP: {test}: {}: {e}", path.display());
+            None
+        }
+    }
+}

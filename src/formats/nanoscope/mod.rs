@@ -1,0 +1,977 @@
+//! Bruker / Veeco NanoScope force files: single ramps (`.spm`, numbered
+//! `.000`–`.999`), force volume maps, PeakForce capture (`.pfc`), hold
+//! ramps and ramp scripts.
+//!
+//! Implemented from the decoding notes in `shared/spec/formats-new.md` §1
+//! and checked against the bytes of the shared example files; no code of
+//! another reader is used.
+//!
+//! # Container
+//!
+//! A Latin-1 text header (`\*Force file list` first; see [`header`]) of
+//! `\*Section` lines and `\Key: value` lines, then binary blocks. Each
+//! `\*Ciao force image list` section is one channel: `Data offset`,
+//! `Data length`, `Bytes/pixel`, `Samps/line: N_ext N_ret`, the signal
+//! (`@4:Image Data: S [DeflectionError] …`, `[ZSensor]`, `[Height]`, …),
+//! its hard scale (`@4:Z scale: V [Sens. DeflSens] (0.000375 V/LSB) …`) and
+//! a `Spring Constant`. Samples are little-endian signed integers.
+//!
+//! # Scaling (to SI)
+//!
+//! | signal | becomes |
+//! |---|---|
+//! | deflection | counts ÷ d × hard scale (V/LSB) × `@Sens. DeflSens` (nm/V) × 1e-9 = `deflection` (m); × k = `force` (N) |
+//! | `[ZSensor]` (Height Sensor) | counts × hard scale × `@Sens. ZsensSens` = `height_measured` (m) |
+//! | `[Height]` (only without a Z sensor) | counts ÷ d × hard scale × `@Sens. Zsens` = `height_piezo` (m) |
+//! | no height channel | `height_piezo` synthesised: the ramp (`@4:Ramp size` V × `@Sens. Zsens`) in equal steps from the turnaround (0) outwards; PeakForce: a cosine of amplitude `Peak Force Amplitude` (nm) |
+//!
+//! The height sign is chosen so that the base moves *down* during the
+//! approach (afmfit's convention, [`crate::curve`]): the Z sensor counts up
+//! towards the sample in some files and down in others (ForceHold vs
+//! Script here), so the sign is read off the approach of the first curve.
+//!
+//! Time: ramps take `@4:Ramp size` ÷ `Forward vel.` (both in V, V/s) over
+//! N_ext samples (and `Reverse vel.` for the retract); holds take
+//! `Hold Time` over `Hold Samples`; script segments their
+//! `Segment Sample Period` or `Segment Duration`; PeakForce one period of
+//! `PFT Freq` over both blocks. Speeds are the velocities × `@Sens. Zsens`;
+//! the set point is `@4:Trig threshold Deflection` (V) × sensitivity × k
+//! (above the baseline when `Trigger mode: Relative`).
+//!
+//! # Layout
+//!
+//! A curve is N_ext extend samples, then `Hold Samples` hold samples when
+//! the header has them, then N_ret retract samples. The **extend block is
+//! stored from the turnaround backwards** (its first sample is the one at
+//! the trigger, observed in every file here) and is put in time order; the
+//! hold and retract run in time order. Ramp scripts (`Use Ramp Script:
+//! Yes`) store their `Segment Samples` in time order, each as its own
+//! segment: a Z ramp of positive `Segment Ramp Size` is an approach, a
+//! negative one a retract, and a segment without a ramp (holds,
+//! modulations) a [`SegmentKind::Pause`]. Samples equal to the fill value
+//! −32768 are dropped (the unrecorded far end of force-volume extends).
+//!
+//! Force volume and PeakForce capture maps hold their curves one after
+//! another, row by row; the grid is `force/line` columns and as many rows
+//! as `Data length` holds — **not** the image grid of `\*Ciao scan list`
+//! (the `.pfc` here has a 512 × 512 image but 256 × 256 curves). Each curve
+//! gets its grid index (column, row) and the centre of its cell as its
+//! position (`X Offset`/`Y Offset` ± `Scan Size` / 2; the scan rotation is
+//! not applied).
+//!
+//! PeakForce capture curves (`Operating mode: Image`) are one drive period:
+//! extend (reversed) then retract; the deflection maximum sits `Sync
+//! Distance` samples into it (observed), so the period is rotated to put
+//! that sample last in the approach, at the bottom of the synthesised
+//! cosine.
+//!
+//! # Where readers disagree: the rules chosen
+//!
+//! * **Sample width.** `Bytes/pixel` is not trusted (9.2+ files say 2 for
+//!   4-byte data). The width is the one for which `Data length` holds a
+//!   whole number of curves; for maps, where 2 and 4 can both divide, the
+//!   width of the software version (4 from 0x09200000 on, else 2) is tried
+//!   first.
+//! * **Counts × 256.** A 4-byte channel whose header still says
+//!   `Bytes/pixel: 2` (a 16-bit hard scale) holds plain counts in some files
+//!   and counts × 256 in others (the 9.20 force volume). The file decides
+//!   by physics: the approach must turn at the trigger threshold. The
+//!   deflection at the turnaround (minus the baseline for a relative
+//!   trigger) is compared with `@4:Trig threshold Deflection`; the divisor
+//!   d is 256 when the plain reading overshoots it by more than 16 (the
+//!   geometric middle of 1 and 256), else 1. Without a trigger, d is 256
+//!   only when the counts leave the 16-bit range.
+//! * **Spring constant.** k belongs to the deflection channel: the value in
+//!   its `\*Ciao force image list` section is used, never that of another
+//!   channel (the Sapphire `.001`: 90 N/m in the deflection section, a
+//!   stale 0.0678 in the Height Sensor one). When several deflection
+//!   sections disagree (`Force.spm`: 10 and 13.8772), the controller's own
+//!   conversion decides: `@Sens. ForceDeflSens` (nN/V) is k × DeflSens, and
+//!   219 / 21.9 = 10 N/m, so the section whose k is nearest that ratio is
+//!   taken (pyfmreader and nanoforce take the last section, 13.8772);
+//!   without a ForceDeflSens in nN/V, the first deflection section.
+//! * **Extend order.** Reversed to time order (magic-afm); the retract is
+//!   kept as stored (pyfmreader reverses both; Gwyddion the retract).
+//!
+//! Not read: image channels, the PeakForce height image (magic-afm adds it
+//! to the synthesised z), `Deflection Sensitivity Correction`, the scan
+//! rotation, channels other than deflection and height.
+
+mod header;
+#[cfg(test)]
+mod tests;
+
+use super::{FormatError, ReadOptions};
+use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use header::{Header, Scaled, Section};
+
+/// The stored fill value of a 16-bit sample.
+const FILL: i32 = -32768;
+
+/// True when `bytes` starts like a NanoScope force file (`\*Force file
+/// list`).
+pub fn detect(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"\\*Force file list")
+}
+
+/// True when `name` has a NanoScope suffix: `.spm`, `.pfc` or a number
+/// `.000`–`.999`.
+pub fn has_suffix(name: &str) -> bool {
+    let lower = name.to_ascii_lowercase();
+    if lower.ends_with(".spm") || lower.ends_with(".pfc") {
+        return true;
+    }
+    let b = lower.as_bytes();
+    b.len() > 4 && b[b.len() - 4] == b'.' && b[b.len() - 3..].iter().all(u8::is_ascii_digit)
+}
+
+/// What a channel section records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Signal {
+    Deflection,
+    ZSensor,
+    Height,
+    Other,
+}
+
+/// One `\*Ciao force image list` section.
+#[derive(Debug)]
+struct Channel<'a> {
+    section: &'a Section,
+    signal: Signal,
+    offset: usize,
+    length: usize,
+    bytes_per_pixel: usize,
+    /// Hard scale per stored step (V/LSB).
+    per_lsb: f64,
+    /// Soft-scale name (`Sens. DeflSens`).
+    soft: Option<String>,
+    spring_constant: Option<f64>,
+}
+
+impl<'a> Channel<'a> {
+    fn parse(section: &'a Section) -> Option<Channel<'a>> {
+        let image = section.get("@4:Image Data").unwrap_or("");
+        let signal = if image.contains("[DeflectionError]") || image.contains("[Deflection]") {
+            Signal::Deflection
+        } else if image.contains("[ZSensor]") {
+            Signal::ZSensor
+        } else if image.contains("[Height]") {
+            Signal::Height
+        } else {
+            Signal::Other
+        };
+        let scale = Scaled::parse(section.get("@4:Z scale").unwrap_or(""));
+        Some(Channel {
+            section,
+            signal,
+            offset: count(section.number("Data offset")?)?,
+            length: count(section.number("Data length")?)?,
+            bytes_per_pixel: section.number("Bytes/pixel").and_then(count).unwrap_or(2),
+            per_lsb: scale.per_lsb.filter(|v| v.is_finite()).unwrap_or(f64::NAN),
+            soft: scale.soft,
+            spring_constant: section
+                .number("Spring Constant")
+                .filter(|k| k.is_finite() && *k > 0.0),
+        })
+    }
+
+    /// The stored sample `i` of curve `curve` (no bounds beyond the file's).
+    fn raw(
+        &self,
+        bytes: &[u8],
+        width: usize,
+        per_curve: usize,
+        curve: usize,
+        i: usize,
+    ) -> Option<i32> {
+        let at = self.offset + (curve * per_curve + i) * width;
+        let b = bytes.get(at..at + width)?;
+        Some(match width {
+            2 => i32::from(i16::from_le_bytes([b[0], b[1]])),
+            _ => i32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        })
+    }
+}
+
+/// A non-negative integer count from a header number.
+fn count(v: f64) -> Option<usize> {
+    (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v < 1e15).then_some(v as usize)
+}
+
+/// One sample of the read plan: where it is stored and when it was taken.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    /// Index within the curve's stored block.
+    pos: usize,
+    /// Time from curve start (s), NaN when the header does not say.
+    time: f64,
+    /// Synthesised piezo height (m), NaN when there is none.
+    ramp: f64,
+}
+
+/// One segment of the read plan.
+#[derive(Debug)]
+struct SegPlan {
+    kind: SegmentKind,
+    samples: Vec<Sample>,
+}
+
+/// The stored layout of one curve.
+#[derive(Debug, Clone, PartialEq)]
+enum Layout {
+    /// Extend (reversed), optional hold, retract.
+    Ramp { ext: usize, hold: usize, ret: usize },
+    /// Script segments in time order.
+    Script(Vec<ScriptSeg>),
+    /// One PeakForce period: `n` extend (reversed) and `n` retract samples.
+    PeakForce { n: usize },
+}
+
+/// One segment of a ramp script.
+#[derive(Debug, Clone, PartialEq)]
+struct ScriptSeg {
+    kind: SegmentKind,
+    /// Stored samples.
+    n: usize,
+    /// Sample period (s), NaN when unknown.
+    dt: f64,
+    /// Z ramp start and size (m, towards the sample positive), NaN when
+    /// the segment has none.
+    start: f64,
+    size: f64,
+}
+
+impl Layout {
+    fn samples(&self) -> usize {
+        match self {
+            Layout::Ramp { ext, hold, ret } => ext + hold + ret,
+            Layout::Script(s) => s.iter().map(|s| s.n).sum(),
+            Layout::PeakForce { n } => 2 * n,
+        }
+    }
+}
+
+/// Reads every force curve of a NanoScope force file.
+///
+/// # Errors
+///
+/// [`FormatError::Malformed`] (naming the file) when the header or the
+/// data blocks do not follow the format, [`FormatError::MissingMetadata`]
+/// when the spring constant or the deflection sensitivity is missing and
+/// not given in `opts`.
+pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    let bad = |why: String| FormatError::malformed(name, why);
+    if !detect(bytes) {
+        return Err(bad(if bytes.starts_with(b"\\*File list") {
+            "NanoScope image file: it holds no force curves".into()
+        } else {
+            "not a NanoScope force file (no \\*Force file list line at the start)".into()
+        }));
+    }
+    let h = Header::parse(bytes);
+    let empty = Section::default();
+    let scan = h.section("Ciao scan list").unwrap_or(&empty);
+    let force = h.section("Ciao force list").unwrap_or(&empty);
+    let channels: Vec<Channel> = h
+        .sections_named("Ciao force image list")
+        .filter_map(Channel::parse)
+        .collect();
+    let defl = choose_deflection(&h, &channels).ok_or_else(|| {
+        bad("no deflection channel (\\*Ciao force image list with [DeflectionError])".into())
+    })?;
+    let height = channels
+        .iter()
+        .find(|c| c.signal == Signal::ZSensor)
+        .or_else(|| channels.iter().find(|c| c.signal == Signal::Height));
+
+    // Calibration.
+    let sens_file = defl
+        .soft
+        .as_deref()
+        .and_then(|s| h.length_per_volt(s))
+        .or_else(|| {
+            h.length_per_volt("Sens. DeflSens")
+                .or_else(|| h.length_per_volt("Sens. Deflection"))
+        });
+    let sensitivity =
+        opts.sensitivity
+            .or(sens_file)
+            .ok_or_else(|| FormatError::MissingMetadata {
+                path: name.to_string(),
+                what: "deflection sensitivity".into(),
+                flag: "--sensitivity".into(),
+            })?;
+    let k = opts
+        .spring_constant
+        .or(defl.spring_constant)
+        .ok_or_else(|| FormatError::MissingMetadata {
+            path: name.to_string(),
+            what: "spring constant".into(),
+            flag: "--spring-constant".into(),
+        })?;
+    if !defl.per_lsb.is_finite() {
+        return Err(bad(
+            "deflection channel has no hard scale (@4:Z scale … V/LSB)".into(),
+        ));
+    }
+
+    // Ramp, speeds, hold and script timing.
+    let ramp_field = defl
+        .section
+        .get("@4:Ramp size")
+        .or_else(|| force.get("@4:Ramp size Zsweep"))
+        .map(Scaled::parse)
+        .unwrap_or_default();
+    let zsens = ramp_field
+        .soft
+        .as_deref()
+        .and_then(|s| h.length_per_volt(s))
+        .or_else(|| h.length_per_volt("Sens. Zsens"))
+        .or_else(|| h.length_per_volt("Sens. Zscan"));
+    let ramp_v = ramp_field.value.filter(|v| v.is_finite() && *v > 0.0);
+    let fwd = force
+        .number("Forward vel.")
+        .filter(|v| v.is_finite() && *v > 0.0);
+    let rev = force
+        .number("Reverse vel.")
+        .filter(|v| v.is_finite() && *v > 0.0);
+    let ramp_m = ramp_v.zip(zsens).map(|(r, z)| r * z);
+
+    let samps = defl.section.list("Samps/line");
+    let samps = if samps.first().copied().flatten().is_some() {
+        samps
+    } else {
+        force.list("Samps/line")
+    };
+    let n_ext = samps
+        .first()
+        .copied()
+        .flatten()
+        .and_then(count)
+        .unwrap_or(0);
+    let n_ret = samps.get(1).copied().flatten().and_then(count).unwrap_or(0);
+    let mode = scan
+        .get("Operating mode")
+        .unwrap_or("Force")
+        .to_ascii_lowercase();
+    let peakforce = mode != "force" && !mode.contains("volume") && scan.get("PFT Freq").is_some();
+    let map = peakforce || mode.contains("volume");
+    let version = h
+        .find("Version")
+        .and_then(|v| u32::from_str_radix(v.trim().trim_start_matches("0x"), 16).ok())
+        .unwrap_or(0);
+
+    let mut layouts = Vec::new();
+    if peakforce {
+        if n_ext == 0 || n_ext != n_ret {
+            return Err(bad(format!("PeakForce capture with {n_ext} extend and {n_ret} retract samples (expected equal)")));
+        }
+        layouts.push(Layout::PeakForce { n: n_ext });
+    } else {
+        if force
+            .get("Use Ramp Script")
+            .is_some_and(|v| v.eq_ignore_ascii_case("yes"))
+        {
+            if let Some(s) = script_layout(force) {
+                layouts.push(Layout::Script(s));
+            }
+        }
+        let hold = force.number("Hold Samples").and_then(count).unwrap_or(0);
+        if hold > 0 {
+            layouts.push(Layout::Ramp {
+                ext: n_ext,
+                hold,
+                ret: n_ret,
+            });
+        }
+        layouts.push(Layout::Ramp {
+            ext: n_ext,
+            hold: 0,
+            ret: n_ret,
+        });
+    }
+    let widths: [usize; 2] = if version >= 0x0920_0000 {
+        [4, 2]
+    } else {
+        [2, 4]
+    };
+    let nx = if map {
+        force
+            .number("force/line")
+            .and_then(count)
+            .filter(|&n| n > 0)
+            .unwrap_or(1)
+    } else {
+        1
+    };
+    let (layout, width, n_curves) = layouts
+        .iter()
+        .flat_map(|l| widths.iter().map(move |&w| (l, w)))
+        .find_map(|(l, w)| {
+            let per = l.samples().checked_mul(w)?;
+            if per == 0 || defl.length % per != 0 {
+                return None;
+            }
+            let c = defl.length / per;
+            let ok = if map { c > 0 && c % nx == 0 } else { c == 1 };
+            ok.then(|| (l.clone(), w, c))
+        })
+        .ok_or_else(|| {
+            bad(format!(
+                "deflection channel: Data length {} is not a whole number of curves of {} samples ({} per line) at 2 or 4 bytes",
+                defl.length,
+                layouts.first().map_or(0, Layout::samples),
+                nx
+            ))
+        })?;
+    let per_curve = layout.samples();
+    for c in std::iter::once(defl).chain(height) {
+        let need = n_curves * per_curve * width;
+        if c.length < need
+            || c.offset
+                .checked_add(need)
+                .is_none_or(|end| end > bytes.len())
+        {
+            return Err(bad(format!(
+                "channel at Data offset {}: {} bytes needed, file has {}",
+                c.offset,
+                need,
+                bytes.len()
+            )));
+        }
+    }
+
+    let timing = Timing {
+        ext: ramp_v.zip(fwd).map(|(r, v)| r / v),
+        ret: ramp_v.zip(rev).map(|(r, v)| r / v),
+        hold: force
+            .number("Hold Time")
+            .filter(|t| t.is_finite() && *t >= 0.0),
+        ramp_m,
+    };
+    let plan = match &layout {
+        Layout::PeakForce { n } => {
+            let freq = scan
+                .get("PFT Freq")
+                .and_then(frequency)
+                .ok_or_else(|| bad("PeakForce capture without a PFT Freq".into()))?;
+            let sync = scan
+                .number("Sync Distance QNM")
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .or_else(|| scan.number("Sync Distance").map(|s| s * freq / 2000.0))
+                .filter(|s| s.is_finite())
+                .unwrap_or(0.0);
+            let amp = scan.number("Peak Force Amplitude").unwrap_or(f64::NAN) * 1e-9;
+            peakforce_plan(*n, freq, sync, amp)
+        }
+        l => ramp_plan(l, &timing),
+    };
+
+    // 16-bit counts in 32-bit words: plain or × 256 (see the module doc).
+    let trigger = trigger(force);
+    let defl_div = divisor(defl, bytes, width, per_curve, n_curves, &plan, trigger);
+    let height_div = height.map_or(1.0, |c| {
+        divisor(c, bytes, width, per_curve, n_curves, &plan, None)
+    });
+    let defl_scale = defl.per_lsb / defl_div * sensitivity;
+    let height_scale = match height {
+        Some(c) => {
+            let soft = c
+                .soft
+                .as_deref()
+                .and_then(|s| h.length_per_volt(s))
+                .or(match c.signal {
+                    Signal::ZSensor => h.length_per_volt("Sens. ZsensSens"),
+                    _ => zsens,
+                });
+            let s = soft
+                .map(|s| c.per_lsb / height_div * s)
+                .filter(|s| s.is_finite());
+            Some(s.ok_or_else(|| bad("height channel without a hard or soft scale".into()))?)
+        }
+        None => None,
+    };
+    if height.is_none()
+        && plan
+            .iter()
+            .any(|s| s.samples.iter().any(|x| x.ramp.is_nan()))
+    {
+        return Err(bad(
+            "no height channel, and no ramp size and Z sensitivity to synthesise one".into(),
+        ));
+    }
+    let height_sign = match (height, height_scale) {
+        (Some(c), Some(s)) => approach_sign(c, bytes, width, per_curve, &plan, s, height_div),
+        _ => 1.0,
+    };
+
+    let meta = Metadata {
+        spring_constant: Some(k),
+        sensitivity: Some(sensitivity),
+        speed_approach: fwd.zip(zsens).map(|(v, z)| v * z),
+        speed_retract: rev.zip(zsens).map(|(v, z)| v * z),
+        sampling_rate: plan
+            .iter()
+            .find(|s| s.kind == SegmentKind::Approach)
+            .and_then(|s| {
+                let t0 = s.samples.first()?.time;
+                let t1 = s.samples.get(1)?.time;
+                let r = 1.0 / (t1 - t0);
+                r.is_finite().then_some(r)
+            }),
+        setpoint: trigger
+            .map(|(v, _)| v * sensitivity * k)
+            .filter(|v| v.is_finite()),
+        instrument: h
+            .find("Description")
+            .or_else(|| h.find("Microscope"))
+            .map(str::to_string),
+        software: Some(format!("NanoScope {}", software_version(version))),
+        date: h.find("Date").map(str::to_string),
+        format: Some("nanoscope".into()),
+        ..Metadata::default()
+    };
+    let grid = map.then(|| Grid::new(scan, nx, n_curves / nx));
+
+    let mut curves = Vec::with_capacity(n_curves);
+    for c in 0..n_curves {
+        let mut segments = Vec::with_capacity(plan.len());
+        for sp in &plan {
+            let mut seg = Segment::new(sp.kind);
+            for s in &sp.samples {
+                let Some(d) = defl.raw(bytes, width, per_curve, c, s.pos) else {
+                    continue;
+                };
+                if is_fill(d, defl, defl_div) {
+                    continue;
+                }
+                let hv = match (height, height_scale) {
+                    (Some(hc), Some(scale)) => {
+                        let Some(r) = hc.raw(bytes, width, per_curve, c, s.pos) else {
+                            continue;
+                        };
+                        if is_fill(r, hc, height_div) {
+                            continue;
+                        }
+                        f64::from(r) * scale * height_sign
+                    }
+                    _ => s.ramp,
+                };
+                let defl_m = f64::from(d) * defl_scale;
+                seg.deflection.push(defl_m);
+                seg.force.push(defl_m * k);
+                match height.map(|c| c.signal) {
+                    Some(Signal::ZSensor) => seg.height_measured.push(hv),
+                    _ => seg.height_piezo.push(hv),
+                }
+                if s.time.is_finite() {
+                    seg.time.push(s.time);
+                }
+            }
+            if seg.time.len() != seg.deflection.len() {
+                seg.time.clear();
+            }
+            if !seg.is_empty() {
+                segments.push(seg);
+            }
+        }
+        if segments.is_empty() {
+            continue;
+        }
+        let mut m = meta.clone();
+        if let Some(g) = &grid {
+            g.place(c, &mut m);
+        }
+        curves.push(Curve {
+            source: name.to_string(),
+            index: c,
+            segments,
+            meta: m,
+        });
+    }
+    if curves.is_empty() {
+        return Err(bad("every sample is the fill value −32768".into()));
+    }
+    Ok(curves)
+}
+
+/// The deflection channel whose spring constant the format implies (see
+/// the module doc): the deflection section whose k is nearest
+/// `@Sens. ForceDeflSens` ÷ `@Sens. DeflSens` when that is in nN/V, else
+/// the first deflection section.
+fn choose_deflection<'c, 'a>(h: &Header, channels: &'c [Channel<'a>]) -> Option<&'c Channel<'a>> {
+    let defl: Vec<&Channel> = channels
+        .iter()
+        .filter(|c| c.signal == Signal::Deflection)
+        .collect();
+    let k_ctrl = h.soft_scale("Sens. ForceDeflSens").and_then(|(f, unit)| {
+        let s = h.length_per_volt("Sens. DeflSens")?;
+        (unit.trim() == "nN/V").then(|| f * 1e-9 / s)
+    });
+    match k_ctrl {
+        Some(kc) if kc.is_finite() && kc > 0.0 && defl.len() > 1 => defl
+            .iter()
+            .filter(|c| c.spring_constant.is_some())
+            .min_by(|a, b| {
+                let d = |c: &Channel| {
+                    c.spring_constant
+                        .map_or(f64::INFINITY, |k| (k / kc).ln().abs())
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .or(defl.first())
+            .copied(),
+        _ => defl.first().copied(),
+    }
+}
+
+/// Segment durations (s) and ramp length (m) from the header.
+struct Timing {
+    ext: Option<f64>,
+    ret: Option<f64>,
+    hold: Option<f64>,
+    ramp_m: Option<f64>,
+}
+
+/// The read plan of a ramp or script layout.
+fn ramp_plan(layout: &Layout, t: &Timing) -> Vec<SegPlan> {
+    let mut plan = Vec::new();
+    match layout {
+        Layout::Ramp { ext, hold, ret } => {
+            let (ext, hold, ret) = (*ext, *hold, *ret);
+            let step = |dur: Option<f64>, n: usize| dur.map_or(f64::NAN, |d| d / n.max(1) as f64);
+            let (de, dh, dr) = (step(t.ext, ext), step(t.hold, hold), step(t.ret, ret));
+            let r = t.ramp_m.unwrap_or(f64::NAN);
+            let te = de * ext as f64;
+            let th = if hold > 0 { te + dh * hold as f64 } else { te };
+            let seg = |kind, n: usize, f: &dyn Fn(usize) -> Sample| SegPlan {
+                kind,
+                samples: (0..n).map(f).collect(),
+            };
+            plan.push(seg(SegmentKind::Approach, ext, &|i| {
+                let pos = ext - 1 - i;
+                Sample {
+                    pos,
+                    time: i as f64 * de,
+                    ramp: r * pos as f64 / ext as f64,
+                }
+            }));
+            if hold > 0 {
+                plan.push(seg(SegmentKind::Pause, hold, &|i| Sample {
+                    pos: ext + i,
+                    time: te + i as f64 * dh,
+                    ramp: 0.0 * r,
+                }));
+            }
+            plan.push(seg(SegmentKind::Retract, ret, &|i| Sample {
+                pos: ext + hold + i,
+                time: th + i as f64 * dr,
+                ramp: r * i as f64 / ret.max(1) as f64,
+            }));
+        }
+        Layout::Script(segs) => {
+            let (mut pos, mut time, mut z) = (0usize, 0.0, f64::NAN);
+            for &ScriptSeg {
+                kind,
+                n,
+                dt,
+                start,
+                size,
+            } in segs
+            {
+                if start.is_finite() {
+                    z = start;
+                }
+                let z0 = z;
+                let samples = (0..n)
+                    .map(|i| {
+                        let zi = if size.is_finite() {
+                            z0 + size * i as f64 / n as f64
+                        } else {
+                            z0
+                        };
+                        Sample {
+                            pos: pos + i,
+                            time: time + i as f64 * dt,
+                            ramp: -zi,
+                        }
+                    })
+                    .collect();
+                if size.is_finite() {
+                    z = z0 + size;
+                }
+                pos += n;
+                time += n as f64 * dt;
+                plan.push(SegPlan { kind, samples });
+            }
+        }
+        Layout::PeakForce { .. } => {}
+    }
+    plan.retain(|s| !s.samples.is_empty());
+    plan
+}
+
+/// The read plan of one PeakForce period of `2n` samples at `freq` (Hz):
+/// rotated so that the sample `sync` samples into the time-ordered period
+/// ends the approach, with a cosine of amplitude `amp` (m) as the piezo.
+fn peakforce_plan(n: usize, freq: f64, sync: f64, amp: f64) -> Vec<SegPlan> {
+    let period = 2 * n;
+    let dt = 1.0 / (freq * period as f64);
+    let s = (sync.round() as i64).rem_euclid(period as i64) as usize;
+    let stored = |c: usize| if c < n { n - 1 - c } else { c };
+    let sample = |j: usize| {
+        let c = (j + s + 1 + n) % period;
+        Sample {
+            pos: stored(c),
+            time: j as f64 * dt,
+            ramp: amp * (std::f64::consts::PI * (j + 1) as f64 / n as f64).cos(),
+        }
+    };
+    vec![
+        SegPlan {
+            kind: SegmentKind::Approach,
+            samples: (0..n).map(sample).collect(),
+        },
+        SegPlan {
+            kind: SegmentKind::Retract,
+            samples: (n..period).map(sample).collect(),
+        },
+    ]
+}
+
+/// The script segments of a `\*Ciao force list`.
+fn script_layout(force: &Section) -> Option<Vec<ScriptSeg>> {
+    let samples = force.list("Segment Samples");
+    let periods: Vec<f64> = list_with_units(force.get("Segment Sample Period").unwrap_or(""));
+    let durations = force.list("Segment Duration");
+    let starts = list_with_units(force.get("Segment Ramp Start").unwrap_or(""));
+    let sizes = list_with_units(force.get("Segment Ramp Size").unwrap_or(""));
+    if samples.is_empty() {
+        return None;
+    }
+    samples
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let n = count((*n)?)?;
+            let dt = periods
+                .get(i)
+                .copied()
+                .filter(|p| p.is_finite() && *p > 0.0)
+                .or_else(|| {
+                    durations
+                        .get(i)
+                        .copied()
+                        .flatten()
+                        .map(|d| d / n.max(1) as f64)
+                })
+                .unwrap_or(f64::NAN);
+            let size = sizes.get(i).copied().unwrap_or(f64::NAN);
+            let kind = if size > 0.0 {
+                SegmentKind::Approach
+            } else if size < 0.0 {
+                SegmentKind::Retract
+            } else {
+                SegmentKind::Pause
+            };
+            Some(ScriptSeg {
+                kind,
+                n,
+                dt,
+                start: starts.get(i).copied().unwrap_or(f64::NAN),
+                size,
+            })
+        })
+        .collect()
+}
+
+/// A comma list of numbers with units (`48 µs, 976 µs,`, `0.0 nm,  ,
+/// 200.0 nm,`) in SI; empty or unknown fields are NaN.
+fn list_with_units(s: &str) -> Vec<f64> {
+    let mut v: Vec<&str> = s.split(',').collect();
+    if v.last().is_some_and(|t| t.trim().is_empty()) {
+        v.pop();
+    }
+    v.into_iter()
+        .map(|t| {
+            let mut p = t.split_whitespace();
+            let Some(x) = p.next().and_then(|x| x.parse::<f64>().ok()) else {
+                return f64::NAN;
+            };
+            let f = match p.next().unwrap_or("") {
+                "nm" | "ns" => 1e-9,
+                "µs" | "us" | "µm" | "um" | "~m" => 1e-6,
+                "ms" | "mm" => 1e-3,
+                "s" | "m" | "" => 1.0,
+                _ => f64::NAN,
+            };
+            x * f
+        })
+        .collect()
+}
+
+/// `2 KHz`, `1 kHz`, `500 Hz` in Hz.
+fn frequency(v: &str) -> Option<f64> {
+    let mut p = v.split_whitespace();
+    let x: f64 = p.next()?.parse().ok()?;
+    let f = match p.next().unwrap_or("Hz").to_ascii_lowercase().as_str() {
+        "hz" => 1.0,
+        "khz" => 1e3,
+        "mhz" => 1e6,
+        _ => return None,
+    };
+    let r = x * f;
+    (r.is_finite() && r > 0.0).then_some(r)
+}
+
+/// The trigger threshold (V) and whether it is relative to the baseline.
+fn trigger(force: &Section) -> Option<(f64, bool)> {
+    let v = Scaled::parse(force.get("@4:Trig threshold Deflection")?).value?;
+    let relative = force
+        .get("Trigger mode")
+        .is_none_or(|m| m.eq_ignore_ascii_case("relative"));
+    (v.is_finite() && v > 0.0).then_some((v, relative))
+}
+
+/// True for a fill sample of channel `c` read with divisor `div`.
+fn is_fill(raw: i32, c: &Channel, div: f64) -> bool {
+    raw == i32::MIN || (c.bytes_per_pixel == 2 && f64::from(raw) == f64::from(FILL) * div)
+}
+
+/// The divisor of a channel's counts: 256 for 16-bit counts stored × 256
+/// in 4-byte words, else 1 (rule in the module doc).
+fn divisor(
+    c: &Channel,
+    bytes: &[u8],
+    width: usize,
+    per_curve: usize,
+    n_curves: usize,
+    plan: &[SegPlan],
+    trigger: Option<(f64, bool)>,
+) -> f64 {
+    if width != 4 || c.bytes_per_pixel != 2 {
+        return 1.0;
+    }
+    let Some(approach) = plan.iter().find(|s| s.kind == SegmentKind::Approach) else {
+        return 1.0;
+    };
+    let valid = |curve: usize| -> Vec<i32> {
+        approach
+            .samples
+            .iter()
+            .filter_map(|s| c.raw(bytes, width, per_curve, curve, s.pos))
+            .filter(|&r| r != i32::MIN && r != FILL && r != FILL * 256)
+            .collect()
+    };
+    if let Some((thr, relative)) = trigger {
+        let mut ratios: Vec<f64> = (0..n_curves.min(16))
+            .filter_map(|curve| {
+                let v = valid(curve);
+                let peak = *v.iter().max()?;
+                let mut head: Vec<i32> = v[..(v.len() / 10).max(1)].to_vec();
+                head.sort_unstable();
+                let base = if relative {
+                    f64::from(head[head.len() / 2])
+                } else {
+                    0.0
+                };
+                let r = (f64::from(peak) - base) * c.per_lsb / thr;
+                (r.is_finite() && r > 0.0).then_some(r)
+            })
+            .collect();
+        if !ratios.is_empty() {
+            ratios.sort_by(f64::total_cmp);
+            return if ratios[ratios.len() / 2] > 16.0 {
+                256.0
+            } else {
+                1.0
+            };
+        }
+    }
+    let out_of_range = (0..n_curves.min(16)).any(|curve| {
+        valid(curve)
+            .iter()
+            .any(|&r| r > i32::from(i16::MAX) || r < i32::from(i16::MIN))
+    });
+    if out_of_range {
+        256.0
+    } else {
+        1.0
+    }
+}
+
+/// −1 when the height channel rises during the approach of curve 0 (the
+/// sensor counts up towards the sample), else 1.
+fn approach_sign(
+    c: &Channel,
+    bytes: &[u8],
+    width: usize,
+    per_curve: usize,
+    plan: &[SegPlan],
+    scale: f64,
+    div: f64,
+) -> f64 {
+    let Some(approach) = plan.iter().find(|s| s.kind == SegmentKind::Approach) else {
+        return 1.0;
+    };
+    let v: Vec<i32> = approach
+        .samples
+        .iter()
+        .filter_map(|s| c.raw(bytes, width, per_curve, 0, s.pos))
+        .filter(|&r| !is_fill(r, c, div))
+        .collect();
+    match (v.first(), v.last()) {
+        (Some(&a), Some(&b)) if (f64::from(b) - f64::from(a)) * scale > 0.0 => -1.0,
+        _ => 1.0,
+    }
+}
+
+/// `0x08150303` → `8.15 (0x08150303)`.
+fn software_version(v: u32) -> String {
+    format!("{:x}.{:02x} (0x{v:08x})", v >> 24, (v >> 16) & 0xff)
+}
+
+/// The curve grid of a map and its placement on the scan area.
+struct Grid {
+    nx: usize,
+    ny: usize,
+    /// Cell size (m), NaN when the scan size is unknown.
+    cell: f64,
+    x0: f64,
+    y0: f64,
+}
+
+impl Grid {
+    fn new(scan: &Section, nx: usize, ny: usize) -> Grid {
+        let length = |key: &str| {
+            let v = scan.get(key)?;
+            let mut p = v.split_whitespace();
+            let x: f64 = p.next()?.parse().ok()?;
+            let f = match p.next().unwrap_or("nm") {
+                "nm" => 1e-9,
+                "~m" | "um" | "µm" => 1e-6,
+                _ => return None,
+            };
+            Some(x * f)
+        };
+        let size = length("Scan Size").unwrap_or(f64::NAN);
+        Grid {
+            nx,
+            ny,
+            cell: size / nx as f64,
+            x0: length("X Offset").unwrap_or(0.0),
+            y0: length("Y Offset").unwrap_or(0.0),
+        }
+    }
+
+    /// Sets the grid index and position of curve `i` (row by row).
+    fn place(&self, i: usize, m: &mut Metadata) {
+        let (col, row) = (i % self.nx, i / self.nx);
+        m.grid_index = Some((col as u32, row as u32));
+        if self.cell.is_finite() {
+            m.position_x = Some(self.x0 + (col as f64 + 0.5 - self.nx as f64 / 2.0) * self.cell);
+            m.position_y = Some(self.y0 + (row as f64 + 0.5 - self.ny as f64 / 2.0) * self.cell);
+        }
+    }
+}
