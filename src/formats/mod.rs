@@ -11,6 +11,7 @@
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
 //! | [`nanoscope`] | `.spm`, `.pfc`, `.000`–`.999` | Bruker NanoScope force files (ramps, force volume, PeakForce capture, holds, scripts) |
+//! | [`park`] | `.tiff`, `.tif` | Park Systems spectroscopy TIFF |
 //!
 //! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
 //! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
@@ -25,6 +26,7 @@ pub mod igor;
 pub mod jpk;
 pub mod nanoscope;
 pub mod ntmdt;
+pub mod park;
 pub mod tab;
 #[cfg(test)]
 mod test_support;
@@ -207,7 +209,7 @@ fn is_jpk(name: &str) -> bool {
 }
 
 /// The file suffixes a reader knows (matched without regard to case).
-pub const KNOWN_SUFFIXES: [&str; 14] = [
+pub const KNOWN_SUFFIXES: [&str; 16] = [
     ".csv",
     ".tsv",
     ".txt",
@@ -222,6 +224,8 @@ pub const KNOWN_SUFFIXES: [&str; 14] = [
     ".jpk-qi-series",
     ".spm",
     ".pfc",
+    ".tiff",
+    ".tif",
 ];
 
 /// True when a reader knows the suffix of `path` (for directory scans):
@@ -274,6 +278,10 @@ pub fn read_bytes(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Cu
         csv::read(name, bytes, opts)
     } else if nanoscope::has_suffix(name) {
         nanoscope::read(name, bytes, opts)
+    } else if lower.ends_with(".tiff") || lower.ends_with(".tif") {
+        // Any TIFF: park::read checks for Park's private tags and says
+        // what it found otherwise.
+        park::read(name, bytes, opts)
     } else {
         let suffix = Path::new(name)
             .extension()
