@@ -158,6 +158,11 @@ pub struct Metadata {
     pub date: Option<String>,
     /// File format that produced the curve (reader name).
     pub format: Option<String>,
+    /// Effective modulus E/(1−ν²) in Pa that the instrument's own fit
+    /// reported (Optics11 `E[eff]`); kept for comparison, never used by the
+    /// fits. Left out of serialized metadata when unknown.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulus_reported: Option<f64>,
 }
 
 /// A force curve: segments in acquisition order plus metadata.

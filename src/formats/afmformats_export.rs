@@ -65,6 +65,7 @@ pub(super) fn metadata(m: &Map<String, Value>, format: &str) -> Metadata {
         software,
         date,
         format: Some(format.into()),
+        modulus_reported: None,
     }
 }
 

@@ -1,9 +1,11 @@
-//! Optics11 Chiaro nanoindenter text exports (`.txt`, ISO-8859-1), plain or
-//! inside a `.zip` (every `.txt` member, sorted by name, is one curve).
+//! Optics11 Chiaro and Piuma nanoindenter text exports (`.txt`,
+//! ISO-8859-1), plain or inside a `.zip` (every `.txt` member, sorted by
+//! name, is one curve).
 //!
 //! The file starts with a free-form header of tab-separated `key<TAB>value`
 //! pairs (several per line, e.g. `Date<TAB>12/05/2025<TAB>Time<TAB>11:20:38`),
-//! `Key: value` lines (`Software version: V3.5.0`) and `Device:<TAB>Chiaro`;
+//! `Key: value` lines (`Software version: V3.5.0`), `Key (unit) value` lines
+//! (`SMDuration (s) 0.0`) and, from V3.4 on, `Device:<TAB>Chiaro|Piuma`;
 //! units sit in parentheses (`k (N/m)`, `Max load (µN)`, `Piezo speed (µm/s)`,
 //! `Tip radius (um)`, `X-position (um)`). Lines end in CRLF, LF or CR.
 //! A line `Time (s)<TAB>Load (uN)<TAB>Indentation (nm)<TAB>Cantilever (nm)<TAB>Piezo (nm)<TAB>Auxiliary`
@@ -18,21 +20,37 @@
 //! | −Piezo + Cantilever | `tip_position` (m), as afmformats ≥ 0.18.5 |
 //!
 //! `Indentation` (the instrument's own indentation estimate) and
-//! `Auxiliary` are not read. The curve is split at the (first) maximum of
-//! the force: the approach ends with that sample, the retract holds the
-//! rest (omitted when empty).
+//! `Auxiliary` are not read. V3.4+ exports end line 3 in a bare LF and
+//! start line 4 with a stray CR; lines are split at every CR and LF and
+//! blank ones skipped, so header keys are matched by their text, never by
+//! line number.
+//!
+//! Segments follow the protocol the header states (see `protocol`):
+//! displacement profiles (`D[Zn]`/`t[n]`, or V3.5's `Step absolute end
+//! times`) give approach / pause / retract steps by whether a step raises,
+//! keeps or lowers the displacement, with the baseline before the first
+//! approach kept in it (NanoPrepare makes it a segment of its own); DMA
+//! files (`Measurement: DMA`) give the approach, then a relaxation and an
+//! oscillation segment per `DMA absolute start/end times` window (both
+//! [`SegmentKind::Pause`], as the data model has no oscillation kind),
+//! then the retract. Load control (`Control mode: … Load …`) and files
+//! without a usable protocol are split at the (first) maximum of the
+//! force: the approach ends with that sample, the retract holds the rest
+//! (omitted when empty).
 //!
 //! Metadata, converted to SI (afmformats keeps max load and piezo speed in
 //! the file's units): `k` → spring constant; `Max load` → setpoint;
 //! `Piezo speed` → approach and retract speed; `Tip radius`; `X-position`/
 //! `Y-position` → position; `X (#)`/`Y (#)` (1-based) → grid index;
 //! `Device:` → instrument; `Device` + `Software version` → software;
-//! `Date` + `Time` as written; sampling rate from the time column.
+//! `Date` + `Time` as written; sampling rate from the time column;
+//! `E[eff] (Pa)`, the instrument's own fit → `modulus_reported` (Pa).
 //! A [`ReadOptions`] spring constant replaces the file's and rescales the
 //! force (load = k × cantilever deflection); a missing one is
 //! [`FormatError::MissingMetadata`].
 //!
-//! Checked: `Device:<TAB>Chiaro` and the data header are present; the
+//! Checked: the data header is present (older Chiaro exports and Piuma
+//! files have no `Device:<TAB>Chiaro` line, which is not required); the
 //! header has time, load, cantilever and piezo columns with known units;
 //! every data row has the header's field count and numeric fields; at
 //! least two rows and a finite load.
@@ -44,9 +62,10 @@ use std::collections::HashMap;
 /// How far into the file [`detect`] looks.
 const DETECT_BYTES: usize = 16 * 1024;
 
-/// True for a Chiaro text export (`Device:<TAB>Chiaro` and a
-/// `Time (s)<TAB>Load` header near the start) or a zip whose first `.txt`
-/// member is one.
+/// True for an Optics11 Chiaro or Piuma text export (its data header line
+/// `Time (s)<TAB>Load (uN)<TAB>Indentation (nm)<TAB>Cantilever (nm)<TAB>Piezo (nm)`,
+/// or `Device:<TAB>Chiaro` and a `Time (s)<TAB>Load` header, near the
+/// start) or a zip whose first `.txt` member is one.
 pub fn detect(bytes: &[u8]) -> bool {
     if bytes.starts_with(b"PK") {
         super::zipped::first_head(bytes, ".txt", DETECT_BYTES as u64)
@@ -58,8 +77,13 @@ pub fn detect(bytes: &[u8]) -> bool {
 
 fn detect_text(bytes: &[u8]) -> bool {
     let head = &bytes[..bytes.len().min(DETECT_BYTES)];
-    contains(head, b"Device:\tChiaro") && contains(head, b"Time (s)\tLoad")
+    contains(head, DATA_HEADER)
+        || (contains(head, b"Device:\tChiaro") && contains(head, b"Time (s)\tLoad"))
 }
+
+/// The data header line every Optics11 export here has (Chiaro 2018–2025,
+/// Piuma V3.4–3.5); with it, no `Device:` line is needed.
+const DATA_HEADER: &[u8] = b"Time (s)\tLoad (uN)\tIndentation (nm)\tCantilever (nm)\tPiezo (nm)";
 
 fn contains(hay: &[u8], needle: &[u8]) -> bool {
     hay.windows(needle.len()).any(|w| w == needle)
@@ -149,17 +173,15 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
             if let Some((k, v)) = single.split_once(':') {
                 let (key, unit) = split_key(k);
                 notes.entry(key).or_insert((unit, v.trim().to_string()));
+            } else if let Some(close) = single.rfind(')') {
+                // `SMDuration (s) 0.0`, `DMA absolute end times (s) 18.2,…`:
+                // the value follows the unit after a space.
+                let (key, unit) = split_key(&single[..=close]);
+                notes
+                    .entry(key)
+                    .or_insert((unit, single[close + 1..].trim().to_string()));
             }
         }
-    }
-    if !notes
-        .get("device")
-        .is_some_and(|(_, v)| v.contains("Chiaro"))
-    {
-        return Err(FormatError::malformed(
-            name,
-            "no \"Device:<TAB>Chiaro\" line; not an Optics11 Chiaro export",
-        ));
     }
     let Some(cols) = columns else {
         return Err(FormatError::malformed(
@@ -258,12 +280,37 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
             "the load column has no finite value",
         ));
     };
+    let num_of = |key: &str| -> Option<f64> {
+        notes
+            .get(key)?
+            .1
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+    };
+    let bounds = protocol(&notes, &num_of)
+        .map(|cuts| {
+            cuts.into_iter()
+                .map(|(kind, t_end)| (kind, time.partition_point(|&t| t < t_end)))
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_else(|| {
+            vec![
+                (SegmentKind::Approach, imax + 1),
+                (SegmentKind::Retract, time.len()),
+            ]
+        });
 
-    let mut segments = Vec::with_capacity(2);
-    for (kind, range) in [
-        (SegmentKind::Approach, 0..imax + 1),
-        (SegmentKind::Retract, imax + 1..time.len()),
-    ] {
+    let mut segments = Vec::with_capacity(bounds.len());
+    let mut start = 0;
+    for (i, &(kind, end)) in bounds.iter().enumerate() {
+        let end = if i + 1 == bounds.len() {
+            time.len()
+        } else {
+            end.min(time.len())
+        };
+        let range = start..end.max(start);
+        start = range.end;
         if range.is_empty() {
             continue;
         }
@@ -324,6 +371,7 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
         software,
         date,
         format: Some("chiaro-txt".into()),
+        modulus_reported: num("e[eff]", "Pa").filter(|e| *e > 0.0),
     };
     Ok(Curve {
         source: name.to_string(),
@@ -331,6 +379,116 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
         segments,
         meta,
     })
+}
+
+/// The segments the measurement protocol in the header implies, as
+/// (kind, end time in s from the start of the data); `None` when the
+/// header gives no usable protocol (load control: the caller splits at the
+/// load maximum).
+///
+/// * `Step absolute start/end times` (Piuma V3.5) or `D[Zn]`/`t[n]`
+///   profile steps (cumulative times after `SMDuration`): a step that
+///   raises the displacement `D[Z]` is an approach, one that lowers it a
+///   retract, one that keeps it a [`SegmentKind::Pause`]. Steps at the
+///   start displacement before the first approach belong to that approach
+///   (the baseline before contact), and those after the last retract to it.
+/// * DMA (`Measurement: DMA`): the approach until `SMDuration` +
+///   `Loading / unloading time`, then for each window of `DMA absolute
+///   start/end times` a relaxation and an oscillation segment (both
+///   [`SegmentKind::Pause`]), then the retract.
+fn protocol(
+    notes: &HashMap<String, (String, String)>,
+    num: &dyn Fn(&str) -> Option<f64>,
+) -> Option<Vec<(SegmentKind, f64)>> {
+    let text = |key: &str| notes.get(key).map(|(_, v)| v.as_str());
+    let list = |key: &str| -> Vec<f64> {
+        text(key)
+            .unwrap_or("")
+            .split(',')
+            .filter_map(|v| v.trim().parse().ok())
+            .filter(|v: &f64| v.is_finite())
+            .collect()
+    };
+    let increasing = |v: &[(SegmentKind, f64)]| v.windows(2).all(|w| w[1].1 > w[0].1);
+    let control = text("control mode").unwrap_or("").to_ascii_lowercase();
+    if control.contains("load") {
+        return None;
+    }
+    let sm = num("smduration").unwrap_or(0.0);
+    if text("measurement").is_some_and(|m| m.eq_ignore_ascii_case("DMA")) {
+        let (starts, ends) = (
+            list("dma absolute start times"),
+            list("dma absolute end times"),
+        );
+        if starts.is_empty() || starts.len() != ends.len() {
+            return None;
+        }
+        let mut cuts = vec![(
+            SegmentKind::Approach,
+            sm + num("loading / unloading time").unwrap_or(0.0),
+        )];
+        for (s, e) in starts.iter().zip(&ends) {
+            cuts.push((SegmentKind::Pause, *s));
+            cuts.push((SegmentKind::Pause, *e));
+        }
+        cuts.push((SegmentKind::Retract, f64::INFINITY));
+        return increasing(&cuts).then_some(cuts);
+    }
+    let depths: Vec<f64> = (1..).map_while(|n| num(&format!("d[z{n}]"))).collect();
+    if depths.is_empty() {
+        return None;
+    }
+    let ends = list("step absolute end times");
+    let ends: Vec<f64> = if ends.len() == depths.len() {
+        ends
+    } else {
+        let times: Vec<f64> = (1..=depths.len())
+            .map_while(|n| num(&format!("t[{n}]")))
+            .collect();
+        if times.len() != depths.len() {
+            return None;
+        }
+        times
+            .iter()
+            .scan(sm, |t, d| {
+                *t += d;
+                Some(*t)
+            })
+            .collect()
+    };
+    let mut prev = 0.0;
+    let mut kinds: Vec<SegmentKind> = depths
+        .iter()
+        .map(|&d| {
+            let k = if d > prev {
+                SegmentKind::Approach
+            } else if d < prev {
+                SegmentKind::Retract
+            } else {
+                SegmentKind::Pause
+            };
+            prev = d;
+            k
+        })
+        .collect();
+    if let Some(first) = kinds.iter().position(|k| *k == SegmentKind::Approach) {
+        kinds[..first].fill(SegmentKind::Approach);
+    }
+    if let Some(last) = kinds.iter().rposition(|k| *k == SegmentKind::Retract) {
+        kinds[last..].fill(SegmentKind::Retract);
+    }
+    // Merge neighbours of one kind (the merged baseline and tail).
+    let mut cuts: Vec<(SegmentKind, f64)> = Vec::new();
+    for (k, e) in kinds.into_iter().zip(ends) {
+        match cuts.last_mut() {
+            Some((lk, le)) if *lk == k && k != SegmentKind::Pause => *le = e,
+            _ => cuts.push((k, e)),
+        }
+    }
+    if let Some(last) = cuts.last_mut() {
+        last.1 = f64::INFINITY;
+    }
+    increasing(&cuts).then_some(cuts)
 }
 
 fn parse_columns(name: &str, line: &str) -> Result<Vec<(Col, f64)>, FormatError> {
@@ -515,5 +673,169 @@ mod tests {
             &ReadOptions::default()
         )
         .is_err());
+    }
+}
+
+#[cfg(test)]
+mod optics11_tests {
+    //! Pins on the Optics11 exports of `../shared/data/formats` (the MIT one
+    //! is also in `tests/data/`). Segment boundaries come from the header's
+    //! protocol; where another reader agrees it is named.
+    use super::*;
+    use crate::formats::test_support::{cuts_and_flips, load_format, repo_file};
+
+    fn curve(name: &str, bytes: &[u8]) -> Curve {
+        match read(name, bytes, &ReadOptions::default()) {
+            Ok(mut c) => c.remove(0),
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    fn kinds(c: &Curve) -> Vec<(SegmentKind, usize)> {
+        c.segments.iter().map(|s| (s.kind, s.len())).collect()
+    }
+
+    use SegmentKind::{Approach, Pause, Retract};
+
+    #[test]
+    fn chiaro_v3_4_displacement_control_without_chiaro_device_check() {
+        let name = "softmech_optics11_new_new.txt";
+        let Some(b) = repo_file(&format!("tests/data/{name}")) else {
+            panic!("tests/data/{name} missing")
+        };
+        assert!(detect(&b));
+        let c = curve(name, &b);
+        // Profile D[Z] 0, 10000, 10000, 0, 0 nm over 0.5, 2, 1, 2, 0.5 s at
+        // 1 kHz: the 0.5 s baseline joins the approach, the 10 µm hold is a
+        // pause, the unloading and the tail are the retract.
+        assert_eq!(
+            kinds(&c),
+            [(Approach, 2500), (Pause, 1000), (Retract, 2682)]
+        );
+        let a = &c.segments[0];
+        // First data row: 0.000000 -0.020499 0.000000 -60.290531 -1.539604.
+        assert_eq!(a.time[0], 0.0);
+        assert!((a.force[0] + 0.020499e-6).abs() < 1e-18);
+        assert!((a.height_piezo[0] - 1.539604e-9).abs() < 1e-20);
+        // The displacement ramp ends at ≈ 10 µm of piezo travel.
+        assert!((a.height_piezo[2499] + 9.73095134e-6).abs() < 1e-15);
+        let m = &c.meta;
+        assert_eq!(m.spring_constant, Some(0.34));
+        assert_eq!(m.instrument.as_deref(), Some("Chiaro"));
+        assert_eq!(m.software.as_deref(), Some("Chiaro V3.4.1"));
+        // The instrument's own fit: E[eff] (Pa) 13816.533.
+        assert_eq!(m.modulus_reported, Some(13816.533));
+        assert!(m.tip_radius.is_some_and(|r| (r - 22e-6).abs() < 1e-18));
+    }
+
+    #[test]
+    fn piuma_v3_4_old_matches_nanoprepare() {
+        let Some(b) = load_format("nanoprepare_piuma_old.txt") else {
+            return;
+        };
+        // afmformats and python-chiaro reject this Piuma file.
+        assert!(detect(&b));
+        let c = curve("old.txt", &b);
+        // NanoPrepare cuts 500/2000/1000/2000/500 at the protocol nodes;
+        // here the baseline joins the approach and the tail the retract.
+        assert_eq!(
+            kinds(&c),
+            [(Approach, 2500), (Pause, 1000), (Retract, 2717)]
+        );
+        // NanoPrepare's approach segment ends on 1.21179e-07 N at 2.499 s.
+        let a = &c.segments[0];
+        assert!((a.force[2499] - 1.21179e-7).abs() < 1e-18);
+        assert!((a.time[2499] - 2.499).abs() < 1e-12);
+        // NanoPrepare: k 0.027, tip radius 30.5 µm, x 0.9 mm, y 0.1 mm.
+        let m = &c.meta;
+        assert_eq!(m.spring_constant, Some(0.027));
+        assert!(m.tip_radius.is_some_and(|r| (r - 3.05e-5).abs() < 1e-18));
+        assert!(m.position_x.is_some_and(|x| (x - 9e-4).abs() < 1e-15));
+        assert_eq!(m.instrument.as_deref(), Some("Piuma"));
+        assert_eq!(m.modulus_reported, Some(16715.981));
+    }
+
+    #[test]
+    fn piuma_v3_5_step_times() {
+        let Some(b) = load_format("nanoprepare_piuma_new.txt") else {
+            return;
+        };
+        let c = curve("new.txt", &b);
+        // `Step absolute end times (s) 1.071,2.074,3.084` cut the steps
+        // D[Z] 10000, 10000, 0 nm.
+        assert_eq!(
+            kinds(&c),
+            [(Approach, 1071), (Pause, 1003), (Retract, 1155)]
+        );
+        assert!((c.segments[1].time[0] - 1.071).abs() < 1e-12);
+        assert!((c.segments[2].time[0] - 2.074).abs() < 1e-12);
+        assert_eq!(c.meta.spring_constant, Some(0.24));
+        assert_eq!(c.meta.modulus_reported, Some(450.795));
+    }
+
+    #[test]
+    fn chiaro_2020_layout_without_device_line() {
+        let Some(b) = load_format("nanoprepare_10_wv_pc_PEGFN_S-1_X-1_Y-1_I-1.txt") else {
+            return;
+        };
+        assert!(detect(&b));
+        let c = curve("2020.txt", &b);
+        // `Piezo Indentation Sweep Settings` D[Z] 0, 10000, 10000, 0, 0.
+        assert_eq!(
+            kinds(&c),
+            [(Approach, 2500), (Pause, 1000), (Retract, 2816)]
+        );
+        assert_eq!(c.meta.instrument, None);
+        assert_eq!(c.meta.spring_constant, Some(0.032));
+        assert_eq!(c.meta.modulus_reported, Some(26567.836));
+    }
+
+    #[test]
+    fn dma_oscillations_are_their_own_segments() {
+        let Some(b) = load_format("cellmechdma_sample1_dma_S-1_X-1_Y-1_I-1.txt") else {
+            return;
+        };
+        let c = curve("dma.txt", &b);
+        // CellMechLab's dma reader: 35798 samples, oscillation windows
+        // starting 8.178, 20.233, 27.240, 30.256 s and ending 18.230,
+        // 25.239, 28.244, 30.760 s; the load reaches 1 µm depth by
+        // SMDuration 3.1 s + loading 0.1 s.
+        let n: usize = c.segments.iter().map(Segment::len).sum();
+        assert_eq!(n, 35798);
+        let k = kinds(&c);
+        assert_eq!(k.len(), 10);
+        assert_eq!(k[0], (Approach, 3200));
+        assert!(k[1..9].iter().all(|(kind, _)| *kind == Pause));
+        assert_eq!(k[9].0, Retract);
+        for (seg, start) in [
+            (2, 8.178),
+            (4, 20.233),
+            (6, 27.240),
+            (8, 30.256),
+            (9, 30.760),
+        ] {
+            assert!(
+                (c.segments[seg].time[0] - start).abs() < 1e-9,
+                "segment {seg}"
+            );
+        }
+        assert_eq!(c.meta.spring_constant, Some(3.6));
+        assert_eq!(c.meta.modulus_reported, Some(1011699.784));
+    }
+
+    #[test]
+    fn corrupt_piuma_exports_never_panic() {
+        let name = "softmech_optics11_new_new.txt";
+        let Some(b) = repo_file(&format!("tests/data/{name}")) else {
+            return;
+        };
+        cuts_and_flips(&b, 80, 80, 41, |bytes, _| {
+            match read("bad.txt", bytes, &ReadOptions::default()) {
+                Ok(c) => assert!(!c.is_empty()),
+                Err(FormatError::Malformed { path, .. })
+                | Err(FormatError::MissingMetadata { path, .. }) => assert_eq!(path, "bad.txt"),
+                Err(e) => panic!("{e}"),
+            }
+        });
     }
 }

@@ -7,7 +7,7 @@
 //! | [`jpk`] | `.jpk-force`, `.jpk-force-map`, `.jpk-qi-data`, `.jpk-qi-series` | JPK zip archives |
 //! | [`afm_workshop`] | `.csv`, `.zip` | AFM Workshop single curves and zipped maps |
 //! | [`ntmdt`] | `.txt` | NT-MDT Nova exports (need spring constant and sensitivity) |
-//! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro exports |
+//! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro and Piuma exports (indentation, DMA) |
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
 //! | [`nanoscope`] | `.spm`, `.pfc`, `.000`–`.999` | Bruker NanoScope force files (ramps, force volume, PeakForce capture, holds, scripts) |
