@@ -26,7 +26,7 @@ use std::io::Write;
 
 /// Every target: (name of the `fuzz_targets/<name>.rs` file and of the
 /// corpus directory, what it does).
-pub const TARGETS: [(&str, Target); 12] = [
+pub const TARGETS: [(&str, Target); 14] = [
     ("segment_json", Target::SegmentJson),
     ("segment_cbor", Target::SegmentCbor),
     ("jpk", Target::Jpk),
@@ -39,6 +39,8 @@ pub const TARGETS: [(&str, Target); 12] = [
     ("hdf5", Target::Hdf5),
     ("csv_curve", Target::CsvCurve),
     ("any_file", Target::AnyFile),
+    ("nanoscope", Target::Nanoscope),
+    ("park", Target::Park),
 ];
 
 /// A fuzz target.
@@ -66,6 +68,10 @@ pub enum Target {
     Hdf5,
     /// `formats::csv::read`.
     CsvCurve,
+    /// `formats::nanoscope::read` (Bruker NanoScope force files).
+    Nanoscope,
+    /// `formats::park::read` (Park Systems spectroscopy TIFF).
+    Park,
     /// `formats::read_bytes`: the first byte picks the file name's suffix,
     /// the rest is the content (detection by content for `.csv`, `.txt`,
     /// `.zip`).
@@ -115,6 +121,8 @@ pub fn run(target: Target, data: &[u8]) -> usize {
         Target::Tab => file(data, "fuzz.tab", formats::tab::read, false),
         Target::Hdf5 => file(data, "fuzz.h5", formats::hdf5::read, false),
         Target::CsvCurve => file(data, "fuzz.csv", formats::csv::read, false),
+        Target::Nanoscope => file(data, "fuzz.spm", formats::nanoscope::read, false),
+        Target::Park => file(data, "fuzz.tiff", formats::park::read, false),
         Target::AnyFile => {
             let Some((&pick, rest)) = data.split_first() else {
                 return 0;

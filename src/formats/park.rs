@@ -407,6 +407,34 @@ mod tests {
     }
 
     #[test]
+    fn synthetic_file_runs_on_a_fresh_clone() {
+        // Made by fuzz/make_seeds_new_formats.py from the layout above: 2
+        // points × 4 channels × 64 samples, k 0.5 N/m, 50 V/µm, the
+        // approach's last 4 samples repeats of its 28th.
+        let Some(b) = crate::formats::test_support::repo_file("tests/data/park_synthetic.tiff")
+        else {
+            panic!("tests/data/park_synthetic.tiff missing")
+        };
+        assert!(detect(&b));
+        let cs = match read("syn.tiff", &b, &ReadOptions::default()) {
+            Ok(c) => c,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(cs.len(), 2);
+        let (a, r) = (&cs[1].segments[0], &cs[1].segments[1]);
+        assert_eq!((a.len(), r.len()), (28, 32));
+        assert_eq!(cs[1].meta.spring_constant, Some(0.5));
+        assert!(rel(cs[1].meta.sensitivity.unwrap_or(0.0), 2e-8, 1e-12));
+        assert!(rel(cs[1].meta.position_x.unwrap_or(0.0), 2.5e-6, 1e-7));
+        assert!(rel(cs[1].meta.speed_approach.unwrap_or(0.0), 2e-8, 1e-6));
+        // Time stamps 100 µs + 0.1 s × i; Z Scan 0 → −0.3 µm × 27/31.
+        assert!(rel(a.time[27], 100e-6 + 2.7, 1e-6));
+        assert!(rel(a.height_piezo[27], -0.3e-6 * 27.0 / 31.0, 1e-6));
+        // deflection = force / k.
+        assert!(rel(a.deflection[27], a.force[27] / 0.5, 1e-12));
+    }
+
+    #[test]
     fn user_calibration_rescales_the_force() {
         let Some(b) = load_format(FILE) else { return };
         let opts = ReadOptions {
