@@ -245,9 +245,11 @@ struct ScriptSeg {
 impl Layout {
     fn samples(&self) -> usize {
         match self {
-            Layout::Ramp { ext, hold, ret } => ext + hold + ret,
-            Layout::Script(s) => s.iter().map(|s| s.n).sum(),
-            Layout::PeakForce { n } => 2 * n,
+            // Saturating: a corrupt header's counts then fail the length
+            // check instead of overflowing.
+            Layout::Ramp { ext, hold, ret } => ext.saturating_add(*hold).saturating_add(*ret),
+            Layout::Script(s) => s.iter().fold(0usize, |a, s| a.saturating_add(s.n)),
+            Layout::PeakForce { n } => n.saturating_mul(2),
         }
     }
 }

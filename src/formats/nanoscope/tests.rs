@@ -403,3 +403,14 @@ fn corrupt_input_gives_an_error_naming_the_file_or_curves() {
         });
     }
 }
+
+#[test]
+fn absurd_header_counts_are_errors_not_overflows() {
+    let head = "\\*Force file list\r\n\\Version: 0x09300000\r\n\\*Ciao scan list\r\n\\Operating mode: Force\r\n\\@Sens. DeflSens: V 20 nm/V\r\n\\*Ciao force list\r\n\\Use Ramp Script: Yes\r\n\\Segment Samples: 999999999999999, 999999999999999, 999999999999999,\r\n\\*Ciao force image list\r\n\\Data offset: 200\r\n\\Data length: 16\r\n\\Bytes/pixel: 2\r\n\\Samps/line: 999999999999999 999999999999999\r\n\\Spring Constant: 1\r\n\\@4:Image Data: S [DeflectionError] \"Deflection Error\"\r\n\\@4:Z scale: V [Sens. DeflSens] (0.000375 V/LSB) 2.5 V\r\n\\*File list end\r\n\x1a";
+    let mut b = head.as_bytes().to_vec();
+    b.resize(216, 0);
+    match read("absurd.spm", &b, &ReadOptions::default()) {
+        Err(FormatError::Malformed { path, .. }) => assert_eq!(path, "absurd.spm"),
+        other => panic!("expected Malformed, got {other:?}"),
+    }
+}
