@@ -14,7 +14,8 @@
 //! | [`park`] | `.tiff`, `.tif` | Park Systems spectroscopy TIFF |
 //!
 //! [`read_bytes`] picks the reader by suffix and, where a suffix is shared
-//! (`.csv`, `.txt`, `.zip`), by content. User calibration ([`ReadOptions`])
+//! (`.csv`, `.txt`, `.zip`), by content; `.tiff` files are read as Park
+//! spectroscopy, which checks Park's tags. User calibration ([`ReadOptions`])
 //! overrides what the file says.
 
 pub mod afm_workshop;

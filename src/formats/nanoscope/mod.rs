@@ -8,7 +8,7 @@
 //!
 //! # Container
 //!
-//! A Latin-1 text header (`\*Force file list` first; see [`header`]) of
+//! A Latin-1 text header (`\*Force file list` first; parsed by the private `header` module) of
 //! `\*Section` lines and `\Key: value` lines, then binary blocks. Each
 //! `\*Ciao force image list` section is one channel: `Data offset`,
 //! `Data length`, `Bytes/pixel`, `Samps/line: N_ext N_ret`, the signal
