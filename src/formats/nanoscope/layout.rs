@@ -1,0 +1,246 @@
+//! The read plan: which stored sample goes into which segment, at what
+//! time, for ramps, holds, scripts and PeakForce periods.
+
+use super::channel::count;
+use super::header::Section;
+use crate::curve::SegmentKind;
+
+/// One sample of the read plan: where it is stored and when it was taken.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Sample {
+    /// Index within the curve's stored block.
+    pub(super) pos: usize,
+    /// Time from curve start (s), NaN when the header does not say.
+    pub(super) time: f64,
+    /// Synthesised piezo height (m), NaN when there is none.
+    pub(super) ramp: f64,
+}
+
+/// One segment of the read plan.
+#[derive(Debug)]
+pub(super) struct SegPlan {
+    pub(super) kind: SegmentKind,
+    pub(super) samples: Vec<Sample>,
+}
+
+/// The stored layout of one curve.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Layout {
+    /// Extend (reversed), optional hold, retract.
+    Ramp { ext: usize, hold: usize, ret: usize },
+    /// Script segments in time order.
+    Script(Vec<ScriptSeg>),
+    /// One PeakForce period: `n` extend (reversed) and `n` retract samples.
+    PeakForce { n: usize },
+}
+
+/// One segment of a ramp script.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct ScriptSeg {
+    pub(super) kind: SegmentKind,
+    /// Stored samples.
+    pub(super) n: usize,
+    /// Sample period (s), NaN when unknown.
+    pub(super) dt: f64,
+    /// Z ramp start and size (m, towards the sample positive), NaN when
+    /// the segment has none.
+    pub(super) start: f64,
+    pub(super) size: f64,
+}
+
+impl Layout {
+    pub(super) fn samples(&self) -> usize {
+        match self {
+            // Saturating: a corrupt header's counts then fail the length
+            // check instead of overflowing.
+            Layout::Ramp { ext, hold, ret } => ext.saturating_add(*hold).saturating_add(*ret),
+            Layout::Script(s) => s.iter().fold(0usize, |a, s| a.saturating_add(s.n)),
+            Layout::PeakForce { n } => n.saturating_mul(2),
+        }
+    }
+}
+
+/// Segment durations (s) and ramp length (m) from the header.
+pub(super) struct Timing {
+    pub(super) ext: Option<f64>,
+    pub(super) ret: Option<f64>,
+    pub(super) hold: Option<f64>,
+    pub(super) ramp_m: Option<f64>,
+}
+
+/// The read plan of a ramp or script layout.
+pub(super) fn ramp_plan(layout: &Layout, t: &Timing) -> Vec<SegPlan> {
+    let mut plan = Vec::new();
+    match layout {
+        Layout::Ramp { ext, hold, ret } => {
+            let (ext, hold, ret) = (*ext, *hold, *ret);
+            let step = |dur: Option<f64>, n: usize| dur.map_or(f64::NAN, |d| d / n.max(1) as f64);
+            let (de, dh, dr) = (step(t.ext, ext), step(t.hold, hold), step(t.ret, ret));
+            let r = t.ramp_m.unwrap_or(f64::NAN);
+            let te = de * ext as f64;
+            let th = if hold > 0 { te + dh * hold as f64 } else { te };
+            let seg = |kind, n: usize, f: &dyn Fn(usize) -> Sample| SegPlan {
+                kind,
+                samples: (0..n).map(f).collect(),
+            };
+            plan.push(seg(SegmentKind::Approach, ext, &|i| {
+                let pos = ext - 1 - i;
+                Sample {
+                    pos,
+                    time: i as f64 * de,
+                    ramp: r * pos as f64 / ext as f64,
+                }
+            }));
+            if hold > 0 {
+                plan.push(seg(SegmentKind::Pause, hold, &|i| Sample {
+                    pos: ext + i,
+                    time: te + i as f64 * dh,
+                    ramp: 0.0 * r,
+                }));
+            }
+            plan.push(seg(SegmentKind::Retract, ret, &|i| Sample {
+                pos: ext + hold + i,
+                time: th + i as f64 * dr,
+                ramp: r * i as f64 / ret.max(1) as f64,
+            }));
+        }
+        Layout::Script(segs) => {
+            let (mut pos, mut time, mut z) = (0usize, 0.0, f64::NAN);
+            for &ScriptSeg {
+                kind,
+                n,
+                dt,
+                start,
+                size,
+            } in segs
+            {
+                if start.is_finite() {
+                    z = start;
+                }
+                let z0 = z;
+                let samples = (0..n)
+                    .map(|i| {
+                        let zi = if size.is_finite() {
+                            z0 + size * i as f64 / n as f64
+                        } else {
+                            z0
+                        };
+                        Sample {
+                            pos: pos + i,
+                            time: time + i as f64 * dt,
+                            ramp: -zi,
+                        }
+                    })
+                    .collect();
+                if size.is_finite() {
+                    z = z0 + size;
+                }
+                pos += n;
+                time += n as f64 * dt;
+                plan.push(SegPlan { kind, samples });
+            }
+        }
+        Layout::PeakForce { .. } => {}
+    }
+    plan.retain(|s| !s.samples.is_empty());
+    plan
+}
+
+/// The read plan of one PeakForce period of `2n` samples at `freq` (Hz):
+/// rotated so that the sample `sync` samples into the time-ordered period
+/// ends the approach, with a cosine of amplitude `amp` (m) as the piezo.
+pub(super) fn peakforce_plan(n: usize, freq: f64, sync: f64, amp: f64) -> Vec<SegPlan> {
+    let period = 2 * n;
+    let dt = 1.0 / (freq * period as f64);
+    let s = (sync.round() as i64).rem_euclid(period as i64) as usize;
+    let stored = |c: usize| if c < n { n - 1 - c } else { c };
+    let sample = |j: usize| {
+        let c = (j + s + 1 + n) % period;
+        Sample {
+            pos: stored(c),
+            time: j as f64 * dt,
+            ramp: amp * (std::f64::consts::PI * (j + 1) as f64 / n as f64).cos(),
+        }
+    };
+    vec![
+        SegPlan {
+            kind: SegmentKind::Approach,
+            samples: (0..n).map(sample).collect(),
+        },
+        SegPlan {
+            kind: SegmentKind::Retract,
+            samples: (n..period).map(sample).collect(),
+        },
+    ]
+}
+
+/// The script segments of a `\*Ciao force list`.
+pub(super) fn script_layout(force: &Section) -> Option<Vec<ScriptSeg>> {
+    let samples = force.list("Segment Samples");
+    let periods: Vec<f64> = list_with_units(force.get("Segment Sample Period").unwrap_or(""));
+    let durations = force.list("Segment Duration");
+    let starts = list_with_units(force.get("Segment Ramp Start").unwrap_or(""));
+    let sizes = list_with_units(force.get("Segment Ramp Size").unwrap_or(""));
+    if samples.is_empty() {
+        return None;
+    }
+    samples
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let n = count((*n)?)?;
+            let dt = periods
+                .get(i)
+                .copied()
+                .filter(|p| p.is_finite() && *p > 0.0)
+                .or_else(|| {
+                    durations
+                        .get(i)
+                        .copied()
+                        .flatten()
+                        .map(|d| d / n.max(1) as f64)
+                })
+                .unwrap_or(f64::NAN);
+            let size = sizes.get(i).copied().unwrap_or(f64::NAN);
+            let kind = if size > 0.0 {
+                SegmentKind::Approach
+            } else if size < 0.0 {
+                SegmentKind::Retract
+            } else {
+                SegmentKind::Pause
+            };
+            Some(ScriptSeg {
+                kind,
+                n,
+                dt,
+                start: starts.get(i).copied().unwrap_or(f64::NAN),
+                size,
+            })
+        })
+        .collect()
+}
+
+/// A comma list of numbers with units (`48 µs, 976 µs,`, `0.0 nm,  ,
+/// 200.0 nm,`) in SI; empty or unknown fields are NaN.
+pub(super) fn list_with_units(s: &str) -> Vec<f64> {
+    let mut v: Vec<&str> = s.split(',').collect();
+    if v.last().is_some_and(|t| t.trim().is_empty()) {
+        v.pop();
+    }
+    v.into_iter()
+        .map(|t| {
+            let mut p = t.split_whitespace();
+            let Some(x) = p.next().and_then(|x| x.parse::<f64>().ok()) else {
+                return f64::NAN;
+            };
+            let f = match p.next().unwrap_or("") {
+                "nm" | "ns" => 1e-9,
+                "µs" | "us" | "µm" | "um" | "~m" => 1e-6,
+                "ms" | "mm" => 1e-3,
+                "s" | "m" | "" => 1.0,
+                _ => f64::NAN,
+            };
+            x * f
+        })
+        .collect()
+}
