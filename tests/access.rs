@@ -314,7 +314,10 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
         let status: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         assert!(status.get("config").is_none(), "{status}");
         let text = String::from_utf8_lossy(&bytes);
-        assert!(!text.contains("lambda_bounds") && !text.contains("poisson"), "{text}");
+        assert!(
+            !text.contains("lambda_bounds") && !text.contains("poisson"),
+            "{text}"
+        );
 
         // The instrument may change the configuration.
         let now = inst

@@ -309,10 +309,7 @@ fn info_describes_files_and_fit_walks_directories() {
         text.contains("segments [approach 2000, retract 2000]"),
         "{text}"
     );
-    assert!(
-        text.contains("spring constant 0.04349 N/m"),
-        "{text}"
-    );
+    assert!(text.contains("spring constant 0.04349 N/m"), "{text}");
     assert!(text.contains("synth_002.csv"), "{text}");
     assert!(!text.contains("notes.md"), "{text}");
     let out = afmfit()

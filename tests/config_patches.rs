@@ -35,14 +35,23 @@ fn invalid_patches_are_refused_with_the_setting_and_no_op_patches_are_silent() {
         let before = client.configure("cp", "").await.unwrap();
         for (patch, want) in [
             (r#"{"preprocess": {"poisson": 1.5}}"#, "preprocess.poisson"),
-            (r#"{"preprocess": {"tip_radius": 0}}"#, "preprocess.tip_radius = 0 m"),
-            (r#"{"preprocess": {"tip_radius": -1e-6}}"#, "preprocess.tip_radius = -1 µm"),
+            (
+                r#"{"preprocess": {"tip_radius": 0}}"#,
+                "preprocess.tip_radius = 0 m",
+            ),
+            (
+                r#"{"preprocess": {"tip_radius": -1e-6}}"#,
+                "preprocess.tip_radius = -1 µm",
+            ),
             ("[]", "JSON object"),
             ("\"fits\"", "JSON object"),
         ] {
             let e = client.configure("cp", patch).await.unwrap_err();
             assert!(e.contains(want), "{patch}: {e}");
-            assert!(!e.contains("--"), "{patch}: a flag named to a zenoh client: {e}");
+            assert!(
+                !e.contains("--"),
+                "{patch}: a flag named to a zenoh client: {e}"
+            );
         }
         // Nothing changed; `{}` answers the pipeline in force, silently.
         assert_eq!(client.configure("cp", "").await.unwrap(), before);
@@ -83,8 +92,14 @@ fn invalid_patches_are_refused_with_the_setting_and_no_op_patches_are_silent() {
         client.close().await;
         (got, daemon.stop().await.unwrap())
     });
-    let changed: Vec<&EventMsg> = events.iter().filter(|e| e.code == "config_changed").collect();
-    let rejected = events.iter().filter(|e| e.code == "config_rejected").count();
+    let changed: Vec<&EventMsg> = events
+        .iter()
+        .filter(|e| e.code == "config_changed")
+        .collect();
+    let rejected = events
+        .iter()
+        .filter(|e| e.code == "config_rejected")
+        .count();
     assert!(rejected >= 5, "{rejected} rejections announced");
     // One change from the queryable (poisson 0.45), then at least one from
     // the flood (identical patches after the first change nothing).
@@ -93,7 +108,11 @@ fn invalid_patches_are_refused_with_the_setting_and_no_op_patches_are_silent() {
         "{} config_changed events",
         changed.len()
     );
-    assert!(changed[0].message.contains("0.45"), "{}", changed[0].message);
+    assert!(
+        changed[0].message.contains("0.45"),
+        "{}",
+        changed[0].message
+    );
     // Events carry the patch, never the whole pipeline.
     for e in &changed {
         assert!(!e.message.contains("contact_point_method"), "{}", e.message);
@@ -183,7 +202,10 @@ fn config_changes_are_off_by_default() {
         assert!(e.contains("--allow-config-changes"), "{e}");
         client
             .session()
-            .put("afm/fitter/ro/config/set", r#"{"preprocess": {"poisson": 0.4}}"#)
+            .put(
+                "afm/fitter/ro/config/set",
+                r#"{"preprocess": {"poisson": 0.4}}"#,
+            )
             .await
             .unwrap();
         tokio::time::sleep(Duration::from_millis(500)).await;

@@ -61,10 +61,17 @@ fn input_on_wildcard_keys_is_answered_on_the_fitters_own_events_key() {
         (other_got, own_events)
     });
     assert!(other.is_none(), "another instrument got {other:?}");
-    let rejected: Vec<&EventMsg> = own.iter().filter(|e| e.code == "malformed" || e.code == "key_mismatch").collect();
+    let rejected: Vec<&EventMsg> = own
+        .iter()
+        .filter(|e| e.code == "malformed" || e.code == "key_mismatch")
+        .collect();
     assert!(!rejected.is_empty(), "{own:?}");
     for e in &rejected {
-        assert!(e.message.contains("afm/"), "names the received key: {}", e.message);
+        assert!(
+            e.message.contains("afm/"),
+            "names the received key: {}",
+            e.message
+        );
         assert_eq!(e.instrument, None);
     }
 }
@@ -162,10 +169,21 @@ fn many_instruments_and_open_curves_stay_bounded() {
         (status, daemon.stop().await.unwrap(), incomplete)
     });
     assert_eq!(status.counters.segments_received, ids as u64);
-    assert!(status.instruments <= 256, "{} instruments tracked", status.instruments);
-    assert!(status.open_curve_bytes <= 4 << 20, "{} bytes open", status.open_curve_bytes);
+    assert!(
+        status.instruments <= 256,
+        "{} instruments tracked",
+        status.instruments
+    );
+    assert!(
+        status.open_curve_bytes <= 4 << 20,
+        "{} bytes open",
+        status.open_curve_bytes
+    );
     assert!(status.open_curves <= 256);
-    assert!(incomplete >= ids - 256, "{incomplete} incomplete_curve events");
+    assert!(
+        incomplete >= ids - 256,
+        "{incomplete} incomplete_curve events"
+    );
     let logged: usize = report
         .log_files
         .iter()

@@ -93,7 +93,11 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
         .collect();
     assert_eq!(answered.len(), n * 2, "every curve answered once per model");
     let shed = finals.iter().filter(|f| f.result.status == "shed").count() as u64;
-    assert_eq!(shed, c.curves_shed * 2, "shed answers = curves_shed × models");
+    assert_eq!(
+        shed,
+        c.curves_shed * 2,
+        "shed answers = curves_shed × models"
+    );
     assert!(stalled_got > 0, "the stalled subscriber read on afterwards");
     // Every segment is in the log, byte for byte in count.
     let mut logged = 0u64;

@@ -317,7 +317,10 @@ fn queryables_config_changes_and_bad_input() {
         assert!(!status.last_errors.is_empty());
         // The configuration is on the config queryable, not in the status
         // (which the viewer role reads).
-        assert_eq!(client.configure("t2", "").await.unwrap()["fits"][0]["model"], "ding");
+        assert_eq!(
+            client.configure("t2", "").await.unwrap()["fits"][0]["model"],
+            "ding"
+        );
         let mut got = Vec::new();
         let t0 = Instant::now();
         while got.len() < 7 && t0.elapsed() < T {

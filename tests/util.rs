@@ -21,7 +21,10 @@ pub fn shared(test: &str, sub: &str) -> Option<PathBuf> {
     } else {
         afmfit::testing::skip(
             test,
-            &format!("{} not found (needs ../shared/data beside the checkout)", dir.display()),
+            &format!(
+                "{} not found (needs ../shared/data beside the checkout)",
+                dir.display()
+            ),
         );
         None
     }

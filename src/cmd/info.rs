@@ -77,6 +77,13 @@ pub fn run(a: InfoArgs) -> Result<()> {
                         show(m.sampling_rate, "Hz", 1.0),
                         show(m.tip_radius, "µm", 1e6),
                     )?;
+                    if let Some(e) = m.modulus_reported {
+                        writeln!(
+                            out,
+                            "    modulus reported by the instrument {}",
+                            afmfit::settings::human(e, "Pa")
+                        )?;
+                    }
                     if m.position_x.is_some() || m.grid_index.is_some() {
                         writeln!(
                             out,

@@ -81,7 +81,9 @@ impl Instrument {
                 code: "incomplete_curve",
                 curve_id: Some(id.clone()),
                 seq: None,
-                message: format!("{instrument}/{id}: dropped unfinished, {why}; its segments are in the log"),
+                message: format!(
+                    "{instrument}/{id}: dropped unfinished, {why}; its segments are in the log"
+                ),
                 missing: 0,
             });
         }
@@ -144,7 +146,12 @@ pub struct Assembler {
 fn calibration_change(old: &Metadata, new: &Metadata) -> Option<String> {
     let mut parts = Vec::new();
     for (what, unit, a, b) in [
-        ("spring constant", "N/m", old.spring_constant, new.spring_constant),
+        (
+            "spring constant",
+            "N/m",
+            old.spring_constant,
+            new.spring_constant,
+        ),
         ("sensitivity", "m/V", old.sensitivity, new.sensitivity),
     ] {
         if let (Some(a), Some(b)) = (a, b) {
@@ -268,7 +275,7 @@ impl Assembler {
                 return (Assembled::Rejected, false);
             }
             Some(last) if msg.seq > last + 1 => notices.push(Notice {
-                    instrument: msg.instrument.clone(),
+                instrument: msg.instrument.clone(),
                 code: "seq_gap",
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
@@ -335,7 +342,7 @@ impl Assembler {
         }
         let Some(open) = inst.open.get_mut(&msg.curve_id) else {
             notices.push(Notice {
-                    instrument: msg.instrument.clone(),
+                instrument: msg.instrument.clone(),
                 code: "orphan_segment",
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
@@ -420,7 +427,11 @@ impl Assembler {
             .map(|(k, _)| k.clone())
             .collect();
         for id in gone {
-            self.forget(&id, &format!("not heard from for {} s", idle.as_secs()), notices);
+            self.forget(
+                &id,
+                &format!("not heard from for {} s", idle.as_secs()),
+                notices,
+            );
         }
     }
 
@@ -579,7 +590,11 @@ mod tests {
         assert_eq!(n[0].code, "seq_restart");
         let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
         assert!(matches!(r, Assembled::Complete(_)), "{r:?}");
-        assert!(n.is_empty(), "{:?}", n.iter().map(|n| n.code).collect::<Vec<_>>());
+        assert!(
+            n.is_empty(),
+            "{:?}",
+            n.iter().map(|n| n.code).collect::<Vec<_>>()
+        );
         // A real repeat is still refused.
         let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
         assert_eq!(r, Assembled::Rejected);
@@ -603,7 +618,13 @@ mod tests {
         assert!(matches!(a.accept(&s).0, Assembled::Complete(_)));
     }
 
-    fn seg_of(instrument: &str, curve: &str, index: u32, kind: SegmentKind, seq: u64) -> SegmentMsg {
+    fn seg_of(
+        instrument: &str,
+        curve: &str,
+        index: u32,
+        kind: SegmentKind,
+        seq: u64,
+    ) -> SegmentMsg {
         let mut m = seg(curve, index, kind, seq);
         m.instrument = instrument.to_string();
         m
@@ -623,7 +644,10 @@ mod tests {
         // A third open curve passes the bound: a's (the oldest) goes.
         let (_, n) = a.accept(&seg_of("b", "b2", 0, SegmentKind::Approach, 1));
         assert_eq!(n.len(), 1, "{n:?}");
-        assert_eq!((n[0].code, n[0].instrument.as_str()), ("incomplete_curve", "a"));
+        assert_eq!(
+            (n[0].code, n[0].instrument.as_str()),
+            ("incomplete_curve", "a")
+        );
         assert_eq!(n[0].curve_id.as_deref(), Some("a1"));
         assert!(n[0].message.contains("in the log"), "{}", n[0].message);
         assert_eq!((a.open_curves(), a.open_bytes()), (2, 2 * one));
@@ -654,7 +678,9 @@ mod tests {
         std::thread::sleep(Duration::from_millis(1100));
         let (_, n) = a.accept(&seg_of("busy", "b", 0, SegmentKind::Approach, 0));
         assert_eq!(a.take_expired(), vec!["quiet".to_string()]);
-        assert!(n.iter().any(|n| n.code == "incomplete_curve" && n.instrument == "quiet"));
+        assert!(n
+            .iter()
+            .any(|n| n.code == "incomplete_curve" && n.instrument == "quiet"));
         assert_eq!((a.instruments(), a.open_curves()), (1, 1));
     }
 

@@ -117,7 +117,10 @@ pub(crate) fn zenoh_message(raw: &str) -> String {
                 .find(".rs:")
                 .map(|i| {
                     let tail = &rest[i + 4..];
-                    i + 4 + tail.find(|c: char| !c.is_ascii_digit()).unwrap_or(tail.len())
+                    i + 4
+                        + tail
+                            .find(|c: char| !c.is_ascii_digit())
+                            .unwrap_or(tail.len())
                 })
                 .unwrap_or(rest.len());
             text = format!("{}{}", &text[..at], &rest[end..]);
@@ -694,9 +697,7 @@ fn status_message(shared: &Shared) -> crate::wire::StatusMsg {
             }
         })
         .unwrap_or_default();
-    shared
-        .status
-        .message(&shared.keys.fitter, log)
+    shared.status.message(&shared.keys.fitter, log)
 }
 
 /// Applies a config patch: refused with the reason (naming the setting)
@@ -1005,7 +1006,11 @@ mod tests {
         let clean = zenoh_message(raw);
         assert!(!clean.contains(".rs"), "{clean}");
         assert_eq!(clean.matches("Address in use").count(), 1, "{clean}");
-        for wild in ["lab/afm/*/segments", "lab/afm/**/segments", "lab/afm/$*/segments"] {
+        for wild in [
+            "lab/afm/*/segments",
+            "lab/afm/**/segments",
+            "lab/afm/$*/segments",
+        ] {
             assert_eq!(k.instrument_of(wild), None, "{wild}");
         }
         assert_eq!(k.events(Some("*")), k.events(None));

@@ -16,11 +16,11 @@
 //! the next result in order publishes it and any that were waiting on it,
 //! so an in-order result costs no extra thread hop.
 
+use super::status::Status;
 use super::work::Done;
 use super::{now_ns, Shared};
 use crate::wire::{EventMsg, Stage};
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
-use super::status::Status;
 use std::sync::{Arc, Condvar, Mutex};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;

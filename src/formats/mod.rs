@@ -7,15 +7,18 @@
 //! | [`jpk`] | `.jpk-force`, `.jpk-force-map`, `.jpk-qi-data`, `.jpk-qi-series` | JPK zip archives |
 //! | [`afm_workshop`] | `.csv`, `.zip` | AFM Workshop single curves and zipped maps |
 //! | [`ntmdt`] | `.txt` | NT-MDT Nova exports (need spring constant and sensitivity) |
-//! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro exports |
+//! | [`chiaro`] | `.txt`, `.zip` | Optics11 Chiaro and Piuma exports (indentation, DMA) |
 //! | [`tab`] | `.tab` | afmformats' tab-separated export |
 //! | [`igor`] | `.ibw` | Asylum Research Igor binary waves |
+//! | [`nanoscope`] | `.spm`, `.pfc`, `.000`–`.999` | Bruker NanoScope force files (ramps, force volume, PeakForce capture, holds, scripts) |
+//! | [`park`] | `.tiff`, `.tif` | Park Systems spectroscopy TIFF |
 //!
 //! Every reader implements [`Reader`] and is listed once in
 //! [`registry::READERS`]: [`read_bytes`] and [`read_path_each`] pick the
 //! reader by suffix and, where a suffix is shared (`.csv`, `.txt`, `.zip`),
 //! by content; [`find_files`] walks directories for the suffixes the list
-//! claims. User calibration ([`ReadOptions`]) overrides what the file says.
+//! claims (`.tiff` files are read as Park spectroscopy, which checks
+//! Park's tags). User calibration ([`ReadOptions`]) overrides what the file says.
 
 pub mod afm_workshop;
 mod afmformats_export;
@@ -24,7 +27,9 @@ pub mod csv;
 pub mod hdf5;
 pub mod igor;
 pub mod jpk;
+pub mod nanoscope;
 pub mod ntmdt;
+pub mod park;
 pub mod registry;
 pub mod tab;
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! that says which suffixes afmfit reads and which reader a file goes to:
 //! the directory walk, `read_bytes` and the error messages all ask it.
 
-use super::{afm_workshop, chiaro, csv, hdf5, igor, jpk, ntmdt, tab};
+use super::{afm_workshop, chiaro, csv, hdf5, igor, jpk, nanoscope, ntmdt, park, tab};
 use super::{FormatError, ReadOptions};
 use crate::curve::Curve;
 
@@ -124,6 +124,38 @@ reader!(Chiaro, chiaro, "chiaro", "Optics11 Chiaro exports", [".txt", ".zip"], d
 // NT-MDT's check (rows of three numbers, no header) is the broadest of the
 // content checks: after Chiaro, before the generic CSV reader.
 reader!(Ntmdt, ntmdt, "ntmdt", "NT-MDT Nova exports", [".txt"], detect: ntmdt::detect);
+// Any TIFF goes to the Park reader, which checks Park's private tags and
+// says what it found otherwise.
+reader!(Park, park, "park", "Park Systems spectroscopy TIFF", [".tiff", ".tif"], detect: park::detect);
+
+/// Bruker NanoScope: `.spm`, `.pfc` and the numbered `.000`–`.999`.
+struct Nanoscope;
+impl Reader for Nanoscope {
+    fn name(&self) -> &'static str {
+        "nanoscope"
+    }
+    fn describe(&self) -> &'static str {
+        "Bruker NanoScope force files (ramps, force volume, PeakForce capture, holds, scripts)"
+    }
+    fn suffixes(&self) -> &'static [&'static str] {
+        &[".spm", ".pfc", ".000–.999"]
+    }
+    fn claims(&self, lower_name: &str) -> bool {
+        nanoscope::has_suffix(lower_name)
+    }
+    fn detect(&self, bytes: &[u8]) -> bool {
+        nanoscope::detect(bytes)
+    }
+    fn read(
+        &self,
+        name: &str,
+        bytes: &[u8],
+        opts: &ReadOptions,
+    ) -> Result<Vec<Curve>, FormatError> {
+        nanoscope::read(name, bytes, opts)
+    }
+}
+
 // The generic reader accepts whatever the others did not: last.
 reader!(Csv, csv, "csv", "plain CSV/TSV columns with a header row", [".csv", ".tsv", ".txt"], detect: |_| true);
 
@@ -136,6 +168,8 @@ pub static READERS: &[&dyn Reader] = &[
     &AfmWorkshop,
     &Chiaro,
     &Ntmdt,
+    &Nanoscope,
+    &Park,
     &Csv,
 ];
 
