@@ -546,3 +546,62 @@ fn an_empty_table_has_its_header() {
     assert!(text.starts_with("source\tcurve\tmodel\tstatus\t"), "{text}");
     assert_eq!(text.lines().count(), 1);
 }
+
+/// `--preset nanite` sets nanite's defaults (weight_cp 1 µm, no tilt,
+/// nanite's KVM constraints); a typed flag overrides it.
+#[test]
+fn the_nanite_preset_sets_nanites_defaults() {
+    let profile = |args: &[&str]| {
+        let out = afmfit().arg("profile").args(args).output().expect("runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let opts: afmfit::PipelineOptions =
+            toml::from_str(&String::from_utf8_lossy(&out.stdout)).expect("a profile");
+        opts
+    };
+    let ours = profile(&[]);
+    assert_eq!(ours.fits[0].weight_cp, 0.0);
+    assert!(ours.fits[0].fit_tilt);
+    let nanite = profile(&["--preset", "nanite"]);
+    assert_eq!(nanite.fits[0].weight_cp, 1e-6);
+    assert!(!nanite.fits[0].fit_tilt);
+    assert_eq!(nanite.fits[0].kvm_constraints, afmfit::fit::KvmConstraints::Nanite);
+    let typed = profile(&["--preset", "nanite", "--weight-cp", "0.5um"]);
+    assert_eq!(typed.fits[0].weight_cp, 0.5e-6);
+}
+
+/// Messages a new user meets: a refused value in units, without advising
+/// the flag just given; a negative number taken as a value; aliases
+/// listed; a port in use is one line without zenoh's source paths and
+/// leaves no log file.
+#[test]
+fn messages_are_for_people() {
+    let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
+    let err = |args: &[&str]| {
+        let out = afmfit().arg("fit").arg(&spot3).args(args).output().expect("runs");
+        assert!(!out.status.success(), "{args:?} accepted");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let e = err(&["--radius", "5"]);
+    assert!(e.contains("--radius 5 m is outside"), "{e}");
+    assert!(!e.contains("set it with --radius"), "{e}");
+    let e = err(&["--radius", "-1"]);
+    assert!(e.contains("--radius -1 m is outside"), "{e}");
+    let e = err(&["-m", "hooke"]);
+    assert!(e.contains("hertz = hertz_para"), "{e}");
+    // A port in use.
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    let port = busy.local_addr().expect("addr").port();
+    let logs = tempfile::tempdir().expect("dir");
+    let out = afmfit()
+        .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}"), "--log-dir"])
+        .arg(logs.path())
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!e.contains(".rs:"), "zenoh's source paths: {e}");
+    let mcaps = std::fs::read_dir(logs.path())
+        .map(|d| d.flatten().filter(|f| f.path().extension().is_some_and(|x| x == "mcap")).count())
+        .unwrap_or(0);
+    assert_eq!(mcaps, 0, "no log file left by a fitter that could not start");
+}

@@ -4,7 +4,7 @@
 //! announced or logged, a flood of `config/set` puts stays bounded; and
 //! `approach_fits_coalesced` counts each curve once.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::{EventMsg, SegmentMsg, Stage};
@@ -15,11 +15,8 @@ const T: Duration = Duration::from_secs(20);
 
 fn config(port: u16, dir: &std::path::Path, id: &str) -> ServeConfig {
     ServeConfig {
-        fitter_id: id.into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: dir.to_path_buf(),
         allow_config_changes: true,
-        ..ServeConfig::default()
+        ..fitter_config(port, dir, id)
     }
 }
 

@@ -212,13 +212,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     };
     // The crashed run's file: a finished log cut in half.
     let first = {
-        let port = free_port();
-        let cfg = ServeConfig {
-            fitter_id: "crash".into(),
-            listen: vec![format!("tcp/127.0.0.1:{port}")],
-            log_dir: logs.clone(),
-            ..ServeConfig::default()
-        };
+        let cfg = super::util::fitter_config(free_port(), &logs, "crash");
         let rt = runtime();
         rt.block_on(async { Daemon::start(cfg).await.unwrap().stop().await.unwrap() })
             .log_files
@@ -228,12 +222,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     std::fs::write(&first, &bytes[..bytes.len() / 2]).unwrap();
     let filler = fill(&logs);
     let port = free_port();
-    let cfg = ServeConfig {
-        fitter_id: "full2".into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: logs.clone(),
-        ..ServeConfig::default()
-    };
+    let cfg = super::util::fitter_config(port, &logs, "full2");
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
     let rt = runtime();
     rt.block_on(async {

@@ -3,7 +3,7 @@
 //! cannot lock an instrument out; many instrument ids and open curves
 //! cost bounded state.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::{EventMsg, SegmentMsg, Stage};
@@ -12,12 +12,7 @@ use std::time::{Duration, Instant};
 const T: Duration = Duration::from_secs(20);
 
 fn config(port: u16, dir: &std::path::Path, id: &str) -> ServeConfig {
-    ServeConfig {
-        fitter_id: id.into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: dir.to_path_buf(),
-        ..ServeConfig::default()
-    }
+    fitter_config(port, dir, id)
 }
 
 /// Resident memory of this process, in bytes (Linux), for the reports.

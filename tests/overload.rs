@@ -3,8 +3,8 @@
 //! segment before it is logged; every curve is answered (a final fit or
 //! `shed`), and the status counts what was shed.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
-use afmfit::daemon::{Daemon, ServeConfig};
+use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
+use afmfit::daemon::Daemon;
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::{FitMsg, SegmentMsg, Stage};
 use std::collections::HashSet;
@@ -23,13 +23,7 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 9);
     let per_curve = curve.segments.len();
     let (finals, status, report, stalled_got) = rt.block_on(async {
-        let cfg = ServeConfig {
-            fitter_id: "ov".into(),
-            listen: vec![format!("tcp/127.0.0.1:{port}")],
-            log_dir: dir.path().to_path_buf(),
-            ..ServeConfig::default()
-        };
-        let daemon = Daemon::start(cfg).await.unwrap();
+        let daemon = Daemon::start(fitter_config(port, dir.path(), "ov")).await.unwrap();
         // The stalled subscriber: its callback blocks its session's
         // receive thread for 10 s at the first fit, then reads on.
         let stalled = connected(port, Duration::from_secs(20)).await;

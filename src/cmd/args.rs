@@ -60,6 +60,19 @@ pub(crate) enum ConstraintsArg {
     Nanite,
 }
 
+/// A set of defaults (see the README's "Defaults: afmfit's and nanite's").
+#[derive(Clone, Copy, Debug, Default, PartialEq, ValueEnum)]
+pub(crate) enum PresetArg {
+    /// afmfit's defaults: no contact-point weighting, baseline offset and
+    /// tilt fitted, E0 ≥ 0.
+    #[default]
+    Afmfit,
+    /// nanite's defaults (FP_DEFAULT and its CLI pipeline): contact-point
+    /// weighting 1 µm, baseline offset only (no tilt), nanite-community's
+    /// KVM constraint set.
+    Nanite,
+}
+
 /// Preprocessing and fit options, shared by `fit`, `serve` and `log --refit`.
 #[derive(clap::Args, Debug)]
 pub struct PipelineArgs {
@@ -68,6 +81,11 @@ pub struct PipelineArgs {
     /// Not combined with the other analysis flags.
     #[arg(long, value_name = "FILE.toml")]
     profile: Option<PathBuf>,
+    /// Defaults to start from: afmfit's, or nanite's (weight_cp 1 µm, no
+    /// tilt, nanite's KVM constraints), to compare with nanite's results.
+    /// Flags given with it override its values.
+    #[arg(long, value_enum, default_value_t = PresetArg::Afmfit)]
+    preset: PresetArg,
     /// Model to fit; repeat for several (hertz_para, sneddon_spher_approx,
     /// sneddon_spher, hertz_cone, hertz_pyr3s, ding, kvm; aliases: hertz and
     /// hertz_paraboloidal = hertz_para, hertz_ding = ding,
@@ -353,10 +371,22 @@ pub(crate) fn pipeline_options(
             },
         })
         .collect();
-    let opts = PipelineOptions {
+    let mut opts = PipelineOptions {
         preprocess: pre,
         fits,
     };
+    if a.preset == PresetArg::Nanite {
+        // nanite's FP_DEFAULT and CLI pipeline; a flag the user typed wins.
+        for f in &mut opts.fits {
+            if a.weight_cp == 0.0 {
+                f.weight_cp = 1e-6;
+            }
+            f.fit_tilt = false;
+            if matches!(a.kvm_constraints, ConstraintsArg::Physical) {
+                f.kvm_constraints = KvmConstraints::Nanite;
+            }
+        }
+    }
     opts.validate().map_err(|e| refused(&e, None))?;
     Ok(opts)
 }

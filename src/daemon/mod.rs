@@ -544,29 +544,17 @@ impl Daemon {
                 .callback(move |sample| {
                     let payload = sample.payload();
                     if payload.len() > config::MAX_PATCH_BYTES {
-                        shared.event(
-                            EventLevel::Warning,
-                            "config_rejected",
-                            None,
-                            None,
-                            None,
-                            format!(
-                                "config change via config/set refused: patch of {} bytes, at most {}",
-                                payload.len(),
-                                config::MAX_PATCH_BYTES
-                            ),
+                        let why = format!(
+                            "patch of {} bytes, at most {}",
+                            payload.len(),
+                            config::MAX_PATCH_BYTES
                         );
+                        config_rejected(&shared, "config/set", &why);
                         return;
                     }
                     if patch_tx.try_send(payload.to_bytes().into_owned()).is_err() {
-                        shared.event(
-                            EventLevel::Warning,
-                            "config_rejected",
-                            None,
-                            None,
-                            None,
-                            format!("config change via config/set refused: {CONFIG_QUEUE} patches already wait"),
-                        );
+                        let why = format!("{CONFIG_QUEUE} patches already wait");
+                        config_rejected(&shared, "config/set", &why);
                     }
                 })
                 .await
@@ -708,14 +696,7 @@ fn status_message(shared: &Shared) -> crate::wire::StatusMsg {
 fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Value, String> {
     if !shared.config.allow_config_changes {
         let e = "configuration changes over zenoh are off on this fitter: start it with `afmfit serve --allow-config-changes` (or `allow_config_changes = true` in its TOML)";
-        shared.event(
-            EventLevel::Warning,
-            "config_rejected",
-            None,
-            None,
-            None,
-            format!("config change via {via} refused: {e}"),
-        );
+        config_rejected(shared, via, e);
         return Err(e.to_string());
     }
     let current = shared.pipeline();
@@ -749,17 +730,22 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
             Ok(json)
         }
         Err(e) => {
-            shared.event(
-                EventLevel::Warning,
-                "config_rejected",
-                None,
-                None,
-                None,
-                format!("config change via {via} refused: {e}"),
-            );
+            config_rejected(shared, via, &e.to_string());
             Err(e.to_string())
         }
     }
+}
+
+/// Announces a refused config change (`config_rejected`).
+fn config_rejected(shared: &Shared, via: &str, why: &str) {
+    shared.event(
+        EventLevel::Warning,
+        "config_rejected",
+        None,
+        None,
+        None,
+        format!("config change via {via} refused: {why}"),
+    );
 }
 
 /// A patch as events quote it: at most 512 bytes (cut at a char boundary).
