@@ -70,6 +70,7 @@ fn bench_pipeline(c: &mut Criterion) {
         curve_id: "c".into(),
         curve_index: 0,
         source: Some("synth".into()),
+        grid_index: None,
         stage: Stage::Final,
         seq: 1,
         received_ns: 1,

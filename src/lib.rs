@@ -18,6 +18,7 @@
 //! - [`mcap_log`]: the MCAP log: writer thread, rotation, recovery, reading;
 //! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
+//! - [`view`]: `afmfit view`: the web page of live fits, maps and the fitter;
 //! - [`synth`]: seeded synthetic curves with known parameters;
 //! - [`synth_jpk`]: synthetic JPK force maps of such curves (reader tests, benchmarks);
 //! - [`linefit`]: the small straight-line fits several steps share;
@@ -58,4 +59,5 @@ pub mod plots;
 pub mod preprocess;
 pub mod synth;
 pub mod synth_jpk;
+pub mod view;
 pub mod wire;

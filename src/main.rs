@@ -40,6 +40,9 @@ enum Command {
     Demo(cmd::demo::DemoArgs),
     /// Summarise an MCAP log; export its fits; re-fit its raw segments.
     Log(Box<cmd::log::LogArgs>),
+    /// Web page of a running fitter (live curves, fits, maps), of a
+    /// recorded MCAP log, or of instrument files fitted on the spot.
+    View(Box<cmd::view::ViewArgs>),
     /// Print the analysis profile (TOML) the given options make, for
     /// `--profile FILE` (e.g. `afmfit profile -m kvm --radius 5um > lab.toml`).
     Profile(Box<PipelineArgs>),
@@ -273,6 +276,7 @@ fn run(cli: Cli, pipeline_given: bool) -> Result<()> {
         Command::Serve(args) => cmd::serve::run(*args, pipeline_given),
         Command::Demo(args) => cmd::demo::run(args),
         Command::Log(args) => cmd::log::run(*args),
+        Command::View(args) => cmd::view::run(*args),
         Command::Fit(args) => fit_files(*args),
         Command::Info(args) => info(args),
         Command::Synth(args) => write_synth(args),

@@ -17,3 +17,4 @@ mod spot3_parity;
 mod streaming;
 mod synth_recovery;
 mod util;
+mod view;

@@ -7,7 +7,7 @@ use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::formats::{read_bytes, ReadOptions};
 use afmfit::wire::{SegmentMsg, Stage, WireEncoding};
 use anyhow::{Context, Result};
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -50,6 +50,13 @@ pub struct DemoArgs {
     /// final ones).
     #[arg(long, default_value_t = 150)]
     pub pace_ms: u64,
+    /// Address of the live view's web page (loopback by default; a busy
+    /// port falls back to a free one).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub http: std::net::SocketAddr,
+    /// Do not start the live view.
+    #[arg(long)]
+    pub no_view: bool,
     /// Encoding the segments are sent in.
     #[arg(long, default_value = "cbor", value_parser = ["json", "cbor"])]
     pub encoding: String,
@@ -95,6 +102,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let mut out = std::io::stdout();
         let t0 = Instant::now();
         let daemon = Daemon::start(config).await?;
+        if !a.no_view {
+            // The URL is the first line printed, so it can be opened
+            // before the curves arrive.
+            let http = match std::net::TcpListener::bind(a.http) {
+                Ok(_) => a.http,
+                Err(_) => std::net::SocketAddr::new(a.http.ip(), 0),
+            };
+            super::view::beside_fitter(std::slice::from_ref(&endpoint), "afm", http, false).await?;
+        }
         writeln!(out,
             "afmfit demo: fitter on {endpoint} (zenoh peer, loopback only), models {}",
             model_names
@@ -158,6 +174,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
         }
         sender.await??;
         let status = client.status("demo").await.map_err(anyhow::Error::msg)?;
+        if !a.no_view && std::io::stdout().is_terminal() {
+            writeln!(out, "afmfit demo: all fits in; the page stays open, Ctrl-C stops the fitter and finishes the log")?;
+            super::shutdown_signal().await;
+        }
         client.close().await;
         let report = daemon.stop().await?;
         writeln!(out,
@@ -171,7 +191,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         )?;
         for f in &report.log_files {
             writeln!(out, "afmfit demo: MCAP log written to {}", f.display())?;
-            writeln!(out, "             (inspect: afmfit log {})", f.display())?;
+            writeln!(out, "             (inspect: afmfit log {}, or afmfit view {})", f.display(), f.display())?;
         }
         Ok(())
     })

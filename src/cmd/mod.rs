@@ -1,9 +1,10 @@
-//! The streaming front ends of the binary: `serve`, `demo`, `log`.
+//! The streaming front ends of the binary: `serve`, `demo`, `log`, `view`.
 
 pub mod demo;
 pub mod log;
 pub mod plots;
 pub mod serve;
+pub mod view;
 
 /// A multi-thread tokio runtime (zenoh refuses the current-thread one).
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

@@ -39,6 +39,14 @@ pub struct ServeArgs {
     /// scouting/gossip/enabled=false.
     #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
     pub zenoh_set: Vec<String>,
+    /// Also serve the live view's web page on this address (e.g.
+    /// 127.0.0.1:8080; loopback unless another address is given).
+    #[arg(long, value_name = "ADDR")]
+    pub http: Option<std::net::SocketAddr>,
+    /// With --http: let the page change the pipeline, with the token it
+    /// prints.
+    #[arg(long, requires = "http")]
+    pub allow_config: bool,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -112,6 +120,9 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 .log_file()
                 .map_or("off".to_string(), |p| p.display().to_string())
         );
+        if let Some(http) = a.http {
+            super::view::beside_fitter(&c.listen, &c.key_prefix, http, a.allow_config).await?;
+        }
         super::shutdown_signal().await;
         eprintln!("afmfit serve: stopping");
         let report = daemon.stop().await?;

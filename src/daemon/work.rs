@@ -214,6 +214,7 @@ fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: FitResult) -> FitMsg
         curve_id: job.curve_id.clone(),
         curve_index: job.curve.index as u64,
         source: Some(job.curve.source.clone()),
+        grid_index: job.curve.meta.grid_index.map(|(x, y)| [x, y]),
         stage: job.stage,
         seq: job.seq,
         received_ns: job.received_ns,

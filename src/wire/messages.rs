@@ -36,6 +36,10 @@ pub struct FitMsg {
     /// `source` of the segments, if they carried one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
+    /// Map grid index `[column, row]` of the curve, from its segments
+    /// (absent for single curves); what a live map places the fit by.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid_index: Option<[u32; 2]>,
     /// `approach` (early result) or `final` (whole curve).
     pub stage: Stage,
     /// Sequence number of the segment that triggered this fit.

@@ -291,6 +291,7 @@ fn messages_validate_against_their_schemas() {
         curve_id: "c".into(),
         curve_index: 0,
         source: None,
+        grid_index: None,
         stage: Stage::Final,
         seq: 1,
         received_ns: 2,

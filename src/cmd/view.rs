@@ -1,0 +1,183 @@
+//! `afmfit view`: the live view's web page, fed by a running fitter over
+//! zenoh, by a recorded MCAP log (`afmfit view LOG.mcap`), or by
+//! instrument files fitted here (`afmfit view FILE|DIR...`). Also the
+//! page beside the fitter of `afmfit serve --http` and `afmfit demo`.
+
+use afmfit::daemon::client::Client;
+use afmfit::formats::ReadOptions;
+use afmfit::models::ModelKind;
+use afmfit::view::model::Mode;
+use afmfit::view::{offline, View, ViewOptions};
+use anyhow::{Context, Result};
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Settings of `afmfit view`.
+#[derive(clap::Args, Debug)]
+pub struct ViewArgs {
+    /// Nothing: a live fitter over zenoh. One `.mcap` file: a recorded
+    /// session (with a time slider). Instrument files or directories:
+    /// fitted here with the pipeline options below, then shown.
+    pub inputs: Vec<PathBuf>,
+    /// Zenoh endpoint of the fitter (repeatable) [default:
+    /// tcp/127.0.0.1:7447, or the endpoints a --zenoh-config file names].
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Zenoh configuration file (JSON5: TLS, credentials, …), as for
+    /// afmfit-replay.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Any zenoh setting, KEY=JSON5 (repeatable), applied last.
+    #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
+    pub zenoh_set: Vec<String>,
+    /// Key prefix of the fitter.
+    #[arg(long, default_value = "afm")]
+    pub prefix: String,
+    /// Address of the web page. Loopback by default; any other address
+    /// (e.g. 0.0.0.0:8080) serves the lab network and must be given here.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub http: SocketAddr,
+    /// Let the page change the fitter's pipeline, with the token printed
+    /// at start (read-only otherwise).
+    #[arg(long)]
+    pub allow_config: bool,
+    /// A browser that reads nothing for this long (s) is dropped.
+    #[arg(long, default_value_t = 5.0)]
+    pub stall_timeout_s: f64,
+    #[command(flatten)]
+    pub pipeline: crate::PipelineArgs,
+}
+
+fn options(http: SocketAddr, allow_config: bool, stall_timeout_s: f64) -> ViewOptions {
+    ViewOptions {
+        http,
+        allow_config,
+        stall_timeout: Duration::from_secs_f64(stall_timeout_s.clamp(0.1, 3600.0)),
+        ..ViewOptions::default()
+    }
+}
+
+/// Prints the URL (first line of stdout) and, with config changes
+/// allowed, what the token is for.
+fn announce(view: &View, what: &str) -> Result<()> {
+    let mut out = std::io::stdout();
+    writeln!(out, "afmfit view: {} ({what})", view.url()?)?;
+    out.flush()?;
+    Ok(())
+}
+
+/// Runs `afmfit view` until SIGINT/SIGTERM.
+pub fn run(a: ViewArgs) -> Result<()> {
+    let opts = options(a.http, a.allow_config, a.stall_timeout_s);
+    if !a.http.ip().is_loopback() {
+        tracing::warn!(
+            "serving the view on {} (not loopback): anyone on that network can see it",
+            a.http
+        );
+    }
+    let recording = a.inputs.len() == 1
+        && a.inputs[0]
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let rt = super::runtime()?;
+    rt.block_on(async move {
+        if a.inputs.is_empty() {
+            let mut view = View::bind(
+                &opts,
+                Mode::Live {
+                    endpoints: a.connect.clone(),
+                },
+            )
+            .await
+            .with_context(|| format!("binding the web page to {}", a.http))?;
+            let mut set = Vec::new();
+            for kv in &a.zenoh_set {
+                set.push(afmfit::daemon::config::zenoh_setting(kv)?);
+            }
+            let endpoints = if a.connect.is_empty() && a.zenoh_config.is_none() {
+                vec![afmfit::daemon::config::DEFAULT_LISTEN.to_string()]
+            } else {
+                a.connect.clone()
+            };
+            let client =
+                Client::connect_configured(&endpoints, &a.prefix, a.zenoh_config.as_deref(), &set)
+                    .await
+                    .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?;
+            view.attach(client, &a.prefix).await?;
+            announce(&view, &format!("live, fitter at {endpoints:?}"))?;
+            view.run(super::shutdown_signal()).await?;
+        } else if recording {
+            let path = a.inputs[0].clone();
+            let view = View::bind(
+                &opts,
+                Mode::Recording {
+                    path: path.display().to_string(),
+                },
+            )
+            .await
+            .with_context(|| format!("binding the web page to {}", a.http))?;
+            let n = offline::load_recording(&path, &view.model())
+                .with_context(|| format!("reading {}", path.display()))?;
+            announce(&view, &format!("{n} fits recorded in {}", path.display()))?;
+            view.run(super::shutdown_signal()).await?;
+        } else {
+            let pipeline =
+                crate::pipeline_options(&a.pipeline, &[ModelKind::Kvm, ModelKind::HertzPara])?;
+            let files = offline::expand(&a.inputs)?;
+            let view = View::bind(
+                &opts,
+                Mode::Files {
+                    paths: a.inputs.iter().map(|p| p.display().to_string()).collect(),
+                },
+            )
+            .await
+            .with_context(|| format!("binding the web page to {}", a.http))?;
+            announce(&view, &format!("fitting {} files", files.len()))?;
+            let model = view.model();
+            std::thread::Builder::new()
+                .name("afmfit-view-files".into())
+                .spawn(move || {
+                    offline::fit_files(&files, &pipeline, &ReadOptions::default(), &model)
+                })?;
+            view.run(super::shutdown_signal()).await?;
+        }
+        Ok(())
+    })
+}
+
+/// The page beside a fitter in the same process (`serve --http`, `demo`):
+/// a zenoh client of the fitter's own loopback `listen` endpoint. Binds
+/// `http`, prints the URL first, and serves until the runtime ends.
+pub async fn beside_fitter(
+    listen: &[String],
+    prefix: &str,
+    http: SocketAddr,
+    allow_config: bool,
+) -> Result<()> {
+    // A fitter listening on every interface is reached on loopback here.
+    let endpoints: Vec<String> = listen
+        .iter()
+        .map(|e| e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
+        .collect();
+    let mut view = View::bind(
+        &options(http, allow_config, 5.0),
+        Mode::Live {
+            endpoints: endpoints.clone(),
+        },
+    )
+    .await
+    .with_context(|| format!("binding the web page to {http}"))?;
+    let client = Client::connect(&endpoints, prefix)
+        .await
+        .with_context(|| format!("the view connecting to its fitter at {endpoints:?}"))?;
+    view.attach(client, prefix).await?;
+    announce(&view, "live view of this fitter")?;
+    tokio::spawn(async move {
+        if let Err(e) = view.run(std::future::pending()).await {
+            tracing::error!("live view: {e}");
+        }
+    });
+    Ok(())
+}

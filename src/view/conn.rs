@@ -1,0 +1,198 @@
+//! One browser connection: what it has been sent, and the frames that
+//! bring it up to date.
+//!
+//! Coalescing: a connection is never sent one message per fit. Every
+//! [`FRAME_INTERVAL`] its ticker looks at the [`Model`] once and, if
+//! anything changed, builds one frame with the latest curve in full, the
+//! rows of every curve changed since the last frame (each once, however
+//! often it changed), new events and, at most once a second, the fitters'
+//! status. So a browser gets at most 20 frames a second whatever the curve
+//! rate.
+//!
+//! Back pressure: frames go to the socket writer through a queue of
+//! [`QUEUE_FRAMES`]. When it is full the ticker builds nothing (the next
+//! frame simply carries more rows); when it stays full for the stall
+//! timeout the connection is closed and counted in `viewers_dropped`. The
+//! fitter never waits for a browser: the feed only writes the model.
+
+use super::model::Model;
+use serde_json::{json, Value};
+use std::time::Duration;
+
+/// Time between two frames: 20 frames per second at most.
+pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
+/// Frames queued for one connection's socket writer.
+pub const QUEUE_FRAMES: usize = 2;
+/// Curve rows in one frame at most; more follow in the next frames.
+pub const MAX_ROWS_PER_FRAME: usize = 8192;
+/// Fitter status sent at most this often.
+const STATUS_INTERVAL: Duration = Duration::from_millis(1000);
+
+/// What one connection has been sent.
+#[derive(Debug, Default)]
+pub struct ConnState {
+    /// Change-log version its rows reach.
+    cursor: u64,
+    /// A snapshot in progress: next curve number to send, and the version
+    /// the change log continues from after it.
+    snapshot: Option<(u64, u64)>,
+    latest_version: u64,
+    event_version: u64,
+    maps_sent: usize,
+    since_status: Duration,
+    hello_sent: bool,
+}
+
+impl ConnState {
+    /// A new connection: its first frame starts a snapshot of everything
+    /// held.
+    pub fn new() -> Self {
+        ConnState {
+            since_status: STATUS_INTERVAL,
+            ..ConnState::default()
+        }
+    }
+
+    /// The next frame, or `None` when nothing changed since the last one.
+    /// `elapsed` is the time since the previous call.
+    pub fn frame(&mut self, m: &Model, elapsed: Duration) -> Option<Value> {
+        self.since_status += elapsed;
+        let mut frame = serde_json::Map::new();
+        if !self.hello_sent {
+            self.hello_sent = true;
+            self.snapshot = Some((0, m.version()));
+            frame.insert("session".into(), json!(m.session));
+            frame.insert("mode".into(), json!(m.mode));
+            frame.insert("reset".into(), json!(true));
+        }
+        // Rows: the snapshot first, then the change log.
+        let mut rows = Vec::new();
+        if let Some((next, _)) = self.snapshot {
+            let first = m.first_no().unwrap_or(0);
+            let mut no = next.max(first);
+            let version_then = m.version();
+            while rows.len() < MAX_ROWS_PER_FRAME {
+                let Some(rec) = m.curve(no) else { break };
+                rows.push(m.row(rec));
+                no += 1;
+            }
+            if m.curve(no).is_none() {
+                // Done: changes made while the snapshot was sent (after
+                // its start) follow from the change log.
+                let from = self.snapshot.map_or(0, |s| s.1);
+                self.snapshot = None;
+                self.cursor = from.min(version_then);
+            } else {
+                self.snapshot = Some((no, self.snapshot.map_or(0, |s| s.1)));
+            }
+        } else {
+            match m.changed_since(self.cursor, MAX_ROWS_PER_FRAME) {
+                Some((nos, reached)) => {
+                    rows.extend(nos.iter().filter_map(|&n| m.curve(n)).map(|r| m.row(r)));
+                    self.cursor = reached;
+                }
+                None => {
+                    // Fell behind the change log: start a snapshot.
+                    self.snapshot = Some((0, m.version()));
+                    frame.insert("reset".into(), json!(true));
+                }
+            }
+        }
+        if m.maps().len() != self.maps_sent || frame.contains_key("session") {
+            self.maps_sent = m.maps().len();
+            frame.insert("maps".into(), json!(m.maps()));
+        }
+        if !rows.is_empty() {
+            frame.insert("rows".into(), Value::Array(rows));
+        }
+        let (latest, lv) = m.latest();
+        if lv != self.latest_version {
+            self.latest_version = lv;
+            if let Some(d) = latest.and_then(|n| m.detail(n)) {
+                frame.insert("latest".into(), d);
+            }
+        }
+        if m.event_version() != self.event_version {
+            let evs: Vec<&crate::wire::EventMsg> = m
+                .events_since(self.event_version)
+                .map(|(_, e)| e)
+                .collect();
+            self.event_version = m.event_version();
+            frame.insert("events".into(), json!(evs));
+        }
+        // Fitters, counters and progress: once a second (small; it also
+        // tells the page the view is alive when nothing else moves).
+        if self.since_status >= STATUS_INTERVAL {
+            self.since_status = Duration::ZERO;
+            frame.insert("fitters".into(), json!(m.fitters()));
+            frame.insert("stats".into(), json!(m.stats));
+            frame.insert("feed_error".into(), json!(m.feed_error));
+            frame.insert("progress".into(), json!(m.progress));
+            frame.insert("pipeline".into(), json!(m.pipeline));
+        }
+        if frame.is_empty() {
+            return None;
+        }
+        frame.insert("version".into(), json!(m.version()));
+        Some(Value::Object(frame))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::fit::FitResult;
+    use crate::view::model::{Limits, Mode};
+    use crate::wire::{FitMsg, Stage};
+
+    fn add(m: &mut Model, curve: &str) {
+        m.add_fit(FitMsg {
+            schema_version: 1,
+            fitter: "f".into(),
+            instrument: "i".into(),
+            curve_id: curve.into(),
+            curve_index: 0,
+            source: None,
+            grid_index: None,
+            stage: Stage::Final,
+            seq: 0,
+            received_ns: 0,
+            fitted_ns: 0,
+            result: FitResult {
+                model: "kvm".into(),
+                status: "ok".into(),
+                ..FitResult::default()
+            },
+        });
+    }
+
+    fn rows(f: &Value) -> usize {
+        f.get("rows").and_then(Value::as_array).map_or(0, Vec::len)
+    }
+
+    #[test]
+    fn snapshot_then_coalesced_changes_then_nothing() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        for i in 0..10 {
+            add(&mut m, &format!("c{i}"));
+        }
+        let mut c = ConnState::new();
+        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        assert_eq!(rows(&f), 10);
+        assert!(f.get("latest").is_some() && f.get("session").is_some());
+        // The same curve changed three times: one row.
+        for _ in 0..3 {
+            add(&mut m, "c3");
+        }
+        add(&mut m, "new");
+        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        assert_eq!(rows(&f), 2, "{f}");
+        let f = c.frame(&m, FRAME_INTERVAL);
+        assert!(f.is_none() || rows(f.as_ref().unwrap()) == 0);
+        add(&mut m, "c3");
+        add(&mut m, "c3");
+        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        assert_eq!(rows(&f), 1);
+    }
+}

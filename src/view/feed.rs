@@ -1,0 +1,200 @@
+//! The zenoh side of a live view: a client session of the fitter's keys
+//! (fits, fitted curves, events, liveliness) feeding the [`Model`], and a
+//! poll of each live fitter's status once a second.
+//!
+//! The fitter publishes with congestion control "block", so a subscriber
+//! that makes zenoh wait would slow the fitter down. The callbacks here
+//! only copy the payload into a bounded queue ([`FEED_QUEUE`] messages)
+//! and never wait: when it is full the message is dropped and counted
+//! (`messages_dropped`). One std thread decodes and writes the model,
+//! taking its lock once per batch.
+
+use super::model::Model;
+use super::ViewError;
+use crate::daemon::client::Client;
+use crate::wire::{EventMsg, FitMsg, FittedCurveMsg};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::sample::SampleKind;
+
+/// Messages waiting for the feed thread at most.
+pub const FEED_QUEUE: usize = 65_536;
+/// Messages applied to the model per lock.
+const BATCH: usize = 512;
+
+/// A message off zenoh, not yet decoded.
+enum Input {
+    Fit(Vec<u8>),
+    Fitted(Vec<u8>),
+    Event(Vec<u8>),
+    Alive(String, bool),
+}
+
+/// A running feed. Dropping it undeclares the subscribers and stops the
+/// thread and the status poll.
+pub struct Feed {
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    _alive: zenoh::pubsub::Subscriber<()>,
+    poll: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for Feed {
+    fn drop(&mut self) {
+        self.poll.abort();
+    }
+}
+
+/// Locks the model; a poisoned lock (a panic elsewhere) still holds a
+/// usable model.
+pub(crate) fn lock(model: &Mutex<Model>) -> std::sync::MutexGuard<'_, Model> {
+    model.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn zerr(e: impl std::fmt::Display) -> ViewError {
+    ViewError::Zenoh(e.to_string())
+}
+
+/// Subscribes `client` to every instrument's fits, fitted curves and
+/// events under `prefix` and to the fitters' liveliness, and starts the
+/// feed thread and the status poll. Must run inside a tokio runtime.
+pub async fn start(
+    client: Arc<Client>,
+    prefix: &str,
+    model: Arc<Mutex<Model>>,
+) -> Result<Feed, ViewError> {
+    let (tx, rx) = sync_channel::<Input>(FEED_QUEUE);
+    let dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    {
+        let (model, dropped) = (Arc::clone(&model), Arc::clone(&dropped));
+        std::thread::Builder::new()
+            .name("afmfit-view-feed".into())
+            .spawn(move || feed_loop(rx, &model, &dropped))
+            .map_err(ViewError::Thread)?;
+    }
+    let session = client.session();
+    let mut subs = Vec::new();
+    for (key, kind) in [
+        (format!("{prefix}/*/fits/*"), 0u8),
+        (format!("{prefix}/*/fitted/*"), 1),
+        (format!("{prefix}/**/events"), 2),
+    ] {
+        let (tx, dropped) = (tx.clone(), Arc::clone(&dropped));
+        let sub = session
+            .declare_subscriber(key)
+            .callback(move |s| {
+                let bytes = s.payload().to_bytes().into_owned();
+                let input = match kind {
+                    0 => Input::Fit(bytes),
+                    1 => Input::Fitted(bytes),
+                    _ => Input::Event(bytes),
+                };
+                push(&tx, &dropped, input);
+            })
+            .await
+            .map_err(zerr)?;
+        subs.push(sub);
+    }
+    let alive = {
+        let (tx, dropped) = (tx.clone(), Arc::clone(&dropped));
+        session
+            .liveliness()
+            .declare_subscriber(format!("{prefix}/fitter/*/alive"))
+            .history(true)
+            .callback(move |s| {
+                let key = s.key_expr().as_str();
+                if let Some(id) = key.strip_suffix("/alive").and_then(|k| k.rsplit('/').next()) {
+                    let up = s.kind() == SampleKind::Put;
+                    push(&tx, &dropped, Input::Alive(id.to_string(), up));
+                }
+            })
+            .await
+            .map_err(zerr)?
+    };
+    let poll = tokio::spawn(poll_status(client, model));
+    Ok(Feed {
+        _subs: subs,
+        _alive: alive,
+        poll,
+    })
+}
+
+fn push(tx: &SyncSender<Input>, dropped: &std::sync::atomic::AtomicU64, input: Input) {
+    match tx.try_send(input) {
+        Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+        Err(TrySendError::Full(_)) => {
+            dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+}
+
+/// Decodes what arrives and writes it into the model, a batch per lock.
+fn feed_loop(rx: Receiver<Input>, model: &Mutex<Model>, dropped: &std::sync::atomic::AtomicU64) {
+    while let Ok(first) = rx.recv() {
+        let mut batch = vec![first];
+        batch.extend(rx.try_iter().take(BATCH - 1));
+        // Decode outside the lock.
+        enum Decoded {
+            Fit(Box<FitMsg>),
+            Fitted(FittedCurveMsg),
+            Event(EventMsg),
+            Alive(String, bool),
+            Bad,
+        }
+        let decoded: Vec<Decoded> = batch
+            .into_iter()
+            .map(|i| match i {
+                Input::Fit(b) => serde_json::from_slice(&b)
+                    .map(|f| Decoded::Fit(Box::new(f)))
+                    .unwrap_or(Decoded::Bad),
+                Input::Fitted(b) => serde_json::from_slice(&b)
+                    .map(Decoded::Fitted)
+                    .unwrap_or(Decoded::Bad),
+                Input::Event(b) => serde_json::from_slice(&b)
+                    .map(Decoded::Event)
+                    .unwrap_or(Decoded::Bad),
+                Input::Alive(id, up) => Decoded::Alive(id, up),
+            })
+            .collect();
+        let mut m = lock(model);
+        m.stats.messages_dropped = dropped.load(std::sync::atomic::Ordering::Relaxed);
+        for d in decoded {
+            m.stats.messages_received += 1;
+            match d {
+                Decoded::Fit(f) => m.add_fit(*f),
+                Decoded::Fitted(c) => m.add_fitted(c),
+                Decoded::Event(e) => m.add_event(e),
+                Decoded::Alive(id, up) => m.set_alive(&id, up),
+                Decoded::Bad => m.stats.messages_undecodable += 1,
+            }
+        }
+    }
+}
+
+/// Asks every live fitter for its status once a second.
+async fn poll_status(client: Arc<Client>, model: Arc<Mutex<Model>>) {
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        let alive: Vec<String> = lock(&model)
+            .fitters()
+            .iter()
+            .filter(|(_, f)| f.alive)
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in alive {
+            match tokio::time::timeout(Duration::from_secs(3), client.status(&id)).await {
+                Ok(Ok(s)) => {
+                    let mut m = lock(&model);
+                    if m.pipeline.is_none() || m.fitters().len() == 1 {
+                        m.pipeline = Some(s.config.clone());
+                    }
+                    m.set_status(&id, s, crate::daemon::now_ns());
+                }
+                Ok(Err(e)) => tracing::debug!(fitter = %id, "status: {e}"),
+                Err(_) => tracing::debug!(fitter = %id, "status: no reply within 3 s"),
+            }
+        }
+    }
+}

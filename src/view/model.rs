@@ -1,0 +1,544 @@
+//! The state model of what the page shows: every curve seen (its fits per
+//! model, the fitted curve of the recent ones), the maps they belong to,
+//! the fitters and their last status, the last events, and a change log
+//! that lets each browser connection ask "what changed since version v".
+//!
+//! One [`Model`] per view process, behind a std mutex (short sections, no
+//! await inside): the feed writes into it, the connections read from it.
+//! Memory is bounded: at most [`Limits::max_curves`] curves (oldest
+//! forgotten first), fitted curves kept for the last
+//! [`Limits::fitted_curves`] only, [`Limits::events`] events.
+
+use crate::wire::{EventMsg, FitMsg, FittedCurveMsg, Stage, StatusMsg};
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+/// Bounds on what the model holds.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Curves held (a 512 × 512 map by default); older ones are forgotten.
+    pub max_curves: usize,
+    /// Curves whose decimated measured and model curves are held.
+    pub fitted_curves: usize,
+    /// Events held.
+    pub events: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_curves: 262_144,
+            fitted_curves: 4096,
+            events: 200,
+        }
+    }
+}
+
+/// Where the view's data come from.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Mode {
+    /// A running fitter, over zenoh.
+    Live {
+        /// Zenoh endpoints connected to (empty: a zenoh config file's).
+        endpoints: Vec<String>,
+    },
+    /// A recorded MCAP log (time slider).
+    Recording {
+        /// The log file.
+        path: String,
+    },
+    /// Instrument files fitted by this process.
+    Files {
+        /// Files and directories given.
+        paths: Vec<String>,
+    },
+}
+
+/// A map: the gridded curves of one instrument from one source (a
+/// force-map file), or all curves of an instrument that carry no grid
+/// index (`source` empty; the page lays them out in arrival order).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize)]
+pub struct MapKey {
+    /// Instrument id.
+    pub instrument: String,
+    /// `source` of the curves (a file path when replayed), or empty.
+    pub source: String,
+}
+
+/// One curve as the view holds it.
+#[derive(Debug, Clone)]
+pub struct CurveRecord {
+    /// View-wide curve number (arrival order, from 0).
+    pub no: u64,
+    /// Index into the model's maps.
+    pub map: usize,
+    /// Curve id.
+    pub curve_id: String,
+    /// Curve index from the segments.
+    pub curve_index: u64,
+    /// Map grid index `[column, row]`, if the curve has one.
+    pub grid: Option<[u32; 2]>,
+    /// Fitter wall clock when the latest fit's input arrived, ns since the
+    /// Unix epoch (the recording's log time for logs).
+    pub time_ns: u64,
+    /// The latest fit per model (a final one is never replaced by an
+    /// approach-stage one).
+    pub fits: Vec<FitMsg>,
+    /// The latest fitted curve per model (empty once forgotten).
+    pub fitted: Vec<FittedCurveMsg>,
+}
+
+/// A fitter seen on zenoh.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct FitterInfo {
+    /// Its liveliness token is visible.
+    pub alive: bool,
+    /// Its last status reply.
+    pub status: Option<StatusMsg>,
+    /// When that reply came, ns since the Unix epoch.
+    pub status_ns: u64,
+    /// Size of its MCAP log file, bytes, when the file is on this machine.
+    pub log_bytes: Option<u64>,
+}
+
+/// Counters of the view itself (shown on the page, in `/api/stats`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ViewStats {
+    /// Zenoh messages received by the feed.
+    pub messages_received: u64,
+    /// Messages dropped because the feed's queue was full (the feed never
+    /// makes zenoh wait).
+    pub messages_dropped: u64,
+    /// Messages that did not decode.
+    pub messages_undecodable: u64,
+    /// Browser connections open now.
+    pub viewers_connected: u64,
+    /// Browser connections ever opened.
+    pub viewers_total: u64,
+    /// Browser connections closed because they stopped reading.
+    pub viewers_dropped: u64,
+    /// Frames sent to browsers.
+    pub frames_sent: u64,
+    /// Curves forgotten to stay within the memory bound.
+    pub curves_forgotten: u64,
+}
+
+/// Everything the page shows, for all connections.
+#[derive(Debug)]
+pub struct Model {
+    /// Random id of this view process: the page tells a restarted view
+    /// from a reconnect.
+    pub session: String,
+    /// Where the data come from.
+    pub mode: Mode,
+    /// Bounds.
+    pub limits: Limits,
+    curves: VecDeque<CurveRecord>,
+    by_key: HashMap<(String, String), u64>,
+    maps: Vec<MapKey>,
+    map_index: HashMap<MapKey, usize>,
+    version: u64,
+    changes: VecDeque<(u64, u64)>,
+    latest: Option<u64>,
+    latest_version: u64,
+    fitted_held: VecDeque<u64>,
+    events: VecDeque<(u64, EventMsg)>,
+    event_version: u64,
+    fitters: BTreeMap<String, FitterInfo>,
+    fitter_version: u64,
+    /// The pipeline in force, when known without asking a fitter (files,
+    /// recordings).
+    pub pipeline: Option<Value>,
+    /// The view's counters.
+    pub stats: ViewStats,
+    /// Set when the feed cannot work (e.g. zenoh failed), shown on the page.
+    pub feed_error: Option<String>,
+    /// Work in progress for offline modes (e.g. "fitting 12 of 300 files").
+    pub progress: Option<String>,
+}
+
+impl Model {
+    /// An empty model.
+    pub fn new(session: String, mode: Mode, limits: Limits) -> Self {
+        Model {
+            session,
+            mode,
+            limits,
+            curves: VecDeque::new(),
+            by_key: HashMap::new(),
+            maps: Vec::new(),
+            map_index: HashMap::new(),
+            version: 0,
+            changes: VecDeque::new(),
+            latest: None,
+            latest_version: 0,
+            fitted_held: VecDeque::new(),
+            events: VecDeque::new(),
+            event_version: 0,
+            fitters: BTreeMap::new(),
+            fitter_version: 0,
+            pipeline: None,
+            stats: ViewStats::default(),
+            feed_error: None,
+            progress: None,
+        }
+    }
+
+    /// The version of the last change (0: nothing yet).
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// Number of curves held.
+    pub fn curve_count(&self) -> usize {
+        self.curves.len()
+    }
+
+    /// The maps seen so far, index = [`CurveRecord::map`].
+    pub fn maps(&self) -> &[MapKey] {
+        &self.maps
+    }
+
+    /// The curve numbered `no`, if still held.
+    pub fn curve(&self, no: u64) -> Option<&CurveRecord> {
+        let first = self.curves.front()?.no;
+        let i = usize::try_from(no.checked_sub(first)?).ok()?;
+        self.curves.get(i)
+    }
+
+    /// Number of the first curve held.
+    pub fn first_no(&self) -> Option<u64> {
+        self.curves.front().map(|c| c.no)
+    }
+
+    /// The curve changed last, and the version of that change.
+    pub fn latest(&self) -> (Option<u64>, u64) {
+        (self.latest, self.latest_version)
+    }
+
+    fn record_mut(&mut self, no: u64) -> Option<&mut CurveRecord> {
+        let first = self.curves.front()?.no;
+        let i = usize::try_from(no.checked_sub(first)?).ok()?;
+        self.curves.get_mut(i)
+    }
+
+    fn map_of(&mut self, instrument: &str, source: Option<&str>) -> usize {
+        let key = MapKey {
+            instrument: instrument.to_string(),
+            source: source.unwrap_or("").to_string(),
+        };
+        if let Some(&i) = self.map_index.get(&key) {
+            return i;
+        }
+        self.maps.push(key.clone());
+        self.map_index.insert(key, self.maps.len() - 1);
+        self.maps.len() - 1
+    }
+
+    /// The record of (instrument, curve id), created if new.
+    fn record_for(
+        &mut self,
+        instrument: &str,
+        curve_id: &str,
+        source: Option<&str>,
+        grid: Option<[u32; 2]>,
+        curve_index: u64,
+    ) -> u64 {
+        let key = (instrument.to_string(), curve_id.to_string());
+        if let Some(&no) = self.by_key.get(&key) {
+            if self.curve(no).is_some() {
+                return no;
+            }
+        }
+        let map = self.map_of(instrument, grid.and(source));
+        let no = self.curves.back().map_or(0, |c| c.no + 1);
+        self.curves.push_back(CurveRecord {
+            no,
+            map,
+            curve_id: curve_id.to_string(),
+            curve_index,
+            grid: None,
+            time_ns: 0,
+            fits: Vec::new(),
+            fitted: Vec::new(),
+        });
+        self.by_key.insert(key, no);
+        while self.curves.len() > self.limits.max_curves.max(1) {
+            if let Some(old) = self.curves.pop_front() {
+                let k = (self.maps[old.map].instrument.clone(), old.curve_id);
+                if self.by_key.get(&k) == Some(&old.no) {
+                    self.by_key.remove(&k);
+                }
+                self.stats.curves_forgotten += 1;
+            }
+        }
+        no
+    }
+
+    fn changed(&mut self, no: u64) {
+        self.version += 1;
+        self.changes.push_back((self.version, no));
+        // The log only needs to reach back as far as a slow connection's
+        // cursor; one that fell further behind gets a snapshot instead.
+        let cap = 4 * self.limits.max_curves.max(1024);
+        while self.changes.len() > cap {
+            self.changes.pop_front();
+        }
+        self.latest = Some(no);
+        self.latest_version = self.version;
+    }
+
+    /// Adds a fit message. An approach-stage fit never replaces a final
+    /// one of the same curve and model.
+    pub fn add_fit(&mut self, fit: FitMsg) {
+        let no = self.record_for(
+            &fit.instrument,
+            &fit.curve_id,
+            fit.source.as_deref(),
+            fit.grid_index,
+            fit.curve_index,
+        );
+        let Some(rec) = self.record_mut(no) else {
+            return;
+        };
+        if rec.grid.is_none() {
+            rec.grid = fit.grid_index;
+        }
+        match rec.fits.iter_mut().find(|f| f.result.model == fit.result.model) {
+            Some(old) if old.stage == Stage::Final && fit.stage == Stage::Approach => return,
+            Some(old) => {
+                rec.time_ns = fit.received_ns;
+                *old = fit;
+            }
+            None => {
+                rec.time_ns = fit.received_ns;
+                rec.fits.push(fit);
+            }
+        }
+        self.changed(no);
+    }
+
+    /// Adds a fitted curve (same rule as [`Model::add_fit`]).
+    pub fn add_fitted(&mut self, c: FittedCurveMsg) {
+        let key = (c.instrument.clone(), c.curve_id.clone());
+        let no = match self.by_key.get(&key) {
+            Some(&no) if self.curve(no).is_some() => no,
+            _ => self.record_for(&c.instrument, &c.curve_id, None, None, c.curve_index),
+        };
+        let Some(rec) = self.record_mut(no) else {
+            return;
+        };
+        let first = rec.fitted.is_empty();
+        match rec.fitted.iter_mut().find(|f| f.model == c.model) {
+            Some(old) if old.stage == Stage::Final && c.stage == Stage::Approach => return,
+            Some(old) => *old = c,
+            None => rec.fitted.push(c),
+        }
+        if first {
+            self.fitted_held.push_back(no);
+            while self.fitted_held.len() > self.limits.fitted_curves.max(1) {
+                if let Some(old) = self.fitted_held.pop_front() {
+                    if let Some(r) = self.record_mut(old) {
+                        r.fitted = Vec::new();
+                    }
+                }
+            }
+        }
+        self.changed(no);
+    }
+
+    /// Adds an event.
+    pub fn add_event(&mut self, ev: EventMsg) {
+        self.event_version += 1;
+        self.events.push_back((self.event_version, ev));
+        while self.events.len() > self.limits.events.max(1) {
+            self.events.pop_front();
+        }
+    }
+
+    /// Events newer than `version`, with their versions.
+    pub fn events_since(&self, version: u64) -> impl Iterator<Item = &(u64, EventMsg)> {
+        self.events.iter().filter(move |(v, _)| *v > version)
+    }
+
+    /// Version of the newest event.
+    pub fn event_version(&self) -> u64 {
+        self.event_version
+    }
+
+    /// A fitter's liveliness token appeared (`true`) or went (`false`).
+    pub fn set_alive(&mut self, fitter: &str, alive: bool) {
+        self.fitters.entry(fitter.to_string()).or_default().alive = alive;
+        self.fitter_version += 1;
+    }
+
+    /// A fitter's status reply.
+    pub fn set_status(&mut self, fitter: &str, status: StatusMsg, now_ns: u64) {
+        let f = self.fitters.entry(fitter.to_string()).or_default();
+        f.log_bytes = status
+            .log
+            .file
+            .as_ref()
+            .and_then(|p| std::fs::metadata(p).ok())
+            .map(|m| m.len());
+        f.status = Some(status);
+        f.status_ns = now_ns;
+        self.fitter_version += 1;
+    }
+
+    /// The fitters seen.
+    pub fn fitters(&self) -> &BTreeMap<String, FitterInfo> {
+        &self.fitters
+    }
+
+    /// Version of the fitter table.
+    pub fn fitter_version(&self) -> u64 {
+        self.fitter_version
+    }
+
+    /// Curve numbers changed after `version`, oldest change first, at most
+    /// `max` distinct ones, and the version reached. `None` when the
+    /// change log no longer reaches back to `version` (the caller then
+    /// sends a snapshot).
+    pub fn changed_since(&self, version: u64, max: usize) -> Option<(Vec<u64>, u64)> {
+        if version >= self.version {
+            return Some((Vec::new(), self.version));
+        }
+        let front = self.changes.front().map_or(self.version + 1, |c| c.0);
+        if front > version + 1 {
+            return None;
+        }
+        let start = self.changes.partition_point(|c| c.0 <= version);
+        let mut seen = std::collections::HashSet::new();
+        let mut out = Vec::new();
+        let mut reached = version;
+        for &(v, no) in self.changes.iter().skip(start) {
+            if seen.insert(no) {
+                if out.len() == max {
+                    break;
+                }
+                out.push(no);
+            }
+            reached = v;
+        }
+        Some((out, reached))
+    }
+
+    /// The compact row of a curve, for maps and histories: identity, grid,
+    /// time, and per model the stage, status and the numbers the page maps.
+    pub fn row(&self, rec: &CurveRecord) -> Value {
+        let mut fits = serde_json::Map::new();
+        for f in &rec.fits {
+            let r = &f.result;
+            fits.insert(
+                r.model.clone(),
+                json!({
+                    "stage": f.stage,
+                    "status": r.status,
+                    "flagged": !r.flags.is_empty(),
+                    "E_Pa": r.E_Pa,
+                    "Eapp_Pa": r.Eapp_Pa,
+                    "Eu_Pa": r.Eu_Pa,
+                    "eta_Pa_s": r.eta_Pa_s,
+                    "contact_point_m": r.contact_point_m,
+                    "r2": r.r2,
+                }),
+            );
+        }
+        json!({
+            "n": rec.no,
+            "map": rec.map,
+            "index": rec.curve_index,
+            "id": rec.curve_id,
+            "grid": rec.grid,
+            "t_ms": rec.time_ns / 1_000_000,
+            "fits": fits,
+        })
+    }
+
+    /// Everything about one curve: its fits in full and its fitted curves.
+    pub fn detail(&self, no: u64) -> Option<Value> {
+        let rec = self.curve(no)?;
+        let map = self.maps.get(rec.map)?;
+        Some(json!({
+            "n": rec.no,
+            "map": rec.map,
+            "instrument": map.instrument,
+            "source": map.source,
+            "curve_id": rec.curve_id,
+            "index": rec.curve_index,
+            "grid": rec.grid,
+            "t_ms": rec.time_ns / 1_000_000,
+            "fits": rec.fits,
+            "fitted": rec.fitted,
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::fit::FitResult;
+
+    fn fit(curve: &str, model: &str, stage: Stage, e: f64) -> FitMsg {
+        FitMsg {
+            schema_version: 1,
+            fitter: "f".into(),
+            instrument: "i".into(),
+            curve_id: curve.into(),
+            curve_index: 0,
+            source: None,
+            grid_index: Some([1, 2]),
+            stage,
+            seq: 0,
+            received_ns: 5_000_000,
+            fitted_ns: 6_000_000,
+            result: FitResult {
+                model: model.into(),
+                status: "ok".into(),
+                Eapp_Pa: Some(e),
+                ..FitResult::default()
+            },
+        }
+    }
+
+    #[test]
+    fn final_fits_are_not_replaced_by_approach_fits() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        m.add_fit(fit("a", "kvm", Stage::Approach, 1.0));
+        m.add_fit(fit("a", "kvm", Stage::Final, 2.0));
+        m.add_fit(fit("a", "kvm", Stage::Approach, 3.0));
+        assert_eq!(m.curve_count(), 1);
+        let rec = m.curve(0).unwrap();
+        assert_eq!(rec.fits[0].result.Eapp_Pa, Some(2.0));
+        assert_eq!(rec.grid, Some([1, 2]));
+    }
+
+    #[test]
+    fn change_log_is_deduplicated_bounded_and_forgets() {
+        let limits = Limits {
+            max_curves: 3,
+            fitted_curves: 1,
+            events: 2,
+        };
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, limits);
+        for c in ["a", "b", "a", "c"] {
+            m.add_fit(fit(c, "kvm", Stage::Final, 1.0));
+        }
+        let (nos, v) = m.changed_since(0, 10).unwrap();
+        assert_eq!(nos, vec![0, 1, 2]);
+        assert_eq!(v, 4);
+        let (nos, v) = m.changed_since(0, 1).unwrap();
+        assert_eq!((nos, v), (vec![0], 1));
+        for c in ["d", "e"] {
+            m.add_fit(fit(c, "kvm", Stage::Final, 1.0));
+        }
+        assert_eq!(m.curve_count(), 3);
+        assert!(m.curve(0).is_none());
+        assert_eq!(m.stats.curves_forgotten, 2);
+        assert_eq!(m.first_no(), Some(2));
+    }
+}

@@ -1,0 +1,188 @@
+//! The offline sources of the view: a recorded MCAP log (its fits, fitted
+//! curves and events, with their times for the page's slider), and
+//! instrument files fitted here through the same pipeline as every other
+//! front end ([`crate::pipeline::run_curve_keep`]).
+
+use super::feed::lock;
+use super::model::Model;
+use super::ViewError;
+use crate::daemon::work::{fitted_curve, Job};
+use crate::formats::{is_known_suffix, read_path_each, ReadOptions};
+use crate::mcap_log::reader::{for_each_item, LoggedItem};
+use crate::pipeline::{run_curve_keep, PipelineOptions};
+use crate::wire::{EventMsg, FitMsg, FittedCurveMsg, Stage, SCHEMA_VERSION};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// Fitted-curve points per model sent to the page for files.
+const CURVE_POINTS: usize = 200;
+
+/// Loads the fits, fitted curves and events of the MCAP log `path` into
+/// the model, in file order. Returns the number of fit messages read.
+/// An unfinished log is read up to where it stops (the reason is shown
+/// as the model's progress line).
+pub fn load_recording(path: &Path, model: &Mutex<Model>) -> Result<u64, ViewError> {
+    let mut fits = 0u64;
+    let mut pipeline = None;
+    let mut batch: Vec<LoggedItem> = Vec::new();
+    let flush = |batch: &mut Vec<LoggedItem>, fits: &mut u64| {
+        let mut m = lock(model);
+        for item in batch.drain(..) {
+            let LoggedItem::Message(msg) = item else {
+                continue;
+            };
+            let topic = msg.topic.as_str();
+            if topic.contains("/fits/") {
+                if let Ok(f) = serde_json::from_slice::<FitMsg>(&msg.data) {
+                    *fits += 1;
+                    m.add_fit(f);
+                }
+            } else if topic.contains("/fitted/") {
+                if let Ok(c) = serde_json::from_slice::<FittedCurveMsg>(&msg.data) {
+                    m.add_fitted(c);
+                }
+            } else if topic.ends_with("/events") {
+                if let Ok(e) = serde_json::from_slice::<EventMsg>(&msg.data) {
+                    m.add_event(e);
+                }
+            }
+        }
+    };
+    let stopped = for_each_item(path, |item| match item {
+        LoggedItem::Metadata { name, entries } if name == "afmfit" => {
+            pipeline = entries
+                .get("config")
+                .and_then(|c| serde_json::from_str::<serde_json::Value>(c).ok())
+                .and_then(|c| c.get("pipeline").cloned());
+        }
+        LoggedItem::Message(ref m) if m.topic.ends_with("/segments") => {}
+        other => {
+            batch.push(other);
+            if batch.len() >= 1024 {
+                flush(&mut batch, &mut fits);
+            }
+        }
+    })
+    .map_err(|e| ViewError::Source(e.to_string()))?;
+    flush(&mut batch, &mut fits);
+    let mut m = lock(model);
+    m.pipeline = pipeline;
+    m.progress = Some(match stopped {
+        None => format!("{fits} fits read from {}", path.display()),
+        Some(why) => format!("{fits} fits read from {}; reading stopped: {why}", path.display()),
+    });
+    Ok(fits)
+}
+
+/// The files among `paths`, directories searched recursively for the
+/// suffixes the readers know, in name order.
+pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ViewError> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), ViewError> {
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| ViewError::Source(format!("reading directory {}: {e}", dir.display())))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if is_known_suffix(&p) {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            walk(p, &mut out)?;
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+/// Fits every curve of `files` with `opts` and adds the results to the
+/// model as they come, file by file (instrument `files`, one map per
+/// file). A file that cannot be read becomes an event; the others go on.
+pub fn fit_files(
+    files: &[PathBuf],
+    opts: &PipelineOptions,
+    read: &ReadOptions,
+    model: &Mutex<Model>,
+) {
+    let opts = Arc::new(opts.clone());
+    lock(model).pipeline = serde_json::to_value(&*opts).ok();
+    let mut curves = 0usize;
+    for (k, path) in files.iter().enumerate() {
+        lock(model).progress = Some(format!(
+            "fitting file {} of {}: {} ({curves} curves so far)",
+            k + 1,
+            files.len(),
+            path.display()
+        ));
+        let result = read_path_each(path, read, |curve| {
+            let source = curve.source.clone();
+            let job = Job {
+                instrument: "files".into(),
+                ticket: 0,
+                stage: Stage::Final,
+                curve_id: format!("{source}#{}", curve.index),
+                curve,
+                seq: 0,
+                received_ns: crate::daemon::now_ns(),
+                opts: Arc::clone(&opts),
+            };
+            let fits = run_curve_keep(&job.curve, &job.opts);
+            let now = crate::daemon::now_ns();
+            fits.results
+                .iter()
+                .map(|r| {
+                    let msg = FitMsg {
+                        schema_version: SCHEMA_VERSION,
+                        fitter: "afmfit view".into(),
+                        instrument: job.instrument.clone(),
+                        curve_id: job.curve_id.clone(),
+                        curve_index: job.curve.index as u64,
+                        source: Some(source.clone()),
+                        grid_index: job.curve.meta.grid_index.map(|(x, y)| [x, y]),
+                        stage: Stage::Final,
+                        seq: 0,
+                        received_ns: job.received_ns,
+                        fitted_ns: now,
+                        result: r.clone(),
+                    };
+                    (msg, fitted_curve(&job, &fits, r, CURVE_POINTS))
+                })
+                .collect::<Vec<_>>()
+        });
+        let mut m = lock(model);
+        match result {
+            Ok(per_curve) => {
+                curves += per_curve.len();
+                for (fit, curve) in per_curve.into_iter().flatten() {
+                    m.add_fit(fit);
+                    if let Some(c) = curve {
+                        m.add_fitted(c);
+                    }
+                }
+            }
+            Err(e) => m.add_event(EventMsg {
+                schema_version: SCHEMA_VERSION,
+                fitter: "afmfit view".into(),
+                time_ns: crate::daemon::now_ns(),
+                level: crate::wire::EventLevel::Warning,
+                code: "read_error".into(),
+                instrument: None,
+                curve_id: None,
+                seq: None,
+                message: e.to_string(),
+            }),
+        }
+    }
+    lock(model).progress = Some(format!(
+        "{curves} curves fitted from {} files",
+        files.len()
+    ));
+}

@@ -1,0 +1,378 @@
+//! The web server: one page (HTML, JS, CSS built into the binary), a
+//! WebSocket per browser that pushes frames ([`super::conn`]), and a few
+//! JSON routes:
+//!
+//! | route | what |
+//! |---|---|
+//! | `GET /` , `/view.js`, `/view.css` | the page |
+//! | `GET /ws` | the frames (WebSocket, text messages of JSON) |
+//! | `GET /api/curve?n=N` | curve N in full: fits and fitted curves |
+//! | `GET /api/stats` | the view's counters (viewers, drops, curves held) |
+//! | `GET /api/config[?fitter=ID]` | the pipeline in force |
+//! | `POST /api/config` | `{"fitter", "token", "patch"}`: change a setting |
+//!
+//! Security: the server binds loopback unless told otherwise; on loopback
+//! it answers only requests whose `Host` is a loopback name (so a web page
+//! elsewhere cannot reach it through DNS rebinding). Changing the
+//! pipeline needs both the `--allow-config` start flag and the token the
+//! view printed at start; anything else is refused with the reason.
+
+use super::conn::{ConnState, FRAME_INTERVAL, QUEUE_FRAMES};
+use super::feed::lock;
+use super::model::Model;
+use super::ViewError;
+use crate::daemon::client::Client;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Query, Request, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const INDEX_HTML: &str = include_str!("../../assets/view/index.html");
+const VIEW_JS: &str = include_str!("../../assets/view/view.js");
+const VIEW_CSS: &str = include_str!("../../assets/view/view.css");
+
+/// What every request handler shares.
+#[derive(Clone)]
+pub struct AppState {
+    /// The state model.
+    pub model: Arc<Mutex<Model>>,
+    /// The zenoh client of a live view (`None` offline).
+    pub client: Option<Arc<Client>>,
+    /// Whether `--allow-config` was given.
+    pub allow_config: bool,
+    /// The token a config change must carry.
+    pub token: Arc<str>,
+    /// A connection whose queue stays full this long is dropped.
+    pub stall_timeout: Duration,
+    /// The server listens on a loopback address.
+    pub loopback: bool,
+}
+
+/// The routes.
+pub fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(index))
+        .route("/view.js", get(|| asset(VIEW_JS, "text/javascript; charset=utf-8")))
+        .route("/view.css", get(|| asset(VIEW_CSS, "text/css; charset=utf-8")))
+        .route("/ws", get(ws))
+        .route("/api/curve", get(curve))
+        .route("/api/stats", get(stats))
+        .route("/api/config", get(get_config).post(post_config))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            check_host,
+        ))
+        .with_state(state)
+}
+
+/// Serves `router` on `listener` until `shutdown` resolves.
+pub async fn run(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), ViewError> {
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(shutdown)
+        .await
+        .map_err(ViewError::Http)
+}
+
+/// Whether `host` (a `Host` header value) names the loopback interface.
+fn loopback_host(host: &str) -> bool {
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        rest.split(']').next().unwrap_or("")
+    } else {
+        host.rsplit_once(':').map_or(host, |(h, _)| h)
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+async fn check_host(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    if st.loopback {
+        let host = req
+            .headers()
+            .get(header::HOST)
+            .and_then(|h| h.to_str().ok())
+            .unwrap_or("");
+        if !loopback_host(host) {
+            return (
+                StatusCode::FORBIDDEN,
+                format!("this view serves loopback only; Host {host:?} is not a loopback name"),
+            )
+                .into_response();
+        }
+    }
+    next.run(req).await
+}
+
+async fn index() -> Response {
+    asset(INDEX_HTML, "text/html; charset=utf-8").await
+}
+
+async fn asset(body: &'static str, mime: &'static str) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, mime),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response()
+}
+
+#[derive(Deserialize)]
+struct CurveQuery {
+    n: u64,
+}
+
+async fn curve(State(st): State<AppState>, Query(q): Query<CurveQuery>) -> Response {
+    match lock(&st.model).detail(q.n) {
+        Some(d) => Json(d).into_response(),
+        None => (
+            StatusCode::NOT_FOUND,
+            Json(json!({"error": format!("curve {} is no longer held by the view", q.n)})),
+        )
+            .into_response(),
+    }
+}
+
+async fn stats(State(st): State<AppState>) -> Json<Value> {
+    let m = lock(&st.model);
+    Json(json!({
+        "session": m.session,
+        "curves": m.curve_count(),
+        "version": m.version(),
+        "stats": m.stats,
+        "allow_config": st.allow_config,
+    }))
+}
+
+#[derive(Deserialize)]
+struct FitterQuery {
+    fitter: Option<String>,
+}
+
+/// The fitter a request means: the one named, else the first alive.
+fn fitter_of(st: &AppState, named: Option<String>) -> Option<String> {
+    named.or_else(|| {
+        lock(&st.model)
+            .fitters()
+            .iter()
+            .find(|(_, f)| f.alive)
+            .map(|(id, _)| id.clone())
+    })
+}
+
+fn refuse(code: StatusCode, reason: String) -> Response {
+    (
+        code,
+        Json(json!({"refused": true, "reason": reason})),
+    )
+        .into_response()
+}
+
+async fn get_config(State(st): State<AppState>, Query(q): Query<FitterQuery>) -> Response {
+    let editable = json!(st.allow_config);
+    let Some(client) = st.client.clone() else {
+        let p = lock(&st.model).pipeline.clone();
+        return Json(json!({"pipeline": p, "editable": false, "fitter": null})).into_response();
+    };
+    let Some(fitter) = fitter_of(&st, q.fitter) else {
+        return refuse(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no fitter is reachable right now".into(),
+        );
+    };
+    match client.configure(&fitter, "").await {
+        Ok(p) => Json(json!({"pipeline": p, "editable": editable, "fitter": fitter}))
+            .into_response(),
+        Err(e) => refuse(StatusCode::BAD_GATEWAY, format!("fitter {fitter}: {e}")),
+    }
+}
+
+#[derive(Deserialize)]
+struct ConfigChange {
+    fitter: Option<String>,
+    #[serde(default)]
+    token: String,
+    patch: Value,
+}
+
+/// Compares two tokens in time independent of where they differ.
+fn same_token(a: &str, b: &str) -> bool {
+    a.len() == b.len()
+        && a
+            .bytes()
+            .zip(b.bytes())
+            .fold(0u8, |acc, (x, y)| acc | (x ^ y))
+            == 0
+}
+
+async fn post_config(
+    State(st): State<AppState>,
+    headers: HeaderMap,
+    Json(req): Json<ConfigChange>,
+) -> Response {
+    if !st.allow_config {
+        return refuse(
+            StatusCode::FORBIDDEN,
+            "refused: this view is read-only (start it with --allow-config, and use the token it prints)"
+                .into(),
+        );
+    }
+    // A form on another site cannot send this JSON with the right type,
+    // but refuse foreign origins explicitly anyway.
+    if let (Some(origin), Some(host)) = (
+        headers.get(header::ORIGIN).and_then(|o| o.to_str().ok()),
+        headers.get(header::HOST).and_then(|h| h.to_str().ok()),
+    ) {
+        let origin_host = origin.split("://").nth(1).unwrap_or("");
+        if origin_host != host {
+            return refuse(
+                StatusCode::FORBIDDEN,
+                format!("refused: request from origin {origin:?}, not from this page"),
+            );
+        }
+    }
+    if !same_token(&req.token, &st.token) {
+        return refuse(
+            StatusCode::FORBIDDEN,
+            if req.token.is_empty() {
+                "refused: no token (use the URL with ?token=… that afmfit view printed at start)"
+                    .into()
+            } else {
+                "refused: wrong token (use the one afmfit view printed at start)".into()
+            },
+        );
+    }
+    let Some(client) = st.client.clone() else {
+        return refuse(
+            StatusCode::CONFLICT,
+            "refused: this view shows recorded or file data; there is no fitter to configure"
+                .into(),
+        );
+    };
+    let Some(fitter) = fitter_of(&st, req.fitter) else {
+        return refuse(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no fitter is reachable right now".into(),
+        );
+    };
+    let patch = req.patch.to_string();
+    tracing::info!(fitter = %fitter, patch = %patch, "config change from the page");
+    match client.configure(&fitter, &patch).await {
+        Ok(p) => Json(json!({"pipeline": p, "editable": true, "fitter": fitter})).into_response(),
+        Err(e) => refuse(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("refused by fitter {fitter}: {e}"),
+        ),
+    }
+}
+
+async fn ws(State(st): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
+    upgrade.on_upgrade(move |socket| connection(st, socket))
+}
+
+/// One browser: a ticker builds frames into a queue of [`QUEUE_FRAMES`],
+/// a writer task sends them; a queue full for `stall_timeout` closes the
+/// connection (counted), so a stalled browser holds at most two frames.
+async fn connection(st: AppState, socket: WebSocket) {
+    let (mut sink, mut stream) = socket.split();
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<String>(QUEUE_FRAMES);
+    {
+        let mut m = lock(&st.model);
+        m.stats.viewers_connected += 1;
+        m.stats.viewers_total += 1;
+    }
+    let writer = tokio::spawn(async move {
+        while let Some(frame) = rx.recv().await {
+            if sink.send(Message::Text(frame.into())).await.is_err() {
+                break;
+            }
+        }
+        let _ = sink.close().await;
+    });
+    let mut conn = ConnState::new();
+    let mut tick = tokio::time::interval(FRAME_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut stalled_since: Option<Instant> = None;
+    let mut last = Instant::now();
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                if writer.is_finished() {
+                    break;
+                }
+                match tx.try_reserve() {
+                    Ok(permit) => {
+                        stalled_since = None;
+                        let elapsed = last.elapsed();
+                        last = Instant::now();
+                        let frame = conn.frame(&lock(&st.model), elapsed);
+                        if let Some(f) = frame {
+                            permit.send(f.to_string());
+                            lock(&st.model).stats.frames_sent += 1;
+                        }
+                    }
+                    Err(_) => {
+                        let since = *stalled_since.get_or_insert_with(Instant::now);
+                        if since.elapsed() >= st.stall_timeout {
+                            lock(&st.model).stats.viewers_dropped += 1;
+                            tracing::warn!(
+                                "a browser read nothing for {:.1} s: connection closed",
+                                st.stall_timeout.as_secs_f64()
+                            );
+                            break;
+                        }
+                    }
+                }
+            }
+            msg = stream.next() => match msg {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+    writer.abort();
+    lock(&st.model).stats.viewers_connected -= 1;
+}
+
+/// The URL a person opens for a server on `addr` (with the token when
+/// config changes are allowed).
+pub fn url(addr: SocketAddr, token: Option<&str>) -> String {
+    let host = match addr {
+        SocketAddr::V4(a) if a.ip().is_unspecified() => format!("127.0.0.1:{}", a.port()),
+        SocketAddr::V6(a) if a.ip().is_unspecified() => format!("[::1]:{}", a.port()),
+        a => a.to_string(),
+    };
+    match token {
+        Some(t) => format!("http://{host}/?token={t}"),
+        None => format!("http://{host}/"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loopback_names() {
+        for h in ["localhost", "localhost:8080", "127.0.0.1:1", "[::1]:80", "127.3.4.5"] {
+            assert!(loopback_host(h), "{h}");
+        }
+        for h in ["evil.example", "evil.example:8080", "10.0.0.1:80", ""] {
+            assert!(!loopback_host(h), "{h}");
+        }
+        assert!(same_token("abc", "abc") && !same_token("abc", "abd") && !same_token("a", ""));
+    }
+}

@@ -1,0 +1,599 @@
+//! The live view end to end, with real parts: `afmfit serve` as its own
+//! process, curves streamed to it over zenoh, `afmfit view` as its own
+//! process, and headless Chromium (Debian's `chromium`, driven by
+//! `tests/browser/driver.js` through playwright-core) reading the page.
+//! The numbers on the page are checked against the fit messages a zenoh
+//! client received.
+//!
+//! Without chromium or `tests/browser/node_modules` (`npm ci` there) the
+//! browser tests print `SKIP view::<name>: <reason>`; with `CI` set they
+//! fail instead. The back-pressure test needs no browser.
+
+use super::util::{cbor_publisher, connected, free_port, runtime};
+use afmfit::curve::Curve;
+use afmfit::daemon::client::FitStream;
+use afmfit::wire::{FitMsg, SegmentMsg, Stage};
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(40);
+const EXE: &str = env!("CARGO_BIN_EXE_afmfit");
+
+/// A child process, killed when dropped (a failing test leaves nothing).
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Proc {
+    /// SIGTERM, then the process's standard output.
+    fn term(mut self) -> String {
+        let pid = self.0.id().to_string();
+        assert!(Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success());
+        let mut out = String::new();
+        if let Some(mut o) = self.0.stdout.take() {
+            o.read_to_string(&mut out).unwrap();
+        }
+        let _ = self.0.wait();
+        out
+    }
+}
+
+/// `afmfit serve` on loopback `port`.
+fn serve(port: u16, log_dir: &Path, id: &str, extra: &[&str]) -> Proc {
+    Proc(
+        Command::new(EXE)
+            .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
+            .args(["--id", id, "--workers", "2", "--log-dir"])
+            .arg(log_dir)
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+/// `afmfit view ARGS`; returns the process and the URL it printed first.
+fn view(args: &[&str]) -> (Proc, String) {
+    let mut child = Command::new(EXE)
+        .arg("view")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .strip_prefix("afmfit view: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("view printed {line:?}"))
+        .to_string();
+    (Proc(child), url)
+}
+
+/// Curves of a `nx` × `ny` force map (grid index set), seeded synthetic.
+fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
+    let mut out = Vec::new();
+    for y in 0..ny {
+        for x in 0..nx {
+            let seed = seed0 + u64::from(y * nx + x);
+            let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+            c.source = "synth-map".into();
+            c.index = (y * nx + x) as usize;
+            c.meta.grid_index = Some((x, y));
+            out.push((c, format!("map{seed0}-x{x}-y{y}")));
+        }
+    }
+    out
+}
+
+/// Streams `curves` to the fitter on `port` as instrument `inst` and
+/// returns the final fits, per curve id and model.
+fn stream(
+    port: u16,
+    inst: &str,
+    curves: &[(Curve, String)],
+    models: usize,
+) -> HashMap<(String, String), FitMsg> {
+    let rt = runtime();
+    rt.block_on(async {
+        let client = connected(port, T).await;
+        let fits = client.fits(inst).await.unwrap();
+        let p = cbor_publisher(&client, inst, T).await;
+        let mut seq = 0;
+        for (c, id) in curves {
+            for m in SegmentMsg::from_curve(c, inst, id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        let finals = finals(&fits, curves.len() * models).await;
+        client.close().await;
+        finals
+    })
+}
+
+async fn finals(fits: &FitStream, want: usize) -> HashMap<(String, String), FitMsg> {
+    let mut out = HashMap::new();
+    while out.len() < want {
+        let Some(f) = fits.next(T).await else { break };
+        if f.stage == Stage::Final {
+            out.insert((f.curve_id.clone(), f.result.model.clone()), f);
+        }
+    }
+    assert_eq!(out.len(), want, "every curve and model got a final fit");
+    out
+}
+
+/// GET `path` of the view at `url` (plain HTTP/1.1); the body as JSON.
+fn get_json(url: &str, path: &str) -> Value {
+    http(url, "GET", path, None).1
+}
+
+/// A request to the view; (status code, body as JSON).
+fn http(url: &str, method: &str, path: &str, body: Option<&Value>) -> (u16, Value) {
+    let host = url
+        .trim_start_matches("http://")
+        .split('/')
+        .next()
+        .unwrap()
+        .to_string();
+    let mut s = std::net::TcpStream::connect(&host).unwrap();
+    s.set_read_timeout(Some(T)).unwrap();
+    let body = body.map(|b| b.to_string()).unwrap_or_default();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut resp = String::new();
+    s.read_to_string(&mut resp).unwrap();
+    let code = resp
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = resp.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    (code, serde_json::from_str(body).unwrap_or(Value::Null))
+}
+
+/// Headless Chromium behind `tests/browser/driver.js`.
+struct Browser {
+    child: Child,
+    stdin: ChildStdin,
+    out: BufReader<ChildStdout>,
+    _profile: tempfile::TempDir,
+}
+
+impl Browser {
+    /// The browser, or `None` with `SKIP view::<test>: <reason>` printed
+    /// (a failure when `CI` is set).
+    fn start(test: &str) -> Option<Browser> {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/browser");
+        let chromium =
+            std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".to_string());
+        let reason = if !Path::new(&chromium).exists() {
+            Some(format!(
+                "{chromium} not found (apt-get install chromium chromium-driver)"
+            ))
+        } else if !dir.join("node_modules/playwright-core").is_dir() {
+            Some(format!(
+                "{} has no node_modules/playwright-core (npm ci there)",
+                dir.display()
+            ))
+        } else if Command::new("node").arg("--version").output().is_err() {
+            Some("node not found".to_string())
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "view::{test} needs a browser under CI: {reason}"
+            );
+            eprintln!("SKIP view::{test}: {reason}");
+            return None;
+        }
+        let profile = tempfile::tempdir().unwrap();
+        let mut child = Command::new("node")
+            .arg(dir.join("driver.js"))
+            .arg(profile.path())
+            .current_dir(&dir)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let out = BufReader::new(child.stdout.take().unwrap());
+        let mut b = Browser {
+            child,
+            stdin,
+            out,
+            _profile: profile,
+        };
+        b.answer().expect("the browser starts");
+        Some(b)
+    }
+
+    fn answer(&mut self) -> Result<Value, String> {
+        let mut line = String::new();
+        self.out.read_line(&mut line).unwrap();
+        let v: Value = serde_json::from_str(&line).map_err(|e| format!("{e}: {line:?}"))?;
+        if v["ok"] == json!(true) {
+            Ok(v["value"].clone())
+        } else {
+            Err(v["error"].as_str().unwrap_or("?").to_string())
+        }
+    }
+
+    fn cmd(&mut self, c: Value) -> Result<Value, String> {
+        writeln!(self.stdin, "{c}").unwrap();
+        self.answer()
+    }
+
+    /// Waits until the JavaScript expression `js` is truthy; its value.
+    fn wait(&mut self, js: &str, what: &str) -> Value {
+        self.cmd(json!({"wait": js, "timeout": T.as_millis() as u64}))
+            .unwrap_or_else(|e| {
+                let page = self.eval("document.body.innerText.slice(0, 1500)");
+                panic!("waiting for {what}: {e}\npage: {page}")
+            })
+    }
+
+    fn eval(&mut self, js: &str) -> Value {
+        self.cmd(json!({ "eval": js })).unwrap()
+    }
+
+    /// A screenshot into the test's target directory, and into `docs/`
+    /// as `docs_name` when AFMFIT_SCREENSHOTS=docs.
+    fn shot(&mut self, name: &str, docs_name: Option<&str>) {
+        let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+        self.cmd(json!({"shot": p, "full": true})).unwrap();
+        if let (Some(d), Ok("docs")) = (docs_name, std::env::var("AFMFIT_SCREENSHOTS").as_deref()) {
+            let docs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs").join(d);
+            std::fs::copy(&p, docs).unwrap();
+        }
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "{}", json!({"quit": true}));
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The curve the page shows: its id and every parameter's value (SI, as
+/// in the fit messages) per model, and each fit's stage.
+const SHOWN: &str = "(() => { const o = {}; \
+    document.querySelectorAll('#params td.v[data-param]').forEach(td => { \
+      (o[td.dataset.model] = o[td.dataset.model] || {})[td.dataset.param] = Number(td.dataset.value); }); \
+    return { id: document.querySelector('#curve-id').dataset.curveId || null, values: o, \
+      stages: [...document.querySelectorAll('#params .fitblock')].map(b => b.dataset.stage) }; })()";
+
+/// Asserts the page shows `id` with Eapp and η (KVM) and E (Hertz)
+/// exactly as in the fit messages.
+fn assert_shows(shown: &Value, id: &str, fits: &HashMap<(String, String), FitMsg>) {
+    assert_eq!(shown["id"], json!(id), "{shown}");
+    let kvm = &fits[&(id.to_string(), "kvm".to_string())].result;
+    let hertz = &fits[&(id.to_string(), "hertz_para".to_string())].result;
+    let v = &shown["values"];
+    assert_eq!(v["kvm"]["Eapp_Pa"].as_f64(), kvm.Eapp_Pa, "Eapp of {id}");
+    assert_eq!(v["kvm"]["eta_Pa_s"].as_f64(), kvm.eta_Pa_s, "η of {id}");
+    assert_eq!(v["hertz_para"]["E_Pa"].as_f64(), hertz.E_Pa, "E of {id}");
+    assert!(
+        shown["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s == "final"),
+        "{shown}"
+    );
+}
+
+fn last_id(curves: &[(Curve, String)]) -> &str {
+    &curves[curves.len() - 1].1
+}
+
+/// A live fitter, a 6 × 4 map streamed to it: the latest curve's Eapp and
+/// η on the page equal the fit messages, every map pixel is filled,
+/// clicking a pixel shows that curve's values, and a settings change
+/// without `--allow-config` is refused with the reason on the page.
+#[test]
+fn live_page_shows_the_fits_and_the_map() {
+    let Some(mut b) = Browser::start("live_page_shows_the_fits_and_the_map") else {
+        return;
+    };
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _fitter = serve(port, logs.path(), "v1", &[]);
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected'",
+        "the page connects",
+    );
+    let curves = map_curves(6, 4, 100);
+    let fits = stream(port, "afm1", &curves, 2);
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{}' && \
+             [...document.querySelectorAll('#params .fitblock')].filter(b => b.dataset.stage === 'final').length === 2 && \
+             document.querySelector('#map-info').dataset.filled === '24'",
+            last_id(&curves)
+        ),
+        "the last curve's final fits and a full map",
+    );
+    let shown = b.eval(SHOWN);
+    assert_shows(&shown, last_id(&curves), &fits);
+    let info = b.eval("({...document.querySelector('#map-info').dataset})");
+    assert_eq!(info["filled"], json!("24"));
+    assert_eq!((info["width"].clone(), info["height"].clone()), (json!("6"), json!("4")));
+    b.wait("document.querySelector('#fitter-state').dataset.state === 'up'", "fitter up");
+    b.shot("view-live.png", Some("view.png"));
+
+    // Click the pixel at grid (2, 1): that curve and its fits.
+    let at = b.eval("afmView.pixelToClient(2, 1)");
+    b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
+    let clicked = &curves[6 + 2].1;
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{clicked}'"),
+        "the clicked curve",
+    );
+    assert_shows(&b.eval(SHOWN), clicked, &fits);
+    assert_eq!(b.eval("document.querySelector('#follow').hidden"), json!(false));
+
+    // Read-only by default: the page shows the refusal and its reason.
+    b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
+    b.cmd(json!({"fill": ["#config-token", "0123456789abcdef"]}))
+        .unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    let refusal = b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'refused' && \
+         document.querySelector('#config-result').textContent",
+        "the refusal",
+    );
+    assert!(
+        refusal.as_str().unwrap().contains("read-only"),
+        "{refusal}"
+    );
+    let (code, _) = http(
+        &url,
+        "POST",
+        "/api/config",
+        Some(&json!({"token": "", "patch": {"preprocess": {"poisson": 0.4}}})),
+    );
+    assert_eq!(code, 403);
+    let errors = b.cmd(json!({"quit": true})).unwrap();
+    assert_eq!(errors, json!([]), "no script errors on the page");
+}
+
+/// The page survives restarts and keeps what it showed: the fitter is
+/// stopped (the page says so) and started again, then the view itself.
+/// With `--allow-config`, a change with a wrong token is refused and the
+/// token printed at start (in the URL) changes the fitter's pipeline.
+/// Then `afmfit view LOG.mcap` shows the logged fits, with a time slider.
+#[test]
+fn restarts_token_and_recording() {
+    let Some(mut b) = Browser::start("restarts_token_and_recording") else {
+        return;
+    };
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let http_port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let http_addr = format!("127.0.0.1:{http_port}");
+    let fitter = serve(port, logs.path(), "v2", &[]);
+    let args = ["--connect", &ep, "--http", &http_addr, "--allow-config"];
+    let (view1, url) = view(&args);
+    let token = url.split("token=").nth(1).expect("URL with the token").to_string();
+    assert_eq!(token.len(), 32);
+    b.cmd(json!({ "goto": url })).unwrap();
+    let first = map_curves(3, 2, 200);
+    let fits1 = stream(port, "afm2", &first, 2);
+    b.wait(
+        "document.querySelector('#counts').dataset.count === '6' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "six curves",
+    );
+    // The fitter stops: the page says so and keeps its curves.
+    let log1 = fitter.term();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'down'",
+        "fitter shown disconnected",
+    );
+    assert_eq!(b.eval("document.querySelector('#counts').dataset.count"), json!("6"));
+    // It comes back on the same endpoint: the view reconnects by itself.
+    let _fitter = serve(port, logs.path(), "v2", &[]);
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "fitter shown running again",
+    );
+    let second = map_curves(3, 2, 300);
+    let fits2 = stream(port, "afm2", &second, 2);
+    b.wait(
+        &format!(
+            "document.querySelector('#counts').dataset.count === '12' && \
+             document.querySelector('#curve-id').dataset.curveId === '{}'",
+            last_id(&second)
+        ),
+        "twelve curves after the fitter restart",
+    );
+    assert_shows(&b.eval(SHOWN), last_id(&second), &fits2);
+    // The view restarts: disconnected, then back, nothing lost.
+    drop(view1);
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'disconnected'",
+        "view shown disconnected",
+    );
+    let (_view2, url2) = view(&args);
+    assert_ne!(url2, url, "a new token per start");
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "view reconnected",
+    );
+    assert_eq!(b.eval("document.querySelector('#counts').dataset.count"), json!("12"));
+    // The old token is refused with its reason; the new one is accepted.
+    b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
+    b.cmd(json!({"fill": ["#config-patch", "{\"preprocess\": {\"poisson\": 0.45}}"]}))
+        .unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    let refusal = b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'refused' && \
+         document.querySelector('#config-result').textContent",
+        "the refusal of the old token",
+    );
+    assert!(refusal.as_str().unwrap().contains("wrong token"), "{refusal}");
+    let token2 = url2.split("token=").nth(1).unwrap().to_string();
+    b.cmd(json!({"fill": ["#config-token", token2]})).unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'applied'",
+        "the change applied",
+    );
+    let rt = runtime();
+    let poisson = rt.block_on(async {
+        let c = connected(port, T).await;
+        let p = c.configure("v2", "").await.unwrap();
+        c.close().await;
+        p["preprocess"]["poisson"].clone()
+    });
+    assert_eq!(poisson, json!(0.45));
+
+    // The first run's log, recorded: the same fits, a slider.
+    let log = log1.lines().last().expect("serve prints its log file").to_string();
+    let (_rec, rec_url) = view(&[&log, "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": rec_url })).unwrap();
+    b.wait(
+        &format!(
+            "document.querySelector('#counts').dataset.count === '6' && \
+             !document.querySelector('#slider-bar').hidden && \
+             document.querySelector('#curve-id').dataset.curveId === '{}' && \
+             document.querySelector('#map-info').dataset.filled === '6'",
+            last_id(&first)
+        ),
+        "the recording",
+    );
+    assert_shows(&b.eval(SHOWN), last_id(&first), &fits1);
+    b.eval("(() => { const s = document.querySelector('#time'); s.value = 0; s.dispatchEvent(new Event('input')); })()");
+    let filled = b.wait(
+        "Number(document.querySelector('#map-info').dataset.filled) < 6 && \
+         document.querySelector('#map-info').dataset.filled",
+        "the slider at the start",
+    );
+    assert!(filled.as_str().unwrap().parse::<u32>().unwrap() >= 1);
+    b.shot("view-recording.png", Some("view-recording.png"));
+}
+
+/// A WebSocket client that never reads is dropped and counted, while a
+/// reading one goes on at ≤ 20 frames/s and the fitter keeps fitting and
+/// publishing every curve (nothing shed, nothing dropped by the view).
+#[test]
+fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
+    use futures_util::StreamExt;
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0", "--stall-timeout-s", "1"]);
+    let ws_url = url.replace("http://", "ws://").trim_end_matches('/').to_string() + "/ws";
+    let host = url.trim_start_matches("http://").trim_end_matches('/').to_string();
+    let rt = runtime();
+    rt.block_on(async {
+        // The stalled one: a tiny receive buffer, and it never reads.
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.set_recv_buffer_size(4096).unwrap();
+        let tcp = sock.connect(host.parse().unwrap()).await.unwrap();
+        let (stalled, _) = tokio_tungstenite::client_async(ws_url.as_str(), tcp)
+            .await
+            .unwrap();
+        // The reading one counts frames.
+        let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
+        let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let counted = std::sync::Arc::clone(&frames);
+        let read_task = tokio::spawn(async move {
+            while let Some(Ok(_)) = reader.next().await {
+                counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+        });
+        let client = connected(port, T).await;
+        let fits = client.fits("*").await.unwrap();
+        let p = cbor_publisher(&client, "afm3", T).await;
+        let curves = map_curves(20, 10, 1000);
+        let t0 = Instant::now();
+        let mut seq = 0;
+        let mut dropped_at = None;
+        for (i, (c, id)) in curves.iter().enumerate() {
+            for m in SegmentMsg::from_curve(c, "afm3", id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+            if i % 10 == 0 && dropped_at.is_none() {
+                let s = get_json(&url, "/api/stats");
+                if s["stats"]["viewers_dropped"] == json!(1) {
+                    dropped_at = Some(i);
+                }
+            }
+        }
+        let sent_for = t0.elapsed();
+        let got = finals(&fits, curves.len()).await;
+        assert_eq!(got.len(), curves.len());
+        // The drop is counted (wait for it if it came after the last curve).
+        let t1 = Instant::now();
+        loop {
+            let s = get_json(&url, "/api/stats");
+            if s["stats"]["viewers_dropped"] == json!(1) {
+                assert_eq!(s["stats"]["messages_dropped"], json!(0), "{s}");
+                assert!(s["stats"]["viewers_connected"].as_u64() == Some(1), "{s}");
+                break;
+            }
+            assert!(t1.elapsed() < T, "the stalled client was never dropped: {s}");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let status = client.status("v3").await.unwrap();
+        assert_eq!(status.counters.curves_shed, 0);
+        assert_eq!(status.counters.segments_dropped, 0);
+        // The reader got frames all along, at most 20 a second.
+        let n = frames.load(std::sync::atomic::Ordering::Relaxed);
+        let secs = t0.elapsed().as_secs_f64();
+        assert!(n >= 10, "{n} frames in {secs:.1} s");
+        assert!(n as f64 <= 20.0 * secs + 5.0, "{n} frames in {secs:.1} s");
+        eprintln!(
+            "view::stalled: dropped after curve {dropped_at:?} of {} ({:.1} s of sending), reader {n} frames in {secs:.1} s",
+            curves.len(),
+            sent_for.as_secs_f64()
+        );
+        drop(stalled);
+        read_task.abort();
+        client.close().await;
+    });
+}
