@@ -337,8 +337,9 @@ fn live_page_shows_the_fits_and_the_map() {
     let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0"]);
     b.cmd(json!({ "goto": url })).unwrap();
     b.wait(
-        "document.querySelector('#conn').dataset.state === 'connected'",
-        "the page connects",
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page connects and the view sees the fitter",
     );
     let curves = map_curves(6, 4, 100);
     let fits = stream(port, "afm1", &curves, 2);
@@ -356,7 +357,6 @@ fn live_page_shows_the_fits_and_the_map() {
     let info = b.eval("({...document.querySelector('#map-info').dataset})");
     assert_eq!(info["filled"], json!("24"));
     assert_eq!((info["width"].clone(), info["height"].clone()), (json!("6"), json!("4")));
-    b.wait("document.querySelector('#fitter-state').dataset.state === 'up'", "fitter up");
     b.shot("view-live.png", Some("view.png"));
 
     // Click the pixel at grid (2, 1): that curve and its fits.
@@ -416,6 +416,10 @@ fn restarts_token_and_recording() {
     let token = url.split("token=").nth(1).expect("URL with the token").to_string();
     assert_eq!(token.len(), 32);
     b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the view sees the fitter",
+    );
     let first = map_curves(3, 2, 200);
     let fits1 = stream(port, "afm2", &first, 2);
     b.wait(
@@ -513,12 +517,12 @@ fn restarts_token_and_recording() {
     b.shot("view-recording.png", Some("view-recording.png"));
 }
 
-/// A WebSocket client that never reads is dropped and counted, while a
-/// reading one goes on at ≤ 20 frames/s and the fitter keeps fitting and
+/// A WebSocket client that never reads (nor acknowledges) is dropped and
+/// counted, while a reading one goes on at ≤ 20 frames/s and the fitter keeps fitting and
 /// publishing every curve (nothing shed, nothing dropped by the view).
 #[test]
 fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
-    use futures_util::StreamExt;
+    use futures_util::{SinkExt, StreamExt};
     let logs = tempfile::tempdir().unwrap();
     let port = free_port();
     let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
@@ -526,6 +530,11 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
     let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0", "--stall-timeout-s", "1"]);
     let ws_url = url.replace("http://", "ws://").trim_end_matches('/').to_string() + "/ws";
     let host = url.trim_start_matches("http://").trim_end_matches('/').to_string();
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v3"]) {
+        assert!(t0.elapsed() < T, "the view never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let rt = runtime();
     rt.block_on(async {
         // The stalled one: a tiny receive buffer, and it never reads.
@@ -535,13 +544,18 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
         let (stalled, _) = tokio_tungstenite::client_async(ws_url.as_str(), tcp)
             .await
             .unwrap();
-        // The reading one counts frames.
+        // The reading one counts frames and acknowledges each, as the
+        // page does.
         let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
         let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let counted = std::sync::Arc::clone(&frames);
         let read_task = tokio::spawn(async move {
             while let Some(Ok(_)) = reader.next().await {
                 counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
+                if reader.send(ack).await.is_err() {
+                    break;
+                }
             }
         });
         let client = connected(port, T).await;

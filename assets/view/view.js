@@ -116,7 +116,12 @@ function connect() {
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
   socket = ws;
   ws.onopen = () => { setConn("connected"); backoff = 500; loadConfig(); };
-  ws.onmessage = (ev) => { try { applyFrame(JSON.parse(ev.data)); } catch (e) { console.error(e); } };
+  // Each frame is acknowledged once applied: the view sends a page that
+  // stops reading only a few frames, then drops it.
+  ws.onmessage = (ev) => {
+    try { applyFrame(JSON.parse(ev.data)); } catch (e) { console.error(e); }
+    if (ws.readyState === WebSocket.OPEN) ws.send("ack");
+  };
   ws.onclose = () => {
     setConn("disconnected");
     setTimeout(connect, backoff);

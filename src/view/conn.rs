@@ -10,10 +10,13 @@
 //! rate.
 //!
 //! Back pressure: frames go to the socket writer through a queue of
-//! [`QUEUE_FRAMES`]. When it is full the ticker builds nothing (the next
-//! frame simply carries more rows); when it stays full for the stall
-//! timeout the connection is closed and counted in `viewers_dropped`. The
-//! fitter never waits for a browser: the feed only writes the model.
+//! [`QUEUE_FRAMES`], and the page acknowledges each frame it has applied
+//! (a text message `ack`). When the queue is full, or [`MAX_UNACKED`]
+//! frames are unacknowledged (kernel buffers would otherwise hide a
+//! stalled page for megabytes), the ticker builds nothing: the next frame
+//! simply carries more rows. When that lasts for the stall timeout the
+//! connection is closed and counted in `viewers_dropped`. The fitter never
+//! waits for a browser: the feed only writes the model.
 
 use super::model::Model;
 use serde_json::{json, Value};
@@ -23,6 +26,8 @@ use std::time::Duration;
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
 /// Frames queued for one connection's socket writer.
 pub const QUEUE_FRAMES: usize = 2;
+/// Frames sent but not yet acknowledged by the page, at most.
+pub const MAX_UNACKED: u32 = 8;
 /// Curve rows in one frame at most; more follow in the next frames.
 pub const MAX_ROWS_PER_FRAME: usize = 8192;
 /// Fitter status sent at most this often.

@@ -5,9 +5,9 @@
 //! | route | what |
 //! |---|---|
 //! | `GET /` , `/view.js`, `/view.css` | the page |
-//! | `GET /ws` | the frames (WebSocket, text messages of JSON) |
+//! | `GET /ws` | the frames (WebSocket, text messages of JSON; the page answers each with `ack`) |
 //! | `GET /api/curve?n=N` | curve N in full: fits and fitted curves |
-//! | `GET /api/stats` | the view's counters (viewers, drops, curves held) |
+//! | `GET /api/stats` | the view's counters (viewers, drops, curves held), fitters alive |
 //! | `GET /api/config[?fitter=ID]` | the pipeline in force |
 //! | `POST /api/config` | `{"fitter", "token", "patch"}`: change a setting |
 //!
@@ -17,7 +17,7 @@
 //! pipeline needs both the `--allow-config` start flag and the token the
 //! view printed at start; anything else is refused with the reason.
 
-use super::conn::{ConnState, FRAME_INTERVAL, QUEUE_FRAMES};
+use super::conn::{ConnState, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
 use super::feed::lock;
 use super::model::Model;
 use super::ViewError;
@@ -153,6 +153,7 @@ async fn stats(State(st): State<AppState>) -> Json<Value> {
         "curves": m.curve_count(),
         "version": m.version(),
         "stats": m.stats,
+        "fitters_alive": m.fitters().iter().filter(|(_, f)| f.alive).map(|(id, _)| id).collect::<Vec<_>>(),
         "allow_config": st.allow_config,
     }))
 }
@@ -284,8 +285,9 @@ async fn ws(State(st): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
 }
 
 /// One browser: a ticker builds frames into a queue of [`QUEUE_FRAMES`],
-/// a writer task sends them; a queue full for `stall_timeout` closes the
-/// connection (counted), so a stalled browser holds at most two frames.
+/// a writer task sends them, the page acknowledges each; a full queue or
+/// [`MAX_UNACKED`] frames unacknowledged for `stall_timeout` closes the
+/// connection (counted), so a stalled browser costs a few frames.
 async fn connection(st: AppState, socket: WebSocket) {
     let (mut sink, mut stream) = socket.split();
     let (tx, mut rx) = tokio::sync::mpsc::channel::<String>(QUEUE_FRAMES);
@@ -307,24 +309,27 @@ async fn connection(st: AppState, socket: WebSocket) {
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut stalled_since: Option<Instant> = None;
     let mut last = Instant::now();
+    let mut unacked: u32 = 0;
     loop {
         tokio::select! {
             _ = tick.tick() => {
                 if writer.is_finished() {
                     break;
                 }
-                match tx.try_reserve() {
-                    Ok(permit) => {
+                let room = if unacked < MAX_UNACKED { tx.try_reserve().ok() } else { None };
+                match room {
+                    Some(permit) => {
                         stalled_since = None;
                         let elapsed = last.elapsed();
                         last = Instant::now();
                         let frame = conn.frame(&lock(&st.model), elapsed);
                         if let Some(f) = frame {
                             permit.send(f.to_string());
+                            unacked += 1;
                             lock(&st.model).stats.frames_sent += 1;
                         }
                     }
-                    Err(_) => {
+                    None => {
                         let since = *stalled_since.get_or_insert_with(Instant::now);
                         if since.elapsed() >= st.stall_timeout {
                             lock(&st.model).stats.viewers_dropped += 1;
@@ -339,6 +344,9 @@ async fn connection(st: AppState, socket: WebSocket) {
             }
             msg = stream.next() => match msg {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(Message::Text(t))) if t.as_str() == "ack" => {
+                    unacked = unacked.saturating_sub(1);
+                }
                 Some(Ok(_)) => {}
             },
         }
