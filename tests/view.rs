@@ -268,7 +268,9 @@ impl Browser {
         let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
         self.cmd(json!({"shot": p, "full": true})).unwrap();
         if let (Some(d), Ok("docs")) = (docs_name, std::env::var("AFMFIT_SCREENSHOTS").as_deref()) {
-            let docs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs").join(d);
+            let docs = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("docs")
+                .join(d);
             std::fs::copy(&p, docs).unwrap();
         }
     }
@@ -321,7 +323,7 @@ fn last_id(curves: &[(Curve, String)]) -> &str {
     &curves[curves.len() - 1].1
 }
 
-/// A live fitter, a 6 × 4 map streamed to it: the latest curve's Eapp and
+/// A live fitter, a 12 × 8 map streamed to it: the latest curve's Eapp and
 /// η on the page equal the fit messages, every map pixel is filled,
 /// clicking a pixel shows that curve's values, and a settings change
 /// without `--allow-config` is refused with the reason on the page.
@@ -341,13 +343,13 @@ fn live_page_shows_the_fits_and_the_map() {
          document.querySelector('#fitter-state').dataset.state === 'up'",
         "the page connects and the view sees the fitter",
     );
-    let curves = map_curves(6, 4, 100);
+    let curves = map_curves(12, 8, 100);
     let fits = stream(port, "afm1", &curves, 2);
     b.wait(
         &format!(
             "document.querySelector('#curve-id').dataset.curveId === '{}' && \
              [...document.querySelectorAll('#params .fitblock')].filter(b => b.dataset.stage === 'final').length === 2 && \
-             document.querySelector('#map-info').dataset.filled === '24'",
+             document.querySelector('#map-info').dataset.filled === '96'",
             last_id(&curves)
         ),
         "the last curve's final fits and a full map",
@@ -355,20 +357,26 @@ fn live_page_shows_the_fits_and_the_map() {
     let shown = b.eval(SHOWN);
     assert_shows(&shown, last_id(&curves), &fits);
     let info = b.eval("({...document.querySelector('#map-info').dataset})");
-    assert_eq!(info["filled"], json!("24"));
-    assert_eq!((info["width"].clone(), info["height"].clone()), (json!("6"), json!("4")));
+    assert_eq!(info["filled"], json!("96"));
+    assert_eq!(
+        (info["width"].clone(), info["height"].clone()),
+        (json!("12"), json!("8"))
+    );
     b.shot("view-live.png", Some("view.png"));
 
     // Click the pixel at grid (2, 1): that curve and its fits.
     let at = b.eval("afmView.pixelToClient(2, 1)");
     b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
-    let clicked = &curves[6 + 2].1;
+    let clicked = &curves[12 + 2].1;
     b.wait(
         &format!("document.querySelector('#curve-id').dataset.curveId === '{clicked}'"),
         "the clicked curve",
     );
     assert_shows(&b.eval(SHOWN), clicked, &fits);
-    assert_eq!(b.eval("document.querySelector('#follow').hidden"), json!(false));
+    assert_eq!(
+        b.eval("document.querySelector('#follow').hidden"),
+        json!(false)
+    );
 
     // Read-only by default: the page shows the refusal and its reason.
     b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
@@ -380,10 +388,7 @@ fn live_page_shows_the_fits_and_the_map() {
          document.querySelector('#config-result').textContent",
         "the refusal",
     );
-    assert!(
-        refusal.as_str().unwrap().contains("read-only"),
-        "{refusal}"
-    );
+    assert!(refusal.as_str().unwrap().contains("read-only"), "{refusal}");
     let (code, _) = http(
         &url,
         "POST",
@@ -413,7 +418,11 @@ fn restarts_token_and_recording() {
     let fitter = serve(port, logs.path(), "v2", &[]);
     let args = ["--connect", &ep, "--http", &http_addr, "--allow-config"];
     let (view1, url) = view(&args);
-    let token = url.split("token=").nth(1).expect("URL with the token").to_string();
+    let token = url
+        .split("token=")
+        .nth(1)
+        .expect("URL with the token")
+        .to_string();
     assert_eq!(token.len(), 32);
     b.cmd(json!({ "goto": url })).unwrap();
     b.wait(
@@ -433,7 +442,10 @@ fn restarts_token_and_recording() {
         "document.querySelector('#fitter-state').dataset.state === 'down'",
         "fitter shown disconnected",
     );
-    assert_eq!(b.eval("document.querySelector('#counts').dataset.count"), json!("6"));
+    assert_eq!(
+        b.eval("document.querySelector('#counts').dataset.count"),
+        json!("6")
+    );
     // It comes back on the same endpoint: the view reconnects by itself.
     let _fitter = serve(port, logs.path(), "v2", &[]);
     b.wait(
@@ -464,7 +476,10 @@ fn restarts_token_and_recording() {
          document.querySelector('#fitter-state').dataset.state === 'up'",
         "view reconnected",
     );
-    assert_eq!(b.eval("document.querySelector('#counts').dataset.count"), json!("12"));
+    assert_eq!(
+        b.eval("document.querySelector('#counts').dataset.count"),
+        json!("12")
+    );
     // The old token is refused with its reason; the new one is accepted.
     b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
     b.cmd(json!({"fill": ["#config-patch", "{\"preprocess\": {\"poisson\": 0.45}}"]}))
@@ -475,7 +490,10 @@ fn restarts_token_and_recording() {
          document.querySelector('#config-result').textContent",
         "the refusal of the old token",
     );
-    assert!(refusal.as_str().unwrap().contains("wrong token"), "{refusal}");
+    assert!(
+        refusal.as_str().unwrap().contains("wrong token"),
+        "{refusal}"
+    );
     let token2 = url2.split("token=").nth(1).unwrap().to_string();
     b.cmd(json!({"fill": ["#config-token", token2]})).unwrap();
     b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
@@ -493,7 +511,11 @@ fn restarts_token_and_recording() {
     assert_eq!(poisson, json!(0.45));
 
     // The first run's log, recorded: the same fits, a slider.
-    let log = log1.lines().last().expect("serve prints its log file").to_string();
+    let log = log1
+        .lines()
+        .last()
+        .expect("serve prints its log file")
+        .to_string();
     let (_rec, rec_url) = view(&[&log, "--http", "127.0.0.1:0"]);
     b.cmd(json!({ "goto": rec_url })).unwrap();
     b.wait(
@@ -514,6 +536,11 @@ fn restarts_token_and_recording() {
         "the slider at the start",
     );
     assert!(filled.as_str().unwrap().parse::<u32>().unwrap() >= 1);
+    assert_eq!(
+        b.eval("document.querySelector('#map-info').dataset.width"),
+        json!("3")
+    );
+    b.eval("(() => { const s = document.querySelector('#time'); s.value = 600; s.dispatchEvent(new Event('input')); })()");
     b.shot("view-recording.png", Some("view-recording.png"));
 }
 
@@ -527,9 +554,23 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
     let port = free_port();
     let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
     let ep = format!("tcp/127.0.0.1:{port}");
-    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0", "--stall-timeout-s", "1"]);
-    let ws_url = url.replace("http://", "ws://").trim_end_matches('/').to_string() + "/ws";
-    let host = url.trim_start_matches("http://").trim_end_matches('/').to_string();
+    let (_view, url) = view(&[
+        "--connect",
+        &ep,
+        "--http",
+        "127.0.0.1:0",
+        "--stall-timeout-s",
+        "1",
+    ]);
+    let ws_url = url
+        .replace("http://", "ws://")
+        .trim_end_matches('/')
+        .to_string()
+        + "/ws";
+    let host = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
     let t0 = Instant::now();
     while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v3"]) {
         assert!(t0.elapsed() < T, "the view never saw the fitter");

@@ -107,6 +107,8 @@ function applyFrame(f) {
     S.progress = f.progress; 
     if (f.pipeline && (!S.pipeline || S.mode.kind !== "live")) { S.pipeline = f.pipeline; drawConfig(); }
     S.dirty.fitter = true;
+    const anyAlive = Object.values(S.fitters).some((x) => x.alive);
+    if (S.mode && S.mode.kind === "live" && anyAlive && !S.configFrom) loadConfig();
   }
 }
 
@@ -115,7 +117,7 @@ let socket = null, backoff = 500;
 function connect() {
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
   socket = ws;
-  ws.onopen = () => { setConn("connected"); backoff = 500; loadConfig(); };
+  ws.onopen = () => { setConn("connected"); backoff = 500; S.configFrom = null; loadConfig(); };
   // Each frame is acknowledged once applied: the view sends a page that
   // stops reading only a few frames, then drops it.
   ws.onmessage = (ev) => {
@@ -315,7 +317,7 @@ function drawCurve() {
     ctx.fillText(fc.model + (fc.stage === "approach" ? " (approach-stage fit, preview)" : " fit"), main.x + 30, ly);
   });
   // Residuals.
-  const B = axes(ctx, res, xr, rr, "indentation (µm)", "residual (pN)", { yticks: 3 });
+  const B = axes(ctx, res, xr, rr, "indentation (µm)", "residual (pN)", { yticks: 4 });
   ctx.strokeStyle = "#888"; ctx.beginPath(); ctx.moveTo(res.x, B.Y(0)); ctx.lineTo(res.x + res.w, B.Y(0)); ctx.stroke();
   curves.forEach((fc) => {
     ctx.fillStyle = MODEL_COLOURS[Math.max(0, models.indexOf(fc.model)) % MODEL_COLOURS.length];
@@ -359,8 +361,10 @@ let mapGeom = null; // {box, W, H, pixels: Map(key -> row)}
 function mapPixels(name) {
   // The latest visible row per pixel; grid index when curves carry one,
   // else the curve index laid out row by row in a square.
+  // The map keeps the size of all its curves while a recording's slider
+  // shows only some of them.
   const rows = [];
-  for (const r of S.rows.values()) if (r.mapName === name && visible(r)) rows.push(r);
+  for (const r of S.rows.values()) if (r.mapName === name) rows.push(r);
   let W = 1, H = 1;
   const gridded = rows.some((r) => r.grid);
   let side = 1;
@@ -371,6 +375,7 @@ function mapPixels(name) {
     k0++;
     const g = r.grid || [k0 % side, Math.floor(k0 / side)];
     W = Math.max(W, g[0] + 1); H = Math.max(H, g[1] + 1);
+    if (!visible(r)) continue;
     const k = g[0] + "," + g[1];
     const old = pixels.get(k);
     if (!old || old.row.t_ms <= r.t_ms) pixels.set(k, { g, row: r });
@@ -391,7 +396,7 @@ function drawMap() {
   let lo = percentile(vals, 0.02), hi = percentile(vals, 0.98);
   if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
   // Pixel box, square cells.
-  const cb = p.categorical ? 110 : 90;
+  const cb = p.categorical ? 110 : 120;
   const avail = { w: w - 70 - cb, h: h - 60 };
   const cell = Math.max(1e-3, Math.min(avail.w / W, avail.h / H));
   const box = { x: 58, y: 10, w: cell * W, h: cell * H };
@@ -414,7 +419,8 @@ function drawMap() {
   off.getContext("2d").putImageData(img, 0, 0);
   ctx.imageSmoothingEnabled = false;
   ctx.drawImage(off, box.x, box.y, box.w, box.h);
-  const A = axes(ctx, box, [0, W], [0, H], gridded ? "grid column" : "curves in arrival order, " + W + " per row", gridded ? "grid row" : "row", { grid: false, xticks: Math.min(6, W), yticks: Math.min(5, H) });
+  // Integer ticks at pixel centres.
+  const A = axes(ctx, box, [-0.5, W - 0.5], [-0.5, H - 0.5], gridded ? "grid column" : "curves in arrival order, " + W + " per row", gridded ? "grid row" : "row", { grid: false, xticks: Math.min(6, W), yticks: Math.min(5, H) });
   // Colour bar.
   const bar = { x: box.x + box.w + 18, y: box.y, w: 16, h: Math.min(box.h, 300) };
   ctx.textAlign = "left"; ctx.textBaseline = "middle"; ctx.fillStyle = "#222";
@@ -425,8 +431,8 @@ function drawMap() {
     for (let i = 0; i < bar.h; i++) { const rgb = colour(1 - i / bar.h); ctx.fillStyle = "rgb(" + rgb.map(Math.round).join(",") + ")"; ctx.fillRect(bar.x, bar.y + i, bar.w, 1.5); }
     ctx.strokeStyle = "#555"; ctx.strokeRect(bar.x, bar.y, bar.w, bar.h);
     ctx.fillStyle = "#222";
-    for (const t of niceTicks(lo, hi, 5)) { const y = bar.y + bar.h * (1 - (t - lo) / (hi - lo)); ctx.fillText(fmt(t, 3), bar.x + bar.w + 4, y); }
-    ctx.save(); ctx.translate(bar.x + bar.w + 64, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
+    for (const t of niceTicks(lo, hi, 7)) { const y = bar.y + bar.h * (1 - (t - lo) / (hi - lo)); ctx.fillText(fmt(t, 3), bar.x + bar.w + 4, y); }
+    ctx.save(); ctx.translate(bar.x + bar.w + 58, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
     ctx.fillText(p.label + (p.unit ? " (" + p.unit + ")" : ""), 0, 0); ctx.restore();
   }
   mapGeom = { box, W, H, pixels, cell, A };
@@ -530,7 +536,7 @@ function drawFitter() {
     const up = ids.filter((id) => S.fitters[id].alive);
     if (!ids.length) { badge.dataset.state = "none"; badge.textContent = "no fitter seen yet"; }
     else if (up.length) { badge.dataset.state = "up"; badge.textContent = "fitter " + up.join(", ") + " running"; }
-    else { badge.dataset.state = "down"; badge.textContent = "fitter " + ids.join(", ") + " disconnected — waiting for it"; }
+    else { badge.dataset.state = "down"; badge.textContent = "fitter " + ids.join(", ") + " disconnected — waiting for it"; S.configFrom = null; }
   }
   let html = "";
   if (S.feedError) html += '<div class="reason">' + esc(S.feedError) + "</div>";
@@ -572,6 +578,7 @@ async function loadConfig() {
     const res = await fetch("/api/config");
     const j = await res.json();
     if (j.pipeline) { S.pipeline = j.pipeline; drawConfig(); }
+    S.configFrom = j.fitter || null;
     $("config-note").textContent = j.refused ? j.reason :
       (S.mode && S.mode.kind !== "live" ? "as used for these fits (read-only)" :
         (j.editable ? "of fitter " + j.fitter + "; changes allowed with the token" : "of fitter " + j.fitter + " · read-only (the view was started without --allow-config)"));

@@ -118,10 +118,8 @@ impl ConnState {
             }
         }
         if m.event_version() != self.event_version {
-            let evs: Vec<&crate::wire::EventMsg> = m
-                .events_since(self.event_version)
-                .map(|(_, e)| e)
-                .collect();
+            let evs: Vec<&crate::wire::EventMsg> =
+                m.events_since(self.event_version).map(|(_, e)| e).collect();
             self.event_version = m.event_version();
             frame.insert("events".into(), json!(evs));
         }

@@ -306,7 +306,11 @@ impl Model {
         if rec.grid.is_none() {
             rec.grid = fit.grid_index;
         }
-        match rec.fits.iter_mut().find(|f| f.result.model == fit.result.model) {
+        match rec
+            .fits
+            .iter_mut()
+            .find(|f| f.result.model == fit.result.model)
+        {
             Some(old) if old.stage == Stage::Final && fit.stage == Stage::Approach => return,
             Some(old) => {
                 rec.time_ns = fit.received_ns;

@@ -69,7 +69,10 @@ pub fn load_recording(path: &Path, model: &Mutex<Model>) -> Result<u64, ViewErro
     m.pipeline = pipeline;
     m.progress = Some(match stopped {
         None => format!("{fits} fits read from {}", path.display()),
-        Some(why) => format!("{fits} fits read from {}; reading stopped: {why}", path.display()),
+        Some(why) => format!(
+            "{fits} fits read from {}; reading stopped: {why}",
+            path.display()
+        ),
     });
     Ok(fits)
 }
@@ -181,8 +184,5 @@ pub fn fit_files(
             }),
         }
     }
-    lock(model).progress = Some(format!(
-        "{curves} curves fitted from {} files",
-        files.len()
-    ));
+    lock(model).progress = Some(format!("{curves} curves fitted from {} files", files.len()));
 }

@@ -61,8 +61,14 @@ pub struct AppState {
 pub fn router(state: AppState) -> Router {
     Router::new()
         .route("/", get(index))
-        .route("/view.js", get(|| asset(VIEW_JS, "text/javascript; charset=utf-8")))
-        .route("/view.css", get(|| asset(VIEW_CSS, "text/css; charset=utf-8")))
+        .route(
+            "/view.js",
+            get(|| asset(VIEW_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/view.css",
+            get(|| asset(VIEW_CSS, "text/css; charset=utf-8")),
+        )
         .route("/ws", get(ws))
         .route("/api/curve", get(curve))
         .route("/api/stats", get(stats))
@@ -94,7 +100,9 @@ fn loopback_host(host: &str) -> bool {
         host.rsplit_once(':').map_or(host, |(h, _)| h)
     };
     name.eq_ignore_ascii_case("localhost")
-        || name.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+        || name
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 async fn check_host(State(st): State<AppState>, req: Request, next: Next) -> Response {
@@ -175,11 +183,7 @@ fn fitter_of(st: &AppState, named: Option<String>) -> Option<String> {
 }
 
 fn refuse(code: StatusCode, reason: String) -> Response {
-    (
-        code,
-        Json(json!({"refused": true, "reason": reason})),
-    )
-        .into_response()
+    (code, Json(json!({"refused": true, "reason": reason}))).into_response()
 }
 
 async fn get_config(State(st): State<AppState>, Query(q): Query<FitterQuery>) -> Response {
@@ -195,8 +199,9 @@ async fn get_config(State(st): State<AppState>, Query(q): Query<FitterQuery>) ->
         );
     };
     match client.configure(&fitter, "").await {
-        Ok(p) => Json(json!({"pipeline": p, "editable": editable, "fitter": fitter}))
-            .into_response(),
+        Ok(p) => {
+            Json(json!({"pipeline": p, "editable": editable, "fitter": fitter})).into_response()
+        }
         Err(e) => refuse(StatusCode::BAD_GATEWAY, format!("fitter {fitter}: {e}")),
     }
 }
@@ -212,8 +217,7 @@ struct ConfigChange {
 /// Compares two tokens in time independent of where they differ.
 fn same_token(a: &str, b: &str) -> bool {
     a.len() == b.len()
-        && a
-            .bytes()
+        && a.bytes()
             .zip(b.bytes())
             .fold(0u8, |acc, (x, y)| acc | (x ^ y))
             == 0
@@ -375,7 +379,13 @@ mod tests {
 
     #[test]
     fn loopback_names() {
-        for h in ["localhost", "localhost:8080", "127.0.0.1:1", "[::1]:80", "127.3.4.5"] {
+        for h in [
+            "localhost",
+            "localhost:8080",
+            "127.0.0.1:1",
+            "[::1]:80",
+            "127.3.4.5",
+        ] {
             assert!(loopback_host(h), "{h}");
         }
         for h in ["evil.example", "evil.example:8080", "10.0.0.1:80", ""] {
