@@ -652,3 +652,87 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
         client.close().await;
     });
 }
+
+/// `afmfit view FILE...` fits the files through the pipeline and serves
+/// them: every curve's fits equal the batch pipeline's (checked over the
+/// JSON routes, no browser needed).
+#[test]
+fn files_are_fitted_and_served() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let files: Vec<PathBuf> = [
+        "examples/data/synth_001.csv",
+        "examples/data/synth_002.csv",
+        "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+    ]
+    .iter()
+    .map(|f| root.join(f))
+    .collect();
+    let mut args: Vec<&str> = files.iter().map(|p| p.to_str().unwrap()).collect();
+    args.extend(["--http", "127.0.0.1:0"]);
+    let (_view, url) = view(&args);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["version"].as_u64() < Some(3 * 4) {
+        assert!(t0.elapsed() < T, "the files were not fitted");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let opts = afmfit::daemon::ServeConfig::default().pipeline;
+    for (n, path) in files.iter().enumerate() {
+        let curve = afmfit::formats::read_path(path, &Default::default())
+            .unwrap()
+            .remove(0);
+        let want = afmfit::pipeline::run_curve(&curve, &opts);
+        let got = get_json(&url, &format!("/api/curve?n={n}"));
+        assert_eq!(got["curve_id"], json!(format!("{}#0", curve.source)));
+        for w in &want {
+            let f = got["fits"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|f| f["model"] == json!(w.model))
+                .unwrap_or_else(|| panic!("{got}"));
+            for (key, v) in [
+                ("Eapp_Pa", w.Eapp_Pa),
+                ("eta_Pa_s", w.eta_Pa_s),
+                ("E_Pa", w.E_Pa),
+            ] {
+                assert_eq!(f[key].as_f64(), v, "{} {} {key}", curve.source, w.model);
+            }
+        }
+        let fitted = got["fitted"].as_array().unwrap();
+        assert_eq!(fitted.len(), want.len(), "a fitted curve per model");
+    }
+}
+
+/// `afmfit serve --http` serves the page from the fitter's process: the
+/// URL is printed first and the page's view sees its own fitter.
+#[test]
+fn serve_http_serves_the_page_beside_the_fitter() {
+    let port = free_port();
+    let mut child = Command::new(EXE)
+        .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--id", "v5", "--no-log", "--http", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let fitter = Proc(child);
+    let url = line
+        .strip_prefix("afmfit view: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("serve printed {line:?}"))
+        .to_string();
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v5"]) {
+        assert!(t0.elapsed() < T, "the view never saw its fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (code, cfg) = http(&url, "GET", "/api/config", None);
+    assert_eq!(code, 200);
+    assert_eq!(cfg["fitter"], json!("v5"));
+    assert_eq!(cfg["editable"], json!(false));
+    let _ = fitter.term();
+}
