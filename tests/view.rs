@@ -174,8 +174,13 @@ fn http(url: &str, method: &str, path: &str, body: Option<&Value>) -> (u16, Valu
     (code, serde_json::from_str(body).unwrap_or(Value::Null))
 }
 
+/// One browser at a time: the machine has two cores, and the page's
+/// timings (and the fitter's) mean little with several Chromiums beside.
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Headless Chromium behind `tests/browser/driver.js`.
 struct Browser {
+    _turn: std::sync::MutexGuard<'static, ()>,
     child: Child,
     stdin: ChildStdin,
     out: BufReader<ChildStdout>,
@@ -211,6 +216,7 @@ impl Browser {
             eprintln!("SKIP view::{test}: {reason}");
             return None;
         }
+        let turn = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
         let profile = tempfile::tempdir().unwrap();
         let mut child = Command::new("node")
             .arg(dir.join("driver.js"))
@@ -224,6 +230,7 @@ impl Browser {
         let stdin = child.stdin.take().unwrap();
         let out = BufReader::new(child.stdout.take().unwrap());
         let mut b = Browser {
+            _turn: turn,
             child,
             stdin,
             out,
@@ -325,8 +332,9 @@ fn last_id(curves: &[(Curve, String)]) -> &str {
 
 /// A live fitter, a 12 × 8 map streamed to it: the latest curve's Eapp and
 /// η on the page equal the fit messages, every map pixel is filled,
-/// clicking a pixel shows that curve's values, and a settings change
-/// without `--allow-config` is refused with the reason on the page.
+/// clicking a pixel shows that curve's values, a settings change without
+/// `--allow-config` is refused with the reason on the page, and a curve's
+/// approach-stage fit is shown at once and replaced by its final fit.
 #[test]
 fn live_page_shows_the_fits_and_the_map() {
     let Some(mut b) = Browser::start("live_page_shows_the_fits_and_the_map") else {
@@ -396,6 +404,43 @@ fn live_page_shows_the_fits_and_the_map() {
         Some(&json!({"token": "", "patch": {"preprocess": {"poisson": 0.4}}})),
     );
     assert_eq!(code, 403);
+
+    // A curve arriving segment by segment: the approach-stage fit is shown
+    // at once, then replaced by the final one.
+    let (curve, id) = map_curves(1, 1, 900).remove(0);
+    let rt = runtime();
+    let (client, p) = rt.block_on(async {
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "afm1", T).await;
+        (client, p)
+    });
+    // Back from the clicked curve to the latest one.
+    b.cmd(json!({"clickSel": "#follow"})).unwrap();
+    let segs = SegmentMsg::from_curve(&curve, "afm1", &id, 0);
+    rt.block_on(p.send(&segs[0])).unwrap();
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{id}' && \
+             document.querySelector('#params .fitblock[data-model=kvm]').dataset.stage === 'approach'"
+        ),
+        "the approach-stage fit",
+    );
+    assert!(b
+        .eval("document.querySelector('#params').textContent")
+        .as_str()
+        .unwrap()
+        .contains("approach-stage fit"));
+    for s in &segs[1..] {
+        rt.block_on(p.send(s)).unwrap();
+    }
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{id}' && \
+             [...document.querySelectorAll('#params .fitblock')].every(b => b.dataset.stage === 'final')"
+        ),
+        "the final fit replacing it",
+    );
+    rt.block_on(client.close());
     let errors = b.cmd(json!({"quit": true})).unwrap();
     assert_eq!(errors, json!([]), "no script errors on the page");
 }
@@ -735,4 +780,56 @@ fn serve_http_serves_the_page_beside_the_fitter() {
     assert_eq!(cfg["fitter"], json!("v5"));
     assert_eq!(cfg["editable"], json!(false));
     let _ = fitter.term();
+}
+
+/// The page stays responsive with a 256 × 256 map: 60,000 curves arrive
+/// at once (as a reconnect's snapshot would bring them), then 2,000
+/// curves/s for 3 s (100 per frame at 20 frames/s). Frames are fed into
+/// the page's own frame handler; the time to apply each frame and the time
+/// of each redraw are measured in Chromium (Performance API). Prints the
+/// 95th percentiles (the goal is 50 ms; 24–39 ms measured here, with the
+/// machine's two cores busy with other builds); fails above 100 ms, so a
+/// loaded CI machine does not fail it while a real slowdown does.
+#[test]
+fn a_256_by_256_map_filling_at_2000_curves_per_s_stays_responsive() {
+    let Some(mut b) =
+        Browser::start("a_256_by_256_map_filling_at_2000_curves_per_s_stays_responsive")
+    else {
+        return;
+    };
+    let empty = tempfile::tempdir().unwrap();
+    let (_view, url) = view(&[empty.path().to_str().unwrap(), "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected'",
+        "the page",
+    );
+    let js = r#"(async () => {
+      const A = window.afmView;
+      A.applyFrame({ session: "perf", maps: [{ instrument: "perf", source: "256x256" }] });
+      let n = 0;
+      const rows = (k) => { const out = []; for (let j = 0; j < k; j++, n++) { const i = n % 65536;
+        out.push({ n, map: 0, index: i, id: "p" + n, grid: [i % 256, Math.floor(i / 256)], t_ms: Date.now(),
+          fits: { kvm: { stage: "final", status: "ok", flagged: false, Eapp_Pa: 1000 + ((n * 7919) % 5000),
+            Eu_Pa: 2000, eta_Pa_s: 1, contact_point_m: 1e-6, r2: 0.99 } } }); } return out; };
+      for (let k = 0; k < 60000; k += 8192) A.applyFrame({ rows: rows(Math.min(8192, 60000 - k)) });
+      await new Promise((r) => setTimeout(r, 500));
+      A.frameTimes.length = 0;
+      const apply = [];
+      const t0 = performance.now();
+      while (performance.now() - t0 < 3000) {
+        const t = performance.now();
+        A.applyFrame({ rows: rows(100) });
+        apply.push(performance.now() - t);
+        await new Promise((r) => setTimeout(r, 50));
+      }
+      const p95 = (v) => { const s = v.slice().sort((a, b) => a - b); return s[Math.floor(0.95 * (s.length - 1))] || 0; };
+      return { map_p95_ms: p95(A.drawTimes.map.slice(-20)), history_p95_ms: p95(A.drawTimes.history.slice(-20)), draw_p95_ms: p95(A.frameTimes), draws: A.frameTimes.length, apply_p95_ms: p95(apply), frames: apply.length,
+        filled: Number(document.querySelector('#map-info').dataset.filled) };
+    })()"#;
+    let r = b.eval(js);
+    eprintln!("view::a_256_by_256_map: {r}");
+    assert!(r["filled"].as_u64().unwrap() >= 60_000, "{r}");
+    assert!(r["draw_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
+    assert!(r["apply_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
 }

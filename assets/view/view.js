@@ -44,7 +44,8 @@ function fmt(v, digits = 4) {
 const S = {
   session: null, mode: null,
   rows: new Map(),          // uid -> row (uid = session:n)
-  order: [],                // uids in the order they first arrived
+  order: [],                // rows in the order they first arrived
+  rowIndex: new Map(),      // uid -> position in order
   maps: new Map(),          // map name -> {name, instrument, source}
   mapNames: {},             // session -> [map names by index]
   latest: null,             // detail of the latest curve (live)
@@ -81,8 +82,12 @@ function applyFrame(f) {
       r.uid = uid;
       r.session = S.session;
       r.mapName = mapNameOf(S.session, r.map);
-      if (!S.rows.has(uid)) S.order.push(uid);
+      const pos = S.rowIndex.get(uid);
+      if (pos === undefined) { S.rowIndex.set(uid, S.order.length); S.order.push(r); }
+      else S.order[pos] = r;
       S.rows.set(uid, r);
+      const cached = mapCache.get(r.mapName);
+      if (cached && cached.complete) cacheRow(r);
       for (const m of Object.keys(r.fits)) {
         if (!S.models.has(m)) { S.models.add(m); refreshParamSelect(); }
       }
@@ -256,6 +261,19 @@ function colour(t) {
   const i = Math.min(VIRIDIS.length - 2, Math.floor(t)), f = t - i, a = VIRIDIS[i], b = VIRIDIS[i + 1];
   return [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f, a[2] + (b[2] - a[2]) * f];
 }
+function rgba32(rgb) { return (255 << 24 | (Math.round(rgb[2]) << 16) | (Math.round(rgb[1]) << 8) | Math.round(rgb[0])) >>> 0; }
+const LUT = Uint32Array.from({ length: 256 }, (_, i) => rgba32(colour(i / 255)));
+const hexRgb = (h) => [parseInt(h.slice(1, 3), 16), parseInt(h.slice(3, 5), 16), parseInt(h.slice(5, 7), 16)];
+const STATUS_RGBA = Object.fromEntries(Object.entries(STATUS_COLOURS).map(([k, h]) => [k, rgba32(hexRgb(h))]));
+// Sorted values for percentiles: all of them up to 16,384, else an even
+// sample of that many (the 2nd and 98th percentiles barely move).
+function sortedSample(vals) {
+  const n = vals.length, m = 16384;
+  if (n <= m) return Float64Array.from(vals).sort();
+  const out = new Float64Array(m);
+  for (let i = 0; i < m; i++) out[i] = vals[Math.floor((i * n) / m)];
+  return out.sort();
+}
 function percentile(sorted, q) {
   if (!sorted.length) return NaN;
   const i = (sorted.length - 1) * q, lo = Math.floor(i), hi = Math.ceil(i);
@@ -358,7 +376,25 @@ function esc(s) { return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "
 
 // ---------------------------------------------------------------- map
 let mapGeom = null; // {box, W, H, pixels: Map(key -> row)}
+// Live maps are kept up to date row by row (a full rebuild per redraw was
+// too slow at 65,536 curves); a recording's slider rebuilds them.
+const mapCache = new Map(); // map name -> {pixels, W, H, gridded, count}
+function cacheRow(r) {
+  if (!r.grid || S.timeMax !== null) { mapCache.delete(r.mapName); return; }
+  let c = mapCache.get(r.mapName);
+  if (!c) { c = { pixels: new Map(), W: 1, H: 1, gridded: true, complete: false }; mapCache.set(r.mapName, c); }
+  const g = r.grid, k = g[0] + "," + g[1], old = c.pixels.get(k);
+  if (!old || old.row.uid === r.uid || old.row.t_ms <= r.t_ms) c.pixels.set(k, { g, row: r });
+  c.W = Math.max(c.W, g[0] + 1); c.H = Math.max(c.H, g[1] + 1);
+}
 function mapPixels(name) {
+  const cached = mapCache.get(name);
+  if (cached && cached.complete && S.timeMax === null) return cached;
+  const built = mapPixelsBuild(name);
+  if (built.gridded && S.timeMax === null) { built.complete = true; mapCache.set(name, built); }
+  return built;
+}
+function mapPixelsBuild(name) {
   // The latest visible row per pixel; grid index when curves carry one,
   // else the curve index laid out row by row in a square.
   // The map keeps the size of all its curves while a recording's slider
@@ -392,8 +428,8 @@ function drawMap() {
   const { pixels, W, H, gridded } = mapPixels(name);
   const vals = [];
   for (const px of pixels.values()) { const v = valueOf(px.row, model, p); if (!p.categorical && v !== null && isFinite(v)) vals.push(v); }
-  vals.sort((a, b) => a - b);
-  let lo = percentile(vals, 0.02), hi = percentile(vals, 0.98);
+  const sortedVals = sortedSample(vals);
+  let lo = percentile(sortedVals, 0.02), hi = percentile(sortedVals, 0.98);
   if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
   // Pixel box, square cells.
   const cb = p.categorical ? 110 : 120;
@@ -401,19 +437,18 @@ function drawMap() {
   const cell = Math.max(1e-3, Math.min(avail.w / W, avail.h / H));
   const box = { x: 58, y: 10, w: cell * W, h: cell * H };
   const img = ctx.createImageData(W, H);
-  img.data.fill(0);
-  for (let i = 0; i < W * H; i++) { img.data[4 * i] = 235; img.data[4 * i + 1] = 236; img.data[4 * i + 2] = 240; img.data[4 * i + 3] = 255; }
+  // One 32-bit write per pixel (RGBA bytes, little endian), colours from tables.
+  const buf = new Uint32Array(img.data.buffer);
+  buf.fill(rgba32([235, 236, 240]));
   let filled = 0;
+  const span = hi - lo;
   for (const px of pixels.values()) {
     const v = valueOf(px.row, model, p);
     if (v === null) continue;
     filled++;
-    let rgb;
-    if (p.categorical) { const hex = STATUS_COLOURS[v]; rgb = [parseInt(hex.slice(1, 3), 16), parseInt(hex.slice(3, 5), 16), parseInt(hex.slice(5, 7), 16)]; }
-    else rgb = colour((v - lo) / (hi - lo));
     // Row 0 at the bottom, as a stage's y axis.
     const i = (H - 1 - px.g[1]) * W + px.g[0];
-    img.data[4 * i] = rgb[0]; img.data[4 * i + 1] = rgb[1]; img.data[4 * i + 2] = rgb[2];
+    buf[i] = p.categorical ? STATUS_RGBA[v] : LUT[Math.max(0, Math.min(255, Math.round(((v - lo) / span) * 255)))];
   }
   const off = document.createElement("canvas"); off.width = W; off.height = H;
   off.getContext("2d").putImageData(img, 0, 0);
@@ -475,13 +510,31 @@ $("map-select").addEventListener("change", () => { S.dirty.map = true; });
 $("param-select").addEventListener("change", () => { S.dirty.map = S.dirty.history = true; });
 
 // ---------------------------------------------------------------- history
+const OK_RGBA = rgba32([31, 119, 180]);
+let scatterCanvas = null;
+function scatterImage(c, n, xOf, yOf, colourOf) {
+  const dpr = window.devicePixelRatio || 1;
+  const W = c.ctx.canvas.width, H = c.ctx.canvas.height;
+  // A transparent layer drawn over the axes (reading the canvas back is slow).
+  const img = new ImageData(W, H);
+  const buf = new Uint32Array(img.data.buffer);
+  for (let i = 0; i < n; i++) {
+    const x = Math.round(xOf(i) * dpr) - 1, y = Math.round(yOf(i) * dpr) - 1, col = colourOf(i);
+    if (x < 0 || y < 0 || x + 1 >= W || y + 1 >= H) continue;
+    const k = y * W + x;
+    buf[k] = buf[k + 1] = buf[k + W] = buf[k + W + 1] = col;
+  }
+  if (!scatterCanvas) scatterCanvas = document.createElement("canvas");
+  scatterCanvas.width = W; scatterCanvas.height = H;
+  scatterCanvas.getContext("2d").putImageData(img, 0, 0);
+  c.ctx.save(); c.ctx.setTransform(1, 0, 0, 1, 0, 0); c.ctx.drawImage(scatterCanvas, 0, 0); c.ctx.restore();
+}
 function drawHistory() {
   const { model, p } = selectedParam();
   $("history-param").textContent = S.models.size ? "— " + model + " · " + p.label + (p.unit ? " (" + p.unit + ")" : "") : "";
   const xs = [], ys = [], cls = [];
   let k = 0;
-  for (const uid of S.order) {
-    const r = S.rows.get(uid);
+  for (const r of S.order) {
     if (!visible(r)) continue;
     k++;
     const v = valueOf(r, model, p);
@@ -494,17 +547,20 @@ function drawHistory() {
     const code = { ok: 0, flagged: 1, failed: 2 };
     const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), [-0.5, 2.5], "curve number (arrival order)", "status", { yticks: 1 });
     c1.ctx.textAlign = "left";
-    for (let i = 0; i < xs.length; i++) { c1.ctx.fillStyle = STATUS_COLOURS[ys[i]]; c1.ctx.fillRect(A.X(xs[i]) - 1.5, A.Y(code[ys[i]]) - 1.5, 3, 3); }
+    for (const [k, col] of Object.entries(STATUS_COLOURS)) {
+      c1.ctx.fillStyle = col; c1.ctx.beginPath();
+      for (let i = 0; i < xs.length; i++) if (ys[i] === k) c1.ctx.rect(A.X(xs[i]) - 1.5, A.Y(code[k]) - 1.5, 3, 3);
+      c1.ctx.fill();
+    }
   } else {
-    const sorted = ys.slice().sort((a, b) => a - b);
+    const sorted = sortedSample(ys);
     let lo = percentile(sorted, 0.005), hi = percentile(sorted, 0.995);
     const yr = extent([lo, hi], 0.08);
     const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), yr, "curve number (arrival order)", p.label + (p.unit ? " (" + p.unit + ")" : ""));
-    for (let i = 0; i < xs.length; i++) {
-      c1.ctx.fillStyle = cls[i] === "ok" ? "rgba(31,119,180,0.8)" : STATUS_COLOURS[cls[i]];
-      const y = Math.min(box.y + box.h, Math.max(box.y, A.Y(ys[i])));
-      c1.ctx.fillRect(A.X(xs[i]) - 1.5, y - 1.5, 3, 3);
-    }
+    // Points written into an image (a canvas call per point is too slow
+    // for a 65,536-curve map), 2 × 2 device pixels each.
+    scatterImage(c1, xs.length, (i) => A.X(xs[i]), (i) => Math.min(box.y + box.h, Math.max(box.y, A.Y(ys[i]))),
+      (i) => cls[i] === "ok" ? OK_RGBA : STATUS_RGBA[cls[i]]);
     // Histogram over the robust range.
     const c2 = setupCanvas($("histogram-plot"));
     const hb = { x: 74, y: 10, w: c2.w - 90, h: c2.h - 60 };
@@ -627,21 +683,25 @@ $("time-end").addEventListener("click", () => { $("time").value = 1000; sliderMo
 // ---------------------------------------------------------------- frame loop
 // Draws what changed, the map and history at most 10 times a second.
 const frameTimes = [];
-let lastHeavy = 0;
+const drawTimes = { map: [], history: [] };
+let lastHeavy = 0, lastWasMap = false;
 function loop(now) {
   const t0 = performance.now();
   if (S.dirty.curve) { S.dirty.curve = false; drawCurve(); }
   if (S.dirty.fitter) { S.dirty.fitter = false; drawFitter(); }
   if (now - lastHeavy > 100 && (S.dirty.map || S.dirty.history)) {
     lastHeavy = now;
-    if (S.dirty.map) { S.dirty.map = false; drawMap(); }
-    if (S.dirty.history) { S.dirty.history = false; drawHistory(); }
+    // Never both in one frame (each is the heavy part of a big map's
+    // frame); when both wait, they take turns.
+    const mapFirst = S.dirty.map && (!S.dirty.history || !lastWasMap);
+    if (mapFirst) { S.dirty.map = false; lastWasMap = true; const t = performance.now(); drawMap(); drawTimes.map.push(performance.now() - t); }
+    else if (S.dirty.history) { S.dirty.history = false; lastWasMap = false; const t = performance.now(); drawHistory(); drawTimes.history.push(performance.now() - t); }
   }
   const dt = performance.now() - t0;
   if (dt > 0.01) { frameTimes.push(dt); if (frameTimes.length > 2000) frameTimes.shift(); }
   requestAnimationFrame(loop);
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
-window.afmView = { state: S, pixelToClient, frameTimes };
+window.afmView = { state: S, pixelToClient, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
 connect();
 requestAnimationFrame(loop);
