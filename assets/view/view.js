@@ -63,6 +63,16 @@ function mapNameOf(session, idx) {
   return names[idx] || "map " + idx;
 }
 
+// The page keeps at most this many curves (as the view does), oldest
+// forgotten first, so a long session does not exhaust the browser.
+const MAX_ROWS = 262144;
+function trimRows() {
+  const cut = S.order.length - MAX_ROWS;
+  for (const r of S.order.slice(0, cut)) S.rows.delete(r.uid);
+  S.order = S.order.slice(cut);
+  S.rowIndex = new Map(S.order.map((r, i) => [r.uid, i]));
+  mapCache.clear();
+}
 function applyFrame(f) {
   if (f.session && f.session !== S.session) {
     S.session = f.session;
@@ -93,6 +103,7 @@ function applyFrame(f) {
       }
     }
     S.dirty.map = S.dirty.history = true;
+    if (S.order.length > MAX_ROWS * 1.25) trimRows();
     $("counts").textContent = S.rows.size + " curves";
     $("counts").dataset.count = S.rows.size;
     if (S.mode && S.mode.kind === "recording") updateSlider();

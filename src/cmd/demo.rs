@@ -109,7 +109,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 Ok(_) => a.http,
                 Err(_) => std::net::SocketAddr::new(a.http.ip(), 0),
             };
-            super::view::beside_fitter(std::slice::from_ref(&endpoint), "afm", http, false).await?;
+            if let Err(e) =
+                super::view::beside_fitter(std::slice::from_ref(&endpoint), "afm", http, false)
+                    .await
+            {
+                writeln!(out, "afmfit demo: live view not started: {e:#}")?;
+            }
         }
         writeln!(out,
             "afmfit demo: fitter on {endpoint} (zenoh peer, loopback only), models {}",

@@ -121,7 +121,12 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 .map_or("off".to_string(), |p| p.display().to_string())
         );
         if let Some(http) = a.http {
-            super::view::beside_fitter(&c.listen, &c.key_prefix, http, a.allow_config).await?;
+            // The fitter goes on without its page rather than stop unclean.
+            if let Err(e) =
+                super::view::beside_fitter(&c.listen, &c.key_prefix, http, a.allow_config).await
+            {
+                eprintln!("afmfit serve: live view not started: {e:#}");
+            }
         }
         super::shutdown_signal().await;
         eprintln!("afmfit serve: stopping");

@@ -13,7 +13,8 @@
 //!
 //! Security: the server binds loopback unless told otherwise; on loopback
 //! it answers only requests whose `Host` is a loopback name (so a web page
-//! elsewhere cannot reach it through DNS rebinding). Changing the
+//! elsewhere cannot reach it through DNS rebinding), and the WebSocket and
+//! config changes only requests from its own page (`Origin`). Changing the
 //! pipeline needs both the `--allow-config` start flag and the token the
 //! view printed at start; anything else is refused with the reason.
 
@@ -237,17 +238,8 @@ async fn post_config(
     }
     // A form on another site cannot send this JSON with the right type,
     // but refuse foreign origins explicitly anyway.
-    if let (Some(origin), Some(host)) = (
-        headers.get(header::ORIGIN).and_then(|o| o.to_str().ok()),
-        headers.get(header::HOST).and_then(|h| h.to_str().ok()),
-    ) {
-        let origin_host = origin.split("://").nth(1).unwrap_or("");
-        if origin_host != host {
-            return refuse(
-                StatusCode::FORBIDDEN,
-                format!("refused: request from origin {origin:?}, not from this page"),
-            );
-        }
+    if let Err(reason) = same_origin(&headers) {
+        return refuse(StatusCode::FORBIDDEN, reason);
     }
     if !same_token(&req.token, &st.token) {
         return refuse(
@@ -284,7 +276,24 @@ async fn post_config(
     }
 }
 
-async fn ws(State(st): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
+/// Whether the request's `Origin` (when a browser sent one) is this
+/// server: browsers let any web page open a WebSocket anywhere, so a page
+/// from elsewhere would otherwise read the fits.
+fn same_origin(headers: &HeaderMap) -> Result<(), String> {
+    let origin = headers.get(header::ORIGIN).and_then(|o| o.to_str().ok());
+    let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
+    match (origin, host) {
+        (Some(origin), Some(host)) if origin.split("://").nth(1) != Some(host) => Err(format!(
+            "refused: request from origin {origin:?}, not from this page"
+        )),
+        _ => Ok(()),
+    }
+}
+
+async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUpgrade) -> Response {
+    if let Err(reason) = same_origin(&headers) {
+        return (StatusCode::FORBIDDEN, reason).into_response();
+    }
     upgrade.on_upgrade(move |socket| connection(st, socket))
 }
 
@@ -375,6 +384,7 @@ pub fn url(addr: SocketAddr, token: Option<&str>) -> String {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
 
     #[test]
@@ -392,5 +402,12 @@ mod tests {
             assert!(!loopback_host(h), "{h}");
         }
         assert!(same_token("abc", "abc") && !same_token("abc", "abd") && !same_token("a", ""));
+        let mut h = HeaderMap::new();
+        h.insert(header::HOST, "127.0.0.1:8080".parse().unwrap());
+        assert!(same_origin(&h).is_ok(), "no Origin: not a browser");
+        h.insert(header::ORIGIN, "http://127.0.0.1:8080".parse().unwrap());
+        assert!(same_origin(&h).is_ok());
+        h.insert(header::ORIGIN, "https://evil.example".parse().unwrap());
+        assert!(same_origin(&h).is_err());
     }
 }
