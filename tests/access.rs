@@ -30,7 +30,7 @@ const DENIED_PATCH: &str = r#"{"fits": [{"model": "sneddon_spher"}]}"#;
 /// A CA, the fitter's certificate (SAN 127.0.0.1 and localhost) and one
 /// client certificate per common name, as PEM files `NAME.pem` and
 /// `NAME-key.pem` in `dir`.
-fn make_certificates(dir: &Path, clients: &[&str]) {
+pub(crate) fn make_certificates(dir: &Path, clients: &[&str]) {
     let ca_key = KeyPair::generate().unwrap();
     let mut p = CertificateParams::new(Vec::<String>::new()).unwrap();
     p.distinguished_name = DistinguishedName::new();
@@ -68,13 +68,13 @@ fn make_certificates(dir: &Path, clients: &[&str]) {
 }
 
 /// A JSON5 string literal of a path.
-fn json_path(dir: &Path, file: &str) -> String {
+pub(crate) fn json_path(dir: &Path, file: &str) -> String {
     serde_json::to_string(&dir.join(file).display().to_string()).unwrap()
 }
 
 /// The fitter with the shipped example configuration; only the endpoint
 /// and the certificate paths are changed.
-fn fitter_config(certs: &Path, port: u16, logs: &Path) -> ServeConfig {
+pub(crate) fn fitter_config(certs: &Path, port: u16, logs: &Path) -> ServeConfig {
     let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/zenoh/tls-acl.json5");
     let tls = "transport/link/tls";
     ServeConfig {
@@ -99,7 +99,7 @@ fn fitter_config(certs: &Path, port: u16, logs: &Path) -> ServeConfig {
 
 /// A peer that connects to the fitter over TLS, with the client
 /// certificate `cn` (mutual TLS) or none.
-fn peer_config(certs: &Path, port: u16, cn: Option<&str>) -> zenoh::Config {
+pub(crate) fn peer_config(certs: &Path, port: u16, cn: Option<&str>) -> zenoh::Config {
     let mut c = zenoh::Config::default();
     let mut settings = vec![
         ("mode", "\"peer\"".to_string()),

@@ -833,3 +833,103 @@ fn a_256_by_256_map_filling_at_2000_curves_per_s_stays_responsive() {
     assert!(r["draw_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
     assert!(r["apply_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
 }
+
+/// Over mutual TLS with the access control of
+/// `examples/zenoh/tls-acl.json5`, `afmfit view --zenoh-config
+/// examples/zenoh/viewer-tls.json5` (the `viewer` certificate) sees the
+/// fitter and every fit an instrument's curves give; reading the
+/// configuration is refused to it, with the reason shown.
+#[test]
+fn the_tls_viewer_role_sees_the_fits() {
+    use super::access::{fitter_config, json_path, make_certificates, peer_config};
+    let certs = tempfile::tempdir().unwrap();
+    make_certificates(certs.path(), &["instrument-a", "viewer"]);
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let daemon = rt
+        .block_on(afmfit::daemon::Daemon::start(fitter_config(
+            certs.path(),
+            port,
+            logs.path(),
+        )))
+        .unwrap();
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/zenoh/viewer-tls.json5");
+    let tls = "transport/link/tls";
+    let sets: Vec<String> = [
+        ("root_ca_certificate", "ca.pem"),
+        ("connect_certificate", "viewer.pem"),
+        ("connect_private_key", "viewer-key.pem"),
+    ]
+    .iter()
+    .map(|(k, f)| format!("{tls}/{k}={}", json_path(certs.path(), f)))
+    .collect();
+    let ep = format!("tls/127.0.0.1:{port}");
+    let mut args = vec![
+        "--zenoh-config",
+        example.to_str().unwrap(),
+        "--connect",
+        &ep,
+        "--http",
+        "127.0.0.1:0",
+    ];
+    for s in &sets {
+        args.extend(["--zenoh-set", s.as_str()]);
+    }
+    let (_view, url) = view(&args);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["acl"]) {
+        assert!(t0.elapsed() < T, "the viewer never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let curves = map_curves(2, 2, 500);
+    rt.block_on(async {
+        let inst = afmfit::daemon::client::Client::open(
+            peer_config(certs.path(), port, Some("instrument-a")),
+            "afm",
+        )
+        .await
+        .unwrap();
+        let p = cbor_publisher(&inst, "lab-a", T).await;
+        let mut seq = 0;
+        for (c, id) in &curves {
+            for m in SegmentMsg::from_curve(c, "lab-a", id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        inst.close().await;
+    });
+    let t0 = Instant::now();
+    loop {
+        let finals: usize = (0..curves.len())
+            .map(|n| get_json(&url, &format!("/api/curve?n={n}")))
+            .filter(|c| {
+                c["fits"].as_array().is_some_and(|f| {
+                    f.len() == 2
+                        && f.iter()
+                            .all(|f| f["stage"] == json!("final") && f["status"] == json!("ok"))
+                })
+            })
+            .count();
+        if finals == curves.len() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < T,
+            "{finals} of {} curves with final fits",
+            curves.len()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let (code, refusal) = http(&url, "GET", "/api/config", None);
+    assert_ne!(
+        code, 200,
+        "the viewer may not read the configuration: {refusal}"
+    );
+    assert!(
+        refusal["reason"].as_str().unwrap().contains("acl"),
+        "{refusal}"
+    );
+    rt.block_on(daemon.stop()).unwrap();
+}
