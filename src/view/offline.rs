@@ -125,6 +125,9 @@ pub fn fit_files(
             files.len(),
             path.display()
         ));
+        // Each curve's results go into the model as soon as it is fitted
+        // (the reader fits a file's curves in parallel), so a large map
+        // fills in on the page while it is being fitted.
         let result = read_path_each(path, read, |curve| {
             let source = curve.source.clone();
             let job = Job {
@@ -139,7 +142,8 @@ pub fn fit_files(
             };
             let fits = run_curve_keep(&job.curve, &job.opts);
             let now = crate::daemon::now_ns();
-            fits.results
+            let msgs: Vec<_> = fits
+                .results
                 .iter()
                 .map(|r| {
                     let msg = FitMsg {
@@ -158,20 +162,18 @@ pub fn fit_files(
                     };
                     (msg, fitted_curve(&job, &fits, r, CURVE_POINTS))
                 })
-                .collect::<Vec<_>>()
-        });
-        let mut m = lock(model);
-        match result {
-            Ok(per_curve) => {
-                curves += per_curve.len();
-                for (fit, curve) in per_curve.into_iter().flatten() {
-                    m.add_fit(fit);
-                    if let Some(c) = curve {
-                        m.add_fitted(c);
-                    }
+                .collect();
+            let mut m = lock(model);
+            for (fit, curve) in msgs {
+                m.add_fit(fit);
+                if let Some(c) = curve {
+                    m.add_fitted(c);
                 }
             }
-            Err(e) => m.add_event(EventMsg {
+        });
+        match result {
+            Ok(done) => curves += done.len(),
+            Err(e) => lock(model).add_event(EventMsg {
                 schema_version: SCHEMA_VERSION,
                 fitter: "afmfit view".into(),
                 time_ns: crate::daemon::now_ns(),
