@@ -43,7 +43,8 @@ pub struct ViewArgs {
     /// at start (read-only otherwise).
     #[arg(long)]
     pub allow_config: bool,
-    /// A browser that reads nothing for this long (s) is dropped.
+    /// A browser that stops reading (8 frames unacknowledged) for this long
+    /// (s) is disconnected and counted.
     #[arg(long, default_value_t = 5.0)]
     pub stall_timeout_s: f64,
     #[command(flatten)]
