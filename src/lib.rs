@@ -18,6 +18,7 @@
 //! - [`mcap_log`]: the MCAP log: writer thread, rotation, recovery, reading;
 //! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
+//! - [`view`]: `afmfit view`: the web page of live fits, maps and the fitter;
 //! - [`synth`]: seeded synthetic curves with known parameters;
 //! - [`synth_jpk`]: synthetic JPK force maps of such curves (reader tests, benchmarks);
 //! - [`linefit`]: the small straight-line fits several steps share;
@@ -66,6 +67,10 @@ pub mod output;
 #[cfg(feature = "readers")]
 #[doc(hidden)]
 pub mod synth_jpk;
+
+// The live view (feature `view`): a web page over the fitter's messages.
+#[cfg(feature = "view")]
+pub mod view;
 
 // The streaming fitter (feature `stream`).
 #[cfg(feature = "stream")]

@@ -553,7 +553,11 @@ fn an_empty_table_has_its_header() {
 fn the_nanite_preset_sets_nanites_defaults() {
     let profile = |args: &[&str]| {
         let out = afmfit().arg("profile").args(args).output().expect("runs");
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let opts: afmfit::PipelineOptions =
             toml::from_str(&String::from_utf8_lossy(&out.stdout)).expect("a profile");
         opts
@@ -564,7 +568,10 @@ fn the_nanite_preset_sets_nanites_defaults() {
     let nanite = profile(&["--preset", "nanite"]);
     assert_eq!(nanite.fits[0].weight_cp, 1e-6);
     assert!(!nanite.fits[0].fit_tilt);
-    assert_eq!(nanite.fits[0].kvm_constraints, afmfit::fit::KvmConstraints::Nanite);
+    assert_eq!(
+        nanite.fits[0].kvm_constraints,
+        afmfit::fit::KvmConstraints::Nanite
+    );
     let typed = profile(&["--preset", "nanite", "--weight-cp", "0.5um"]);
     assert_eq!(typed.fits[0].weight_cp, 0.5e-6);
 }
@@ -577,7 +584,12 @@ fn the_nanite_preset_sets_nanites_defaults() {
 fn messages_are_for_people() {
     let spot3 = shipped("fmt-jpk-fd_spot3-0192.jpk-force");
     let err = |args: &[&str]| {
-        let out = afmfit().arg("fit").arg(&spot3).args(args).output().expect("runs");
+        let out = afmfit()
+            .arg("fit")
+            .arg(&spot3)
+            .args(args)
+            .output()
+            .expect("runs");
         assert!(!out.status.success(), "{args:?} accepted");
         String::from_utf8_lossy(&out.stderr).into_owned()
     };
@@ -593,7 +605,12 @@ fn messages_are_for_people() {
     let port = busy.local_addr().expect("addr").port();
     let logs = tempfile::tempdir().expect("dir");
     let out = afmfit()
-        .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}"), "--log-dir"])
+        .args([
+            "serve",
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--log-dir",
+        ])
         .arg(logs.path())
         .output()
         .expect("runs");
@@ -601,7 +618,14 @@ fn messages_are_for_people() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!e.contains(".rs:"), "zenoh's source paths: {e}");
     let mcaps = std::fs::read_dir(logs.path())
-        .map(|d| d.flatten().filter(|f| f.path().extension().is_some_and(|x| x == "mcap")).count())
+        .map(|d| {
+            d.flatten()
+                .filter(|f| f.path().extension().is_some_and(|x| x == "mcap"))
+                .count()
+        })
         .unwrap_or(0);
-    assert_eq!(mcaps, 0, "no log file left by a fitter that could not start");
+    assert_eq!(
+        mcaps, 0,
+        "no log file left by a fitter that could not start"
+    );
 }

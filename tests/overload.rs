@@ -23,7 +23,9 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 9);
     let per_curve = curve.segments.len();
     let (finals, status, report, stalled_got) = rt.block_on(async {
-        let daemon = Daemon::start(fitter_config(port, dir.path(), "ov")).await.unwrap();
+        let daemon = Daemon::start(fitter_config(port, dir.path(), "ov"))
+            .await
+            .unwrap();
         // The stalled subscriber: its callback blocks its session's
         // receive thread for 10 s at the first fit, then reads on.
         let stalled = connected(port, Duration::from_secs(20)).await;

@@ -21,3 +21,4 @@ mod spot3_parity;
 mod streaming;
 mod synth_recovery;
 mod util;
+mod view;

@@ -1,6 +1,7 @@
 //! The binary's subcommands, one file each, and what they share: the
 //! arguments and their conversion (`args`), the pictures (`plots`), the
-//! tokio runtime and the shutdown signal of the streaming ones.
+//! tokio runtime and the shutdown signal of the streaming ones (`serve`,
+//! `demo`, `log`, `view`).
 
 pub mod args;
 pub mod demo;
@@ -11,6 +12,7 @@ pub mod plots;
 pub mod profile;
 pub mod serve;
 pub mod synth;
+pub mod view;
 
 /// A multi-thread tokio runtime (zenoh refuses the current-thread one).
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

@@ -44,6 +44,14 @@ pub struct ServeArgs {
     /// process could otherwise change the fit settings of later curves.
     #[arg(long)]
     pub allow_config_changes: bool,
+    /// Also serve the live view's web page on this address (e.g.
+    /// 127.0.0.1:8080; loopback unless another address is given).
+    #[arg(long, value_name = "ADDR")]
+    pub http: Option<std::net::SocketAddr>,
+    /// With --http: let the page change the pipeline, with the token it
+    /// prints (implies --allow-config-changes).
+    #[arg(long, requires = "http")]
+    pub allow_config: bool,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -80,7 +88,9 @@ pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
     if let Some(w) = a.workers {
         c.workers = w;
     }
-    if a.allow_config_changes {
+    // The page changes settings through the fitter's config queryable, so
+    // allowing it to also allows changes over zenoh.
+    if a.allow_config_changes || a.allow_config {
         c.allow_config_changes = true;
     }
     if a.zenoh_config.is_some() {
@@ -123,6 +133,14 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 .log_file()
                 .map_or("off".to_string(), |p| p.display().to_string())
         );
+        if let Some(http) = a.http {
+            // The fitter goes on without its page rather than stop unclean.
+            if let Err(e) =
+                super::view::beside_fitter(&c.listen, &c.key_prefix, http, a.allow_config).await
+            {
+                eprintln!("afmfit serve: live view not started: {e:#}");
+            }
+        }
         super::shutdown_signal().await;
         eprintln!("afmfit serve: stopping");
         let report = daemon.stop().await?;

@@ -1,0 +1,935 @@
+//! The live view end to end, with real parts: `afmfit serve` as its own
+//! process, curves streamed to it over zenoh, `afmfit view` as its own
+//! process, and headless Chromium (Debian's `chromium`, driven by
+//! `tests/browser/driver.js` through playwright-core) reading the page.
+//! The numbers on the page are checked against the fit messages a zenoh
+//! client received.
+//!
+//! Without chromium or `tests/browser/node_modules` (`npm ci` there) the
+//! browser tests print `SKIP view::<name>: <reason>`; with `CI` set they
+//! fail instead. The back-pressure test needs no browser.
+
+use super::util::{cbor_publisher, connected, free_port, runtime};
+use afmfit::curve::Curve;
+use afmfit::daemon::client::FitStream;
+use afmfit::wire::{FitMsg, SegmentMsg, Stage};
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(40);
+const EXE: &str = env!("CARGO_BIN_EXE_afmfit");
+
+/// A child process, killed when dropped (a failing test leaves nothing).
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Proc {
+    /// SIGTERM, then the process's standard output.
+    fn term(mut self) -> String {
+        let pid = self.0.id().to_string();
+        assert!(Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success());
+        let mut out = String::new();
+        if let Some(mut o) = self.0.stdout.take() {
+            o.read_to_string(&mut out).unwrap();
+        }
+        let _ = self.0.wait();
+        out
+    }
+}
+
+/// `afmfit serve` on loopback `port`.
+fn serve(port: u16, log_dir: &Path, id: &str, extra: &[&str]) -> Proc {
+    Proc(
+        Command::new(EXE)
+            .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
+            .args(["--id", id, "--workers", "2", "--log-dir"])
+            .arg(log_dir)
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+/// `afmfit view ARGS`; returns the process and the URL it printed first.
+fn view(args: &[&str]) -> (Proc, String) {
+    let mut child = Command::new(EXE)
+        .arg("view")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .strip_prefix("afmfit view: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("view printed {line:?}"))
+        .to_string();
+    (Proc(child), url)
+}
+
+/// Curves of a `nx` × `ny` force map (grid index set), seeded synthetic.
+fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
+    let mut out = Vec::new();
+    for y in 0..ny {
+        for x in 0..nx {
+            let seed = seed0 + u64::from(y * nx + x);
+            let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+            c.source = "synth-map".into();
+            c.index = (y * nx + x) as usize;
+            c.meta.grid_index = Some((x, y));
+            out.push((c, format!("map{seed0}-x{x}-y{y}")));
+        }
+    }
+    out
+}
+
+/// Streams `curves` to the fitter on `port` as instrument `inst` and
+/// returns the final fits, per curve id and model.
+fn stream(
+    port: u16,
+    inst: &str,
+    curves: &[(Curve, String)],
+    models: usize,
+) -> HashMap<(String, String), FitMsg> {
+    let rt = runtime();
+    rt.block_on(async {
+        let client = connected(port, T).await;
+        let fits = client.fits(inst).await.unwrap();
+        let p = cbor_publisher(&client, inst, T).await;
+        let mut seq = 0;
+        for (c, id) in curves {
+            for m in SegmentMsg::from_curve(c, inst, id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        let finals = finals(&fits, curves.len() * models).await;
+        client.close().await;
+        finals
+    })
+}
+
+async fn finals(fits: &FitStream, want: usize) -> HashMap<(String, String), FitMsg> {
+    let mut out = HashMap::new();
+    while out.len() < want {
+        let Some(f) = fits.next(T).await else { break };
+        if f.stage == Stage::Final {
+            out.insert((f.curve_id.clone(), f.result.model.clone()), f);
+        }
+    }
+    assert_eq!(out.len(), want, "every curve and model got a final fit");
+    out
+}
+
+/// GET `path` of the view at `url` (plain HTTP/1.1); the body as JSON.
+fn get_json(url: &str, path: &str) -> Value {
+    http(url, "GET", path, None).1
+}
+
+/// A request to the view; (status code, body as JSON).
+fn http(url: &str, method: &str, path: &str, body: Option<&Value>) -> (u16, Value) {
+    let host = url
+        .trim_start_matches("http://")
+        .split('/')
+        .next()
+        .unwrap()
+        .to_string();
+    let mut s = std::net::TcpStream::connect(&host).unwrap();
+    s.set_read_timeout(Some(T)).unwrap();
+    let body = body.map(|b| b.to_string()).unwrap_or_default();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut resp = String::new();
+    s.read_to_string(&mut resp).unwrap();
+    let code = resp
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = resp.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    (code, serde_json::from_str(body).unwrap_or(Value::Null))
+}
+
+/// One browser at a time: the machine has two cores, and the page's
+/// timings (and the fitter's) mean little with several Chromiums beside.
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Headless Chromium behind `tests/browser/driver.js`.
+struct Browser {
+    _turn: std::sync::MutexGuard<'static, ()>,
+    child: Child,
+    stdin: ChildStdin,
+    out: BufReader<ChildStdout>,
+    _profile: tempfile::TempDir,
+}
+
+impl Browser {
+    /// The browser, or `None` with `SKIP view::<test>: <reason>` printed
+    /// (a failure when `CI` is set).
+    fn start(test: &str) -> Option<Browser> {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/browser");
+        let chromium =
+            std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".to_string());
+        let reason = if !Path::new(&chromium).exists() {
+            Some(format!(
+                "{chromium} not found (apt-get install chromium chromium-driver)"
+            ))
+        } else if !dir.join("node_modules/playwright-core").is_dir() {
+            Some(format!(
+                "{} has no node_modules/playwright-core (npm ci there)",
+                dir.display()
+            ))
+        } else if Command::new("node").arg("--version").output().is_err() {
+            Some("node not found".to_string())
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "view::{test} needs a browser under CI: {reason}"
+            );
+            eprintln!("SKIP view::{test}: {reason}");
+            return None;
+        }
+        let turn = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
+        let profile = tempfile::tempdir().unwrap();
+        let mut child = Command::new("node")
+            .arg(dir.join("driver.js"))
+            .arg(profile.path())
+            .current_dir(&dir)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let out = BufReader::new(child.stdout.take().unwrap());
+        let mut b = Browser {
+            _turn: turn,
+            child,
+            stdin,
+            out,
+            _profile: profile,
+        };
+        b.answer().expect("the browser starts");
+        Some(b)
+    }
+
+    fn answer(&mut self) -> Result<Value, String> {
+        let mut line = String::new();
+        self.out.read_line(&mut line).unwrap();
+        let v: Value = serde_json::from_str(&line).map_err(|e| format!("{e}: {line:?}"))?;
+        if v["ok"] == json!(true) {
+            Ok(v["value"].clone())
+        } else {
+            Err(v["error"].as_str().unwrap_or("?").to_string())
+        }
+    }
+
+    fn cmd(&mut self, c: Value) -> Result<Value, String> {
+        writeln!(self.stdin, "{c}").unwrap();
+        self.answer()
+    }
+
+    /// Waits until the JavaScript expression `js` is truthy; its value.
+    fn wait(&mut self, js: &str, what: &str) -> Value {
+        self.cmd(json!({"wait": js, "timeout": T.as_millis() as u64}))
+            .unwrap_or_else(|e| {
+                let page = self.eval("document.body.innerText.slice(0, 1500)");
+                panic!("waiting for {what}: {e}\npage: {page}")
+            })
+    }
+
+    fn eval(&mut self, js: &str) -> Value {
+        self.cmd(json!({ "eval": js })).unwrap()
+    }
+
+    /// A screenshot into the test's target directory, and into `docs/`
+    /// as `docs_name` when AFMFIT_SCREENSHOTS=docs.
+    fn shot(&mut self, name: &str, docs_name: Option<&str>) {
+        let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+        self.cmd(json!({"shot": p, "full": true})).unwrap();
+        if let (Some(d), Ok("docs")) = (docs_name, std::env::var("AFMFIT_SCREENSHOTS").as_deref()) {
+            let docs = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("docs")
+                .join(d);
+            std::fs::copy(&p, docs).unwrap();
+        }
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "{}", json!({"quit": true}));
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The curve the page shows: its id and every parameter's value (SI, as
+/// in the fit messages) per model, and each fit's stage.
+const SHOWN: &str = "(() => { const o = {}; \
+    document.querySelectorAll('#params td.v[data-param]').forEach(td => { \
+      (o[td.dataset.model] = o[td.dataset.model] || {})[td.dataset.param] = Number(td.dataset.value); }); \
+    return { id: document.querySelector('#curve-id').dataset.curveId || null, values: o, \
+      stages: [...document.querySelectorAll('#params .fitblock')].map(b => b.dataset.stage) }; })()";
+
+/// Asserts the page shows `id` with Eapp and η (KVM) and E (Hertz)
+/// exactly as in the fit messages.
+fn assert_shows(shown: &Value, id: &str, fits: &HashMap<(String, String), FitMsg>) {
+    assert_eq!(shown["id"], json!(id), "{shown}");
+    let kvm = &fits[&(id.to_string(), "kvm".to_string())].result;
+    let hertz = &fits[&(id.to_string(), "hertz_para".to_string())].result;
+    let v = &shown["values"];
+    assert_eq!(v["kvm"]["Eapp_Pa"].as_f64(), kvm.Eapp_Pa, "Eapp of {id}");
+    assert_eq!(v["kvm"]["eta_Pa_s"].as_f64(), kvm.eta_Pa_s, "η of {id}");
+    assert_eq!(v["hertz_para"]["E_Pa"].as_f64(), hertz.E_Pa, "E of {id}");
+    assert!(
+        shown["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s == "final"),
+        "{shown}"
+    );
+}
+
+fn last_id(curves: &[(Curve, String)]) -> &str {
+    &curves[curves.len() - 1].1
+}
+
+/// A live fitter, a 12 × 8 map streamed to it: the latest curve's Eapp and
+/// η on the page equal the fit messages, every map pixel is filled,
+/// clicking a pixel shows that curve's values, a settings change without
+/// `--allow-config` is refused with the reason on the page, and a curve's
+/// approach-stage fit is shown at once and replaced by its final fit.
+#[test]
+fn live_page_shows_the_fits_and_the_map() {
+    let Some(mut b) = Browser::start("live_page_shows_the_fits_and_the_map") else {
+        return;
+    };
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _fitter = serve(port, logs.path(), "v1", &[]);
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page connects and the view sees the fitter",
+    );
+    let curves = map_curves(12, 8, 100);
+    let fits = stream(port, "afm1", &curves, 2);
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{}' && \
+             [...document.querySelectorAll('#params .fitblock')].filter(b => b.dataset.stage === 'final').length === 2 && \
+             document.querySelector('#map-info').dataset.filled === '96'",
+            last_id(&curves)
+        ),
+        "the last curve's final fits and a full map",
+    );
+    let shown = b.eval(SHOWN);
+    assert_shows(&shown, last_id(&curves), &fits);
+    let info = b.eval("({...document.querySelector('#map-info').dataset})");
+    assert_eq!(info["filled"], json!("96"));
+    assert_eq!(
+        (info["width"].clone(), info["height"].clone()),
+        (json!("12"), json!("8"))
+    );
+    b.shot("view-live.png", Some("view.png"));
+
+    // Click the pixel at grid (2, 1): that curve and its fits.
+    let at = b.eval("afmView.pixelToClient(2, 1)");
+    b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
+    let clicked = &curves[12 + 2].1;
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{clicked}'"),
+        "the clicked curve",
+    );
+    assert_shows(&b.eval(SHOWN), clicked, &fits);
+    assert_eq!(
+        b.eval("document.querySelector('#follow').hidden"),
+        json!(false)
+    );
+
+    // Read-only by default: the page shows the refusal and its reason.
+    b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
+    b.cmd(json!({"fill": ["#config-token", "0123456789abcdef"]}))
+        .unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    let refusal = b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'refused' && \
+         document.querySelector('#config-result').textContent",
+        "the refusal",
+    );
+    assert!(refusal.as_str().unwrap().contains("read-only"), "{refusal}");
+    let (code, _) = http(
+        &url,
+        "POST",
+        "/api/config",
+        Some(&json!({"token": "", "patch": {"preprocess": {"poisson": 0.4}}})),
+    );
+    assert_eq!(code, 403);
+
+    // A curve arriving segment by segment: the approach-stage fit is shown
+    // at once, then replaced by the final one.
+    let (curve, id) = map_curves(1, 1, 900).remove(0);
+    let rt = runtime();
+    let (client, p) = rt.block_on(async {
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "afm1", T).await;
+        (client, p)
+    });
+    // Back from the clicked curve to the latest one.
+    b.cmd(json!({"clickSel": "#follow"})).unwrap();
+    let segs = SegmentMsg::from_curve(&curve, "afm1", &id, 0);
+    rt.block_on(p.send(&segs[0])).unwrap();
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{id}' && \
+             document.querySelector('#params .fitblock[data-model=kvm]').dataset.stage === 'approach'"
+        ),
+        "the approach-stage fit",
+    );
+    assert!(b
+        .eval("document.querySelector('#params').textContent")
+        .as_str()
+        .unwrap()
+        .contains("approach-stage fit"));
+    for s in &segs[1..] {
+        rt.block_on(p.send(s)).unwrap();
+    }
+    b.wait(
+        &format!(
+            "document.querySelector('#curve-id').dataset.curveId === '{id}' && \
+             [...document.querySelectorAll('#params .fitblock')].every(b => b.dataset.stage === 'final')"
+        ),
+        "the final fit replacing it",
+    );
+    rt.block_on(client.close());
+    let errors = b.cmd(json!({"quit": true})).unwrap();
+    assert_eq!(errors, json!([]), "no script errors on the page");
+}
+
+/// The page survives restarts and keeps what it showed: the fitter is
+/// stopped (the page says so) and started again, then the view itself.
+/// With `--allow-config`, a change with a wrong token is refused and the
+/// token printed at start (in the URL) changes the fitter's pipeline.
+/// Then `afmfit view LOG.mcap` shows the logged fits, with a time slider.
+#[test]
+fn restarts_token_and_recording() {
+    let Some(mut b) = Browser::start("restarts_token_and_recording") else {
+        return;
+    };
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let http_port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let http_addr = format!("127.0.0.1:{http_port}");
+    let fitter = serve(port, logs.path(), "v2", &["--allow-config-changes"]);
+    let args = ["--connect", &ep, "--http", &http_addr, "--allow-config"];
+    let (view1, url) = view(&args);
+    let token = url
+        .split("token=")
+        .nth(1)
+        .expect("URL with the token")
+        .to_string();
+    assert_eq!(token.len(), 32);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the view sees the fitter",
+    );
+    let first = map_curves(3, 2, 200);
+    let fits1 = stream(port, "afm2", &first, 2);
+    b.wait(
+        "document.querySelector('#counts').dataset.count === '6' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "six curves",
+    );
+    // The fitter stops: the page says so and keeps its curves.
+    let log1 = fitter.term();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'down'",
+        "fitter shown disconnected",
+    );
+    assert_eq!(
+        b.eval("document.querySelector('#counts').dataset.count"),
+        json!("6")
+    );
+    // It comes back on the same endpoint: the view reconnects by itself.
+    let _fitter = serve(port, logs.path(), "v2", &[]);
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "fitter shown running again",
+    );
+    let second = map_curves(3, 2, 300);
+    let fits2 = stream(port, "afm2", &second, 2);
+    b.wait(
+        &format!(
+            "document.querySelector('#counts').dataset.count === '12' && \
+             document.querySelector('#curve-id').dataset.curveId === '{}'",
+            last_id(&second)
+        ),
+        "twelve curves after the fitter restart",
+    );
+    assert_shows(&b.eval(SHOWN), last_id(&second), &fits2);
+    // The view restarts: disconnected, then back, nothing lost.
+    drop(view1);
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'disconnected'",
+        "view shown disconnected",
+    );
+    let (_view2, url2) = view(&args);
+    assert_ne!(url2, url, "a new token per start");
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "view reconnected",
+    );
+    assert_eq!(
+        b.eval("document.querySelector('#counts').dataset.count"),
+        json!("12")
+    );
+    // The old token is refused with its reason; the new one is accepted.
+    b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
+    b.cmd(json!({"fill": ["#config-patch", "{\"preprocess\": {\"poisson\": 0.45}}"]}))
+        .unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    let refusal = b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'refused' && \
+         document.querySelector('#config-result').textContent",
+        "the refusal of the old token",
+    );
+    assert!(
+        refusal.as_str().unwrap().contains("wrong token"),
+        "{refusal}"
+    );
+    let token2 = url2.split("token=").nth(1).unwrap().to_string();
+    b.cmd(json!({"fill": ["#config-token", token2]})).unwrap();
+    b.cmd(json!({"clickSel": "#config-apply"})).unwrap();
+    b.wait(
+        "document.querySelector('#config-result').dataset.outcome === 'applied'",
+        "the change applied",
+    );
+    let rt = runtime();
+    let poisson = rt.block_on(async {
+        let c = connected(port, T).await;
+        let p = c.configure("v2", "").await.unwrap();
+        c.close().await;
+        p["preprocess"]["poisson"].clone()
+    });
+    assert_eq!(poisson, json!(0.45));
+
+    // The first run's log, recorded: the same fits, a slider.
+    let log = log1
+        .lines()
+        .last()
+        .expect("serve prints its log file")
+        .to_string();
+    let (_rec, rec_url) = view(&[&log, "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": rec_url })).unwrap();
+    b.wait(
+        &format!(
+            "document.querySelector('#counts').dataset.count === '6' && \
+             !document.querySelector('#slider-bar').hidden && \
+             document.querySelector('#curve-id').dataset.curveId === '{}' && \
+             document.querySelector('#map-info').dataset.filled === '6'",
+            last_id(&first)
+        ),
+        "the recording",
+    );
+    assert_shows(&b.eval(SHOWN), last_id(&first), &fits1);
+    b.eval("(() => { const s = document.querySelector('#time'); s.value = 0; s.dispatchEvent(new Event('input')); })()");
+    let filled = b.wait(
+        "Number(document.querySelector('#map-info').dataset.filled) < 6 && \
+         document.querySelector('#map-info').dataset.filled",
+        "the slider at the start",
+    );
+    assert!(filled.as_str().unwrap().parse::<u32>().unwrap() >= 1);
+    assert_eq!(
+        b.eval("document.querySelector('#map-info').dataset.width"),
+        json!("3")
+    );
+    b.eval("(() => { const s = document.querySelector('#time'); s.value = 600; s.dispatchEvent(new Event('input')); })()");
+    b.shot("view-recording.png", Some("view-recording.png"));
+}
+
+/// A WebSocket client that never reads (nor acknowledges) is dropped and
+/// counted, while a reading one goes on at ≤ 20 frames/s and the fitter keeps fitting and
+/// publishing every curve (nothing shed, nothing dropped by the view).
+#[test]
+fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
+    use futures_util::{SinkExt, StreamExt};
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_view, url) = view(&[
+        "--connect",
+        &ep,
+        "--http",
+        "127.0.0.1:0",
+        "--stall-timeout-s",
+        "1",
+    ]);
+    let ws_url = url
+        .replace("http://", "ws://")
+        .trim_end_matches('/')
+        .to_string()
+        + "/ws";
+    let host = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v3"]) {
+        assert!(t0.elapsed() < T, "the view never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let rt = runtime();
+    rt.block_on(async {
+        // The stalled one: a tiny receive buffer, and it never reads.
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.set_recv_buffer_size(4096).unwrap();
+        let tcp = sock.connect(host.parse().unwrap()).await.unwrap();
+        let (stalled, _) = tokio_tungstenite::client_async(ws_url.as_str(), tcp)
+            .await
+            .unwrap();
+        // The reading one counts frames and acknowledges each, as the
+        // page does.
+        let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
+        let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let counted = std::sync::Arc::clone(&frames);
+        let read_task = tokio::spawn(async move {
+            while let Some(Ok(_)) = reader.next().await {
+                counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
+                if reader.send(ack).await.is_err() {
+                    break;
+                }
+            }
+        });
+        let client = connected(port, T).await;
+        let fits = client.fits("*").await.unwrap();
+        let p = cbor_publisher(&client, "afm3", T).await;
+        let curves = map_curves(20, 10, 1000);
+        let t0 = Instant::now();
+        let mut seq = 0;
+        let mut dropped_at = None;
+        for (i, (c, id)) in curves.iter().enumerate() {
+            for m in SegmentMsg::from_curve(c, "afm3", id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+            if i % 10 == 0 && dropped_at.is_none() {
+                let s = get_json(&url, "/api/stats");
+                if s["stats"]["viewers_dropped"] == json!(1) {
+                    dropped_at = Some(i);
+                }
+            }
+        }
+        let sent_for = t0.elapsed();
+        let got = finals(&fits, curves.len()).await;
+        assert_eq!(got.len(), curves.len());
+        // The drop is counted (wait for it if it came after the last curve).
+        let t1 = Instant::now();
+        loop {
+            let s = get_json(&url, "/api/stats");
+            if s["stats"]["viewers_dropped"] == json!(1) {
+                assert_eq!(s["stats"]["messages_dropped"], json!(0), "{s}");
+                assert!(s["stats"]["viewers_connected"].as_u64() == Some(1), "{s}");
+                break;
+            }
+            assert!(t1.elapsed() < T, "the stalled client was never dropped: {s}");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let status = client.status("v3").await.unwrap();
+        assert_eq!(status.counters.curves_shed, 0);
+        assert_eq!(status.counters.segments_dropped, 0);
+        // The reader got frames all along, at most 20 a second.
+        let n = frames.load(std::sync::atomic::Ordering::Relaxed);
+        let secs = t0.elapsed().as_secs_f64();
+        assert!(n >= 10, "{n} frames in {secs:.1} s");
+        assert!(n as f64 <= 20.0 * secs + 5.0, "{n} frames in {secs:.1} s");
+        eprintln!(
+            "view::stalled: dropped after curve {dropped_at:?} of {} ({:.1} s of sending), reader {n} frames in {secs:.1} s",
+            curves.len(),
+            sent_for.as_secs_f64()
+        );
+        drop(stalled);
+        read_task.abort();
+        client.close().await;
+    });
+}
+
+/// `afmfit view FILE...` fits the files through the pipeline and serves
+/// them: every curve's fits equal the batch pipeline's (checked over the
+/// JSON routes, no browser needed).
+#[test]
+fn files_are_fitted_and_served() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let files: Vec<PathBuf> = [
+        "examples/data/synth_001.csv",
+        "examples/data/synth_002.csv",
+        "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+    ]
+    .iter()
+    .map(|f| root.join(f))
+    .collect();
+    let mut args: Vec<&str> = files.iter().map(|p| p.to_str().unwrap()).collect();
+    args.extend(["--http", "127.0.0.1:0"]);
+    let (_view, url) = view(&args);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["version"].as_u64() < Some(3 * 4) {
+        assert!(t0.elapsed() < T, "the files were not fitted");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let opts = afmfit::daemon::ServeConfig::default().pipeline;
+    for (n, path) in files.iter().enumerate() {
+        let curve = afmfit::formats::read_path(path, &Default::default())
+            .unwrap()
+            .remove(0);
+        let want = afmfit::pipeline::run_curve(&curve, &opts);
+        let got = get_json(&url, &format!("/api/curve?n={n}"));
+        assert_eq!(got["curve_id"], json!(format!("{}#0", curve.source)));
+        for w in &want {
+            let f = got["fits"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|f| f["model"] == json!(w.model))
+                .unwrap_or_else(|| panic!("{got}"));
+            for (key, v) in [
+                ("Eapp_Pa", w.Eapp_Pa),
+                ("eta_Pa_s", w.eta_Pa_s),
+                ("E_Pa", w.E_Pa),
+            ] {
+                assert_eq!(f[key].as_f64(), v, "{} {} {key}", curve.source, w.model);
+            }
+        }
+        let fitted = got["fitted"].as_array().unwrap();
+        assert_eq!(fitted.len(), want.len(), "a fitted curve per model");
+    }
+}
+
+/// `afmfit serve --http` serves the page from the fitter's process: the
+/// URL is printed first and the page's view sees its own fitter.
+#[test]
+fn serve_http_serves_the_page_beside_the_fitter() {
+    let port = free_port();
+    let mut child = Command::new(EXE)
+        .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--id", "v5", "--no-log", "--http", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let fitter = Proc(child);
+    let url = line
+        .strip_prefix("afmfit view: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("serve printed {line:?}"))
+        .to_string();
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v5"]) {
+        assert!(t0.elapsed() < T, "the view never saw its fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (code, cfg) = http(&url, "GET", "/api/config", None);
+    assert_eq!(code, 200);
+    assert_eq!(cfg["fitter"], json!("v5"));
+    assert_eq!(cfg["editable"], json!(false));
+    let _ = fitter.term();
+}
+
+/// The page stays responsive with a 256 × 256 map: 60,000 curves arrive
+/// at once (as a reconnect's snapshot would bring them), then 2,000
+/// curves/s for 3 s (100 per frame at 20 frames/s). Frames are fed into
+/// the page's own frame handler; the time to apply each frame and the time
+/// of each redraw are measured in Chromium (Performance API). Prints the
+/// 95th percentiles (the goal is 50 ms; 24–39 ms measured here, with the
+/// machine's two cores busy with other builds); fails above 100 ms, so a
+/// loaded CI machine does not fail it while a real slowdown does.
+#[test]
+fn a_256_by_256_map_filling_at_2000_curves_per_s_stays_responsive() {
+    let Some(mut b) =
+        Browser::start("a_256_by_256_map_filling_at_2000_curves_per_s_stays_responsive")
+    else {
+        return;
+    };
+    let empty = tempfile::tempdir().unwrap();
+    let (_view, url) = view(&[empty.path().to_str().unwrap(), "--http", "127.0.0.1:0"]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected'",
+        "the page",
+    );
+    let js = r#"(async () => {
+      const A = window.afmView;
+      A.applyFrame({ session: "perf", maps: [{ instrument: "perf", source: "256x256" }] });
+      let n = 0;
+      const rows = (k) => { const out = []; for (let j = 0; j < k; j++, n++) { const i = n % 65536;
+        out.push({ n, map: 0, index: i, id: "p" + n, grid: [i % 256, Math.floor(i / 256)], t_ms: Date.now(),
+          fits: { kvm: { stage: "final", status: "ok", flagged: false, Eapp_Pa: 1000 + ((n * 7919) % 5000),
+            Eu_Pa: 2000, eta_Pa_s: 1, contact_point_m: 1e-6, r2: 0.99 } } }); } return out; };
+      for (let k = 0; k < 60000; k += 8192) A.applyFrame({ rows: rows(Math.min(8192, 60000 - k)) });
+      await new Promise((r) => setTimeout(r, 500));
+      A.frameTimes.length = 0;
+      const apply = [];
+      const t0 = performance.now();
+      while (performance.now() - t0 < 3000) {
+        const t = performance.now();
+        A.applyFrame({ rows: rows(100) });
+        apply.push(performance.now() - t);
+        await new Promise((r) => setTimeout(r, 50));
+      }
+      const p95 = (v) => { const s = v.slice().sort((a, b) => a - b); return s[Math.floor(0.95 * (s.length - 1))] || 0; };
+      return { map_p95_ms: p95(A.drawTimes.map.slice(-20)), history_p95_ms: p95(A.drawTimes.history.slice(-20)), draw_p95_ms: p95(A.frameTimes), draws: A.frameTimes.length, apply_p95_ms: p95(apply), frames: apply.length,
+        filled: Number(document.querySelector('#map-info').dataset.filled) };
+    })()"#;
+    let r = b.eval(js);
+    eprintln!("view::a_256_by_256_map: {r}");
+    assert!(r["filled"].as_u64().unwrap() >= 60_000, "{r}");
+    assert!(r["draw_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
+    assert!(r["apply_p95_ms"].as_f64().unwrap() <= 100.0, "{r}");
+}
+
+/// Over mutual TLS with the access control of
+/// `examples/zenoh/tls-acl.json5`, `afmfit view --zenoh-config
+/// examples/zenoh/viewer-tls.json5` (the `viewer` certificate) sees the
+/// fitter and every fit an instrument's curves give; reading the
+/// configuration is refused to it, with the reason shown.
+#[test]
+fn the_tls_viewer_role_sees_the_fits() {
+    use super::access::{fitter_config, json_path, make_certificates, peer_config};
+    let certs = tempfile::tempdir().unwrap();
+    make_certificates(certs.path(), &["instrument-a", "viewer"]);
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let daemon = rt
+        .block_on(afmfit::daemon::Daemon::start(fitter_config(
+            certs.path(),
+            port,
+            logs.path(),
+        )))
+        .unwrap();
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/zenoh/viewer-tls.json5");
+    let tls = "transport/link/tls";
+    let sets: Vec<String> = [
+        ("root_ca_certificate", "ca.pem"),
+        ("connect_certificate", "viewer.pem"),
+        ("connect_private_key", "viewer-key.pem"),
+    ]
+    .iter()
+    .map(|(k, f)| format!("{tls}/{k}={}", json_path(certs.path(), f)))
+    .collect();
+    let ep = format!("tls/127.0.0.1:{port}");
+    let mut args = vec![
+        "--zenoh-config",
+        example.to_str().unwrap(),
+        "--connect",
+        &ep,
+        "--http",
+        "127.0.0.1:0",
+    ];
+    for s in &sets {
+        args.extend(["--zenoh-set", s.as_str()]);
+    }
+    let (_view, url) = view(&args);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["acl"]) {
+        assert!(t0.elapsed() < T, "the viewer never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let curves = map_curves(2, 2, 500);
+    rt.block_on(async {
+        let inst = afmfit::daemon::client::Client::open(
+            peer_config(certs.path(), port, Some("instrument-a")),
+            "afm",
+        )
+        .await
+        .unwrap();
+        let p = cbor_publisher(&inst, "lab-a", T).await;
+        let mut seq = 0;
+        for (c, id) in &curves {
+            for m in SegmentMsg::from_curve(c, "lab-a", id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        inst.close().await;
+    });
+    let t0 = Instant::now();
+    loop {
+        let finals: usize = (0..curves.len())
+            .map(|n| get_json(&url, &format!("/api/curve?n={n}")))
+            .filter(|c| {
+                c["fits"].as_array().is_some_and(|f| {
+                    f.len() == 2
+                        && f.iter()
+                            .all(|f| f["stage"] == json!("final") && f["status"] == json!("ok"))
+                })
+            })
+            .count();
+        if finals == curves.len() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < T,
+            "{finals} of {} curves with final fits",
+            curves.len()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let (code, refusal) = http(&url, "GET", "/api/config", None);
+    assert_ne!(
+        code, 200,
+        "the viewer may not read the configuration: {refusal}"
+    );
+    assert!(
+        refusal["reason"].as_str().unwrap().contains("acl"),
+        "{refusal}"
+    );
+    rt.block_on(daemon.stop()).unwrap();
+}
