@@ -277,7 +277,7 @@ mod tests {
             (
                 |o| o.preprocess.velocity = Some(f64::NAN),
                 "preprocess.velocity",
-                "NaN",
+                "NaN m/s",
             ),
             (
                 |o| {

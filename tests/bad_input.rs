@@ -121,7 +121,7 @@ fn absurd_metadata_and_missing_calibration() {
     expect_status(
         &curve_with(vec![s.clone()], Metadata::default()),
         "missing_metadata",
-        "--spring-constant",
+        "metadata spring_constant",
     );
     let meta = Metadata {
         spring_constant: Some(-3.0),
@@ -159,7 +159,7 @@ fn absurd_metadata_and_missing_calibration() {
     expect_status(
         &curve_with(vec![v], meta),
         "missing_metadata",
-        "--sensitivity",
+        "metadata sensitivity",
     );
 }
 
@@ -179,7 +179,7 @@ fn non_monotonic_height_and_missing_velocity() {
     for r in r {
         if r.model == "kvm" {
             assert_eq!(r.status, "missing_velocity", "{}", r.reason);
-            assert!(r.reason.contains("--velocity"));
+            assert!(r.reason.contains("preprocess.velocity"), "{}", r.reason);
         } else {
             assert_eq!(r.status, "ok", "{}: {}", r.model, r.reason);
         }

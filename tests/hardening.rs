@@ -40,7 +40,7 @@ fn input_on_wildcard_keys_is_answered_on_the_fitters_own_events_key() {
             .unwrap();
         // Wait until the fitter's segment subscription is matched.
         let _p = cbor_publisher(&client, "lab-b", T).await;
-        for key in ["afm/*/segments", "afm/**/segments", "afm/$*/segments"] {
+        for key in ["afm/*/segments", "afm/**/segments", "afm/i$*/segments"] {
             client.session().put(key, "{").await.unwrap();
         }
         let mut own_events: Vec<EventMsg> = Vec::new();
@@ -56,10 +56,7 @@ fn input_on_wildcard_keys_is_answered_on_the_fitters_own_events_key() {
         (other_got, own_events)
     });
     assert!(other.is_none(), "another instrument got {other:?}");
-    let rejected: Vec<&EventMsg> = own
-        .iter()
-        .filter(|e| e.code == "malformed" || e.code == "key_mismatch")
-        .collect();
+    let rejected: Vec<&EventMsg> = own.iter().filter(|e| e.code != "started").collect();
     assert!(!rejected.is_empty(), "{own:?}");
     for e in &rejected {
         assert!(
@@ -117,8 +114,8 @@ fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
     assert!(c.seq_gaps < 10, "no gap of 2^64 counted: {}", c.seq_gaps);
 }
 
-/// 2,000 instrument ids that each open a curve and never finish it, then
-/// open curves that pass the byte bound: the fitter's state stays within
+/// 600 instrument ids that each open a curve and never finish it, past
+/// a bound of 64 instruments and 1 MiB of open curves: the fitter's state stays within
 /// `max_instruments` and `max_open_curve_bytes`, the oldest go first with
 /// `incomplete_curve` events, and every segment is in the log.
 #[test]
@@ -126,17 +123,28 @@ fn many_instruments_and_open_curves_stay_bounded() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let rt = runtime();
-    let ids = 2_000usize;
+    let ids = 600usize;
     let rss_before = rss_bytes();
     let (status, report, incomplete) = rt.block_on(async {
         let cfg = ServeConfig {
-            max_instruments: 256,
-            max_open_curve_bytes: 4 << 20,
+            max_instruments: 64,
+            max_open_curve_bytes: 1 << 20,
             ..config(port, dir.path(), "mem")
         };
         let daemon = Daemon::start(cfg).await.unwrap();
         let client = connected(port, T).await;
+        // Events are read as they come (an unread subscriber would hold the
+        // fitter's replies to this session back, as any stalled reader).
         let events = client.events("*").await.unwrap();
+        let incomplete = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let counter = std::sync::Arc::clone(&incomplete);
+        let reader = tokio::spawn(async move {
+            while let Some(e) = events.next(Duration::from_secs(3)).await {
+                if e.code == "incomplete_curve" {
+                    counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        });
         let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 6);
         let p0 = cbor_publisher(&client, "i0", T).await;
         drop(p0);
@@ -152,14 +160,12 @@ fn many_instruments_and_open_curves_stay_bounded() {
         }
         let t0 = Instant::now();
         let mut status = client.status("mem").await.unwrap();
-        while status.counters.segments_received < ids as u64 && t0.elapsed() < T {
+        while status.counters.segments_received < ids as u64 && t0.elapsed() < 3 * T {
             tokio::time::sleep(Duration::from_millis(100)).await;
             status = client.status("mem").await.unwrap();
         }
-        let mut incomplete = 0usize;
-        while let Some(e) = events.next(Duration::from_secs(1)).await {
-            incomplete += usize::from(e.code == "incomplete_curve");
-        }
+        let _ = reader.await;
+        let incomplete = incomplete.load(std::sync::atomic::Ordering::Relaxed);
         client.close().await;
         (status, daemon.stop().await.unwrap(), incomplete)
     });

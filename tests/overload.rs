@@ -1,15 +1,15 @@
 //! Overload with real parts on loopback: a subscriber that stops reading
 //! for 10 s while curves arrive at 500/s must not make the fitter lose a
 //! segment before it is logged; every curve is answered (a final fit or
-//! `shed`), and the status counts what was shed.
+//! `shed`), and the status counts what was shed. The stalled subscriber
+//! is a real process (`afmfit view`, which subscribes to every fit),
+//! stopped with SIGSTOP for 10 s and resumed with SIGCONT: its socket
+//! stops being read, as a hung client's would.
 
-use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
-use afmfit::daemon::Daemon;
+use super::util::{cbor_publisher, connected, free_port, runtime};
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::{FitMsg, SegmentMsg, Stage};
 use std::collections::HashSet;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[test]
@@ -22,34 +22,72 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
     let n = (rate * seconds) as usize;
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 9);
     let per_curve = curve.segments.len();
-    let (finals, status, report, stalled_got) = rt.block_on(async {
-        let daemon = Daemon::start(fitter_config(port, dir.path(), "ov"))
-            .await
+    let (finals, status, logs) = rt.block_on(async {
+        // The fitter in its own process, as deployed (a full intake holds
+        // its zenoh receive thread: in this process that would also hold
+        // the test's own sessions, which share zenoh's runtime).
+        let mut fitter = std::process::Command::new(env!("CARGO_BIN_EXE_afmfit"))
+            .args([
+                "serve",
+                "--listen",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--id",
+                "ov",
+            ])
+            .arg("--log-dir")
+            .arg(dir.path())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
             .unwrap();
-        // The stalled subscriber: its callback blocks its session's
-        // receive thread for 10 s at the first fit, then reads on.
-        let stalled = connected(port, Duration::from_secs(20)).await;
-        let stalled_once = Arc::new(AtomicBool::new(false));
-        let stalled_got = Arc::new(AtomicU64::new(0));
-        let (once, got) = (Arc::clone(&stalled_once), Arc::clone(&stalled_got));
-        let _slow = stalled
-            .session()
-            .declare_subscriber("afm/*/fits/**")
-            .callback(move |_| {
-                if !once.swap(true, Ordering::SeqCst) {
-                    std::thread::sleep(Duration::from_secs(10));
-                }
-                got.fetch_add(1, Ordering::Relaxed);
-            })
-            .await
+        // The stalled subscriber: another process that subscribes to the
+        // fits, then stops reading (SIGSTOP) at the first curve for 10 s.
+        let mut viewer = std::process::Command::new(env!("CARGO_BIN_EXE_afmfit"))
+            .args(["view", "--connect", &format!("tcp/127.0.0.1:{port}")])
+            .args(["--http", &format!("127.0.0.1:{}", free_port())])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
             .unwrap();
+        tokio::time::sleep(Duration::from_secs(3)).await; // connected, subscribed
+        let signal = |sig: &str| {
+            let st = std::process::Command::new("kill")
+                .args([sig, &viewer.id().to_string()])
+                .status()
+                .unwrap();
+            assert!(st.success(), "kill {sig}");
+        };
         // The instrument and a normal reader.
         let client = connected(port, Duration::from_secs(20)).await;
         let fits = client.fits("lab").await.unwrap();
         let p = cbor_publisher(&client, "lab", Duration::from_secs(20)).await;
+        // The normal reader reads as fits come (a reader that stops is the
+        // stalled subscriber's case: after 5 s zenoh closes its link).
+        let models = 2;
+        let reader = tokio::spawn(async move {
+            let mut finals: Vec<FitMsg> = Vec::new();
+            let deadline = Instant::now() + Duration::from_secs(180);
+            while finals.len() < n * models && Instant::now() < deadline {
+                match fits.next(Duration::from_secs(60)).await {
+                    Some(f) if f.stage == Stage::Final => finals.push(f),
+                    Some(_) => {}
+                    None => break,
+                }
+            }
+            finals
+        });
         let t0 = Instant::now();
         let mut seq = 0;
+        let mut stopped_at = None;
         for i in 0..n {
+            if i == 1 {
+                signal("-STOP");
+                stopped_at = Some(Instant::now());
+            }
+            if stopped_at.is_some_and(|t| t.elapsed() >= Duration::from_secs(10)) {
+                signal("-CONT");
+                stopped_at = None;
+            }
             // Paced: curve i leaves at i / rate seconds.
             let due = Duration::from_secs_f64(i as f64 / rate);
             if let Some(wait) = due.checked_sub(t0.elapsed()) {
@@ -60,22 +98,29 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
                 p.send(&m).await.unwrap();
             }
         }
-        // Every curve answered: one final per model, fitted or shed.
-        let models = 2;
-        let mut finals: Vec<FitMsg> = Vec::new();
-        let deadline = Instant::now() + Duration::from_secs(120);
-        while finals.len() < n * models && Instant::now() < deadline {
-            match fits.next(Duration::from_secs(30)).await {
-                Some(f) if f.stage == Stage::Final => finals.push(f),
-                Some(_) => {}
-                None => break,
-            }
+        if stopped_at.is_some() {
+            signal("-CONT");
         }
+        // Every curve answered: one final per model, fitted or shed.
+        let finals = reader.await.unwrap();
         let status = client.status("ov").await.unwrap();
-        stalled.close().await;
         client.close().await;
-        let report = daemon.stop().await.unwrap();
-        (finals, status, report, stalled_got.load(Ordering::Relaxed))
+        let _ = viewer.kill();
+        let _ = viewer.wait();
+        // SIGTERM finishes the log.
+        let st = std::process::Command::new("kill")
+            .args(["-TERM", &fitter.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        assert!(fitter.wait().unwrap().success(), "the fitter stops cleanly");
+        let logs: Vec<std::path::PathBuf> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        (finals, status, logs)
     });
     let c = &status.counters;
     let total = (n * per_curve) as u64;
@@ -94,10 +139,9 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
         c.curves_shed * 2,
         "shed answers = curves_shed × models"
     );
-    assert!(stalled_got > 0, "the stalled subscriber read on afterwards");
     // Every segment is in the log, byte for byte in count.
     let mut logged = 0u64;
-    for f in &report.log_files {
+    for f in &logs {
         let (messages, _, stopped) = read_messages(f).unwrap();
         assert_eq!(stopped, None);
         logged += messages

@@ -492,7 +492,7 @@ fn restarts_token_and_recording() {
         json!("6")
     );
     // It comes back on the same endpoint: the view reconnects by itself.
-    let _fitter = serve(port, logs.path(), "v2", &[]);
+    let _fitter = serve(port, logs.path(), "v2", &["--allow-config-changes"]);
     b.wait(
         "document.querySelector('#fitter-state').dataset.state === 'up'",
         "fitter shown running again",
@@ -890,10 +890,10 @@ fn the_tls_viewer_role_sees_the_fits() {
         )
         .await
         .unwrap();
-        let p = cbor_publisher(&inst, "lab-a", T).await;
+        let p = cbor_publisher(&inst, "instrument-a", T).await;
         let mut seq = 0;
         for (c, id) in &curves {
-            for m in SegmentMsg::from_curve(c, "lab-a", id, seq) {
+            for m in SegmentMsg::from_curve(c, "instrument-a", id, seq) {
                 seq += 1;
                 p.send(&m).await.unwrap();
             }

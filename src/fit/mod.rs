@@ -134,7 +134,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
         .filter(|v| v.is_finite() && *v > 0.0 && *v < 1.0)
         .ok_or((
             "missing_velocity",
-            "KVM needs the approach velocity: give --velocity (m/s), or time stamps to estimate it"
+            "KVM needs the approach velocity: set preprocess.velocity (m/s), or give time stamps to estimate it"
                 .to_string(),
         ))?;
     // Seed: the global Ding fit (same data, same free baseline).

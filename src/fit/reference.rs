@@ -85,7 +85,7 @@ pub(crate) fn fit(
     let v = if opts.model == ModelKind::Kvm {
         ind.velocity.filter(|v| *v > 0.0).ok_or((
             "missing_velocity",
-            "KVM needs the approach velocity: give --velocity (m/s)".to_string(),
+            "KVM needs the approach velocity: set preprocess.velocity (m/s)".to_string(),
         ))?
     } else {
         f64::NAN

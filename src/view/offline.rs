@@ -79,8 +79,18 @@ pub fn load_recording(path: &Path, model: &Mutex<Model>) -> Result<u64, ViewErro
 
 /// The files among `paths`, directories searched recursively for the
 /// suffixes the readers know, in name order.
+///
+/// A directory without curve files is not an error here: the page opens
+/// empty (and says so), which a person may fill by fitting files later.
 pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ViewError> {
-    crate::formats::find_files(paths).map_err(|e| ViewError::Source(e.to_string()))
+    match crate::formats::find_files(paths) {
+        Ok(files) => Ok(files),
+        Err(e @ crate::formats::FormatError::NoCurveFiles { .. }) => {
+            tracing::warn!("{e}");
+            Ok(Vec::new())
+        }
+        Err(e) => Err(ViewError::Source(e.to_string())),
+    }
 }
 
 /// Fits every curve of `files` with `opts` and adds the results to the
