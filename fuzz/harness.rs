@@ -217,7 +217,7 @@ fn preprocess_both(curve: &Curve, salt: usize) {
         split: SplitMode::TurningPoint,
         correct_tilt: true,
         contact_point_method: methods[salt % methods.len()],
-        range: if salt % 2 == 0 {
+        range: if salt.is_multiple_of(2) {
             FitRange::RelativeToContact {
                 min: -2e-6,
                 max: 1e-6,

@@ -539,9 +539,10 @@ fn nothing_fitted_or_unreadable_input_exits_non_zero() {
 #[test]
 fn an_empty_table_has_its_header() {
     let mut buf = Vec::new();
-    let mut w = afmfit::output::TableWriter::new(&mut buf, afmfit::output::TableFormat::Tsv);
-    w.flush().expect("flush");
-    drop(w);
+    {
+        let mut w = afmfit::output::TableWriter::new(&mut buf, afmfit::output::TableFormat::Tsv);
+        w.flush().expect("flush");
+    }
     let text = String::from_utf8(buf).expect("utf8");
     assert!(text.starts_with("source\tcurve\tmodel\tstatus\t"), "{text}");
     assert_eq!(text.lines().count(), 1);

@@ -162,7 +162,7 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
         while fields.last().is_some_and(|f| f.is_empty()) {
             fields = &fields[..fields.len() - 1];
         }
-        if fields.len() >= 2 && fields.len() % 2 == 0 {
+        if fields.len() >= 2 && fields.len().is_multiple_of(2) {
             for pair in fields.chunks(2) {
                 if let [k, v] = pair {
                     let (key, unit) = split_key(k);

@@ -246,7 +246,7 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
 
     // Column labels (dimension 1), first entry is the dimension name.
     let label_bytes = &bytes[labels_range.0..labels_range.1];
-    if label_bytes.is_empty() || label_bytes.len() % (cols + 1) != 0 {
+    if label_bytes.is_empty() || !label_bytes.len().is_multiple_of(cols + 1) {
         return Err(bad(format!(
             "{} bytes of column labels for {cols} columns; expected a name and one label per column",
             label_bytes.len()

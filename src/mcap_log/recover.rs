@@ -134,10 +134,12 @@ fn remove_old_originals(dir: &Path, keep: std::time::Duration) {
             .ok()
             .and_then(|t| t.elapsed().ok())
             .is_some_and(|age| age > keep);
-        if is_original && old && recovered_copy_of(&path).is_some() {
-            if fs::remove_file(&path).is_ok() {
-                tracing::info!(file = %path.display(), "removed an unfinished MCAP original kept past its recovery");
-            }
+        if is_original
+            && old
+            && recovered_copy_of(&path).is_some()
+            && fs::remove_file(&path).is_ok()
+        {
+            tracing::info!(file = %path.display(), "removed an unfinished MCAP original kept past its recovery");
         }
     }
 }

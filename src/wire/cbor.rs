@@ -144,7 +144,7 @@ fn json_from_value(v: Value, path: &str) -> Result<serde_json::Value, WireError>
 
 fn column_from_value(v: Value, field: &str) -> Result<Option<Vec<f64>>, WireError> {
     let typed = |bytes: &[u8], width: usize, f: &dyn Fn(&[u8]) -> f64| {
-        if bytes.len() % width != 0 {
+        if !bytes.len().is_multiple_of(width) {
             return Err(malformed(format!(
                 "{field}: typed array of {} bytes is not a whole number of {width}-byte floats",
                 bytes.len()
@@ -390,7 +390,7 @@ mod fast {
             let n = self.len(arg)?;
             let b = self.take(n)?;
             fn floats<const W: usize>(b: &[u8], f: impl Fn([u8; W]) -> f64) -> Option<Vec<f64>> {
-                if b.len() % W != 0 {
+                if !b.len().is_multiple_of(W) {
                     return None;
                 }
                 let mut out = Vec::with_capacity(b.len() / W);
