@@ -2,7 +2,7 @@
 //! solver (default) and the reference Nelder-Mead, results.
 //!
 //! The separable solver (model.md §6) profiles out the linear parameters
-//! ([`problem`]): elastic models search only the contact point (a global
+//! (`problem`): elastic models search only the contact point (a global
 //! grid over the whole fit range, then Brent); KVM searches contact point
 //! and relaxation time (seeded by a global Ding fit, then a 2-D
 //! Nelder-Mead with a smooth bound transform for λ and a final check of
@@ -15,7 +15,7 @@
 //! models (and of KVM at a fixed λ) in `elastic_search`; the KVM search over
 //! contact point and λ in `kvm_search`, with λ's bound transform in
 //! `lambda_map`; the end point both searches return in `optimum`; the 1-D
-//! and 2-D minimisers they use in [`search`].
+//! and 2-D minimisers they use in `search`.
 
 pub(crate) mod contact_sums;
 mod elastic_search;
