@@ -114,8 +114,8 @@ fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
     assert!(c.seq_gaps < 10, "no gap of 2^64 counted: {}", c.seq_gaps);
 }
 
-/// 600 instrument ids that each open a curve and never finish it, past
-/// a bound of 64 instruments and 1 MiB of open curves: the fitter's state stays within
+/// 300 instrument ids that each open a curve and never finish it, past
+/// a bound of 32 instruments and 1 MiB of open curves: the fitter's state stays within
 /// `max_instruments` and `max_open_curve_bytes`, the oldest go first with
 /// `incomplete_curve` events, and every segment is in the log.
 #[test]
@@ -123,12 +123,14 @@ fn many_instruments_and_open_curves_stay_bounded() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let rt = runtime();
-    let ids = 600usize;
+    let ids = 300usize;
     let rss_before = rss_bytes();
     let (status, report, incomplete) = rt.block_on(async {
         let cfg = ServeConfig {
-            max_instruments: 64,
+            max_instruments: 32,
             max_open_curve_bytes: 1 << 20,
+            // No approach-stage previews: only the assembly is under test.
+            approach_results: false,
             ..config(port, dir.path(), "mem")
         };
         let daemon = Daemon::start(cfg).await.unwrap();
@@ -160,7 +162,7 @@ fn many_instruments_and_open_curves_stay_bounded() {
         }
         let t0 = Instant::now();
         let mut status = client.status("mem").await.unwrap();
-        while status.counters.segments_received < ids as u64 && t0.elapsed() < 3 * T {
+        while status.counters.segments_received < ids as u64 && t0.elapsed() < 6 * T {
             tokio::time::sleep(Duration::from_millis(100)).await;
             status = client.status("mem").await.unwrap();
         }

@@ -136,7 +136,8 @@ pub fn read_input(spec: &str, prefix: &str, read: &ReadOptions) -> Result<Input>
     if spec.to_ascii_lowercase().ends_with(".mcap") {
         return Ok(Input::Recorded(from_mcap(path, prefix)?));
     }
-    let curves = read_path(path, read).with_context(|| format!("reading {spec}"))?;
+    // The reader's error names the file and the reason.
+    let curves = read_path(path, read)?;
     Ok(Input::Curves(curves))
 }
 

@@ -57,12 +57,13 @@ pub struct ReadOptions {
 #[non_exhaustive]
 pub enum FormatError {
     /// The file could not be opened or read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (in the message, not also as its source: a
+        /// printed error chain would say it twice).
+        error: std::io::Error,
     },
     /// No reader knows this suffix.
     #[error("{path}: unknown file format (suffix {suffix:?}); known: {}", registry::known_suffixes().join(" "))]
@@ -170,9 +171,9 @@ where
 {
     use rayon::prelude::*;
     let name = path.display().to_string();
-    let io = |source| FormatError::Io {
+    let io = |error| FormatError::Io {
         path: name.clone(),
-        source,
+        error,
     };
     // Known suffix first: an unknown one is refused before any read.
     let claimants = registry::claimants(&name);

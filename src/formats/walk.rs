@@ -42,9 +42,9 @@ pub fn find_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FormatError> {
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), FormatError> {
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|source| FormatError::Io {
+        .map_err(|error| FormatError::Io {
             path: dir.display().to_string(),
-            source,
+            error,
         })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .collect();
