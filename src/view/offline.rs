@@ -182,17 +182,7 @@ pub fn fit_files(
                     }
                 }
             }
-            Err(e) => lock(model).add_event(EventMsg {
-                schema_version: SCHEMA_VERSION,
-                fitter: "afmfit view".into(),
-                time_ns: crate::daemon::now_ns(),
-                level: crate::wire::EventLevel::Warning,
-                code: "read_error".into(),
-                instrument: None,
-                curve_id: None,
-                seq: None,
-                message: e.to_string(),
-            }),
+            Err(e) => lock(model).add_event(read_error(e.to_string())),
         }
     }
     lock(model).progress = Some(format!("{curves} curves fitted from {} files", files.len()));
