@@ -153,10 +153,13 @@ fn many_instruments_and_open_curves_stay_bounded() {
         for i in 0..ids {
             let approach = SegmentMsg::from_curve(&curve, &format!("i{i}"), "open", 0).remove(0);
             let bytes = approach.encode(afmfit::wire::WireEncoding::Cbor);
+            // Block, as instruments publish: put's default (Drop) loses
+            // samples whenever the fitter reads slower than this loop.
             client
                 .session()
                 .put(format!("afm/i{i}/segments"), bytes)
                 .encoding("application/cbor")
+                .congestion_control(zenoh::qos::CongestionControl::Block)
                 .await
                 .unwrap();
         }

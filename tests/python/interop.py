@@ -318,7 +318,11 @@ def run(args, c: Checks) -> None:
         time.sleep(0.5)  # let the subscriptions propagate to the daemon
 
         seg_key = f"{PREFIX}/{INSTRUMENT}/segments"
-        pub = session.declare_publisher(seg_key, encoding=zenoh.Encoding.APPLICATION_JSON)
+        pub = session.declare_publisher(
+            seg_key,
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         for payload, encoding in zip(sent, encodings):
             pub.put(payload, encoding=encoding)
             time.sleep(0.02)
