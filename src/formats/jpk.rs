@@ -1776,7 +1776,7 @@ mod tests {
 
     #[test]
     fn every_shared_file_loads_or_errors() {
-        let Some(dir) = real_file("") else {
+        let Some(dir) = crate::formats::test_support::data_dir() else {
             return;
         };
         let mut n = 0;
@@ -2103,7 +2103,7 @@ mod tests {
     #[test]
     #[ignore]
     fn read_speed() {
-        let Some(dir) = real_file("") else {
+        let Some(dir) = crate::formats::test_support::data_dir() else {
             return;
         };
         let largest = std::fs::read_dir(&dir)
