@@ -111,6 +111,17 @@ fn stream(
     curves: &[(Curve, String)],
     models: usize,
 ) -> HashMap<(String, String), FitMsg> {
+    stream_paced(port, inst, curves, models, Duration::ZERO)
+}
+
+/// [`stream`] with `pace` between curves (a recording that spans time).
+fn stream_paced(
+    port: u16,
+    inst: &str,
+    curves: &[(Curve, String)],
+    models: usize,
+    pace: Duration,
+) -> HashMap<(String, String), FitMsg> {
     let rt = runtime();
     rt.block_on(async {
         let client = connected(port, T).await;
@@ -122,6 +133,7 @@ fn stream(
                 seq += 1;
                 p.send(&m).await.unwrap();
             }
+            tokio::time::sleep(pace).await;
         }
         let finals = finals(&fits, curves.len() * models).await;
         client.close().await;
@@ -475,7 +487,8 @@ fn restarts_token_and_recording() {
         "the view sees the fitter",
     );
     let first = map_curves(3, 2, 200);
-    let fits1 = stream(port, "afm2", &first, 2);
+    // Paced, so that the recording of this run spans time (its slider).
+    let fits1 = stream_paced(port, "afm2", &first, 2, Duration::from_millis(300));
     b.wait(
         "document.querySelector('#counts').dataset.count === '6' && \
          document.querySelector('#fitter-state').dataset.state === 'up'",

@@ -1126,6 +1126,12 @@ fn read_segment(
         Some("extend") => SegmentKind::Approach,
         Some("retract") => SegmentKind::Retract,
         Some("pause") => SegmentKind::Pause,
+        // Microrheology protocols oscillate the tip about a held position
+        // between approach and retract: a held segment for the fitting
+        // (the approach and the retract are as in any curve). Its
+        // frequency and amplitude are not kept yet (the data model has no
+        // named segments).
+        Some("modulation") => SegmentKind::Pause,
         Some(other) => return Err(bad(format!("unknown segment style {other:?}"))),
         None => return Err(bad("no force-segment-header.settings.style".into())),
     };
@@ -1772,6 +1778,31 @@ mod tests {
             close(mean(&s.force), *f, 1e-12);
             close(mean(&s.time), t, 1e-12);
         }
+    }
+
+    /// A force map whose curves have `modulation` segments (pyfmreader's
+    /// test file, MIT): every curve reads, approach first, retract last,
+    /// the modulation segments held between them, and the approach fits.
+    #[test]
+    fn modulation_segments_are_held_segments() {
+        let file = "pyfmreader_map-data-2021.11.05-17.37.44.432.jpk-force-map";
+        let Some(bytes) = crate::formats::test_support::load_format(file) else {
+            return;
+        };
+        let curves = read(file, &bytes, &ReadOptions::default()).expect("the map reads");
+        assert_eq!(curves.len(), 16);
+        for c in &curves {
+            let kinds: Vec<SegmentKind> = c.segments.iter().map(|s| s.kind).collect();
+            assert_eq!(kinds.first(), Some(&SegmentKind::Approach), "{kinds:?}");
+            assert_eq!(kinds.last(), Some(&SegmentKind::Retract), "{kinds:?}");
+            assert!(kinds.len() > 2, "{kinds:?}");
+            assert!(kinds[1..kinds.len() - 1]
+                .iter()
+                .all(|k| *k == SegmentKind::Pause));
+        }
+        let opts = crate::pipeline::PipelineOptions::default();
+        let r = crate::pipeline::run_curve(&curves[0], &opts);
+        assert!(r[0].is_ok(), "{}: {}", r[0].status, r[0].reason);
     }
 
     #[test]

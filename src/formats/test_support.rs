@@ -194,7 +194,7 @@ pub fn load_format(file: &str) -> Option<Vec<u8>> {
     match std::fs::read(&path) {
         Ok(b) => Some(b),
         Err(e) => {
-            eprintln!("SKIP: {test}: {}: {e}", path.display());
+            crate::testing::skip(&test, &format!("{}: {e}", path.display()));
             None
         }
     }
