@@ -68,9 +68,15 @@ fn serve(port: u16, log_dir: &Path, id: &str, extra: &[&str]) -> Proc {
 
 /// `afmfit view ARGS`; returns the process and the URL it printed first.
 fn view(args: &[&str]) -> (Proc, String) {
-    let mut child = Command::new(EXE)
-        .arg("view")
-        .args(args)
+    let mut cmd = Command::new(EXE);
+    cmd.arg("view").args(args);
+    with_page(cmd)
+}
+
+/// Starts `cmd` (`afmfit view` or `afmfit serve --http`) and reads the
+/// page's URL from the first line it prints.
+fn with_page(mut cmd: Command) -> (Proc, String) {
+    let mut child = cmd
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -82,7 +88,7 @@ fn view(args: &[&str]) -> (Proc, String) {
     let url = line
         .strip_prefix("afmfit view: ")
         .and_then(|l| l.split_whitespace().next())
-        .unwrap_or_else(|| panic!("view printed {line:?}"))
+        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
         .to_string();
     (Proc(child), url)
 }
@@ -766,23 +772,10 @@ fn files_are_fitted_and_served() {
 #[test]
 fn serve_http_serves_the_page_beside_the_fitter() {
     let port = free_port();
-    let mut child = Command::new(EXE)
-        .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--id", "v5", "--no-log", "--http", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let fitter = Proc(child);
-    let url = line
-        .strip_prefix("afmfit view: ")
-        .and_then(|l| l.split_whitespace().next())
-        .unwrap_or_else(|| panic!("serve printed {line:?}"))
-        .to_string();
+    let mut cmd = Command::new(EXE);
+    cmd.args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--id", "v5", "--no-log", "--http", "127.0.0.1:0"]);
+    let (fitter, url) = with_page(cmd);
     let t0 = Instant::now();
     while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v5"]) {
         assert!(t0.elapsed() < T, "the view never saw its fitter");

@@ -53,7 +53,14 @@ pub(super) fn channel_id(
         message_encoding: message_encoding.to_owned(),
         schema,
     };
-    let id = add_channel(&mut f.writer, &key)?;
+    let id = register(f, &key)?;
+    known.push(key);
+    Ok(id)
+}
+
+/// Adds the channel `key` to the file `f` and records the id it got.
+pub(super) fn register(f: &mut OpenFile, key: &ChannelKey) -> Result<u16, mcap::McapError> {
+    let id = add_channel(&mut f.writer, key)?;
     f.channels
         .entry(key.topic.clone())
         .or_default()
@@ -62,7 +69,6 @@ pub(super) fn channel_id(
             schema: key.schema.clone(),
             id,
         });
-    known.push(key);
     Ok(id)
 }
 

@@ -14,7 +14,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions};
 
 use super::super::{LogError, LogRecord, SchemaSpec};
-use super::channels::{add_channel, channel_id, ChannelKey, ChannelSlot};
+use super::channels::{channel_id, register, ChannelKey, ChannelSlot};
 use super::counting_file::CountingFile;
 use super::naming::create_unique_file;
 use super::sync::{sync_and_record, SyncJob, Syncer};
@@ -389,15 +389,7 @@ impl State {
             last_flush: Instant::now(),
         };
         for key in &self.known_channels {
-            let id = add_channel(&mut open.writer, key).map_err(mcap_err)?;
-            open.channels
-                .entry(key.topic.clone())
-                .or_default()
-                .push(ChannelSlot {
-                    message_encoding: key.message_encoding.clone(),
-                    schema: key.schema.clone(),
-                    id,
-                });
+            register(&mut open, key).map_err(mcap_err)?;
         }
         Ok(open)
     }
