@@ -75,7 +75,7 @@ fn bench_pipeline(c: &mut Criterion) {
         seq: 1,
         received_ns: 1,
         fitted_ns: 2,
-        result,
+        result: result.into(),
     };
     g.bench_function("fit_message_json", |b| b.iter(|| serde_json::to_vec(&msg)));
     g.finish();

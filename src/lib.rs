@@ -26,7 +26,7 @@
 //!
 //! ```
 //! use afmfit::pipeline::{run_curve, PipelineOptions};
-//! use afmfit::fit::FitOptions;
+//! use afmfit::fit::{FitOptions, Params, Status};
 //! use afmfit::models::ModelKind;
 //! use afmfit::synth::{synthesize, SynthParams};
 //!
@@ -37,9 +37,12 @@
 //! };
 //! let results = run_curve(&curve, &opts);
 //! let kvm = &results[0];
-//! assert_eq!(kvm.status, "ok");
-//! let eapp = kvm.Eapp_Pa.unwrap();
-//! assert!(eapp > 1000.0 && eapp < 3000.0);
+//! assert_eq!(kvm.status, Status::Ok);
+//! let Some(Params::Kvm(p)) = kvm.params else { panic!("a KVM fit") };
+//! assert!(p.eapp_pa.value > 1000.0 && p.eapp_pa.value < 3000.0);
+//! // The flat row the tables and the wire carry, field names with units:
+//! let row = afmfit::fit::FitRow::from(kvm);
+//! assert_eq!(row.Eapp_Pa, Some(p.eapp_pa.value));
 //! ```
 #![warn(missing_docs)]
 // Dense small-matrix code reads best with explicit indices.
@@ -87,7 +90,7 @@ pub mod logging;
 pub mod plots;
 
 pub use curve::Curve;
-pub use fit::{FitOptions, FitResult};
+pub use fit::{FitOptions, FitResult, FitRow, Status};
 #[cfg(feature = "readers")]
 pub use formats::{read_path, ReadOptions};
 pub use models::ModelKind;

@@ -4,7 +4,7 @@
 //! written in full precision (shortest round-trip form); missing values
 //! are empty (CSV/TSV) or `null` (JSON).
 
-use crate::fit::FitResult;
+use crate::fit::{FitResult, FitRow};
 use std::io::Write;
 
 /// Output table format.
@@ -31,7 +31,7 @@ impl TableFormat {
 }
 
 /// One output row: where the curve came from and its fit.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Row {
     /// The input path as given.
     pub source: String,
@@ -56,12 +56,11 @@ pub struct Provenance {
     pub options: String,
 }
 
-fn fields(row: &Row) -> serde_json::Map<String, serde_json::Value> {
-    let mut m = match serde_json::to_value(&row.fit) {
+fn fields_of(fit: &FitRow, p: &Provenance) -> serde_json::Map<String, serde_json::Value> {
+    let mut m = match serde_json::to_value(fit) {
         Ok(serde_json::Value::Object(m)) => m,
         _ => serde_json::Map::new(),
     };
-    let p = &row.provenance;
     m.insert("position_x_m".into(), p.position_x_m.into());
     m.insert("position_y_m".into(), p.position_y_m.into());
     m.insert("grid_x".into(), p.grid_index.map(|g| g.0).into());
@@ -90,12 +89,29 @@ impl<W: Write> TableWriter<W> {
 
     /// Writes one row (and the header before the first one).
     pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
-        let map = fields(row);
+        self.write_flat(
+            &row.source,
+            row.curve,
+            &FitRow::from(&row.fit),
+            &row.provenance,
+        )
+    }
+
+    /// Writes one row of a fit already flat (a fit message read from a
+    /// log): `source` path, `curve` index within the file.
+    pub fn write_flat(
+        &mut self,
+        source: &str,
+        curve: usize,
+        fit: &FitRow,
+        provenance: &Provenance,
+    ) -> std::io::Result<()> {
+        let map = fields_of(fit, provenance);
         match self.format {
             TableFormat::JsonLines => {
                 let mut obj = serde_json::Map::new();
-                obj.insert("source".into(), row.source.clone().into());
-                obj.insert("curve".into(), row.curve.into());
+                obj.insert("source".into(), source.into());
+                obj.insert("curve".into(), curve.into());
                 obj.extend(map);
                 serde_json::to_writer(&mut self.out, &obj)?;
                 self.out.write_all(b"\n")
@@ -115,7 +131,7 @@ impl<W: Write> TableWriter<W> {
                     w.write_record(&head)?;
                     self.header_written = true;
                 }
-                let mut rec = vec![row.source.clone(), row.curve.to_string()];
+                let mut rec = vec![source.to_string(), curve.to_string()];
                 rec.extend(map.values().map(|v| match v {
                     serde_json::Value::Null => String::new(),
                     serde_json::Value::String(s) => s.clone(),
@@ -170,7 +186,11 @@ impl<W: Write> TableWriter<W> {
             b'\t'
         };
         let mut head = vec!["source".to_string(), "curve".to_string()];
-        head.extend(fields(&Row::default()).keys().cloned());
+        head.extend(
+            fields_of(&FitRow::default(), &Provenance::default())
+                .keys()
+                .cloned(),
+        );
         let mut w = csv::WriterBuilder::new()
             .delimiter(sep)
             .from_writer(&mut self.out);
@@ -215,19 +235,19 @@ pub fn write_summary(rows: &[Row], out: &mut impl Write) -> std::io::Result<()> 
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| r.source.clone());
         let notes = if f.is_ok() {
-            f.flags.clone()
+            f.flags.to_string()
         } else {
             f.reason.clone()
         };
         lines.push([
             file,
             r.curve.to_string(),
-            f.model.clone(),
-            f.status.clone(),
-            kpa(f.Eapp_Pa.or(f.E_Pa)),
-            kpa(f.Eu_Pa),
-            num(f.eta_Pa_s, 1.0, 3),
-            num(f.contact_point_m, 1e6, 4),
+            f.model.key().to_string(),
+            f.status.code().to_string(),
+            kpa(f.modulus_pa()),
+            kpa(f.kvm().map(|p| p.eu_pa.value)),
+            num(f.kvm().map(|p| p.eta_pa_s.value), 1.0, 3),
+            num(f.contact_point_m.map(|c| c.value), 1e6, 4),
             notes,
         ]);
     }
@@ -260,15 +280,28 @@ pub fn write_summary(rows: &[Row], out: &mut impl Write) -> std::io::Result<()> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fit::{Estimate, KvmParams, Params, Status};
+    use crate::models::ModelKind;
 
     #[test]
     fn summary_shows_units_and_reasons() {
-        let mut ok = FitResult::failed("kvm", "ok", "");
-        ok.Eapp_Pa = Some(2500.0);
-        ok.Eu_Pa = Some(3000.0);
-        ok.eta_Pa_s = Some(0.5);
-        ok.contact_point_m = Some(1.5e-6);
-        let bad = FitResult::failed("hertz_para", "no_contact", "x.csv#0: the force never rises");
+        let est = |v| Estimate::new(v, None);
+        let mut ok = FitResult::failed(ModelKind::Kvm, Status::Ok, "");
+        ok.params = Some(Params::Kvm(KvmParams {
+            e0_pa: est(2000.0),
+            e1_pa: est(1000.0),
+            eta_pa_s: est(0.5),
+            lambda_s: est(0.1),
+            t_ind_s: est(0.2),
+            eu_pa: est(3000.0),
+            eapp_pa: est(2500.0),
+        }));
+        ok.contact_point_m = Some(est(1.5e-6));
+        let bad = FitResult::failed(
+            ModelKind::HertzPara,
+            Status::NoContact,
+            "x.csv#0: the force never rises",
+        );
         let rows = [
             Row {
                 source: "dir/x.csv".into(),
@@ -302,8 +335,10 @@ mod tests {
     fn write_many_writes_what_write_writes() {
         let rows: Vec<Row> = (0..1500)
             .map(|i| {
-                let mut fit = FitResult::failed("hertz_para", "ok", "");
-                fit.E_Pa = Some(1000.0 + i as f64);
+                let mut fit = FitResult::failed(ModelKind::HertzPara, Status::Ok, "");
+                fit.params = Some(Params::Elastic {
+                    e_pa: Estimate::new(1000.0 + i as f64, Some(1.0)),
+                });
                 Row {
                     source: format!("m{}.csv", i % 7),
                     curve: i,

@@ -2,13 +2,9 @@
 //! model → results. Synchronous and free of I/O.
 
 use crate::curve::Curve;
-use crate::fit::{fit, FitOptions, FitResult};
+use crate::fit::{fit, FitOptions, FitResult, Flag, Status};
 use crate::preprocess::{preprocess, FitRange, Indentation, PreprocessOptions};
 use serde::{Deserialize, Serialize};
-
-/// Flag of a result whose tip radius was neither given nor in the file:
-/// the default 2.5 µm was used, and the modulus depends on it.
-pub const TIP_RADIUS_DEFAULT: &str = "tip_radius_default";
 
 /// Everything that decides a result: preprocessing, then one fit per entry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,8 +32,8 @@ impl Default for PipelineOptions {
 /// use afmfit::pipeline::{run_curve, PipelineOptions};
 /// use afmfit::synth::{synthesize, SynthParams};
 /// let results = run_curve(&synthesize(&SynthParams::default(), 3), &PipelineOptions::default());
-/// assert_eq!(results[0].model, "kvm");
-/// assert_eq!(results[0].status, "ok");
+/// assert_eq!(results[0].model, afmfit::ModelKind::Kvm);
+/// assert_eq!(results[0].status, afmfit::fit::Status::Ok);
 /// ```
 pub fn run_curve(curve: &Curve, opts: &PipelineOptions) -> Vec<FitResult> {
     run_curve_keep(curve, opts).results
@@ -63,7 +59,7 @@ pub fn run_curve_keep(curve: &Curve, opts: &PipelineOptions) -> CurveFits {
                 .map(|f| {
                     let mut r = fit_with_range(&ind, f, &opts.preprocess.range);
                     if ind.tip_radius_defaulted && f.model.uses_tip_radius() {
-                        r.flag(TIP_RADIUS_DEFAULT);
+                        r.flag(Flag::TipRadiusDefault);
                     }
                     r
                 })
@@ -75,7 +71,7 @@ pub fn run_curve_keep(curve: &Curve, opts: &PipelineOptions) -> CurveFits {
             results: opts
                 .fits
                 .iter()
-                .map(|f| FitResult::failed(f.model.key(), e.code(), e.to_string()))
+                .map(|f| FitResult::failed(f.model, Status::from(&e), e.to_string()))
                 .collect(),
         },
     }
@@ -92,7 +88,7 @@ pub fn fit_with_range(ind: &Indentation, opts: &FitOptions, range: &FitRange) ->
         let mut local = ind.clone();
         let mut total = r.fit_time_s;
         for _ in 0..3 {
-            let Some(c) = r.contact_point_m.filter(|_| r.is_ok()) else {
+            let Some(c) = r.contact_point_m.filter(|_| r.is_ok()).map(|c| c.value) else {
                 break;
             };
             local.range = ((c + min) * k, (c + max) * k);

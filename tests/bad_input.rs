@@ -2,7 +2,7 @@
 //! names the curve, never a panic; a batch goes on with the next curve.
 
 use afmfit::curve::{Curve, Metadata, Segment, SegmentKind};
-use afmfit::fit::FitOptions;
+use afmfit::fit::{EtaSource, FitOptions, Flag, Status};
 use afmfit::models::ModelKind;
 use afmfit::pipeline::{run_curve, PipelineOptions};
 use afmfit::synth::{synthesize, SynthParams};
@@ -26,7 +26,7 @@ fn curve_with(segments: Vec<Segment>, meta: Metadata) -> Curve {
     }
 }
 
-fn expect_status(curve: &Curve, status: &str, words: &str) {
+fn expect_status(curve: &Curve, status: Status, words: &str) {
     for r in run_curve(curve, &all_models()) {
         assert_eq!(r.status, status, "{}: {} ({})", r.model, r.status, r.reason);
         assert!(
@@ -58,7 +58,7 @@ fn ramp(n: usize) -> Segment {
 fn empty_and_one_point_segments() {
     expect_status(
         &curve_with(vec![], Metadata::default()),
-        "no_approach",
+        Status::NoApproach,
         "no approach",
     );
     expect_status(
@@ -66,12 +66,12 @@ fn empty_and_one_point_segments() {
             vec![Segment::new(SegmentKind::Approach)],
             Metadata::default(),
         ),
-        "empty",
+        Status::Empty,
         "empty",
     );
     expect_status(
         &curve_with(vec![ramp(1)], Metadata::default()),
-        "too_few_points",
+        Status::TooFewPoints,
         "1 finite point",
     );
 }
@@ -82,7 +82,7 @@ fn nan_everywhere_and_partly() {
     s.force.iter_mut().for_each(|f| *f = f64::NAN);
     expect_status(
         &curve_with(vec![s], Metadata::default()),
-        "empty",
+        Status::Empty,
         "0 finite",
     );
     // Some NaN samples are dropped, the rest fits.
@@ -97,7 +97,7 @@ fn nan_everywhere_and_partly() {
             ..PipelineOptions::default()
         },
     );
-    assert_eq!(r[0].status, "ok", "{}", r[0].reason);
+    assert_eq!(r[0].status, Status::Ok, "{}", r[0].reason);
 }
 
 #[test]
@@ -107,7 +107,7 @@ fn no_contact() {
         *f = 1e-12 * ((i * 7919) % 13) as f64; // flat noise
     }
     for r in run_curve(&curve_with(vec![s], Metadata::default()), &all_models()) {
-        assert_eq!(r.status, "no_contact", "{}: {}", r.model, r.reason);
+        assert_eq!(r.status, Status::NoContact, "{}: {}", r.model, r.reason);
         assert!(r.reason.contains("baseline noise"), "{}", r.reason);
     }
 }
@@ -120,7 +120,7 @@ fn absurd_metadata_and_missing_calibration() {
     s.force.clear();
     expect_status(
         &curve_with(vec![s.clone()], Metadata::default()),
-        "missing_metadata",
+        Status::MissingMetadata,
         "metadata spring_constant",
     );
     let meta = Metadata {
@@ -129,7 +129,7 @@ fn absurd_metadata_and_missing_calibration() {
     };
     expect_status(
         &curve_with(vec![s.clone()], meta),
-        "absurd_metadata",
+        Status::AbsurdMetadata,
         "spring constant",
     );
     let meta = Metadata {
@@ -139,7 +139,7 @@ fn absurd_metadata_and_missing_calibration() {
     };
     expect_status(
         &curve_with(vec![s.clone()], meta),
-        "absurd_metadata",
+        Status::AbsurdMetadata,
         "tip radius",
     );
     let meta = Metadata {
@@ -147,7 +147,11 @@ fn absurd_metadata_and_missing_calibration() {
         speed_approach: Some(250.0),
         ..Metadata::default()
     };
-    expect_status(&curve_with(vec![s], meta), "absurd_metadata", "velocity");
+    expect_status(
+        &curve_with(vec![s], meta),
+        Status::AbsurdMetadata,
+        "velocity",
+    );
     // Volts need a sensitivity too.
     let mut v = ramp(400);
     v.deflection_volts = v.force.iter().map(|f| f / 0.05 / 50e-9).collect();
@@ -158,7 +162,7 @@ fn absurd_metadata_and_missing_calibration() {
     };
     expect_status(
         &curve_with(vec![v], meta),
-        "missing_metadata",
+        Status::MissingMetadata,
         "metadata sensitivity",
     );
 }
@@ -169,7 +173,7 @@ fn non_monotonic_height_and_missing_velocity() {
     s.tip_position.reverse();
     expect_status(
         &curve_with(vec![s], Metadata::default()),
-        "non_monotonic",
+        Status::NonMonotonic,
         "does not decrease",
     );
     // KVM without time stamps or a velocity cannot run; elastic models can.
@@ -177,11 +181,11 @@ fn non_monotonic_height_and_missing_velocity() {
     s.time.clear();
     let r = run_curve(&curve_with(vec![s], Metadata::default()), &all_models());
     for r in r {
-        if r.model == "kvm" {
-            assert_eq!(r.status, "missing_velocity", "{}", r.reason);
+        if r.model == ModelKind::Kvm {
+            assert_eq!(r.status, Status::MissingVelocity, "{}", r.reason);
             assert!(r.reason.contains("preprocess.velocity"), "{}", r.reason);
         } else {
-            assert_eq!(r.status, "ok", "{}: {}", r.model, r.reason);
+            assert_eq!(r.status, Status::Ok, "{}: {}", r.model, r.reason);
         }
     }
 }
@@ -192,7 +196,7 @@ fn mismatched_columns_and_garbage_never_panic() {
     s.time.truncate(10);
     expect_status(
         &curve_with(vec![s], Metadata::default()),
-        "length_mismatch",
+        Status::LengthMismatch,
         "disagree",
     );
     // Deterministic garbage: huge, tiny, negative, infinite values.
@@ -226,7 +230,11 @@ fn retract_without_usable_jump_still_fits() {
     c.segments[1].force.truncate(2);
     c.segments[1].height_measured.truncate(2);
     let r = &run_curve(&c, &PipelineOptions::default())[0];
-    assert_eq!(r.status, "ok", "{}", r.reason);
-    assert!(r.flags.contains("eta_jump_unavailable"), "{}", r.flags);
-    assert_eq!(r.eta_mode.as_deref(), Some("fit"));
+    assert_eq!(r.status, Status::Ok, "{}", r.reason);
+    assert!(
+        r.flags.contains(&Flag::EtaJumpUnavailable(String::new())),
+        "{}",
+        r.flags
+    );
+    assert_eq!(r.eta_source, Some(EtaSource::Fit));
 }

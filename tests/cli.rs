@@ -185,6 +185,7 @@ fn cli_and_library_give_identical_numbers() {
         },
     )
     .remove(0);
+    let lib = afmfit::fit::FitRow::from(lib);
     assert_eq!(get("E_Pa").parse::<f64>().expect("E"), lib.E_Pa.expect("E"));
     assert_eq!(
         get("contact_point_m").parse::<f64>().expect("cp"),

@@ -112,8 +112,8 @@ fn map_curves_fit() {
     for (n, c) in curves.iter().enumerate() {
         let w = map_curve(&spec, n as u64).unwrap();
         let results = afmfit::pipeline::run_curve(c, &opts);
-        assert!(results.iter().all(|r| r.status == "ok"), "curve {n}");
-        let eapp = results[0].Eapp_Pa.unwrap();
+        assert!(results.iter().all(|r| r.is_ok()), "curve {n}");
+        let eapp = results[0].modulus_pa().unwrap();
         let truth = afmfit::synth_jpk::true_apparent_modulus(&w);
         assert!(
             (eapp / truth - 1.0).abs() < 0.25,

@@ -155,15 +155,10 @@ fn batch_agrees_with_nanite_on_real_files() {
         };
         let r = fit_with_range(&ind, &opts.fits[0], &opts.preprocess.range);
         assert!(r.is_ok(), "{label}: {} {}", r.status, r.reason);
-        let ours = if model == ModelKind::Kvm {
-            r.Eapp_Pa
-        } else {
-            r.E_Pa
-        }
-        .expect("modulus");
+        let ours = r.modulus_pa().expect("modulus");
         let nanite = num(&row[theirs_field]);
         let rel = (ours - nanite) / nanite.abs();
-        let chi2_ratio = r.chi2_N2.expect("chi2") / num(&row["chi_sqr"]);
+        let chi2_ratio = r.chi2_n2.expect("chi2") / num(&row["chi_sqr"]);
         let verdict = if rel.abs() <= 0.02 {
             Verdict::Agree
         } else if chi2_ratio < 1.0 - 1e-3 {

@@ -70,7 +70,7 @@ fn chi2_never_above_nanite_on_its_objective() {
             num(&row["n_fit_points"]) as usize,
             "{label}: same fit points"
         );
-        let ratio = r.chi2_N2.unwrap_or(f64::NAN) / nanite_chi2;
+        let ratio = r.chi2_n2.unwrap_or(f64::NAN) / nanite_chi2;
         if ratio.is_nan() || ratio > 1.0 + 1e-4 {
             worse.push(format!("{label}: ratio {ratio}"));
         }

@@ -16,7 +16,9 @@ fn separable_never_worse_than_reference_nelder_mead() {
         let ind = preprocess(&curve, &PreprocessOptions::default()).expect("preprocesses");
         // η as the default `eta = jump` measures it, then fixed for both
         // solvers (the reference fits every parameter it is not given).
-        let eta_jump = fit(&ind, &FitOptions::for_model(ModelKind::Kvm)).eta_Pa_s;
+        let eta_jump = fit(&ind, &FitOptions::for_model(ModelKind::Kvm))
+            .kvm()
+            .map(|p| p.eta_pa_s.value);
         assert!(eta_jump.is_some(), "seed {seed}: no jump viscosity");
         for (model, eta_fixed) in [
             (ModelKind::HertzPara, None),
@@ -44,13 +46,13 @@ fn separable_never_worse_than_reference_nelder_mead() {
                 fast.reason,
                 slow.reason
             );
-            assert_eq!(slow.solver, "nelder_mead");
+            assert_eq!(slow.solver, Some(Solver::NelderMead));
             assert!(
                 slow.evaluations > 10,
                 "{model} seed {seed}: the Nelder-Mead must actually search ({} evaluations)",
                 slow.evaluations
             );
-            let ratio = fast.chi2_N2.unwrap_or(f64::NAN) / slow.chi2_N2.unwrap_or(f64::NAN);
+            let ratio = fast.chi2_n2.unwrap_or(f64::NAN) / slow.chi2_n2.unwrap_or(f64::NAN);
             let eta = if eta_fixed.is_some() {
                 " (eta fixed)"
             } else {

@@ -5,10 +5,21 @@
 //! contact-point weighting unless stated.
 
 use super::util::{read_table, shared, shipped};
-use afmfit::fit::{fit, FitOptions, FitResult, FixedParams};
+use afmfit::fit::{FitOptions, FitRow, FixedParams};
 use afmfit::formats::{read_path, ReadOptions};
 use afmfit::models::ModelKind;
-use afmfit::pipeline::fit_with_range;
+/// The flat row of a fit: these tests compare the table's numbers.
+fn fit(ind: &afmfit::preprocess::Indentation, opts: &FitOptions) -> FitRow {
+    FitRow::from(afmfit::fit::fit(ind, opts))
+}
+
+fn fit_with_range(
+    ind: &afmfit::preprocess::Indentation,
+    opts: &FitOptions,
+    range: &afmfit::preprocess::FitRange,
+) -> FitRow {
+    FitRow::from(afmfit::pipeline::fit_with_range(ind, opts, range))
+}
 use afmfit::preprocess::contact_point::deviation_from_baseline;
 use afmfit::preprocess::{
     preprocess, FitRange, GeometryOptions, Indentation, PreprocessOptions, SplitMode,
@@ -181,7 +192,7 @@ fn weighted_fit_with_fixed_baseline_matches_nanite() {
 /// nanite's comparisons with the JPK data processing software: approach
 /// after compute_tip_position + correct_force_offset, cropped to its last
 /// 3·(N − idp) points, baseline fixed at 0, no weighting.
-fn jpk_dp(model: ModelKind, geometry: GeometryOptions, radius: f64) -> FitResult {
+fn jpk_dp(model: ModelKind, geometry: GeometryOptions, radius: f64) -> FitRow {
     let curve = spot3();
     let mut ind = preprocess(
         &curve,

@@ -47,7 +47,7 @@ fn curves() -> Vec<Curve> {
 }
 
 /// Every field but the wall time of the fit.
-fn same_result(a: &afmfit::fit::FitResult, b: &afmfit::fit::FitResult) -> bool {
+fn same_result(a: &afmfit::fit::FitRow, b: &afmfit::fit::FitRow) -> bool {
     let (mut a, mut b) = (a.clone(), b.clone());
     a.fit_time_s = 0.0;
     b.fit_time_s = 0.0;
@@ -115,9 +115,12 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
         "every curve and model got a final fit"
     );
     // Equal to the batch pipeline.
-    let batch: HashMap<(String, String), Vec<afmfit::fit::FitResult>> = curves
+    let batch: HashMap<(String, String), Vec<afmfit::fit::FitRow>> = curves
         .iter()
-        .map(|c| ((c.source.clone(), c.index.to_string()), run_curve(c, &opts)))
+        .map(|c| {
+            let rows = run_curve(c, &opts).iter().map(Into::into).collect();
+            ((c.source.clone(), c.index.to_string()), rows)
+        })
         .collect();
     for f in &finals {
         let key = (f.source.clone().unwrap(), f.curve_index.to_string());

@@ -3,7 +3,7 @@
 //! settings, and of the noise-free curves.
 
 use super::util::{median, num, read_table, shared};
-use afmfit::fit::{EtaMode, FitOptions, FitResult};
+use afmfit::fit::{EtaMode, FitOptions, FitRow as FitResult};
 use afmfit::formats::{read_path, ReadOptions};
 use afmfit::models::ModelKind;
 use afmfit::pipeline::{run_curve, PipelineOptions};
@@ -35,7 +35,7 @@ fn fit_all(
                     }
                 }
             }
-            let r = run_curve(&curve, &opts).remove(0);
+            let r = FitResult::from(run_curve(&curve, &opts).remove(0));
             (t, r)
         })
         .collect()
@@ -105,7 +105,10 @@ fn kvm_defaults_recover_eapp_eu_eta_and_contact_point() {
         let s = r.lambda_s.unwrap_or(f64::NAN) / r.t_ind_s.unwrap_or(f64::NAN);
         let near =
             (s / 0.2).ln().abs() < 0.005 * 50f64.ln() || (s / 10.0).ln().abs() < 0.005 * 50f64.ln();
-        let flagged = r.has_flag("lambda_at_lower_bound") || r.has_flag("lambda_at_upper_bound");
+        let flagged = r
+            .flags
+            .split(';')
+            .any(|f| f == "lambda_at_lower_bound" || f == "lambda_at_upper_bound");
         assert_eq!(
             near, flagged,
             "{}: lambda/t_ind {s} flags {:?}",

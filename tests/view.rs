@@ -744,7 +744,10 @@ fn files_are_fitted_and_served() {
         let curve = afmfit::formats::read_path(path, &Default::default())
             .unwrap()
             .remove(0);
-        let want = afmfit::pipeline::run_curve(&curve, &opts);
+        let want: Vec<afmfit::fit::FitRow> = afmfit::pipeline::run_curve(&curve, &opts)
+            .iter()
+            .map(Into::into)
+            .collect();
         let got = get_json(&url, &format!("/api/curve?n={n}"));
         assert_eq!(got["curve_id"], json!(format!("{}#0", curve.source)));
         for w in &want {

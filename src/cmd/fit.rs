@@ -4,6 +4,7 @@
 //! header even when it has no row.
 
 use super::args::{advise, pipeline_options, PipelineArgs, ReadArgs};
+use afmfit::fit::{Flag, Status};
 use afmfit::formats::{find_files, read_path_each, ReadOptions};
 use afmfit::models::ModelKind;
 use afmfit::output::{Provenance, Row, TableFormat, TableWriter};
@@ -67,7 +68,7 @@ fn fit_file(
             .map(|(k, f)| Row {
                 source: source.clone(),
                 curve,
-                fit: afmfit::fit::FitResult::failed(f.model.key(), "read_error", e.to_string()),
+                fit: afmfit::fit::FitResult::failed(f.model, Status::ReadError, e.to_string()),
                 provenance: provenance(None, k),
             })
             .collect()
@@ -173,7 +174,7 @@ pub fn run(mut a: FitArgs) -> Result<()> {
     let outcome = Outcome::of(&all);
     let defaulted: std::collections::HashSet<(&str, usize)> = all
         .iter()
-        .filter(|r| r.fit.has_flag(afmfit::pipeline::TIP_RADIUS_DEFAULT))
+        .filter(|r| r.fit.flags.contains(&Flag::TipRadiusDefault))
         .map(|r| (r.source.as_str(), r.curve))
         .collect();
     if !defaulted.is_empty() {
@@ -228,7 +229,7 @@ impl Outcome {
         let ok = rows.iter().filter(|r| r.fit.is_ok()).count();
         let mut unreadable: Vec<(&str, usize)> = rows
             .iter()
-            .filter(|r| r.fit.status == "read_error")
+            .filter(|r| r.fit.status == Status::ReadError)
             .map(|r| (r.source.as_str(), r.curve))
             .collect();
         unreadable.dedup();

@@ -125,12 +125,12 @@ pub fn run(a: LogArgs) -> Result<()> {
                     (export.as_mut(), serde_json::from_slice::<FitMsg>(&m.data))
                 {
                     if a.all_stages || f.stage == Stage::Final {
-                        w.write(&Row {
-                            source: f.source.clone().unwrap_or_default(),
-                            curve: f.curve_index as usize,
-                            fit: f.result,
-                            provenance: Provenance::default(),
-                        })?;
+                        w.write_flat(
+                            f.source.as_deref().unwrap_or_default(),
+                            f.curve_index as usize,
+                            &f.result,
+                            &Provenance::default(),
+                        )?;
                         rows += 1;
                     }
                 }

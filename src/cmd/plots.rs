@@ -39,7 +39,7 @@ pub fn curve_pngs(dir: &Path, source: &str, curve: &Curve, fits: &CurveFits) -> 
     };
     let mut problems = Vec::new();
     for r in fits.results.iter().filter(|r| r.is_ok()) {
-        let Some(c) = r.contact_point_m.map(|c| c * ind.deformation_factor) else {
+        let Some(c) = r.contact_point_m.map(|c| c.value * ind.deformation_factor) else {
             continue;
         };
         let (mut x, mut f, mut m) = (Vec::new(), Vec::new(), Vec::new());
@@ -52,10 +52,10 @@ pub fn curve_pngs(dir: &Path, source: &str, curve: &Curve, fits: &CurveFits) -> 
         }
         let title = format!("{} #{} — {}", stem(source), curve.index, r.model);
         let parts: Vec<String> = [
-            si(r.Eapp_Pa, 1e-3, "kPa").map(|s| format!("Eapp {s}")),
-            si(r.E_Pa, 1e-3, "kPa").map(|s| format!("E {s}")),
-            si(r.eta_Pa_s, 1.0, "Pa·s").map(|s| format!("η {s}")),
-            si(r.rms_N, 1e12, "pN").map(|s| format!("rms {s}")),
+            si(r.kvm().map(|p| p.eapp_pa.value), 1e-3, "kPa").map(|s| format!("Eapp {s}")),
+            si(r.e_pa().map(|e| e.value), 1e-3, "kPa").map(|s| format!("E {s}")),
+            si(r.kvm().map(|p| p.eta_pa_s.value), 1.0, "Pa·s").map(|s| format!("η {s}")),
+            si(r.rms_n, 1e12, "pN").map(|s| format!("rms {s}")),
         ]
         .into_iter()
         .flatten()
@@ -81,11 +81,17 @@ pub fn curve_pngs(dir: &Path, source: &str, curve: &Curve, fits: &CurveFits) -> 
 /// Parameters drawn as maps: (column label, unit, scale, value).
 type Param = (&'static str, &'static str, f64, fn(&Row) -> Option<f64>);
 const PARAMS: [Param; 5] = [
-    ("E", "kPa", 1e-3, |r| r.fit.E_Pa),
-    ("Eapp", "kPa", 1e-3, |r| r.fit.Eapp_Pa),
-    ("Eu", "kPa", 1e-3, |r| r.fit.Eu_Pa),
-    ("eta", "Pa·s", 1.0, |r| r.fit.eta_Pa_s),
-    ("contact_point", "µm", 1e6, |r| r.fit.contact_point_m),
+    ("E", "kPa", 1e-3, |r| r.fit.e_pa().map(|e| e.value)),
+    ("Eapp", "kPa", 1e-3, |r| {
+        r.fit.kvm().map(|p| p.eapp_pa.value)
+    }),
+    ("Eu", "kPa", 1e-3, |r| r.fit.kvm().map(|p| p.eu_pa.value)),
+    ("eta", "Pa·s", 1.0, |r| {
+        r.fit.kvm().map(|p| p.eta_pa_s.value)
+    }),
+    ("contact_point", "µm", 1e6, |r| {
+        r.fit.contact_point_m.map(|c| c.value)
+    }),
 ];
 
 /// Heat maps for every source whose rows carry grid indices; returns the
@@ -94,7 +100,7 @@ pub fn map_pngs(dir: &Path, rows: &[Row]) -> (Vec<PathBuf>, Vec<String>) {
     let mut by_map: BTreeMap<(&str, &str), Vec<&Row>> = BTreeMap::new();
     for r in rows.iter().filter(|r| r.provenance.grid_index.is_some()) {
         by_map
-            .entry((r.source.as_str(), r.fit.model.as_str()))
+            .entry((r.source.as_str(), r.fit.model.key()))
             .or_default()
             .push(r);
     }

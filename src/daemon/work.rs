@@ -15,7 +15,7 @@
 
 use super::status::Status;
 use crate::curve::Curve;
-use crate::fit::{model_force, FitResult};
+use crate::fit::{model_force, FitResult, FitRow};
 use crate::pipeline::{run_curve_keep, CurveFits, PipelineOptions};
 use crate::wire::{FitMsg, FittedCurveMsg, Stage, SCHEMA_VERSION};
 use std::collections::VecDeque;
@@ -170,7 +170,7 @@ pub fn fitted_curve(
     points: usize,
 ) -> Option<FittedCurveMsg> {
     let ind = fits.indentation.as_ref()?;
-    let c = result.contact_point_m? * ind.deformation_factor;
+    let c = result.contact_point_m?.value * ind.deformation_factor;
     let n = ind.approach.len();
     if n == 0 {
         return None;
@@ -185,7 +185,7 @@ pub fn fitted_curve(
         instrument: job.instrument.clone(),
         curve_id: job.curve_id.clone(),
         curve_index: job.curve.index as u64,
-        model: result.model.clone(),
+        model: result.model.key().to_string(),
         stage: job.stage,
         indentation_m: Vec::with_capacity(idx.len()),
         force_N: Vec::with_capacity(idx.len()),
@@ -206,7 +206,7 @@ pub fn fitted_curve(
 }
 
 /// The fit message of `job` carrying `result`.
-fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: FitResult) -> FitMsg {
+fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: &FitResult) -> FitMsg {
     FitMsg {
         schema_version: SCHEMA_VERSION,
         fitter: fitter.to_string(),
@@ -219,7 +219,7 @@ fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: FitResult) -> FitMsg
         seq: job.seq,
         received_ns: job.received_ns,
         fitted_ns,
-        result,
+        result: FitRow::from(result),
     }
 }
 
@@ -232,7 +232,7 @@ pub fn run_job(job: &Job, fitter: &str, curve_points: usize) -> Done {
         .iter()
         .map(|r| {
             let curve = fitted_curve(job, &fits, r, curve_points);
-            (fit_msg(job, fitter, fitted_ns, r.clone()), curve)
+            (fit_msg(job, fitter, fitted_ns, r), curve)
         })
         .collect();
     Done {
@@ -286,8 +286,8 @@ pub fn shed(job: &Job, fitter: &str) -> Done {
         .fits
         .iter()
         .map(|f| {
-            let result = FitResult::failed(f.model.key(), "shed", reason.clone());
-            (fit_msg(job, fitter, now, result), None)
+            let result = FitResult::failed(f.model, crate::fit::Status::Shed, reason.clone());
+            (fit_msg(job, fitter, now, &result), None)
         })
         .collect();
     Done {

@@ -21,6 +21,7 @@ pub(crate) mod contact_sums;
 mod elastic_search;
 pub(crate) mod eta_jump;
 pub(crate) mod evaluate;
+mod flags;
 mod kvm_search;
 mod lambda_map;
 pub(crate) mod linear;
@@ -28,13 +29,18 @@ mod optimum;
 mod options;
 pub(crate) mod problem;
 pub mod reference;
-pub mod result;
+mod result;
+mod row;
 pub(crate) mod search;
+mod status;
 pub(crate) mod uncertainty;
 
 pub use evaluate::model_force;
+pub use flags::{Flag, Flags};
 pub use options::{EtaMode, FitOptions, FixedParams, KvmConstraints, Solver};
-pub use result::FitResult;
+pub use result::{Estimate, EtaSource, FitResult, KvmParams, Params};
+pub use row::FitRow;
+pub use status::Status;
 
 pub(crate) use lambda_map::LambdaMap;
 pub(crate) use optimum::Optimum;
@@ -47,27 +53,27 @@ use optimum::coarse_step;
 use problem::Problem;
 
 /// Failure before a fit could be tried: (status code, reason).
-pub(crate) type Failure = (&'static str, String);
+pub(crate) type Failure = (Status, String);
 
 /// Fits one model to a preprocessed curve. Never panics on bad data: a
 /// curve that cannot be fitted gives a result with a status and a reason.
 ///
 /// ```
-/// use afmfit::fit::{fit, FitOptions};
+/// use afmfit::fit::{fit, FitOptions, Status};
 /// use afmfit::models::ModelKind;
 /// use afmfit::synth::{synthesize, SynthParams};
 /// use afmfit::preprocess::{preprocess, PreprocessOptions};
 /// let curve = synthesize(&SynthParams::default(), 0);
 /// let ind = preprocess(&curve, &PreprocessOptions::default()).unwrap();
 /// let r = fit(&ind, &FitOptions::for_model(ModelKind::HertzPara));
-/// assert_eq!(r.status, "ok");
-/// assert!(r.E_Pa.unwrap() > 0.0);
+/// assert_eq!(r.status, Status::Ok);
+/// assert!(r.e_pa().unwrap().value > 0.0);
 /// ```
 pub fn fit(ind: &Indentation, opts: &FitOptions) -> FitResult {
     let t0 = std::time::Instant::now();
     let mut r = match fit_inner(ind, opts) {
         Ok(r) => r,
-        Err((status, reason)) => FitResult::failed(opts.model.key(), status, reason),
+        Err((status, reason)) => FitResult::failed(opts.model, status, reason),
     };
     r.fit_time_s = t0.elapsed().as_secs_f64();
     r
@@ -97,7 +103,7 @@ fn check_contact(x: &[f64], y: &[f64]) -> Result<(), Failure> {
     let peak = y.iter().copied().fold(f64::NEG_INFINITY, f64::max) - mean;
     if !(peak > 3.0 * sd && peak > 0.0) {
         return Err((
-            "no_contact",
+            Status::NoContact,
             format!(
                 "the force never rises above the baseline noise (peak {:.3e} N over baseline, noise {:.3e} N)",
                 peak, sd
@@ -111,7 +117,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     let (x, y) = fit_points(ind);
     if x.len() < 10 {
         return Err((
-            "too_few_points",
+            Status::TooFewPoints,
             format!("{} points in the fit range, at least 10 needed", x.len()),
         ));
     }
@@ -133,7 +139,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
         .velocity
         .filter(|v| v.is_finite() && *v > 0.0 && *v < 1.0)
         .ok_or((
-            "missing_velocity",
+            Status::MissingVelocity,
             "KVM needs the approach velocity: set preprocess.velocity (m/s), or give time stamps to estimate it"
                 .to_string(),
         ))?;
@@ -175,8 +181,8 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
             .map(|r| eta_jump::measure(&ind.approach, r))
         {
             Some(Ok(j)) => jump = Some(j),
-            Some(Err(e)) => flags.push(format!("eta_jump_unavailable ({e})")),
-            None => flags.push("eta_jump_unavailable (no retract segment)".to_string()),
+            Some(Err(e)) => flags.push(Flag::EtaJumpUnavailable(e.to_string())),
+            None => flags.push(Flag::EtaJumpUnavailable("no retract segment".into())),
         }
     }
     let v_r = ind.retract_velocity.unwrap_or(v);
@@ -213,9 +219,9 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
                 jump_info = Some((j.force_jump, eta_se));
                 warm = Some(o1);
             }
-            None => {
-                flags.push("eta_jump_unavailable (no indentation at the turning point)".to_string())
-            }
+            None => flags.push(Flag::EtaJumpUnavailable(
+                "no indentation at the turning point".into(),
+            )),
         }
     }
     let final_opts = with_eta(eta_fixed);
@@ -230,18 +236,15 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     opt.evals += evals;
     let mut r = uncertainty::finish(&problem, &opt, &final_opts, ind, jump_info);
     r.velocity_m_per_s = Some(v);
-    r.eta_mode = Some(
-        if jump_info.is_some() {
-            "jump"
-        } else if opts.fixed.eta.is_some() {
-            "fixed"
-        } else {
-            "fit"
-        }
-        .to_string(),
-    );
+    r.eta_source = Some(if jump_info.is_some() {
+        EtaSource::Jump
+    } else if opts.fixed.eta.is_some() {
+        EtaSource::Fixed
+    } else {
+        EtaSource::Fit
+    });
     for f in flags {
-        r.flag(&f);
+        r.flag(f);
     }
     Ok(r)
 }

@@ -72,6 +72,16 @@ pub enum Solver {
     NelderMead,
 }
 
+impl Solver {
+    /// The key of the `solver` column.
+    pub fn key(self) -> &'static str {
+        match self {
+            Solver::Separable => "separable",
+            Solver::NelderMead => "nelder_mead",
+        }
+    }
+}
+
 /// Constraint set on the KVM moduli.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -10,7 +10,9 @@
 //! force-jump estimator belongs to the fast path only.
 
 use super::problem::{Linear, Problem};
-use super::{uncertainty, Failure, FitOptions, FitResult, LambdaMap, Optimum};
+use super::{
+    uncertainty, EtaSource, Failure, FitOptions, FitResult, LambdaMap, Optimum, Solver, Status,
+};
 use crate::models::{elastic_shape, ModelKind};
 use crate::preprocess::Indentation;
 use argmin::core::{CostFunction, Error, Executor, State};
@@ -84,7 +86,7 @@ pub(crate) fn fit(
 ) -> Result<FitResult, Failure> {
     let v = if opts.model == ModelKind::Kvm {
         ind.velocity.filter(|v| *v > 0.0).ok_or((
-            "missing_velocity",
+            Status::MissingVelocity,
             "KVM needs the approach velocity: set preprocess.velocity (m/s)".to_string(),
         ))?
     } else {
@@ -162,18 +164,18 @@ pub(crate) fn fit(
         }
         let solver = NelderMead::new(simplex)
             .with_sd_tolerance(1e-14)
-            .map_err(|e| ("fit_failed", e.to_string()))?;
+            .map_err(|e| (Status::FitFailed, e.to_string()))?;
         let res = Executor::new(cost, solver)
             .configure(|s| s.max_iters(4000))
             .run()
-            .map_err(|e| ("fit_failed", e.to_string()))?;
+            .map_err(|e| (Status::FitFailed, e.to_string()))?;
         evals += res.state().get_iter() as usize;
         let fbest = res.state().get_best_cost();
         let zb = res.state().get_best_param().cloned();
         cost = res
             .problem
             .problem
-            .ok_or(("fit_failed", "solver lost its problem".to_string()))?;
+            .ok_or((Status::FitFailed, "solver lost its problem".to_string()))?;
         let Some(zb) = zb else { break };
         let improved = fbest < best_cost * (1.0 - 1e-10);
         if fbest < best_cost {
@@ -205,17 +207,14 @@ pub(crate) fn fit(
         c_edge: false,
     };
     let mut r = uncertainty::finish(&p, &opt, &ref_opts, ind, None);
-    r.solver = "nelder_mead".to_string();
+    r.solver = Some(Solver::NelderMead);
     if opts.model == ModelKind::Kvm {
         r.velocity_m_per_s = Some(v);
-        r.eta_mode = Some(
-            if opts.fixed.eta.is_some() {
-                "fixed"
-            } else {
-                "fit"
-            }
-            .to_string(),
-        );
+        r.eta_source = Some(if opts.fixed.eta.is_some() {
+            EtaSource::Fixed
+        } else {
+            EtaSource::Fit
+        });
     }
     Ok(r)
 }

@@ -1,94 +1,134 @@
-//! What a fit reports (model.md §5). Field names are the contract every
-//! front end and consumer shares (CSV columns, JSON keys): units are in the
-//! names, missing values are `None` (empty in CSV, `null` in JSON).
+//! What a fit returns (model.md §5), typed: the model, a [`Status`], the
+//! parameters of that model with their standard errors, and [`Flags`].
+//! Tables and messages carry it as a flat [`FitRow`](super::FitRow).
 
-use serde::{Deserialize, Serialize};
+use super::{Flag, Flags, Solver, Status};
+use crate::models::ModelKind;
+
+/// A fitted value and its standard error (same unit). `stderr` is `None`
+/// where the fit could not estimate it (a fixed parameter, a singular
+/// covariance).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The value.
+    pub value: f64,
+    /// Its standard error, same unit.
+    pub stderr: Option<f64>,
+}
+
+impl Estimate {
+    /// A value with its standard error.
+    pub fn new(value: f64, stderr: Option<f64>) -> Self {
+        Estimate { value, stderr }
+    }
+}
+
+/// The Kelvin-Voigt-Maxwell parameters of a fit (model.md §2) and the
+/// robust moduli derived from them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KvmParams {
+    /// Relaxed (Kelvin-Voigt) spring modulus E0, Pa.
+    pub e0_pa: Estimate,
+    /// Maxwell-arm modulus E1, Pa.
+    pub e1_pa: Estimate,
+    /// Dashpot viscosity η, Pa·s.
+    pub eta_pa_s: Estimate,
+    /// Maxwell relaxation time λ, s (its error is not trustworthy near
+    /// the bounds).
+    pub lambda_s: Estimate,
+    /// Indentation time t_ind = δ_max/v, s (error 0 when given).
+    pub t_ind_s: Estimate,
+    /// Unrelaxed modulus Eu = E0 + E1, Pa.
+    pub eu_pa: Estimate,
+    /// Apparent modulus Eapp = E0 + E1·exp(−α1·t_ind/λ), Pa.
+    pub eapp_pa: Estimate,
+}
+
+/// The fitted parameters of the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Params {
+    /// An elastic model's Young's modulus E, Pa.
+    Elastic {
+        /// Young's modulus, Pa.
+        e_pa: Estimate,
+    },
+    /// The viscoelastic model's parameters.
+    Kvm(KvmParams),
+}
+
+/// Where a KVM fit's η came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EtaSource {
+    /// Fitted with the other parameters (paper Eq. 3).
+    Fit,
+    /// From the force jump at the turning point.
+    Jump,
+    /// Fixed by the options.
+    Fixed,
+}
+
+impl EtaSource {
+    /// The code of the `eta_mode` column.
+    pub fn code(self) -> &'static str {
+        match self {
+            EtaSource::Fit => "fit",
+            EtaSource::Jump => "jump",
+            EtaSource::Fixed => "fixed",
+        }
+    }
+}
 
 /// One fit of one model to one curve.
-#[allow(non_snake_case)]
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+///
+/// ```
+/// use afmfit::fit::{fit, FitOptions, Params, Status};
+/// use afmfit::preprocess::{preprocess, PreprocessOptions};
+/// use afmfit::synth::{synthesize, SynthParams};
+/// let ind = preprocess(&synthesize(&SynthParams::default(), 0), &PreprocessOptions::default()).unwrap();
+/// let r = fit(&ind, &FitOptions::default());
+/// assert_eq!(r.status, Status::Ok);
+/// let Some(Params::Kvm(p)) = r.params else { panic!("a KVM fit") };
+/// assert!(p.eapp_pa.value > 0.0 && p.eapp_pa.stderr.is_some());
+/// ```
+#[derive(Debug, Clone, PartialEq)]
 pub struct FitResult {
-    /// Model key (`hertz_para`, `kvm`, …).
-    pub model: String,
-    /// `ok`, or a short code (`no_contact`, `too_few_points`, `invalid_input`, …).
-    pub status: String,
-    /// Why the status is not `ok` (empty when ok).
+    /// The model fitted.
+    pub model: ModelKind,
+    /// `Ok`, or why not.
+    pub status: Status,
+    /// Why the status is not `Ok` (empty when ok), naming the curve.
     pub reason: String,
-    /// Young's modulus of an elastic model, Pa.
-    pub E_Pa: Option<f64>,
-    /// Standard error of `E_Pa`, Pa.
-    pub E_Pa_stderr: Option<f64>,
-    /// KVM relaxed (Kelvin-Voigt) spring modulus E0, Pa.
-    pub E0_Pa: Option<f64>,
-    /// Standard error of `E0_Pa`, Pa.
-    pub E0_Pa_stderr: Option<f64>,
-    /// KVM Maxwell-arm modulus E1, Pa.
-    pub E1_Pa: Option<f64>,
-    /// Standard error of `E1_Pa`, Pa.
-    pub E1_Pa_stderr: Option<f64>,
-    /// KVM dashpot viscosity η, Pa·s.
-    pub eta_Pa_s: Option<f64>,
-    /// Standard error of `eta_Pa_s`, Pa·s.
-    pub eta_Pa_s_stderr: Option<f64>,
-    /// KVM Maxwell relaxation time λ, s.
-    pub lambda_s: Option<f64>,
-    /// Standard error of `lambda_s`, s (not trustworthy near its bounds).
-    pub lambda_s_stderr: Option<f64>,
-    /// Unrelaxed modulus Eu = E0 + E1, Pa (robust).
-    pub Eu_Pa: Option<f64>,
-    /// Standard error of `Eu_Pa`, Pa.
-    pub Eu_Pa_stderr: Option<f64>,
-    /// Apparent modulus Eapp = E0 + E1·exp(−α1·t_ind/λ), Pa (robust).
-    pub Eapp_Pa: Option<f64>,
-    /// Standard error of `Eapp_Pa`, Pa.
-    pub Eapp_Pa_stderr: Option<f64>,
-    /// Indentation time t_ind = δ_max/v, s.
-    pub t_ind_s: Option<f64>,
-    /// Standard error of `t_ind_s`, s (0 when given).
-    pub t_ind_s_stderr: Option<f64>,
+    /// The model's parameters (`None` when the fit failed).
+    pub params: Option<Params>,
     /// Contact point, m: the tip position where the tip meets the sample,
-    /// in the file's own height coordinate (absolute: e.g. 18 µm for a JPK
-    /// curve, near 0 for the synthetic ones), not relative to the curve.
-    pub contact_point_m: Option<f64>,
-    /// Standard error of `contact_point_m`, m.
-    pub contact_point_m_stderr: Option<f64>,
-    /// Force baseline at the contact point, N (offset relative to the
-    /// preprocessed force).
-    pub baseline_N: Option<f64>,
-    /// Standard error of `baseline_N`, N.
-    pub baseline_N_stderr: Option<f64>,
+    /// in the file's own height coordinate.
+    pub contact_point_m: Option<Estimate>,
+    /// Force baseline at the contact point, N.
+    pub baseline_n: Option<Estimate>,
     /// Baseline slope, N per m of tip position.
-    pub tilt_N_per_m: Option<f64>,
-    /// Standard error of `tilt_N_per_m`, N/m.
-    pub tilt_N_per_m_stderr: Option<f64>,
+    pub tilt_n_per_m: Option<Estimate>,
     /// Sum of squared weighted residuals of the objective minimised, N².
-    pub chi2_N2: Option<f64>,
+    pub chi2_n2: Option<f64>,
     /// Root mean square of the (unweighted) residuals, N.
-    pub rms_N: Option<f64>,
+    pub rms_n: Option<f64>,
     /// Coefficient of determination of the fit points.
     pub r2: Option<f64>,
     /// Number of points fitted.
     pub n_points: usize,
     /// Maximum indentation δ_max = contact point − min tip position, m.
     pub max_indentation_m: Option<f64>,
-    /// Lower end of the fit range (tip position), m.
-    pub fit_range_min_m: Option<f64>,
-    /// Upper end of the fit range (tip position), m.
-    pub fit_range_max_m: Option<f64>,
+    /// Fit range (tip position, lower and upper end), m.
+    pub fit_range_m: Option<(f64, f64)>,
     /// Approach velocity used, m/s.
     pub velocity_m_per_s: Option<f64>,
-    /// KVM viscosity source: `fit` or `jump`.
-    pub eta_mode: Option<String>,
-    /// Force jump at the turning point used for η, N.
-    pub force_jump_N: Option<f64>,
-    /// Flags, `;`-separated: `lambda_at_lower_bound`, `lambda_at_upper_bound`,
-    /// `E0_at_bound`, `E1_at_bound`, `eta_at_bound`, `E_at_bound`,
-    /// `not_converged`, `contact_point_at_range_edge`, `few_points_in_contact`,
-    /// `eta_jump_unavailable`, `tip_radius_default` (no tip radius given
-    /// nor in the file: 2.5 µm used).
-    pub flags: String,
-    /// Solver used: `separable` or `nelder_mead`.
-    pub solver: String,
+    /// KVM: where η came from.
+    pub eta_source: Option<EtaSource>,
+    /// KVM: force jump at the turning point used for η, N.
+    pub force_jump_n: Option<f64>,
+    /// Warnings.
+    pub flags: Flags,
+    /// Solver used (`None` when no fit was tried).
+    pub solver: Option<Solver>,
     /// Objective evaluations.
     pub evaluations: usize,
     /// Wall time of the fit, s.
@@ -97,32 +137,63 @@ pub struct FitResult {
 
 impl FitResult {
     /// A result that carries only a failure.
-    pub fn failed(model: &str, status: &str, reason: impl Into<String>) -> Self {
+    pub fn failed(model: ModelKind, status: Status, reason: impl Into<String>) -> Self {
         FitResult {
-            model: model.to_string(),
-            status: status.to_string(),
+            model,
+            status,
             reason: reason.into(),
-            ..FitResult::default()
+            params: None,
+            contact_point_m: None,
+            baseline_n: None,
+            tilt_n_per_m: None,
+            chi2_n2: None,
+            rms_n: None,
+            r2: None,
+            n_points: 0,
+            max_indentation_m: None,
+            fit_range_m: None,
+            velocity_m_per_s: None,
+            eta_source: None,
+            force_jump_n: None,
+            flags: Flags::default(),
+            solver: None,
+            evaluations: 0,
+            fit_time_s: 0.0,
         }
     }
 
     /// True when the fit succeeded.
     pub fn is_ok(&self) -> bool {
-        self.status == "ok"
+        self.status.is_ok()
     }
 
-    /// Adds a flag.
-    pub fn flag(&mut self, f: &str) {
-        if !self.flags.split(';').any(|x| x == f) {
-            if !self.flags.is_empty() {
-                self.flags.push(';');
-            }
-            self.flags.push_str(f);
+    /// Adds a flag (once per kind).
+    pub fn flag(&mut self, f: Flag) {
+        self.flags.insert(f);
+    }
+
+    /// The elastic modulus E of an elastic model, Pa.
+    pub fn e_pa(&self) -> Option<Estimate> {
+        match self.params {
+            Some(Params::Elastic { e_pa }) => Some(e_pa),
+            _ => None,
         }
     }
 
-    /// True when `f` is among the flags.
-    pub fn has_flag(&self, f: &str) -> bool {
-        self.flags.split(';').any(|x| x == f)
+    /// The KVM parameters of a KVM fit.
+    pub fn kvm(&self) -> Option<&KvmParams> {
+        match &self.params {
+            Some(Params::Kvm(p)) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// The modulus a map or a summary shows: Eapp for KVM, E otherwise, Pa.
+    pub fn modulus_pa(&self) -> Option<f64> {
+        match &self.params {
+            Some(Params::Elastic { e_pa }) => Some(e_pa.value),
+            Some(Params::Kvm(p)) => Some(p.eapp_pa.value),
+            None => None,
+        }
     }
 }

@@ -8,7 +8,9 @@
 
 use super::contact_sums;
 use super::problem::{Linear, Problem};
-use super::{FitOptions, FitResult, LambdaMap, Optimum};
+use super::{
+    Estimate, FitOptions, FitResult, Flag, KvmParams, LambdaMap, Optimum, Params, Solver, Status,
+};
 use crate::models::{kvm, ModelKind};
 use crate::preprocess::Indentation;
 use nalgebra::DMatrix;
@@ -36,29 +38,31 @@ pub(crate) fn finish(
     let (c, lambda) = (opt.c, opt.lambda);
     let k_scale = ind.deformation_factor;
     let mut r = FitResult {
-        model: opts.model.key().to_string(),
-        status: "ok".to_string(),
-        solver: "separable".to_string(),
+        status: Status::Ok,
+        solver: Some(Solver::Separable),
         evaluations: opt.evals,
         n_points: p.len(),
-        ..FitResult::default()
+        ..FitResult::failed(opts.model, Status::Ok, "")
     };
     let n = p.len();
     let kern = p.kernel(lambda);
     let xmin = p.x[0];
-    r.fit_range_min_m = Some(xmin / k_scale);
-    r.fit_range_max_m = Some(p.x[n - 1] / k_scale);
+    r.fit_range_m = Some((xmin / k_scale, p.x[n - 1] / k_scale));
     r.max_indentation_m = Some((c - xmin).max(0.0) / k_scale);
 
     // Which parameters are free and off their bounds.
-    let names_model: &[&str] = if is_kvm { &["E0", "E1", "eta"] } else { &["E"] };
+    let names_model: &[Flag] = if is_kvm {
+        &[Flag::E0AtBound, Flag::E1AtBound, Flag::EtaAtBound]
+    } else {
+        &[Flag::EAtBound]
+    };
     let mut params: Vec<P> = Vec::new();
     for (q, l) in p.layout.iter().enumerate() {
         let at_bound = (0..p.constraints.n)
             .any(|k| opt.active & (1 << k) != 0 && p.constraints.rows[k][q] != 0.0);
         if at_bound {
             if let Linear::Model(j) = l {
-                r.flag(&format!("{}_at_bound", names_model[*j]));
+                r.flag(names_model[*j].clone());
             }
         }
         // At-bound parameters stay in the Jacobian: the local curvature
@@ -73,9 +77,9 @@ pub(crate) fn finish(
     if is_kvm && opts.fixed.lambda.is_none() {
         let frac = map.fraction(c, lambda);
         if frac < 0.005 {
-            r.flag("lambda_at_lower_bound");
+            r.flag(Flag::LambdaAtLowerBound);
         } else if frac > 0.995 {
-            r.flag("lambda_at_upper_bound");
+            r.flag(Flag::LambdaAtUpperBound);
         }
         params.push(P::Lambda);
     }
@@ -86,14 +90,14 @@ pub(crate) fn finish(
         params.push(P::EtaPrior);
     }
     if !opt.converged {
-        r.flag("not_converged");
+        r.flag(Flag::NotConverged);
     }
     if opt.c_edge {
-        r.flag("contact_point_at_range_edge");
+        r.flag(Flag::ContactPointAtRangeEdge);
     }
     let n_contact = p.x.partition_point(|&x| x < c);
     if n_contact < 10 {
-        r.flag("few_points_in_contact");
+        r.flag(Flag::FewPointsInContact);
     }
 
     // JᵀWJ accumulated point by point (no n×p matrix): weighted rows of
@@ -175,8 +179,8 @@ pub(crate) fn finish(
         }
     }
     sst += p.y_raw.iter().map(|y| (y - mean).powi(2)).sum::<f64>();
-    r.chi2_N2 = Some(chi2);
-    r.rms_N = Some((ss / n as f64).sqrt());
+    r.chi2_n2 = Some(chi2);
+    r.rms_n = Some((ss / n as f64).sqrt());
     r.r2 = Some(if sst > 0.0 { 1.0 - ss / sst } else { f64::NAN });
     let cov = if use_jac {
         let s2 = chi2 / (n - np) as f64;
@@ -232,28 +236,35 @@ pub(crate) fn finish(
     };
 
     // Contact point, baseline.
-    r.contact_point_m = Some(c / k_scale);
-    r.contact_point_m_stderr = if params.contains(&P::C) {
-        var_of(&|par| if par == P::C { 1.0 } else { 0.0 }).map(|v| v / k_scale)
-    } else {
-        None
-    };
-    r.baseline_N = Some(off + slope * c);
+    r.contact_point_m = Some(Estimate::new(
+        c / k_scale,
+        if params.contains(&P::C) {
+            var_of(&|par| if par == P::C { 1.0 } else { 0.0 }).map(|v| v / k_scale)
+        } else {
+            None
+        },
+    ));
     let off_q = lin_pos(Linear::Offset);
     let slope_q = lin_pos(Linear::Slope);
-    r.baseline_N_stderr = var_of(&|par| match par {
-        P::Lin(q) if Some(q) == off_q => 1.0,
-        P::Lin(q) if Some(q) == slope_q => c,
-        P::C => slope,
-        _ => 0.0,
-    })
-    .filter(|_| off_q.is_some());
-    r.tilt_N_per_m = Some(slope / k_scale);
-    r.tilt_N_per_m_stderr = se_lin(Linear::Slope).map(|v| v / k_scale);
+    r.baseline_n = Some(Estimate::new(
+        off + slope * c,
+        var_of(&|par| match par {
+            P::Lin(q) if Some(q) == off_q => 1.0,
+            P::Lin(q) if Some(q) == slope_q => c,
+            P::C => slope,
+            _ => 0.0,
+        })
+        .filter(|_| off_q.is_some()),
+    ));
+    r.tilt_n_per_m = Some(Estimate::new(
+        slope / k_scale,
+        se_lin(Linear::Slope).map(|v| v / k_scale),
+    ));
 
     if !is_kvm {
-        r.E_Pa = Some(model[0]);
-        r.E_Pa_stderr = se_lin(Linear::Model(0));
+        r.params = Some(Params::Elastic {
+            e_pa: Estimate::new(model[0], se_lin(Linear::Model(0))),
+        });
         return r;
     }
     // KVM parameters and derived quantities.
@@ -265,44 +276,44 @@ pub(crate) fn finish(
         1.0 / p.velocity
     };
     let e = (-kvm::ALPHA1 * t_ind / lambda).exp();
-    r.E0_Pa = Some(e0);
-    r.E0_Pa_stderr = se_lin(Linear::Model(0));
-    r.E1_Pa = Some(e1);
-    r.E1_Pa_stderr = se_lin(Linear::Model(1));
-    r.eta_Pa_s = Some(eta);
-    r.eta_Pa_s_stderr = if params.contains(&P::EtaPrior) {
+    let eta_se = if params.contains(&P::EtaPrior) {
         var_of(&|par| if par == P::EtaPrior { 1.0 } else { 0.0 })
     } else {
         se_lin(Linear::Model(2))
     };
-    r.force_jump_N = jump.map(|j| j.0);
-    r.lambda_s = Some(lambda);
-    r.lambda_s_stderr = if params.contains(&P::Lambda) {
+    r.force_jump_n = jump.map(|j| j.0);
+    let lambda_se = if params.contains(&P::Lambda) {
         var_of(&|par| if par == P::Lambda { 1.0 } else { 0.0 })
     } else {
         None
     };
-    r.t_ind_s = Some(t_ind);
-    r.t_ind_s_stderr = if opts.t_ind.is_some() {
+    let t_ind_se = if opts.t_ind.is_some() {
         Some(0.0)
     } else {
         var_of(&|par| if par == P::C { dt_dc } else { 0.0 })
     };
     let q0 = lin_pos(Linear::Model(0));
     let q1 = lin_pos(Linear::Model(1));
-    r.Eu_Pa = Some(e0 + e1);
-    r.Eu_Pa_stderr = var_of(&|par| match par {
+    let eu_se = var_of(&|par| match par {
         P::Lin(q) if Some(q) == q0 || Some(q) == q1 => 1.0,
         _ => 0.0,
     });
-    r.Eapp_Pa = Some(super::apparent(e0, e1, lambda, t_ind));
-    r.Eapp_Pa_stderr = var_of(&|par| match par {
+    let eapp_se = var_of(&|par| match par {
         P::Lin(q) if Some(q) == q0 => 1.0,
         P::Lin(q) if Some(q) == q1 => e,
         P::Lambda => e1 * e * kvm::ALPHA1 * t_ind / (lambda * lambda),
         P::C => -e1 * e * kvm::ALPHA1 / lambda * dt_dc,
         _ => 0.0,
     });
+    r.params = Some(Params::Kvm(KvmParams {
+        e0_pa: Estimate::new(e0, se_lin(Linear::Model(0))),
+        e1_pa: Estimate::new(e1, se_lin(Linear::Model(1))),
+        eta_pa_s: Estimate::new(eta, eta_se),
+        lambda_s: Estimate::new(lambda, lambda_se),
+        t_ind_s: Estimate::new(t_ind, t_ind_se),
+        eu_pa: Estimate::new(e0 + e1, eu_se),
+        eapp_pa: Estimate::new(super::apparent(e0, e1, lambda, t_ind), eapp_se),
+    }));
     r
 }
 

@@ -7,6 +7,7 @@
 //!   (nanite's `gcf_k`); reported contact points are divided by K again.
 //!   R_cell 7.5 µm, R_bead 2.5 µm give R_eff 1.875 µm and K 0.613.
 
+use super::InvalidKind;
 use super::{PreprocessError, PreprocessOptions};
 use crate::curve::Curve;
 use crate::models::{BottomEffect, Geometry};
@@ -66,7 +67,7 @@ pub fn resolve(
         } else {
             Err(PreprocessError::invalid(
                 name,
-                "absurd_metadata",
+                InvalidKind::AbsurdMetadata,
                 format!(
                     "{what} {} is outside ({}, {}); set {setting}",
                     human(v, unit),

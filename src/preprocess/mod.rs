@@ -157,26 +157,39 @@ pub enum PreprocessError {
     Invalid {
         /// Curve name.
         curve: String,
-        /// Short machine-readable code (`empty`, `too_few_points`, …).
-        code: &'static str,
+        /// What is wrong, as a closed set.
+        kind: InvalidKind,
         /// Human-readable reason.
         reason: String,
     },
 }
 
-impl PreprocessError {
-    /// The short status code for results (`missing_metadata`, `empty`, …).
-    pub fn code(&self) -> &'static str {
-        match self {
-            PreprocessError::MissingMetadata { .. } => "missing_metadata",
-            PreprocessError::Invalid { code, .. } => code,
-        }
-    }
+/// What makes a curve's input unfit for fitting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InvalidKind {
+    /// The curve or its approach has no points.
+    Empty,
+    /// Too few finite points.
+    TooFewPoints,
+    /// No approach segment.
+    NoApproach,
+    /// No force or deflection signal.
+    NoForce,
+    /// No height signal.
+    NoHeight,
+    /// Columns of different lengths.
+    LengthMismatch,
+    /// The approach tip position does not decrease toward the sample.
+    NonMonotonic,
+    /// Metadata out of any physical range.
+    AbsurdMetadata,
+}
 
-    pub(crate) fn invalid(curve: &str, code: &'static str, reason: impl Into<String>) -> Self {
+impl PreprocessError {
+    pub(crate) fn invalid(curve: &str, kind: InvalidKind, reason: impl Into<String>) -> Self {
         PreprocessError::Invalid {
             curve: curve.to_string(),
-            code,
+            kind,
             reason: reason.into(),
         }
     }
@@ -222,9 +235,9 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         return Err(PreprocessError::invalid(
             &name,
             if approach.is_empty() {
-                "empty"
+                InvalidKind::Empty
             } else {
-                "too_few_points"
+                InvalidKind::TooFewPoints
             },
             format!(
                 "approach segment has {} finite point(s); at least 10 are needed",
@@ -264,7 +277,7 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
     if let Some(v) = velocity.filter(|v| !(v.is_finite() && *v > 1e-10 && *v < 1.0)) {
         return Err(PreprocessError::invalid(
             &name,
-            "absurd_metadata",
+            InvalidKind::AbsurdMetadata,
             format!(
                 "approach velocity {} ({}) is outside (100 pm/s, 1 m/s); set preprocess.velocity",
                 crate::settings::human(v, "m/s"),

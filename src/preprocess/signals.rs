@@ -6,6 +6,7 @@
 //! tip position = column `tip_position`, else height (measured, else
 //! piezo) + force / spring constant (nanite's `compute_tip_position`).
 
+use super::InvalidKind;
 use super::{PreprocessError, Trace};
 use crate::curve::{Curve, Segment, SegmentKind};
 
@@ -31,7 +32,7 @@ fn checked_constant(
         use crate::settings::human;
         return Err(PreprocessError::invalid(
             curve,
-            "absurd_metadata",
+            InvalidKind::AbsurdMetadata,
             format!(
                 "{what} {} is outside the physical range ({}, {}); override metadata {setting}",
                 human(v, unit),
@@ -83,7 +84,7 @@ pub fn segment_force(
     }
     Err(PreprocessError::invalid(
         name,
-        "no_force",
+        InvalidKind::NoForce,
         format!("{} segment has no force or deflection column", seg.kind),
     ))
 }
@@ -105,7 +106,7 @@ pub fn segment_tip_position(
     } else {
         return Err(PreprocessError::invalid(
             name,
-            "no_height",
+            InvalidKind::NoHeight,
             format!("{} segment has no tip position or height column", seg.kind),
         ));
     };
@@ -119,7 +120,7 @@ fn trace_of(seg: &Segment, curve: &Curve, name: &str) -> Result<Trace, Preproces
     if force.len() != tip.len() || (!seg.time.is_empty() && seg.time.len() != tip.len()) {
         return Err(PreprocessError::invalid(
             name,
-            "length_mismatch",
+            InvalidKind::LengthMismatch,
             format!(
                 "{} segment columns disagree in length (force {}, position {}, time {})",
                 seg.kind,
@@ -150,12 +151,16 @@ pub fn approach_retract(
     name: &str,
 ) -> Result<(Trace, Option<Trace>), PreprocessError> {
     let approach = curve.segment(SegmentKind::Approach).ok_or_else(|| {
-        PreprocessError::invalid(name, "no_approach", "curve has no approach segment")
+        PreprocessError::invalid(
+            name,
+            InvalidKind::NoApproach,
+            "curve has no approach segment",
+        )
     })?;
     if approach.is_empty() {
         return Err(PreprocessError::invalid(
             name,
-            "empty",
+            InvalidKind::Empty,
             "approach segment is empty",
         ));
     }
@@ -183,7 +188,7 @@ pub fn check_moves_toward_sample(t: &Trace, name: &str) -> Result<(), Preprocess
     if slope.partial_cmp(&0.0) != Some(std::cmp::Ordering::Less) {
         return Err(PreprocessError::invalid(
             name,
-            "non_monotonic",
+            InvalidKind::NonMonotonic,
             "approach tip position does not decrease toward the sample (is the height column inverted or the segment a retract?)",
         ));
     }

@@ -145,7 +145,7 @@ impl ConnState {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::fit::FitResult;
+    use crate::fit::FitRow;
     use crate::view::model::{Limits, Mode};
     use crate::wire::{FitMsg, Stage};
 
@@ -162,10 +162,10 @@ mod tests {
             seq: 0,
             received_ns: 0,
             fitted_ns: 0,
-            result: FitResult {
+            result: FitRow {
                 model: "kvm".into(),
                 status: "ok".into(),
-                ..FitResult::default()
+                ..FitRow::default()
             },
         });
     }

@@ -485,7 +485,7 @@ impl Model {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::fit::FitResult;
+    use crate::fit::FitRow;
 
     fn fit(curve: &str, model: &str, stage: Stage, e: f64) -> FitMsg {
         FitMsg {
@@ -500,11 +500,11 @@ mod tests {
             seq: 0,
             received_ns: 5_000_000,
             fitted_ns: 6_000_000,
-            result: FitResult {
+            result: FitRow {
                 model: model.into(),
                 status: "ok".into(),
                 Eapp_Pa: Some(e),
-                ..FitResult::default()
+                ..FitRow::default()
             },
         }
     }

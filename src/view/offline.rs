@@ -148,7 +148,7 @@ pub fn fit_files(
                         seq: 0,
                         received_ns: job.received_ns,
                         fitted_ns: now,
-                        result: r.clone(),
+                        result: r.into(),
                     };
                     (msg, fitted_curve(&job, &fits, r, CURVE_POINTS))
                 })

@@ -1,7 +1,8 @@
 //! The messages afmfit sends: fits, fitted curves, events, status. Always
 //! JSON (they are small, and every tool can plot JSON).
 
-use crate::fit::FitResult;
+#[allow(unused_imports)] // named by the doc link the schema's description quotes
+use crate::fit::{FitResult, FitRow};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -50,7 +51,7 @@ pub struct FitMsg {
     pub fitted_ns: u64,
     /// The result (flattened: `model`, `status`, `reason`, parameters…).
     #[serde(flatten)]
-    pub result: FitResult,
+    pub result: FitRow,
 }
 
 /// The measured curve and the fitted model, decimated for plotting

@@ -296,7 +296,7 @@ fn messages_validate_against_their_schemas() {
         seq: 1,
         received_ns: 2,
         fitted_ns: 3,
-        result,
+        result: result.into(),
     };
     let v = serde_json::to_value(&fit).unwrap();
     assert!(validator("afmfit.Fit").is_valid(&v), "{v}");

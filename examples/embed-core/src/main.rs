@@ -4,6 +4,7 @@
 //! zenoh, tokio, plotters, mcap, zip, hdf5 or clap (`tests/core_only.rs`
 //! checks it with `cargo tree`, and CI builds and runs this program).
 
+use afmfit::fit::Params;
 use afmfit::synth::{synthesize, SynthParams};
 use afmfit::{run_curve, FitOptions, ModelKind, PipelineOptions};
 
@@ -19,12 +20,17 @@ fn main() {
         ..PipelineOptions::default()
     };
     for r in run_curve(&curve, &opts) {
+        let (eapp, e) = match r.params {
+            Some(Params::Kvm(p)) => (p.eapp_pa.value, f64::NAN),
+            Some(Params::Elastic { e_pa }) => (f64::NAN, e_pa.value),
+            None => (f64::NAN, f64::NAN),
+        };
         println!(
             "{:<10} {:<6} Eapp = {:>10.1} Pa  E = {:>10.1} Pa  r2 = {:.5}",
-            r.model,
-            r.status,
-            r.Eapp_Pa.unwrap_or(f64::NAN),
-            r.E_Pa.unwrap_or(f64::NAN),
+            r.model.key(),
+            r.status.code(),
+            eapp,
+            e,
             r.r2.unwrap_or(f64::NAN)
         );
         if !r.is_ok() {
