@@ -45,6 +45,8 @@ mod publish;
 #[doc(hidden)]
 pub mod status;
 #[doc(hidden)]
+pub mod ticket;
+#[doc(hidden)]
 pub mod work;
 
 pub use config::ServeConfig;
@@ -61,6 +63,7 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, RwLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use ticket::{CurveRef, Tickets};
 use work::{Job, JobQueue};
 use zenoh::bytes::Encoding;
 
@@ -280,6 +283,16 @@ impl Shared {
     }
 }
 
+/// Completed tickets go to the outbox, which publishes them in order.
+impl ticket::Outlet for Shared {
+    fn done(&self, done: work::Done) {
+        self.outbox.done(self, done);
+    }
+    fn fitter(&self) -> &str {
+        &self.config.fitter_id
+    }
+}
+
 /// A running fitter. [`Daemon::stop`] shuts it down in order and
 /// finishes the log; dropping it without `stop` only closes zenoh.
 pub struct Daemon {
@@ -411,11 +424,7 @@ impl Daemon {
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("afmfit-fit-{i}"))
-                    .spawn(move || {
-                        let (f, points) =
-                            (sh.config.fitter_id.clone(), sh.config.fitted_curve_points);
-                        work::worker(&q, &sh.status, &f, points, |d| sh.outbox.done(&sh, d))
-                    })?,
+                    .spawn(move || work::worker(&q, &sh.status, sh.config.fitted_curve_points))?,
             );
         }
         // Intake thread.
@@ -761,13 +770,13 @@ fn short(patch: &str) -> String {
     format!("{}… ({} bytes)", &patch[..end], patch.len())
 }
 
-fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
+fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
     let mut assembler = Assembler::with_limits(assemble::Limits {
         max_open_bytes: shared.config.max_open_curve_bytes,
         max_instruments: shared.config.max_instruments,
         idle: Duration::from_secs_f64(shared.config.instrument_idle_s.max(1.0)),
     });
-    let mut tickets: HashMap<(String, Stage), u64> = HashMap::new();
+    let mut tickets = Tickets::default();
     let counters = &shared.status.counters;
     let mut waited_reported = 0;
     let mut last_waited_report = std::time::Instant::now();
@@ -888,13 +897,12 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         // their ticket counters and result order go too, once every result
         // they were issued has been put out.
         for id in assembler.take_expired() {
-            let issued = |stage| tickets.get(&(id.clone(), stage)).copied().unwrap_or(0);
+            let issued = |stage| tickets.issued(&id, stage);
             if shared
                 .outbox
                 .forget_if_drained(&id, issued(Stage::Approach), issued(Stage::Final))
             {
-                tickets.remove(&(id.clone(), Stage::Approach));
-                tickets.remove(&(id.clone(), Stage::Final));
+                tickets.forget(&id);
             }
         }
         counters
@@ -915,38 +923,39 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
             }
             _ => continue,
         };
-        let t = tickets.entry((msg.instrument.clone(), stage)).or_insert(0);
-        let ticket = *t;
-        *t += 1;
-        let pushed = queue.push(Job {
-            instrument: msg.instrument.clone(),
-            ticket,
+        let opts = shared.pipeline();
+        let about = CurveRef::new(
+            &msg.instrument,
+            &msg.curve_id,
             stage,
-            curve_id: msg.curve_id.clone(),
+            &curve,
+            msg.seq,
+            r.received_ns,
+        );
+        let models = opts.fits.iter().map(|f| f.model.key()).collect();
+        let outlet: Arc<dyn ticket::Outlet> = Arc::clone(shared) as _;
+        let pushed = queue.push(Job {
+            ticket: tickets.issue(outlet, about, models),
             curve,
-            seq: msg.seq,
-            received_ns: r.received_ns,
-            opts: shared.pipeline(),
+            opts,
         });
         counters
             .queue_fit
             .store(pushed.len as u64, Ordering::Relaxed);
         if let Some(job) = pushed.superseded {
             AtomicCounters::add(&counters.approach_fits_coalesced, 1);
-            shared.outbox.done(shared, work::skipped(&job));
+            work::coalesce(job);
         }
         for job in pushed.shed {
-            if job.stage == Stage::Approach {
+            if job.ticket.about().stage == Stage::Approach {
                 // A preview: the final result will follow.
                 AtomicCounters::add(&counters.approach_fits_coalesced, 1);
-                shared.outbox.done(shared, work::skipped(&job));
+                work::coalesce(job);
                 continue;
             }
             AtomicCounters::add(&counters.curves_shed, 1);
             shed_since_report += 1;
-            shared
-                .outbox
-                .done(shared, work::shed(&job, &shared.config.fitter_id));
+            work::shed(job);
         }
         if shed_since_report > 0 && last_shed_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
@@ -979,6 +988,81 @@ mod tests {
         assert!(manifest.contains(&format!("mcap = {{ version = \"{MCAP_VERSION}\"")));
         let pins = include_str!("../../tests/python/requirements.txt");
         assert!(pins.contains(&format!("eclipse-zenoh=={ZENOH_VERSION}")));
+    }
+
+    /// A daemon's shared parts on a zenoh session of its own (no
+    /// endpoints, no scouting: it reaches only its own subscribers), no log.
+    fn local_shared() -> (Arc<Shared>, zenoh::Session) {
+        use zenoh::Wait;
+        let config = ServeConfig {
+            listen: Vec::new(),
+            log_enabled: false,
+            ..ServeConfig::default()
+        };
+        let session = zenoh::open(config.zenoh().unwrap()).wait().unwrap();
+        let status = Arc::new(Status::default());
+        let shared = Arc::new(Shared {
+            pipeline: RwLock::new(Arc::new(config.pipeline.clone())),
+            keys: Keys::new(&config.key_prefix, &config.fitter_id),
+            status: Arc::clone(&status),
+            log: None,
+            schemas: HashMap::new(),
+            outbox: publish::Outbox::new(session.clone(), status, config.publish_queue_bytes)
+                .unwrap(),
+            config,
+        });
+        (shared, session)
+    }
+
+    /// A ticket dropped on an error path (here a fitting thread that
+    /// panics holding its job) is answered `skipped`, once per model, and
+    /// the instrument's next curve still goes out, after it.
+    #[test]
+    fn a_dropped_ticket_is_answered_skipped_once_and_does_not_hold_back_the_next_curve() {
+        use zenoh::Wait;
+        let (shared, session) = local_shared();
+        let fits = session.declare_subscriber("afm/i/fits/*").wait().unwrap();
+        let mut tickets = Tickets::default();
+        let mut job = |id: &str| {
+            let curve = crate::synth::synthesize(&crate::synth::SynthParams::default(), 1);
+            let opts = shared.pipeline();
+            let models = opts.fits.iter().map(|f| f.model.key()).collect();
+            let about = CurveRef::new("i", id, Stage::Final, &curve, 0, now_ns());
+            let outlet: Arc<dyn ticket::Outlet> = Arc::clone(&shared) as _;
+            Job {
+                ticket: tickets.issue(outlet, about, models),
+                curve,
+                opts,
+            }
+        };
+        let (a, b) = (job("a"), job("b"));
+        let crashed = std::thread::spawn(move || {
+            let _held = a;
+            panic!("a fit crashed (on purpose, in a test)");
+        })
+        .join();
+        assert!(crashed.is_err());
+        // b goes through the queue and a real fitting thread.
+        let queue = JobQueue::new(4);
+        queue.push(b);
+        queue.close();
+        work::worker(&queue, &shared.status, 10);
+        shared.outbox.close();
+        let got: Vec<crate::wire::FitMsg> = std::iter::from_fn(|| fits.try_recv().ok().flatten())
+            .map(|s| serde_json::from_slice(&s.payload().to_bytes()).unwrap())
+            .collect();
+        let models = shared.pipeline().fits.len();
+        let of = |id: &str| got.iter().filter(|f| f.curve_id == id).collect::<Vec<_>>();
+        let (a, b) = (of("a"), of("b"));
+        assert_eq!((a.len(), b.len()), (models, models), "{got:#?}");
+        assert!(a.iter().all(|f| f.result.status == "skipped"
+            && f.result.reason.contains("i/a: dropped without a result")));
+        assert!(b.iter().all(|f| f.result.status != "skipped"), "{b:#?}");
+        // In order: a's answers, then b's.
+        assert!(got[..models].iter().all(|f| f.curve_id == "a"));
+        let c = &shared.status.counters;
+        assert_eq!(c.fits_published.load(Ordering::Relaxed), 2 * models as u64);
+        assert_eq!(c.curves_completed.load(Ordering::Relaxed), 2);
     }
 
     #[test]

@@ -379,13 +379,16 @@ struct Ready {
 
 impl Ready {
     fn of(shared: &Shared, done: Done) -> Ready {
-        // A final fit that failed on its input (not shed) is also an event
-        // naming the curve and the reason, once per curve.
+        // A final fit that failed on its input (not shed, not skipped) is
+        // also an event naming the curve and the reason, once per curve.
         let failed: Vec<String> = done
             .fits
             .iter()
             .filter(|(f, _)| {
-                f.stage == Stage::Final && !f.result.is_ok() && f.result.status != "shed"
+                f.stage == Stage::Final
+                    && !f.result.is_ok()
+                    && f.result.status != "shed"
+                    && f.result.status != "skipped"
             })
             .map(|(f, _)| {
                 format!(

@@ -2,10 +2,12 @@
 //! fitting is CPU-bound and must never run on zenoh's or tokio's threads),
 //! and the messages each job produces.
 //!
-//! Every job carries a ticket per instrument and stage; results are put
-//! out in ticket order (see the `publish` module), so results of one
-//! instrument leave in the order its curves arrived even though any
-//! thread may fit any curve.
+//! Every job carries a [`ResultTicket`] (per instrument and stage);
+//! results are put out in ticket order (see the `publish` module), so
+//! results of one instrument leave in the order its curves arrived even
+//! though any thread may fit any curve. A job's ticket is completed once,
+//! whatever becomes of the job (fitted, shed, coalesced, or dropped on an
+//! error path: see the `ticket` module).
 //!
 //! Coalescing: when the final job of a curve is queued while its
 //! approach-stage job is still waiting, the approach job is dropped
@@ -14,6 +16,7 @@
 //! model. Final jobs go first.
 
 use super::status::Status;
+use super::ticket::{CurveRef, ResultTicket};
 use crate::curve::Curve;
 use crate::fit::{model_force, FitResult};
 use crate::pipeline::{run_curve_keep, CurveFits, PipelineOptions};
@@ -23,25 +26,29 @@ use std::sync::{Arc, Condvar, Mutex};
 
 /// One curve (or its approach) to fit.
 pub struct Job {
-    /// Instrument id.
-    pub instrument: String,
-    /// Per-instrument ticket (publish order).
-    pub ticket: u64,
-    /// Approach-only or final.
-    pub stage: Stage,
-    /// Curve id from the segments.
-    pub curve_id: String,
+    /// Its place in the instrument's result order, and what the results
+    /// are about (instrument, curve id, stage, triggering segment).
+    pub ticket: ResultTicket,
     /// The curve to fit.
     pub curve: Curve,
-    /// Sequence number of the segment that triggered the job.
-    pub seq: u64,
-    /// Arrival time of that segment, ns since the Unix epoch.
-    pub received_ns: u64,
     /// The pipeline in force when the segment arrived.
     pub opts: Arc<PipelineOptions>,
 }
 
-/// What a job produced, for the publisher.
+impl Job {
+    fn instrument(&self) -> &str {
+        &self.ticket.about().instrument
+    }
+    fn curve_id(&self) -> &str {
+        &self.ticket.about().curve_id
+    }
+    fn stage(&self) -> Stage {
+        self.ticket.about().stage
+    }
+}
+
+/// What a job produced, for the publisher (made by
+/// [`ResultTicket::complete`]).
 pub struct Done {
     /// Instrument id.
     pub instrument: String,
@@ -107,19 +114,19 @@ impl JobQueue {
     /// to stay within capacity: approach-stage jobs first (oldest first),
     /// then the oldest waiting final job. Shed jobs are not fitted; the
     /// caller publishes `shed` results for them (their raw segments are in
-    /// the log, for `afmfit log --refit`).
+    /// the log, for `afmfit log --refit`). Should the queue be unusable (a
+    /// thread panicked holding its lock), the job is dropped and its ticket
+    /// answers `skipped`.
     pub fn push(&self, job: Job) -> Pushed {
         let mut out = Pushed::default();
         let Ok(mut g) = self.inner.lock() else {
             return out;
         };
-        match job.stage {
+        match job.stage() {
             Stage::Final => {
-                if let Some(i) = g
-                    .approaches
-                    .iter()
-                    .position(|j| j.instrument == job.instrument && j.curve_id == job.curve_id)
-                {
+                if let Some(i) = g.approaches.iter().position(|j| {
+                    j.instrument() == job.instrument() && j.curve_id() == job.curve_id()
+                }) {
                     out.superseded = g.approaches.remove(i);
                 }
                 g.finals.push_back(job);
@@ -164,7 +171,7 @@ impl JobQueue {
 
 /// Decimated measured and model curves (at most `points` points).
 pub fn fitted_curve(
-    job: &Job,
+    about: &CurveRef,
     fits: &CurveFits,
     result: &FitResult,
     points: usize,
@@ -182,11 +189,11 @@ pub fn fitted_curve(
         .collect();
     let mut msg = FittedCurveMsg {
         schema_version: SCHEMA_VERSION,
-        instrument: job.instrument.clone(),
-        curve_id: job.curve_id.clone(),
-        curve_index: job.curve.index as u64,
+        instrument: about.instrument.clone(),
+        curve_id: about.curve_id.clone(),
+        curve_index: about.curve_index,
         model: result.model.clone(),
-        stage: job.stage,
+        stage: about.stage,
         indentation_m: Vec::with_capacity(idx.len()),
         force_N: Vec::with_capacity(idx.len()),
         model_force_N: Vec::with_capacity(idx.len()),
@@ -205,152 +212,118 @@ pub fn fitted_curve(
     Some(msg)
 }
 
-/// The fit message of `job` carrying `result`.
-fn fit_msg(job: &Job, fitter: &str, fitted_ns: u64, result: FitResult) -> FitMsg {
-    FitMsg {
-        schema_version: SCHEMA_VERSION,
-        fitter: fitter.to_string(),
-        instrument: job.instrument.clone(),
-        curve_id: job.curve_id.clone(),
-        curve_index: job.curve.index as u64,
-        source: Some(job.curve.source.clone()),
-        grid_index: job.curve.meta.grid_index.map(|(x, y)| [x, y]),
-        stage: job.stage,
-        seq: job.seq,
-        received_ns: job.received_ns,
-        fitted_ns,
-        result,
-    }
-}
-
-/// Fits one job into its messages.
-pub fn run_job(job: &Job, fitter: &str, curve_points: usize) -> Done {
+/// Fits one job into its messages (one fit, and maybe a fitted curve,
+/// per model).
+pub fn run_job(job: &Job, curve_points: usize) -> Vec<(FitMsg, Option<FittedCurveMsg>)> {
     let fits = run_curve_keep(&job.curve, &job.opts);
     let fitted_ns = super::now_ns();
-    let out = fits
-        .results
+    fits.results
         .iter()
         .map(|r| {
-            let curve = fitted_curve(job, &fits, r, curve_points);
-            (fit_msg(job, fitter, fitted_ns, r.clone()), curve)
+            let curve = fitted_curve(job.ticket.about(), &fits, r, curve_points);
+            (job.ticket.fit_msg(fitted_ns, r.clone()), curve)
         })
-        .collect();
-    Done {
-        instrument: job.instrument.clone(),
-        curve_id: job.curve_id.clone(),
-        ticket: job.ticket,
-        stage: job.stage,
-        fits: out,
-    }
+        .collect()
 }
 
-/// Body of one fitting thread: jobs in, [`Done`]s to `publish`, until the
-/// queue closes.
-pub fn worker(
-    queue: &JobQueue,
-    status: &Status,
-    fitter: &str,
-    curve_points: usize,
-    publish: impl Fn(Done),
-) {
+/// Body of one fitting thread: jobs in, each ticket completed with its
+/// fits, until the queue closes.
+pub fn worker(queue: &JobQueue, status: &Status, curve_points: usize) {
     while let Some((job, left)) = queue.pop() {
         status
             .counters
             .queue_fit
             .store(left as u64, std::sync::atomic::Ordering::Relaxed);
-        publish(run_job(&job, fitter, curve_points));
+        let fits = run_job(&job, curve_points);
+        job.ticket.complete(fits);
     }
 }
 
-/// The empty result of a job that was not run (superseded).
-pub fn skipped(job: &Job) -> Done {
-    Done {
-        instrument: job.instrument.clone(),
-        curve_id: job.curve_id.clone(),
-        ticket: job.ticket,
-        stage: job.stage,
-        fits: Vec::new(),
-    }
+/// Completes a job that was not run because it was superseded (a
+/// preview): nothing is published for it.
+pub fn coalesce(job: Job) {
+    job.ticket.complete(Vec::new());
 }
 
-/// The result of a job shed under overload: one `shed` fit per model, so
+/// Completes a job shed under overload: one `shed` fit per model, so
 /// clients see that the curve arrived and was not fitted.
-pub fn shed(job: &Job, fitter: &str) -> Done {
-    let now = super::now_ns();
+pub fn shed(job: Job) {
+    let a = job.ticket.about();
     let reason = format!(
         "{}/{}: not fitted, the fitter was overloaded (fit queue full); its raw segments are in the MCAP log, re-fit them with `afmfit log LOG --refit`",
-        job.instrument, job.curve_id
+        a.instrument, a.curve_id
     );
-    let fits = job
-        .opts
-        .fits
-        .iter()
-        .map(|f| {
-            let result = FitResult::failed(f.model.key(), "shed", reason.clone());
-            (fit_msg(job, fitter, now, result), None)
-        })
-        .collect();
-    Done {
-        fits,
-        ..skipped(job)
-    }
+    let fits = job.ticket.failed_fits("shed", &reason);
+    job.ticket.complete(fits);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn job(curve: &str, stage: Stage, ticket: u64) -> Job {
+    use crate::daemon::ticket::tests::Kept;
+    use crate::daemon::ticket::{Outlet, Tickets};
+
+    fn job(tickets: &mut Tickets, outlet: &Arc<dyn Outlet>, curve: &str, stage: Stage) -> Job {
+        let c = crate::synth::synthesize(&crate::synth::SynthParams::default(), 1);
+        let opts = Arc::new(PipelineOptions::default());
+        let models = opts.fits.iter().map(|f| f.model.key()).collect();
         Job {
-            instrument: "i".into(),
-            ticket,
-            stage,
-            curve_id: curve.into(),
-            curve: crate::synth::synthesize(&crate::synth::SynthParams::default(), 1),
-            seq: ticket,
-            received_ns: 0,
-            opts: Arc::new(PipelineOptions::default()),
+            ticket: tickets.issue(
+                Arc::clone(outlet),
+                CurveRef::new("i", curve, stage, &c, 0, 0),
+                models,
+            ),
+            curve: c,
+            opts,
         }
     }
 
     #[test]
     fn finals_first_superseded_previews_and_shedding() {
+        let kept = Arc::new(Kept::default());
+        let outlet: Arc<dyn Outlet> = kept.clone();
+        let mut t = Tickets::default();
+        let mut job = |curve: &str, stage| job(&mut t, &outlet, curve, stage);
         let q = JobQueue::new(3);
-        assert_eq!(q.push(job("a", Stage::Approach, 0)).len, 1);
-        assert_eq!(q.push(job("b", Stage::Approach, 1)).len, 2);
+        assert_eq!(q.push(job("a", Stage::Approach)).len, 1);
+        assert_eq!(q.push(job("b", Stage::Approach)).len, 2);
         // The final of `a` takes its queued preview out.
-        let p = q.push(job("a", Stage::Final, 0));
-        assert_eq!(p.superseded.map(|j| j.curve_id), Some("a".to_string()));
+        let p = q.push(job("a", Stage::Final));
+        let superseded = p.superseded.expect("a's preview");
+        assert_eq!(superseded.curve_id(), "a");
+        coalesce(superseded);
         assert_eq!(p.len, 2);
         // Over capacity: previews go first, then the oldest final.
-        assert!(q.push(job("c", Stage::Final, 1)).shed.is_empty());
-        let p = q.push(job("d", Stage::Final, 2));
-        assert_eq!(
-            p.shed
+        assert!(q.push(job("c", Stage::Final)).shed.is_empty());
+        let p = q.push(job("d", Stage::Final));
+        assert_eq!(p.shed.iter().map(Job::curve_id).collect::<Vec<_>>(), ["b"]);
+        p.shed.into_iter().for_each(coalesce);
+        let mut p = q.push(job("e", Stage::Final));
+        assert_eq!(p.shed.iter().map(Job::curve_id).collect::<Vec<_>>(), ["a"]);
+        shed(p.shed.remove(0));
+        {
+            let done = kept.0.lock().unwrap();
+            let shed = done.last().unwrap();
+            assert_eq!((shed.curve_id.as_str(), shed.ticket), ("a", 0));
+            assert!(shed
+                .fits
                 .iter()
-                .map(|j| j.curve_id.as_str())
-                .collect::<Vec<_>>(),
-            ["b"]
-        );
-        let p = q.push(job("e", Stage::Final, 3));
-        assert_eq!(
-            p.shed
-                .iter()
-                .map(|j| j.curve_id.as_str())
-                .collect::<Vec<_>>(),
-            ["a"]
-        );
-        let shed = shed(&p.shed[0], "f");
-        assert!(shed
-            .fits
-            .iter()
-            .all(|(f, _)| f.result.status == "shed" && f.result.reason.contains("i/a")));
+                .all(|(f, _)| f.result.status == "shed" && f.result.reason.contains("i/a")));
+            // The coalesced previews were answered with nothing.
+            assert!(done[..2].iter().all(|d| d.fits.is_empty()));
+        }
         // Finals come out first, in order.
         let order: Vec<String> = std::iter::from_fn(|| {
             let g = q.inner.lock().unwrap();
             let empty = g.len() == 0;
             drop(g);
-            (!empty).then(|| q.pop().unwrap().0.curve_id)
+            (!empty).then(|| {
+                let job = q.pop().unwrap().0;
+                let id = job.curve_id().to_string();
+                coalesce(job);
+                id
+            })
         })
         .collect();
         assert_eq!(order, ["c", "d", "e"]);

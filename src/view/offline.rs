@@ -6,7 +6,8 @@
 use super::feed::lock;
 use super::model::Model;
 use super::ViewError;
-use crate::daemon::work::{fitted_curve, Job};
+use crate::daemon::ticket::CurveRef;
+use crate::daemon::work::fitted_curve;
 use crate::formats::{read_path_each, ReadOptions};
 use crate::mcap_log::reader::{for_each_item, LoggedItem};
 use crate::pipeline::{run_curve_keep, PipelineOptions};
@@ -120,17 +121,15 @@ pub fn fit_files(
             // the others are shown.
             let curve = curve?;
             let source = curve.source.clone();
-            let job = Job {
-                instrument: "files".into(),
-                ticket: 0,
-                stage: Stage::Final,
-                curve_id: format!("{source}#{}", curve.index),
-                curve,
-                seq: 0,
-                received_ns: crate::daemon::now_ns(),
-                opts: Arc::clone(&opts),
-            };
-            let fits = run_curve_keep(&job.curve, &job.opts);
+            let about = CurveRef::new(
+                "files",
+                &format!("{source}#{}", curve.index),
+                Stage::Final,
+                &curve,
+                0,
+                crate::daemon::now_ns(),
+            );
+            let fits = run_curve_keep(&curve, &opts);
             let now = crate::daemon::now_ns();
             let msgs: Vec<_> = fits
                 .results
@@ -139,18 +138,18 @@ pub fn fit_files(
                     let msg = FitMsg {
                         schema_version: SCHEMA_VERSION,
                         fitter: "afmfit view".into(),
-                        instrument: job.instrument.clone(),
-                        curve_id: job.curve_id.clone(),
-                        curve_index: job.curve.index as u64,
+                        instrument: about.instrument.clone(),
+                        curve_id: about.curve_id.clone(),
+                        curve_index: about.curve_index,
                         source: Some(source.clone()),
-                        grid_index: job.curve.meta.grid_index.map(|(x, y)| [x, y]),
+                        grid_index: about.grid_index,
                         stage: Stage::Final,
                         seq: 0,
-                        received_ns: job.received_ns,
+                        received_ns: about.received_ns,
                         fitted_ns: now,
                         result: r.clone(),
                     };
-                    (msg, fitted_curve(&job, &fits, r, CURVE_POINTS))
+                    (msg, fitted_curve(&about, &fits, r, CURVE_POINTS))
                 })
                 .collect();
             let mut m = lock(model);
