@@ -87,7 +87,9 @@ fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
             p.send(&m).await.unwrap();
         }
         // Another peer: seq = 2^64 - 1 on the same instrument key.
-        let mut rogue = send("rogue", u64::MAX).remove(0);
+        // (Numbered from 0, then set: from_curve adds each segment's
+        // index to the first number, which overflows from 2^64 - 1.)
+        let mut rogue = send("rogue", 0).remove(0);
         rogue.seq = u64::MAX;
         p.send(&rogue).await.unwrap();
         // The instrument goes on with its own numbers.
