@@ -2,6 +2,7 @@
 //! persists per instrument, and the rules for which segment completes a
 //! curve. Pure (no I/O), so every rule has a unit test.
 
+use super::events::Event;
 use crate::curve::{Curve, Metadata, SegmentKind};
 use crate::wire::SegmentMsg;
 use std::collections::HashMap;
@@ -30,16 +31,14 @@ pub struct Notice {
     /// Instrument concerned (not always the sender's: evicting the oldest
     /// open curve may concern another instrument).
     pub instrument: String,
-    /// Event code (`seq_gap`, `seq_repeat`, `orphan_segment`, …).
-    pub code: &'static str,
+    /// What happened (`SeqGap`, `SeqRepeat`, `OrphanSegment`, …).
+    pub event: Event,
     /// Curve concerned.
     pub curve_id: Option<String>,
     /// Sequence number concerned.
     pub seq: Option<u64>,
     /// The reason, naming the curve.
     pub message: String,
-    /// Segments missing (for `seq_gap`), else 0.
-    pub missing: u64,
 }
 
 struct Instrument {
@@ -78,13 +77,12 @@ impl Instrument {
         for (id, _) in self.open.drain() {
             notices.push(Notice {
                 instrument: instrument.to_string(),
-                code: "incomplete_curve",
+                event: Event::IncompleteCurve,
                 curve_id: Some(id.clone()),
                 seq: None,
                 message: format!(
                     "{instrument}/{id}: dropped unfinished, {why}; its segments are in the log"
                 ),
-                missing: 0,
             });
         }
         self.open_bytes = 0;
@@ -250,33 +248,33 @@ impl Assembler {
             Some(last) if msg.seq.abs_diff(last) > MAX_SEQ_JUMP => {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "seq_restart",
+                    event: Event::SeqRestart,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!(
                         "{}: sequence number jumped from {last} to {} (more than {MAX_SEQ_JUMP} away): taken as a new run, not as a gap",
                         msg.instrument, msg.seq
                     ),
-                    missing: 0,
                 });
             }
             Some(last) if msg.seq <= last => {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "seq_repeat",
+                    event: Event::SeqRepeat,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!(
                         "{name} segment {}: sequence number {} is not after the last one ({last}); duplicate or out of order, refused",
                         msg.segment_index, msg.seq
                     ),
-                    missing: 0,
                 });
                 return (Assembled::Rejected, false);
             }
             Some(last) if msg.seq > last + 1 => notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "seq_gap",
+                event: Event::SeqGap {
+                    missing: msg.seq - last - 1,
+                },
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
@@ -285,7 +283,6 @@ impl Assembler {
                     msg.seq,
                     msg.seq - last - 1
                 ),
-                missing: msg.seq - last - 1,
             }),
             _ => {}
         }
@@ -296,11 +293,10 @@ impl Assembler {
             if inst.take(&msg.curve_id).is_some() {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "incomplete_curve",
+                    event: Event::IncompleteCurve,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!("{name}: started again before it was complete; the unfinished copy is dropped"),
-                    missing: 0,
                 });
             }
             if inst.open.len() >= MAX_OPEN_CURVES {
@@ -313,14 +309,13 @@ impl Assembler {
                     inst.take(&oldest);
                     notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                        code: "incomplete_curve",
+                        event: Event::IncompleteCurve,
                         curve_id: Some(oldest.clone()),
                         seq: Some(msg.seq),
                         message: format!(
                             "{}/{oldest}: dropped unfinished, more than {MAX_OPEN_CURVES} curves open",
                             msg.instrument
                         ),
-                        missing: 0,
                     });
                 }
             }
@@ -343,14 +338,13 @@ impl Assembler {
         let Some(open) = inst.open.get_mut(&msg.curve_id) else {
             notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "orphan_segment",
+                event: Event::OrphanSegment,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name} segment {} ({}): its curve has no segment 0 (approach) here; refused",
                     msg.segment_index, msg.kind
                 ),
-                missing: 0,
             });
             return (Assembled::Rejected, false);
         };
@@ -358,14 +352,13 @@ impl Assembler {
         if msg.segment_index != expected {
             notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                code: "segment_order",
+                event: Event::SegmentOrder,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name}: segment {} arrived where segment {expected} was expected; the curve is dropped",
                     msg.segment_index
                 ),
-                missing: 0,
             });
             inst.take(&msg.curve_id);
             return (Assembled::Rejected, starts);
@@ -385,14 +378,13 @@ impl Assembler {
             // publish there).
             notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "calibration_changed",
+                event: Event::CalibrationChanged,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name} segment {} (seq {}) changed the instrument's calibration for its later curves: {change}",
                     msg.segment_index, msg.seq
                 ),
-                missing: 0,
             });
         }
         inst.calibration = calibration;
@@ -480,14 +472,13 @@ impl Assembler {
                 self.open_bytes -= o.bytes;
                 notices.push(Notice {
                     instrument: i.clone(),
-                    code: "incomplete_curve",
+                    event: Event::IncompleteCurve,
                     curve_id: Some(c.clone()),
                     seq: None,
                     message: format!(
                         "{i}/{c}: dropped unfinished, open curves held more than {} bytes (the oldest is dropped); its segments are in the log",
                         self.limits.max_open_bytes
                     ),
-                    missing: 0,
                 });
             }
         }
@@ -563,15 +554,15 @@ mod tests {
         a.accept(&seg("c", 0, SegmentKind::Approach, 5));
         let (r, n) = a.accept(&seg("c", 1, SegmentKind::Retract, 5));
         assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "seq_repeat");
+        assert_eq!(n[0].event.code(), "seq_repeat");
         let (r, n) = a.accept(&seg("c", 1, SegmentKind::Retract, 9));
         assert!(matches!(r, Assembled::Complete(_)));
-        assert_eq!((n[0].code, n[0].missing), ("seq_gap", 3));
+        assert_eq!(n[0].event, Event::SeqGap { missing: 3 });
         // A restart at 0 is accepted and drops what was open.
         a.accept(&seg("d", 0, SegmentKind::Approach, 10));
         let (r, n) = a.accept(&seg("e", 0, SegmentKind::Approach, 0));
         assert!(matches!(r, Assembled::Approach(_)));
-        assert_eq!(n[0].code, "incomplete_curve");
+        assert_eq!(n[0].event.code(), "incomplete_curve");
     }
 
     #[test]
@@ -581,24 +572,23 @@ mod tests {
         a.accept(&seg("c", 1, SegmentKind::Retract, 1));
         // Another peer publishes seq = 2^64 - 1 for this instrument.
         let (_, n) = a.accept(&seg("rogue", 0, SegmentKind::Approach, u64::MAX));
-        assert_eq!(n[0].code, "seq_restart");
-        assert_eq!(n[0].missing, 0);
+        assert_eq!(n[0].event, Event::SeqRestart);
         // The instrument goes on with its own numbers: re-based once, then
         // accepted as usual, no gap counted.
         let (r, n) = a.accept(&seg("d", 0, SegmentKind::Approach, 2));
         assert!(matches!(r, Assembled::Approach(_)), "{r:?}");
-        assert_eq!(n[0].code, "seq_restart");
+        assert_eq!(n[0].event.code(), "seq_restart");
         let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
         assert!(matches!(r, Assembled::Complete(_)), "{r:?}");
         assert!(
             n.is_empty(),
             "{:?}",
-            n.iter().map(|n| n.code).collect::<Vec<_>>()
+            n.iter().map(|n| n.event.code()).collect::<Vec<_>>()
         );
         // A real repeat is still refused.
         let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
         assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "seq_repeat");
+        assert_eq!(n[0].event.code(), "seq_repeat");
     }
 
     #[test]
@@ -606,12 +596,12 @@ mod tests {
         let mut a = Assembler::default();
         let (r, n) = a.accept(&seg("x", 1, SegmentKind::Retract, 1));
         assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "orphan_segment");
+        assert_eq!(n[0].event.code(), "orphan_segment");
         assert!(n[0].message.contains("i/x"), "{}", n[0].message);
         a.accept(&seg("y", 0, SegmentKind::Approach, 2));
         let (r, n) = a.accept(&seg("y", 2, SegmentKind::Retract, 3));
         assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "segment_order");
+        assert_eq!(n[0].event.code(), "segment_order");
         // An approach that is also the last segment completes at once.
         let mut s = seg("z", 0, SegmentKind::Approach, 4);
         s.last = Some(true);
@@ -645,7 +635,7 @@ mod tests {
         let (_, n) = a.accept(&seg_of("b", "b2", 0, SegmentKind::Approach, 1));
         assert_eq!(n.len(), 1, "{n:?}");
         assert_eq!(
-            (n[0].code, n[0].instrument.as_str()),
+            (n[0].event.code(), n[0].instrument.as_str()),
             ("incomplete_curve", "a")
         );
         assert_eq!(n[0].curve_id.as_deref(), Some("a1"));
@@ -680,7 +670,7 @@ mod tests {
         assert_eq!(a.take_expired(), vec!["quiet".to_string()]);
         assert!(n
             .iter()
-            .any(|n| n.code == "incomplete_curve" && n.instrument == "quiet"));
+            .any(|n| n.event == Event::IncompleteCurve && n.instrument == "quiet"));
         assert_eq!((a.instruments(), a.open_curves()), (1, 1));
     }
 
@@ -694,7 +684,7 @@ mod tests {
         let mut m = seg("d", 0, SegmentKind::Approach, 1);
         m.spring_constant_N_per_m = Some(0.5);
         let (_, n) = a.accept(&m);
-        assert_eq!(n[0].code, "calibration_changed");
+        assert_eq!(n[0].event.code(), "calibration_changed");
         assert!(n[0].message.contains("5e-2 → 5e-1 N/m"), "{}", n[0].message);
         assert!(n[0].message.contains("i/d"), "{}", n[0].message);
     }

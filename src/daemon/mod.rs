@@ -41,6 +41,8 @@
 pub mod assemble;
 pub mod client;
 pub mod config;
+#[doc(hidden)]
+pub mod events;
 mod publish;
 #[doc(hidden)]
 pub mod status;
@@ -53,8 +55,9 @@ pub use config::ServeConfig;
 
 use crate::mcap_log::{LogOptions, LogRecord, LogSender, LogWriter, SchemaSpec};
 use crate::pipeline::PipelineOptions;
-use crate::wire::{EventLevel, EventMsg, SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
+use crate::wire::{SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
 use assemble::{Assembled, Assembler};
+use events::{Event, Rejection};
 use status::{AtomicCounters, Status};
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
@@ -224,33 +227,25 @@ impl Shared {
             .unwrap_or_else(|e| Arc::clone(&e.into_inner()))
     }
 
+    /// Emits `event` (its counter bumped, see [`events::emit`]) and puts
+    /// it out.
     fn event(
         &self,
-        level: EventLevel,
-        code: &str,
+        event: Event,
         instrument: Option<&str>,
         curve_id: Option<&str>,
         seq: Option<u64>,
         message: String,
     ) {
-        match level {
-            EventLevel::Info => tracing::info!(code, "{message}"),
-            _ => {
-                tracing::warn!(code, "{message}");
-                self.status.error(format!("{code}: {message}"));
-            }
-        }
-        let ev = EventMsg {
-            schema_version: SCHEMA_VERSION,
-            fitter: self.keys.fitter.clone(),
-            time_ns: now_ns(),
-            level,
-            code: code.to_string(),
-            instrument: instrument.map(str::to_string),
-            curve_id: curve_id.map(str::to_string),
+        let ev = events::emit(
+            &self.status,
+            &self.keys.fitter,
+            event,
+            instrument,
+            curve_id,
             seq,
             message,
-        };
+        );
         self.outbox.event(self, ev);
     }
 
@@ -393,8 +388,7 @@ impl Daemon {
         }
         for r in &recovered {
             shared.event(
-                EventLevel::Warning,
-                "log_recovered",
+                Event::LogRecovered,
                 None,
                 None,
                 None,
@@ -581,8 +575,7 @@ impl Daemon {
             }));
         }
         shared.event(
-            EventLevel::Info,
-            "started",
+            Event::Started,
             None,
             None,
             None,
@@ -628,8 +621,7 @@ impl Daemon {
     /// finishes the log and closes zenoh.
     pub async fn stop(mut self) -> Result<StopReport, DaemonError> {
         self.shared.event(
-            EventLevel::Info,
-            "stopping",
+            Event::Stopping,
             None,
             None,
             None,
@@ -719,8 +711,7 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
                 *p = Arc::new(new);
             }
             shared.event(
-                EventLevel::Info,
-                "config_changed",
+                Event::ConfigChanged,
                 None,
                 None,
                 None,
@@ -748,8 +739,7 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
 /// Announces a refused config change (`config_rejected`).
 fn config_rejected(shared: &Shared, via: &str, why: &str) {
     shared.event(
-        EventLevel::Warning,
-        "config_rejected",
+        Event::ConfigRejected,
         None,
         None,
         None,
@@ -786,8 +776,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         let waited = counters.intake_backpressure.load(Ordering::Relaxed);
         if waited > waited_reported && last_waited_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
-                EventLevel::Warning,
-                "backpressure",
+                Event::Backpressure,
                 None,
                 None,
                 None,
@@ -808,11 +797,9 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         let mcap_encoding = enc.map_or(r.encoding.clone(), |e| e.mcap().to_string());
         let schema = (enc == Some(WireEncoding::Json)).then_some("afmfit.Segment");
         let key_instrument = shared.keys.instrument_of(&r.key).map(str::to_string);
-        let reject = |code: &str, message: String| {
-            AtomicCounters::add(&counters.segments_rejected, 1);
+        let reject = |why: Rejection, message: String| {
             shared.event(
-                EventLevel::Warning,
-                code,
+                Event::Rejected(why),
                 key_instrument.as_deref(),
                 None,
                 None,
@@ -830,7 +817,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         // 2. Decode and check.
         let Some(enc) = enc else {
             reject(
-                "unknown_encoding",
+                Rejection::UnknownEncoding,
                 format!(
                     "segment on {} has encoding {:?}; use application/json or application/cbor",
                     r.key, r.encoding
@@ -840,7 +827,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         };
         if too_big {
             reject(
-                "too_large",
+                Rejection::TooLarge,
                 format!(
                     "segment on {} is {} bytes, more than max_message_bytes = {}",
                     r.key,
@@ -853,13 +840,14 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         let msg = match SegmentMsg::decode(&r.payload, enc) {
             Ok(m) => m,
             Err(e) => {
-                reject(e.code(), format!("segment on {}: {e}", r.key));
+                let why = Rejection::Decode { code: e.code() };
+                reject(why, format!("segment on {}: {e}", r.key));
                 continue;
             }
         };
         if key_instrument.as_deref() != Some(msg.instrument.as_str()) {
             reject(
-                "key_mismatch",
+                Rejection::KeyMismatch,
                 format!(
                     "segment of instrument {:?} (curve {}) was published on {}; publish on {}",
                     msg.instrument,
@@ -876,17 +864,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         }
         let (assembled, notices) = assembler.accept(&msg);
         for n in notices {
-            if n.code == "seq_gap" {
-                AtomicCounters::add(&counters.seq_gaps, n.missing);
-            }
-            let level = if n.code == "calibration_changed" {
-                EventLevel::Info
-            } else {
-                EventLevel::Warning
-            };
             shared.event(
-                level,
-                n.code,
+                n.event,
                 Some(&n.instrument),
                 n.curve_id.as_deref(),
                 n.seq,
@@ -917,10 +896,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         let (stage, curve) = match assembled {
             Assembled::Approach(c) if shared.config.approach_results => (Stage::Approach, c),
             Assembled::Complete(c) => (Stage::Final, c),
-            Assembled::Rejected => {
-                AtomicCounters::add(&counters.segments_rejected, 1);
-                continue;
-            }
+            // Refused: counted by its notice's event (`segments_rejected`).
+            Assembled::Rejected => continue,
             _ => continue,
         };
         let opts = shared.pipeline();
@@ -959,8 +936,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
         }
         if shed_since_report > 0 && last_shed_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
-                EventLevel::Warning,
-                "overload",
+                Event::Overload,
                 None,
                 None,
                 None,

@@ -398,22 +398,15 @@ impl Ready {
             })
             .collect();
         let failed = match (failed.is_empty(), done.fits.first()) {
-            (false, Some((f, _))) => {
-                shared
-                    .status
-                    .error(format!("fit_failed: {}", failed.join("; ")));
-                Some(EventMsg {
-                    schema_version: crate::wire::SCHEMA_VERSION,
-                    fitter: shared.config.fitter_id.clone(),
-                    time_ns: now_ns(),
-                    level: crate::wire::EventLevel::Warning,
-                    code: "fit_failed".into(),
-                    instrument: Some(f.instrument.clone()),
-                    curve_id: Some(f.curve_id.clone()),
-                    seq: Some(f.seq),
-                    message: format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
-                })
-            }
+            (false, Some((f, _))) => Some(super::events::emit(
+                &shared.status,
+                &shared.keys.fitter,
+                super::events::Event::FitFailed,
+                Some(&f.instrument),
+                Some(&f.curve_id),
+                Some(f.seq),
+                format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
+            )),
             _ => None,
         };
         let mut fits = Vec::with_capacity(done.fits.len());

@@ -55,6 +55,76 @@ pub struct AtomicCounters {
     pub queue_fit: AtomicU64,
 }
 
+/// One of the status counters (a [`Counters`] field), as events and
+/// queue policies name the counter they bump.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Counter {
+    /// [`Counters::segments_received`].
+    SegmentsReceived,
+    /// [`Counters::bytes_received`].
+    BytesReceived,
+    /// [`Counters::segments_rejected`].
+    SegmentsRejected,
+    /// [`Counters::segments_dropped`].
+    SegmentsDropped,
+    /// [`Counters::curves_completed`].
+    CurvesCompleted,
+    /// [`Counters::curves_shed`].
+    CurvesShed,
+    /// [`Counters::fits_published`].
+    FitsPublished,
+    /// [`Counters::fits_failed`].
+    FitsFailed,
+    /// [`Counters::approach_fits_coalesced`].
+    ApproachFitsCoalesced,
+    /// [`Counters::seq_gaps`].
+    SeqGaps,
+    /// [`Counters::events`].
+    Events,
+    /// [`Counters::intake_backpressure`].
+    IntakeBackpressure,
+    /// [`Counters::publish_dropped`].
+    PublishDropped,
+}
+
+impl Counter {
+    /// Every counter, in the order of [`Counters`]' fields.
+    pub const ALL: [Counter; 13] = [
+        Counter::SegmentsReceived,
+        Counter::BytesReceived,
+        Counter::SegmentsRejected,
+        Counter::SegmentsDropped,
+        Counter::CurvesCompleted,
+        Counter::CurvesShed,
+        Counter::FitsPublished,
+        Counter::FitsFailed,
+        Counter::ApproachFitsCoalesced,
+        Counter::SeqGaps,
+        Counter::Events,
+        Counter::IntakeBackpressure,
+        Counter::PublishDropped,
+    ];
+
+    /// Its name in the status message.
+    pub fn name(self) -> &'static str {
+        match self {
+            Counter::SegmentsReceived => "segments_received",
+            Counter::BytesReceived => "bytes_received",
+            Counter::SegmentsRejected => "segments_rejected",
+            Counter::SegmentsDropped => "segments_dropped",
+            Counter::CurvesShed => "curves_shed",
+            Counter::CurvesCompleted => "curves_completed",
+            Counter::FitsPublished => "fits_published",
+            Counter::FitsFailed => "fits_failed",
+            Counter::ApproachFitsCoalesced => "approach_fits_coalesced",
+            Counter::SeqGaps => "seq_gaps",
+            Counter::Events => "events",
+            Counter::IntakeBackpressure => "intake_backpressure",
+            Counter::PublishDropped => "publish_dropped",
+        }
+    }
+}
+
 impl AtomicCounters {
     /// Adds `n` to a counter, saturating at `u64::MAX` (a counter never
     /// wraps, whatever a message claims).
@@ -62,6 +132,30 @@ impl AtomicCounters {
         let _ = c.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |v| {
             Some(v.saturating_add(n))
         });
+    }
+
+    /// The atomic behind `c`.
+    pub fn get(&self, c: Counter) -> &AtomicU64 {
+        match c {
+            Counter::SegmentsReceived => &self.segments_received,
+            Counter::BytesReceived => &self.bytes_received,
+            Counter::SegmentsRejected => &self.segments_rejected,
+            Counter::SegmentsDropped => &self.segments_dropped,
+            Counter::CurvesShed => &self.curves_shed,
+            Counter::CurvesCompleted => &self.curves_completed,
+            Counter::FitsPublished => &self.fits_published,
+            Counter::FitsFailed => &self.fits_failed,
+            Counter::ApproachFitsCoalesced => &self.approach_fits_coalesced,
+            Counter::SeqGaps => &self.seq_gaps,
+            Counter::Events => &self.events,
+            Counter::IntakeBackpressure => &self.intake_backpressure,
+            Counter::PublishDropped => &self.publish_dropped,
+        }
+    }
+
+    /// Adds `n` to counter `c` (saturating).
+    pub fn bump(&self, c: Counter, n: u64) {
+        Self::add(self.get(c), n);
     }
 
     fn snapshot(&self) -> Counters {
@@ -194,6 +288,39 @@ impl Status {
                 .lock()
                 .map(|e| e.iter().cloned().collect())
                 .unwrap_or_default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each counter's name is its field in the status message, and bumps
+    /// only it.
+    #[test]
+    fn counters_are_named_as_published() {
+        let published = serde_json::to_value(Counters::default()).unwrap();
+        let fields: Vec<&str> = published
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        let names: Vec<&str> = Counter::ALL.iter().map(|c| c.name()).collect();
+        assert_eq!(names, fields);
+        for (i, c) in Counter::ALL.into_iter().enumerate() {
+            let a = AtomicCounters::default();
+            a.bump(c, (i + 1) as u64);
+            let snap = serde_json::to_value(a.snapshot()).unwrap();
+            assert_eq!(snap[c.name()], (i + 1) as u64);
+            let total: u64 = snap
+                .as_object()
+                .unwrap()
+                .values()
+                .filter_map(serde_json::Value::as_u64)
+                .sum();
+            assert_eq!(total, (i + 1) as u64, "{}", c.name());
         }
     }
 }
