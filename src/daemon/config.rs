@@ -19,6 +19,7 @@
 //! model = "hertz_para"
 //! ```
 
+use super::status::Counter;
 use crate::pipeline::PipelineOptions;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -28,7 +29,7 @@ use std::path::{Path, PathBuf};
 /// listening on `tcp/127.0.0.1:7447`, multicast scouting off, logs in
 /// `./afmfit-logs`, KVM and Hertz fits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(from = "ServeConfigFile", into = "ServeConfigFile")]
 pub struct ServeConfig {
     /// Id of this fitter (one key-expression chunk); default `afmfit`.
     pub fitter_id: String,
@@ -58,21 +59,14 @@ pub struct ServeConfig {
     pub log_max_file_age_s: f64,
     /// Fitting threads; 0 = one per core (default).
     pub workers: usize,
-    /// Segments buffered between zenoh and the assembler; default 8,192.
-    /// When full, new segments are dropped (counted, reported): the only
-    /// way a received segment can miss the log.
-    pub intake_queue: usize,
-    /// Curves waiting for a fitting thread; default 1,024. Beyond it fits
-    /// are shed: approach-stage previews first, then the oldest waiting
-    /// curve, published with status `shed`.
-    pub fit_queue: usize,
+    /// The daemon's queues: each one's bound and what it does when full
+    /// (see [`Queues`]). In TOML, three bounds are set by the keys
+    /// `intake_queue` (segments, default 8,192), `fit_queue` (curves,
+    /// default 1,024) and `publish_queue_bytes` (default 256 MiB); the
+    /// rest is fixed.
+    pub queues: Queues,
     /// Largest segment payload accepted, bytes; default 64 MiB.
     pub max_message_bytes: usize,
-    /// Bytes of messages (fits, fitted curves, events) that may wait for
-    /// the publisher thread, e.g. behind a stalled subscriber; beyond it
-    /// the newest are logged but not sent (`publish_dropped`). Default
-    /// 256 MiB.
-    pub publish_queue_bytes: usize,
     /// Bytes of samples that curves still being received (approach in,
     /// retract not yet) may hold in all; beyond it the oldest such curve,
     /// of any instrument, is dropped with an `incomplete_curve` event (its
@@ -118,10 +112,8 @@ impl Default for ServeConfig {
             log_max_file_bytes: 512 << 20,
             log_max_file_age_s: 3600.0,
             workers: 0,
-            intake_queue: 8_192,
-            fit_queue: 1_024,
+            queues: Queues::default(),
             max_message_bytes: 64 << 20,
-            publish_queue_bytes: 256 << 20,
             max_open_curve_bytes: 512 << 20,
             max_instruments: 1024,
             instrument_idle_s: 600.0,
@@ -135,6 +127,377 @@ impl Default for ServeConfig {
                 ],
                 ..PipelineOptions::default()
             },
+        }
+    }
+}
+
+/// What a bound counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unit {
+    /// Segment messages as received.
+    Segments,
+    /// Log records (a segment, a fit, an event…).
+    Records,
+    /// Curves (a fitting job each).
+    Curves,
+    /// Bytes of messages (payload and key).
+    Bytes,
+    /// Config patches.
+    Patches,
+}
+
+/// What a full queue does with one more item.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WhenFull {
+    /// The producer waits for room: backpressure. Each wait is counted in
+    /// `counter`, if there is one.
+    Block {
+        /// Counts the items that had to wait.
+        counter: Option<Counter>,
+    },
+    /// The new item is not queued; it is counted in `counter`, if there is
+    /// one (and the producer says so otherwise, e.g. with an event).
+    DropNewest {
+        /// Counts the items not queued.
+        counter: Option<Counter>,
+    },
+    /// The oldest waiting item is taken out to make room, and answered as
+    /// not done; it is counted in `counter`.
+    ShedOldest {
+        /// Counts the items shed.
+        counter: Counter,
+    },
+}
+
+impl WhenFull {
+    /// The counter the policy bumps, if any.
+    pub fn counter(self) -> Option<Counter> {
+        match self {
+            WhenFull::Block { counter } | WhenFull::DropNewest { counter } => counter,
+            WhenFull::ShedOldest { counter } => Some(counter),
+        }
+    }
+
+    /// Its name as the documentation's tables give it: `block`, `drop
+    /// newest`, `shed oldest`.
+    pub fn name(self) -> &'static str {
+        match self {
+            WhenFull::Block { .. } => "block",
+            WhenFull::DropNewest { .. } => "drop newest",
+            WhenFull::ShedOldest { .. } => "shed oldest",
+        }
+    }
+
+    fn same_kind(self, other: WhenFull) -> bool {
+        std::mem::discriminant(&self) == std::mem::discriminant(&other)
+    }
+}
+
+/// One bounded queue between the daemon's threads: its bound and what it
+/// does when full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QueuePolicy {
+    /// At most this many [`QueuePolicy::unit`]s wait (at least 1).
+    pub bound: usize,
+    /// What the bound counts.
+    pub unit: Unit,
+    /// What happens to one more item when the queue is full.
+    pub when_full: WhenFull,
+}
+
+impl QueuePolicy {
+    /// The bound as the documentation's tables give it (`8,192 segments`,
+    /// `256 MiB`).
+    pub fn bound_text(&self) -> String {
+        let unit = match self.unit {
+            Unit::Bytes if self.bound.is_multiple_of(1 << 20) => {
+                return format!("{} MiB", thousands(self.bound >> 20));
+            }
+            Unit::Bytes => "bytes",
+            Unit::Segments => "segments",
+            Unit::Records => "records",
+            Unit::Curves => "curves",
+            Unit::Patches => "patches",
+        };
+        format!("{} {unit}", thousands(self.bound))
+    }
+}
+
+/// `n` with a comma every three digits.
+fn thousands(n: usize) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// Every queue of the daemon, with its bound and its policy when full;
+/// the code that makes each queue reads it from here. Three bounds can be
+/// set (TOML keys `intake_queue`, `fit_queue`, `publish_queue_bytes`);
+/// the policies, and the other two bounds, are fixed by design
+/// ([`Queues::check`] refuses others). Events travel with the results:
+/// they share the log and publish queues.
+///
+/// ```
+/// let q = afmfit::daemon::config::Queues::default();
+/// assert_eq!(q.intake.bound_text(), "8,192 segments");
+/// assert_eq!(q.fit.when_full.name(), "shed oldest");
+/// assert_eq!(q.publish.bound_text(), "256 MiB");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Queues {
+    /// zenoh's receive thread → the intake thread (`afmfit-intake`):
+    /// segments as received, 8,192 (`intake_queue`). Full: **block**, the
+    /// subscriber callback waits, which holds zenoh's receive thread and
+    /// slows the instruments' publishers down; counted in
+    /// `intake_backpressure`, reported by a `backpressure` event. Nothing
+    /// is dropped before it is logged.
+    pub intake: QueuePolicy,
+    /// The intake (raw segments) and the outbox (results and events) →
+    /// the log writer thread (`afmfit-mcap-log`): 4,096 records. Full:
+    /// **block**, the sender waits (a slow disk becomes backpressure).
+    pub log: QueuePolicy,
+    /// The intake → the fitting threads (`afmfit-fit-N`): 1,024 curves
+    /// (`fit_queue`). Full: **shed oldest**, approach previews first, then
+    /// the oldest waiting final, each answered with status `shed` and
+    /// counted in `curves_shed`; reported by an `overload` event.
+    pub fit: QueuePolicy,
+    /// The outbox (results and events, from the fitting threads, the
+    /// intake and the tasks) → the publisher thread (`afmfit-publish`):
+    /// 256 MiB (`publish_queue_bytes`). Full: **drop newest**, not sent to
+    /// zenoh and counted in `publish_dropped` (already logged). Nothing
+    /// upstream waits on zenoh.
+    pub publish: QueuePolicy,
+    /// The `config/set` subscriber → the task that applies patches in
+    /// order: 16 patches. Full: **drop newest**, the patch is refused with
+    /// a `config_rejected` event.
+    pub config_patches: QueuePolicy,
+}
+
+impl Default for Queues {
+    fn default() -> Self {
+        Queues {
+            intake: QueuePolicy {
+                bound: 8_192,
+                unit: Unit::Segments,
+                when_full: WhenFull::Block {
+                    counter: Some(Counter::IntakeBackpressure),
+                },
+            },
+            log: QueuePolicy {
+                bound: 4_096,
+                unit: Unit::Records,
+                when_full: WhenFull::Block { counter: None },
+            },
+            fit: QueuePolicy {
+                bound: 1_024,
+                unit: Unit::Curves,
+                when_full: WhenFull::ShedOldest {
+                    counter: Counter::CurvesShed,
+                },
+            },
+            publish: QueuePolicy {
+                bound: 256 << 20,
+                unit: Unit::Bytes,
+                when_full: WhenFull::DropNewest {
+                    counter: Some(Counter::PublishDropped),
+                },
+            },
+            config_patches: QueuePolicy {
+                bound: 16,
+                unit: Unit::Patches,
+                when_full: WhenFull::DropNewest { counter: None },
+            },
+        }
+    }
+}
+
+impl Queues {
+    /// Each queue by the name the documentation's tables give it, with
+    /// the TOML key of its bound (if it has one).
+    pub fn all(&self) -> [(&'static str, Option<&'static str>, QueuePolicy); 5] {
+        [
+            ("intake", Some("intake_queue"), self.intake),
+            ("log", None, self.log),
+            ("fit", Some("fit_queue"), self.fit),
+            ("publish", Some("publish_queue_bytes"), self.publish),
+            ("config patches", None, self.config_patches),
+        ]
+    }
+
+    /// Checks the bounds (at least 1: the intake's and the fit queue's
+    /// are refused at 0, the others taken as 1) and that each policy is
+    /// the one its queue implements.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        if self.intake.bound == 0 || self.fit.bound == 0 {
+            return Err(ConfigError("queue sizes must be at least 1".into()));
+        }
+        let fixed = Queues::default();
+        for ((name, _, q), (_, _, d)) in self.all().into_iter().zip(fixed.all()) {
+            if !q.when_full.same_kind(d.when_full) || q.unit != d.unit {
+                return Err(ConfigError(format!(
+                    "the {name} queue is bounded in {:?} and does `{}` when full (asked for {:?}, {:?})",
+                    d.unit,
+                    d.when_full.name(),
+                    q.unit,
+                    q.when_full
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The configuration as written in TOML (and logged as JSON): the
+/// fields of [`ServeConfig`], in its order, with the queue bounds that
+/// can be set as the flat keys users write (`intake_queue`, `fit_queue`,
+/// `publish_queue_bytes`). A plain struct rather than `flatten`, so that
+/// TOML errors keep pointing at the key (and unknown keys are refused).
+#[derive(Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ServeConfigFile {
+    fitter_id: String,
+    key_prefix: String,
+    listen: Vec<String>,
+    connect: Vec<String>,
+    mode: String,
+    zenoh_config: Option<PathBuf>,
+    zenoh_set: BTreeMap<String, String>,
+    log_dir: PathBuf,
+    log_enabled: bool,
+    log_max_file_bytes: u64,
+    log_max_file_age_s: f64,
+    workers: usize,
+    intake_queue: usize,
+    fit_queue: usize,
+    max_message_bytes: usize,
+    publish_queue_bytes: usize,
+    max_open_curve_bytes: usize,
+    max_instruments: usize,
+    instrument_idle_s: f64,
+    fitted_curve_points: usize,
+    approach_results: bool,
+    allow_config_changes: bool,
+    pipeline: PipelineOptions,
+}
+
+impl Default for ServeConfigFile {
+    fn default() -> Self {
+        ServeConfig::default().into()
+    }
+}
+
+impl From<ServeConfig> for ServeConfigFile {
+    fn from(c: ServeConfig) -> Self {
+        let ServeConfig {
+            fitter_id,
+            key_prefix,
+            listen,
+            connect,
+            mode,
+            zenoh_config,
+            zenoh_set,
+            log_dir,
+            log_enabled,
+            log_max_file_bytes,
+            log_max_file_age_s,
+            workers,
+            queues,
+            max_message_bytes,
+            max_open_curve_bytes,
+            max_instruments,
+            instrument_idle_s,
+            fitted_curve_points,
+            approach_results,
+            allow_config_changes,
+            pipeline,
+        } = c;
+        ServeConfigFile {
+            fitter_id,
+            key_prefix,
+            listen,
+            connect,
+            mode,
+            zenoh_config,
+            zenoh_set,
+            log_dir,
+            log_enabled,
+            log_max_file_bytes,
+            log_max_file_age_s,
+            workers,
+            intake_queue: queues.intake.bound,
+            fit_queue: queues.fit.bound,
+            max_message_bytes,
+            publish_queue_bytes: queues.publish.bound,
+            max_open_curve_bytes,
+            max_instruments,
+            instrument_idle_s,
+            fitted_curve_points,
+            approach_results,
+            allow_config_changes,
+            pipeline,
+        }
+    }
+}
+
+impl From<ServeConfigFile> for ServeConfig {
+    fn from(f: ServeConfigFile) -> Self {
+        let ServeConfigFile {
+            fitter_id,
+            key_prefix,
+            listen,
+            connect,
+            mode,
+            zenoh_config,
+            zenoh_set,
+            log_dir,
+            log_enabled,
+            log_max_file_bytes,
+            log_max_file_age_s,
+            workers,
+            intake_queue,
+            fit_queue,
+            max_message_bytes,
+            publish_queue_bytes,
+            max_open_curve_bytes,
+            max_instruments,
+            instrument_idle_s,
+            fitted_curve_points,
+            approach_results,
+            allow_config_changes,
+            pipeline,
+        } = f;
+        let mut queues = Queues::default();
+        queues.intake.bound = intake_queue;
+        queues.fit.bound = fit_queue;
+        queues.publish.bound = publish_queue_bytes;
+        ServeConfig {
+            fitter_id,
+            key_prefix,
+            listen,
+            connect,
+            mode,
+            zenoh_config,
+            zenoh_set,
+            log_dir,
+            log_enabled,
+            log_max_file_bytes,
+            log_max_file_age_s,
+            workers,
+            queues,
+            max_message_bytes,
+            max_open_curve_bytes,
+            max_instruments,
+            instrument_idle_s,
+            fitted_curve_points,
+            approach_results,
+            allow_config_changes,
+            pipeline,
         }
     }
 }
@@ -188,10 +551,7 @@ impl ServeConfig {
         self.pipeline
             .validate()
             .map_err(|e| ConfigError(format!("pipeline.{e}")))?;
-        if self.intake_queue == 0 || self.fit_queue == 0 {
-            return Err(ConfigError("queue sizes must be at least 1".into()));
-        }
-        Ok(())
+        self.queues.check()
     }
 
     /// The zenoh configuration: the file (if any), then mode, endpoints,
@@ -335,6 +695,47 @@ mod tests {
         let text = toml::to_string(&c).unwrap();
         assert_eq!(ServeConfig::from_toml(&text).unwrap(), c);
         assert!(c.zenoh().is_ok());
+    }
+
+    /// The queue bounds keep their TOML keys; each queue's policy is read
+    /// from `Queues`, and a policy the daemon does not implement is refused.
+    #[test]
+    fn queue_bounds_keep_their_keys() {
+        let c = ServeConfig::from_toml(
+            "intake_queue = 10\nfit_queue = 3\npublish_queue_bytes = 4096\nworkers = 1",
+        )
+        .unwrap();
+        let q = c.queues;
+        assert_eq!(
+            (q.intake.bound, q.fit.bound, q.publish.bound),
+            (10, 3, 4096)
+        );
+        assert_eq!((q.log, q.config_patches), {
+            let d = Queues::default();
+            (d.log, d.config_patches)
+        });
+        assert_eq!(c.workers, 1);
+        let text = toml::to_string(&c).unwrap();
+        for key in [
+            "intake_queue = 10",
+            "fit_queue = 3",
+            "publish_queue_bytes = 4096",
+        ] {
+            assert!(text.contains(key), "{key}: {text}");
+        }
+        let json = serde_json::to_value(&c).unwrap();
+        assert_eq!(json["fit_queue"], 3);
+        assert!(json.get("queues").is_none(), "{json}");
+        // Unknown keys are still refused, with their name.
+        let e = ServeConfig::from_toml("fit_queue = 3\nfit_queeu = 4").unwrap_err();
+        assert!(e.to_string().contains("fit_queeu"), "{e}");
+        let e = ServeConfig::from_toml("fit_queue = 0").unwrap_err();
+        assert!(e.to_string().contains("at least 1"), "{e}");
+        assert!(ServeConfig::from_toml("intake_queue = \"big\"").is_err());
+        let mut c = ServeConfig::default();
+        c.queues.intake.when_full = WhenFull::DropNewest { counter: None };
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("intake queue") && e.contains("`block`"), "{e}");
     }
 
     #[test]

@@ -76,9 +76,6 @@ pub const ZENOH_VERSION: &str = "1.10.2";
 /// The mcap crate writing the log.
 pub const MCAP_VERSION: &str = "0.26.0";
 
-/// Config patches (`config/set`) waiting to be applied, at most.
-const CONFIG_QUEUE: usize = 16;
-
 /// Wall clock, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -341,6 +338,7 @@ impl Daemon {
                 max_file_bytes: config.log_max_file_bytes,
                 max_file_age: Duration::from_secs_f64(config.log_max_file_age_s.max(1.0)),
                 library: format!("afmfit {}", env!("CARGO_PKG_VERSION")),
+                queue_capacity: config.queues.log.bound.max(1),
                 ..LogOptions::default()
             });
             match w {
@@ -365,7 +363,7 @@ impl Daemon {
             outbox: publish::Outbox::new(
                 session.clone(),
                 Arc::clone(&status),
-                config.publish_queue_bytes,
+                config.queues.publish,
             )?,
         });
         if let Some(log) = &shared.log {
@@ -406,7 +404,7 @@ impl Daemon {
         }
 
         // Fitting threads.
-        let queue = Arc::new(JobQueue::new(config.fit_queue));
+        let queue = Arc::new(JobQueue::new(config.queues.fit.bound));
         let n_workers = if config.workers == 0 {
             std::thread::available_parallelism().map_or(2, |n| n.get())
         } else {
@@ -422,7 +420,7 @@ impl Daemon {
             );
         }
         // Intake thread.
-        let (intake_tx, intake_rx) = sync_channel::<Received>(config.intake_queue);
+        let (intake_tx, intake_rx) = sync_channel::<Received>(config.queues.intake.bound);
         {
             let (shared, queue) = (Arc::clone(&shared), Arc::clone(&queue));
             threads.push(
@@ -436,6 +434,8 @@ impl Daemon {
         let subscriber = {
             let tx = intake_tx.clone();
             let status = Arc::clone(&status);
+            // Its policy is `Block` (checked by `ServeConfig::check`).
+            let waited = config.queues.intake.when_full.counter();
             session
                 .declare_subscriber(keys.segments_all())
                 .callback(move |sample| {
@@ -455,7 +455,9 @@ impl Daemon {
                             // holds zenoh's receive thread, so the
                             // instruments' publishers slow down; every
                             // segment received reaches the log.
-                            AtomicCounters::add(&status.counters.intake_backpressure, 1);
+                            if let Some(c) = waited {
+                                status.counters.bump(c, 1);
+                            }
                             if tx.send(rec).is_err() {
                                 status.counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
                             }
@@ -526,10 +528,11 @@ impl Daemon {
         }
         // Config patches put on `config/set` are applied by one task, in
         // order, from a bounded queue: a flood of patches costs at most
-        // CONFIG_QUEUE pending ones (the rest are refused and counted as
-        // dropped), never a thread or a buffer each.
+        // `queues.config_patches` pending ones (the rest are refused with a
+        // `config_rejected` event), never a thread or a buffer each.
         let config_sub = {
-            let (patch_tx, mut patch_rx) = tokio::sync::mpsc::channel::<Vec<u8>>(CONFIG_QUEUE);
+            let patches = config.queues.config_patches.bound.max(1);
+            let (patch_tx, mut patch_rx) = tokio::sync::mpsc::channel::<Vec<u8>>(patches);
             let applier = Arc::clone(&shared);
             tasks.push(tokio::spawn(async move {
                 while let Some(bytes) = patch_rx.recv().await {
@@ -556,7 +559,7 @@ impl Daemon {
                         return;
                     }
                     if patch_tx.try_send(payload.to_bytes().into_owned()).is_err() {
-                        let why = format!("{CONFIG_QUEUE} patches already wait");
+                        let why = format!("{patches} patches already wait");
                         config_rejected(&shared, "config/set", &why);
                     }
                 })
@@ -768,6 +771,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
     });
     let mut tickets = Tickets::default();
     let counters = &shared.status.counters;
+    // The fit queue's policy is `ShedOldest` (checked by `ServeConfig::check`).
+    let shed_counter = shared.config.queues.fit.when_full.counter();
     let mut waited_reported = 0;
     let mut last_waited_report = std::time::Instant::now();
     let mut shed_since_report = 0u64;
@@ -782,7 +787,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
                 None,
                 format!(
                     "intake queue full ({} segments): {} segment(s) waited for room since the last report, so the instruments were slowed down; none was dropped",
-                    shared.config.intake_queue,
+                    shared.config.queues.intake.bound,
                     waited - waited_reported
                 ),
             );
@@ -930,7 +935,9 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
                 work::coalesce(job);
                 continue;
             }
-            AtomicCounters::add(&counters.curves_shed, 1);
+            if let Some(c) = shed_counter {
+                counters.bump(c, 1);
+            }
             shed_since_report += 1;
             work::shed(job);
         }
@@ -942,7 +949,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
                 None,
                 format!(
                     "fitting is behind (fit queue of {} full): {shed_since_report} curve(s) not fitted in the last {:.1} s, published with status `shed`; raw segments are all logged",
-                    shared.config.fit_queue,
+                    shared.config.queues.fit.bound,
                     last_shed_report.elapsed().as_secs_f64()
                 ),
             );
@@ -983,8 +990,7 @@ mod tests {
             status: Arc::clone(&status),
             log: None,
             schemas: HashMap::new(),
-            outbox: publish::Outbox::new(session.clone(), status, config.publish_queue_bytes)
-                .unwrap(),
+            outbox: publish::Outbox::new(session.clone(), status, config.queues.publish).unwrap(),
             config,
         });
         (shared, session)

@@ -5,9 +5,10 @@
 //! zenoh publishers (one per key, congestion control `Block`: no result is
 //! dropped on the way) and sends in order. Fitting threads and the intake
 //! never wait on zenoh: a slow or stalled subscriber fills the publisher's
-//! queue, bounded in bytes (`publish_queue_bytes`); past the bound, newest
-//! messages are not sent to zenoh and are counted (`publish_dropped`), and
-//! they are still in the log.
+//! queue, bounded in bytes (`queues.publish`, TOML `publish_queue_bytes`);
+//! past the bound, newest messages are not sent to zenoh and are counted
+//! (`publish_dropped`, the policy's counter), and they are still in the
+//! log.
 //!
 //! Order, per instrument: final results leave in the order their curves
 //! were completed; approach-stage results in the order their approaches
@@ -16,7 +17,8 @@
 //! the next result in order publishes it and any that were waiting on it,
 //! so an in-order result costs no extra thread hop.
 
-use super::status::Status;
+use super::config::QueuePolicy;
+use super::status::{Counter, Status};
 use super::work::Done;
 use super::{now_ns, Shared};
 use crate::wire::{EventMsg, Stage};
@@ -49,6 +51,8 @@ struct State {
 pub(super) struct Outbox {
     state: Mutex<State>,
     queue: Arc<PublishQueue>,
+    /// Counts messages not queued for zenoh (the queue's policy).
+    dropped: Option<Counter>,
     thread: Mutex<Option<std::thread::JoinHandle<()>>>,
 }
 
@@ -170,16 +174,17 @@ fn publisher_loop(session: zenoh::Session, queue: &PublishQueue, status: &Status
 
 impl Outbox {
     /// An outbox whose publisher thread sends on `session`, buffering at
-    /// most `max_bytes` of messages.
+    /// most `policy.bound` bytes of messages (its policy is `DropNewest`,
+    /// checked by `ServeConfig::check`).
     pub(super) fn new(
         session: zenoh::Session,
         status: Arc<Status>,
-        max_bytes: usize,
+        policy: QueuePolicy,
     ) -> std::io::Result<Self> {
         let queue = Arc::new(PublishQueue {
             inner: Mutex::new(PublishInner::default()),
             ready: Condvar::new(),
-            max_bytes: max_bytes.max(1),
+            max_bytes: policy.bound.max(1),
         });
         let q = Arc::clone(&queue);
         let thread = std::thread::Builder::new()
@@ -188,6 +193,7 @@ impl Outbox {
         Ok(Outbox {
             state: Mutex::new(State::default()),
             queue,
+            dropped: policy.when_full.counter(),
             thread: Mutex::new(Some(thread)),
         })
     }
@@ -223,8 +229,8 @@ impl Outbox {
             bytes,
             received_ns,
         });
-        if !queued {
-            super::AtomicCounters::add(&shared.status.counters.publish_dropped, 1);
+        if let (false, Some(c)) = (queued, self.dropped) {
+            shared.status.counters.bump(c, 1);
         }
     }
 
