@@ -738,6 +738,43 @@ mod tests {
         assert!(e.contains("intake queue") && e.contains("`block`"), "{e}");
     }
 
+    /// The queue tables of the README, ARCHITECTURE.md and the daemon's
+    /// module doc give each queue's default bound, TOML key, policy and
+    /// counter, and no other queue.
+    #[test]
+    fn queue_tables_match_the_defaults() {
+        let queues = Queues::default();
+        for (doc, text) in [
+            ("README.md", include_str!("../../README.md")),
+            ("ARCHITECTURE.md", include_str!("../../ARCHITECTURE.md")),
+            ("src/daemon/mod.rs", include_str!("mod.rs")),
+        ] {
+            let rows: Vec<String> = text
+                .lines()
+                .map(|l| l.trim_start().trim_start_matches("//!").trim().to_string())
+                .filter(|l| l.starts_with("| ") && l.contains("| **"))
+                .collect();
+            assert_eq!(rows.len(), queues.all().len(), "{doc}: {rows:#?}");
+            for (name, key, q) in queues.all() {
+                let row = rows
+                    .iter()
+                    .find(|r| r.starts_with(&format!("| {name} |")))
+                    .unwrap_or_else(|| panic!("{doc}: no row for the {name} queue"));
+                let bound = match key {
+                    Some(k) => format!("`{k}` = {}", q.bound_text()),
+                    None => format!("| {} |", q.bound_text()),
+                };
+                assert!(row.contains(&bound), "{doc}, {name}: {bound:?} in {row}");
+                let policy = format!("**{}", q.when_full.name());
+                assert!(row.contains(&policy), "{doc}, {name}: {policy:?} in {row}");
+                if let Some(c) = q.when_full.counter() {
+                    let c = format!("`{}`", c.name());
+                    assert!(row.contains(&c), "{doc}, {name}: {c} in {row}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn bad_settings_are_named() {
         for (text, want) in [

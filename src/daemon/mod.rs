@@ -3,21 +3,34 @@
 //! them:
 //!
 //! ```text
-//!  zenoh rx thread            afmfit-intake             afmfit-fit-N (one per core)
-//!  (subscriber callback) ──▶ [intake queue] ──▶ log raw segment ──▶ [fit queue] ──▶ pipeline::run_curve_keep
-//!   copy bytes, stamp time    8,192 segments    decode, check,       1,024 curves        │
-//!   full: WAIT (backpressure  BLOCK             assemble, events      full: SHED OLDEST  │ results in ticket
-//!   to the instruments)                          │                    (answered `shed`)  │ order per instrument
-//!                                                ▼                                        ▼
-//!                                     afmfit-log writer ◀────────── every message is logged when put out
-//!                                     [writer queue] BLOCK            │
-//!                                     + sync thread (fsync 1 s)       ▼
-//!                                                              [publish queue] 256 MiB ──▶ afmfit-publish
-//!                                                              full: DROP NEWEST, count    owns the zenoh
-//!                                                              (`publish_dropped`)         publishers, put(Block)
-//!  tokio tasks: status queryable, config queryable, config/set applier ([16 patches], full: refuse),
-//!               1 s rate tick
+//!  zenoh's threads                 afmfit-intake                        afmfit-fit-N (`workers`; 0 = one per core)
+//!  segments subscriber ─▶ [intake] ─▶ log the raw bytes; decode,  ─▶ [fit] ─▶ pipeline::run_curve_keep,
+//!  callback: copy the bytes,          check, assemble, events;                then ResultTicket::complete
+//!  stamp the arrival time             a ResultTicket per job                          │
+//!                                           │                                         ▼
+//!                                           │                  outbox (in the caller's thread): each instrument's
+//!                                           │                  results in ticket order, per stage; events too.
+//!                                           ▼                  Every message is logged, then queued for zenoh
+//!                                         [log] ◀─────────────────────────────────────┤
+//!                                           ▼                                         ▼
+//!                                  afmfit-mcap-log (writes, flushes            [publish] ─▶ afmfit-publish ─▶ zenoh
+//!                                  every 1 s; afmfit-mcap-sync                              (owns the publishers,
+//!                                  fsyncs rotated files)                                     congestion control Block)
+//!
+//!  config/set subscriber callback ─▶ [config patches] ─▶ tokio task: the applier (each patch on spawn_blocking)
+//!  other tokio tasks: the status queryable, the config queryable, the 1 s rate tick
 //! ```
+//!
+//! Each `[queue]`, its bound and what it does when full (the defaults of
+//! [`config::Queues`], which the code that makes each queue reads):
+//!
+//! | queue | producers → consumer | bound | when full |
+//! |---|---|---|---|
+//! | intake | the segments subscriber callback (zenoh's threads) → `afmfit-intake` | `intake_queue` = 8,192 segments | **block**: the callback waits (backpressure), counted in `intake_backpressure`, reported by a `backpressure` event |
+//! | log | `afmfit-intake` (raw segments), the outbox (results, events) → `afmfit-mcap-log` | 4,096 records | **block**: the sender waits |
+//! | fit | `afmfit-intake` → `afmfit-fit-N` | `fit_queue` = 1,024 curves | **shed oldest**: previews first, each answered `shed`, counted in `curves_shed`, reported by an `overload` event |
+//! | publish | the outbox (results and events, from the fitting threads, the intake and the tasks) → `afmfit-publish` | `publish_queue_bytes` = 256 MiB | **drop newest**: not sent, counted in `publish_dropped` (already logged) |
+//! | config patches | the `config/set` subscriber callback → the applier task | 16 patches | **drop newest**: refused with a `config_rejected` event |
 //!
 //! Fitting threads and the intake never wait on zenoh; a stalled
 //! subscriber fills only the publish queue. Nothing received is dropped
