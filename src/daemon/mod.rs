@@ -3,21 +3,34 @@
 //! them:
 //!
 //! ```text
-//!  zenoh rx thread            afmfit-intake             afmfit-fit-N (one per core)
-//!  (subscriber callback) ──▶ [intake queue] ──▶ log raw segment ──▶ [fit queue] ──▶ pipeline::run_curve_keep
-//!   copy bytes, stamp time    8,192 segments    decode, check,       1,024 curves        │
-//!   full: WAIT (backpressure  BLOCK             assemble, events      full: SHED OLDEST  │ results in ticket
-//!   to the instruments)                          │                    (answered `shed`)  │ order per instrument
-//!                                                ▼                                        ▼
-//!                                     afmfit-log writer ◀────────── every message is logged when put out
-//!                                     [writer queue] BLOCK            │
-//!                                     + sync thread (fsync 1 s)       ▼
-//!                                                              [publish queue] 256 MiB ──▶ afmfit-publish
-//!                                                              full: DROP NEWEST, count    owns the zenoh
-//!                                                              (`publish_dropped`)         publishers, put(Block)
-//!  tokio tasks: status queryable, config queryable, config/set applier ([16 patches], full: refuse),
-//!               1 s rate tick
+//!  zenoh's threads                 afmfit-intake                        afmfit-fit-N (`workers`; 0 = one per core)
+//!  segments subscriber ─▶ [intake] ─▶ log the raw bytes; decode,  ─▶ [fit] ─▶ pipeline::run_curve_keep,
+//!  callback: copy the bytes,          check, assemble, events;                then ResultTicket::complete
+//!  stamp the arrival time             a ResultTicket per job                          │
+//!                                           │                                         ▼
+//!                                           │                  outbox (in the caller's thread): each instrument's
+//!                                           │                  results in ticket order, per stage; events too.
+//!                                           ▼                  Every message is logged, then queued for zenoh
+//!                                         [log] ◀─────────────────────────────────────┤
+//!                                           ▼                                         ▼
+//!                                  afmfit-mcap-log (writes, flushes            [publish] ─▶ afmfit-publish ─▶ zenoh
+//!                                  every 1 s; afmfit-mcap-sync                              (owns the publishers,
+//!                                  fsyncs rotated files)                                     congestion control Block)
+//!
+//!  config/set subscriber callback ─▶ [config patches] ─▶ tokio task: the applier (each patch on spawn_blocking)
+//!  other tokio tasks: the status queryable, the config queryable, the 1 s rate tick
 //! ```
+//!
+//! Each `[queue]`, its bound and what it does when full (the defaults of
+//! [`config::Queues`], which the code that makes each queue reads):
+//!
+//! | queue | producers → consumer | bound | when full |
+//! |---|---|---|---|
+//! | intake | the segments subscriber callback (zenoh's threads) → `afmfit-intake` | `intake_queue` = 8,192 segments | **block**: the callback waits (backpressure), counted in `intake_backpressure`, reported by a `backpressure` event |
+//! | log | `afmfit-intake` (raw segments), the outbox (results, events) → `afmfit-mcap-log` | 4,096 records | **block**: the sender waits |
+//! | fit | `afmfit-intake` → `afmfit-fit-N` | `fit_queue` = 1,024 curves | **shed oldest**: previews first, each answered `shed`, counted in `curves_shed`, reported by an `overload` event |
+//! | publish | the outbox (results and events, from the fitting threads, the intake and the tasks) → `afmfit-publish` | `publish_queue_bytes` = 256 MiB | **drop newest**: not sent, counted in `publish_dropped` (already logged) |
+//! | config patches | the `config/set` subscriber callback → the applier task | 16 patches | **drop newest**: refused with a `config_rejected` event |
 //!
 //! Fitting threads and the intake never wait on zenoh; a stalled
 //! subscriber fills only the publish queue. Nothing received is dropped
@@ -41,9 +54,13 @@
 pub mod assemble;
 pub mod client;
 pub mod config;
+#[doc(hidden)]
+pub mod events;
 mod publish;
 #[doc(hidden)]
 pub mod status;
+#[doc(hidden)]
+pub mod ticket;
 #[doc(hidden)]
 pub mod work;
 
@@ -51,8 +68,9 @@ pub use config::ServeConfig;
 
 use crate::mcap_log::{LogOptions, LogRecord, LogSender, LogWriter, SchemaSpec};
 use crate::pipeline::PipelineOptions;
-use crate::wire::{EventLevel, EventMsg, SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
+use crate::wire::{SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
 use assemble::{Assembled, Assembler};
+use events::{Event, Rejection};
 use status::{AtomicCounters, Status};
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
@@ -61,6 +79,7 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, RwLock};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use ticket::{CurveRef, Tickets};
 use work::{Job, JobQueue};
 use zenoh::bytes::Encoding;
 
@@ -69,9 +88,6 @@ use zenoh::bytes::Encoding;
 pub const ZENOH_VERSION: &str = "1.10.2";
 /// The mcap crate writing the log.
 pub const MCAP_VERSION: &str = "0.26.0";
-
-/// Config patches (`config/set`) waiting to be applied, at most.
-const CONFIG_QUEUE: usize = 16;
 
 /// Wall clock, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
@@ -221,33 +237,25 @@ impl Shared {
             .unwrap_or_else(|e| Arc::clone(&e.into_inner()))
     }
 
+    /// Emits `event` (its counter bumped, see [`events::emit`]) and puts
+    /// it out.
     fn event(
         &self,
-        level: EventLevel,
-        code: &str,
+        event: Event,
         instrument: Option<&str>,
         curve_id: Option<&str>,
         seq: Option<u64>,
         message: String,
     ) {
-        match level {
-            EventLevel::Info => tracing::info!(code, "{message}"),
-            _ => {
-                tracing::warn!(code, "{message}");
-                self.status.error(format!("{code}: {message}"));
-            }
-        }
-        let ev = EventMsg {
-            schema_version: SCHEMA_VERSION,
-            fitter: self.keys.fitter.clone(),
-            time_ns: now_ns(),
-            level,
-            code: code.to_string(),
-            instrument: instrument.map(str::to_string),
-            curve_id: curve_id.map(str::to_string),
+        let ev = events::emit(
+            &self.status,
+            &self.keys.fitter,
+            event,
+            instrument,
+            curve_id,
             seq,
             message,
-        };
+        );
         self.outbox.event(self, ev);
     }
 
@@ -277,6 +285,16 @@ impl Shared {
 
     fn config_json(&self) -> serde_json::Value {
         serde_json::to_value(&*self.pipeline()).unwrap_or_default()
+    }
+}
+
+/// Completed tickets go to the outbox, which publishes them in order.
+impl ticket::Outlet for Shared {
+    fn done(&self, done: work::Done) {
+        self.outbox.done(self, done);
+    }
+    fn fitter(&self) -> &str {
+        &self.config.fitter_id
     }
 }
 
@@ -333,6 +351,7 @@ impl Daemon {
                 max_file_bytes: config.log_max_file_bytes,
                 max_file_age: Duration::from_secs_f64(config.log_max_file_age_s.max(1.0)),
                 library: format!("afmfit {}", env!("CARGO_PKG_VERSION")),
+                queue_capacity: config.queues.log.bound.max(1),
                 ..LogOptions::default()
             });
             match w {
@@ -357,7 +376,7 @@ impl Daemon {
             outbox: publish::Outbox::new(
                 session.clone(),
                 Arc::clone(&status),
-                config.publish_queue_bytes,
+                config.queues.publish,
             )?,
         });
         if let Some(log) = &shared.log {
@@ -380,8 +399,7 @@ impl Daemon {
         }
         for r in &recovered {
             shared.event(
-                EventLevel::Warning,
-                "log_recovered",
+                Event::LogRecovered,
                 None,
                 None,
                 None,
@@ -399,7 +417,7 @@ impl Daemon {
         }
 
         // Fitting threads.
-        let queue = Arc::new(JobQueue::new(config.fit_queue));
+        let queue = Arc::new(JobQueue::new(config.queues.fit.bound));
         let n_workers = if config.workers == 0 {
             std::thread::available_parallelism().map_or(2, |n| n.get())
         } else {
@@ -411,15 +429,11 @@ impl Daemon {
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("afmfit-fit-{i}"))
-                    .spawn(move || {
-                        let (f, points) =
-                            (sh.config.fitter_id.clone(), sh.config.fitted_curve_points);
-                        work::worker(&q, &sh.status, &f, points, |d| sh.outbox.done(&sh, d))
-                    })?,
+                    .spawn(move || work::worker(&q, &sh.status, sh.config.fitted_curve_points))?,
             );
         }
         // Intake thread.
-        let (intake_tx, intake_rx) = sync_channel::<Received>(config.intake_queue);
+        let (intake_tx, intake_rx) = sync_channel::<Received>(config.queues.intake.bound);
         {
             let (shared, queue) = (Arc::clone(&shared), Arc::clone(&queue));
             threads.push(
@@ -433,6 +447,8 @@ impl Daemon {
         let subscriber = {
             let tx = intake_tx.clone();
             let status = Arc::clone(&status);
+            // Its policy is `Block` (checked by `ServeConfig::check`).
+            let waited = config.queues.intake.when_full.counter();
             session
                 .declare_subscriber(keys.segments_all())
                 .callback(move |sample| {
@@ -452,7 +468,9 @@ impl Daemon {
                             // holds zenoh's receive thread, so the
                             // instruments' publishers slow down; every
                             // segment received reaches the log.
-                            AtomicCounters::add(&status.counters.intake_backpressure, 1);
+                            if let Some(c) = waited {
+                                status.counters.bump(c, 1);
+                            }
                             if tx.send(rec).is_err() {
                                 status.counters.queue_intake.fetch_sub(1, Ordering::Relaxed);
                             }
@@ -523,10 +541,11 @@ impl Daemon {
         }
         // Config patches put on `config/set` are applied by one task, in
         // order, from a bounded queue: a flood of patches costs at most
-        // CONFIG_QUEUE pending ones (the rest are refused and counted as
-        // dropped), never a thread or a buffer each.
+        // `queues.config_patches` pending ones (the rest are refused with a
+        // `config_rejected` event), never a thread or a buffer each.
         let config_sub = {
-            let (patch_tx, mut patch_rx) = tokio::sync::mpsc::channel::<Vec<u8>>(CONFIG_QUEUE);
+            let patches = config.queues.config_patches.bound.max(1);
+            let (patch_tx, mut patch_rx) = tokio::sync::mpsc::channel::<Vec<u8>>(patches);
             let applier = Arc::clone(&shared);
             tasks.push(tokio::spawn(async move {
                 while let Some(bytes) = patch_rx.recv().await {
@@ -553,7 +572,7 @@ impl Daemon {
                         return;
                     }
                     if patch_tx.try_send(payload.to_bytes().into_owned()).is_err() {
-                        let why = format!("{CONFIG_QUEUE} patches already wait");
+                        let why = format!("{patches} patches already wait");
                         config_rejected(&shared, "config/set", &why);
                     }
                 })
@@ -572,8 +591,7 @@ impl Daemon {
             }));
         }
         shared.event(
-            EventLevel::Info,
-            "started",
+            Event::Started,
             None,
             None,
             None,
@@ -619,8 +637,7 @@ impl Daemon {
     /// finishes the log and closes zenoh.
     pub async fn stop(mut self) -> Result<StopReport, DaemonError> {
         self.shared.event(
-            EventLevel::Info,
-            "stopping",
+            Event::Stopping,
             None,
             None,
             None,
@@ -710,8 +727,7 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
                 *p = Arc::new(new);
             }
             shared.event(
-                EventLevel::Info,
-                "config_changed",
+                Event::ConfigChanged,
                 None,
                 None,
                 None,
@@ -739,8 +755,7 @@ fn apply_patch(shared: &Shared, patch: &str, via: &str) -> Result<serde_json::Va
 /// Announces a refused config change (`config_rejected`).
 fn config_rejected(shared: &Shared, via: &str, why: &str) {
     shared.event(
-        EventLevel::Warning,
-        "config_rejected",
+        Event::ConfigRejected,
         None,
         None,
         None,
@@ -761,14 +776,16 @@ fn short(patch: &str) -> String {
     format!("{}… ({} bytes)", &patch[..end], patch.len())
 }
 
-fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
+fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
     let mut assembler = Assembler::with_limits(assemble::Limits {
         max_open_bytes: shared.config.max_open_curve_bytes,
         max_instruments: shared.config.max_instruments,
         idle: Duration::from_secs_f64(shared.config.instrument_idle_s.max(1.0)),
     });
-    let mut tickets: HashMap<(String, Stage), u64> = HashMap::new();
+    let mut tickets = Tickets::default();
     let counters = &shared.status.counters;
+    // The fit queue's policy is `ShedOldest` (checked by `ServeConfig::check`).
+    let shed_counter = shared.config.queues.fit.when_full.counter();
     let mut waited_reported = 0;
     let mut last_waited_report = std::time::Instant::now();
     let mut shed_since_report = 0u64;
@@ -777,14 +794,13 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         let waited = counters.intake_backpressure.load(Ordering::Relaxed);
         if waited > waited_reported && last_waited_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
-                EventLevel::Warning,
-                "backpressure",
+                Event::Backpressure,
                 None,
                 None,
                 None,
                 format!(
                     "intake queue full ({} segments): {} segment(s) waited for room since the last report, so the instruments were slowed down; none was dropped",
-                    shared.config.intake_queue,
+                    shared.config.queues.intake.bound,
                     waited - waited_reported
                 ),
             );
@@ -799,11 +815,9 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         let mcap_encoding = enc.map_or(r.encoding.clone(), |e| e.mcap().to_string());
         let schema = (enc == Some(WireEncoding::Json)).then_some("afmfit.Segment");
         let key_instrument = shared.keys.instrument_of(&r.key).map(str::to_string);
-        let reject = |code: &str, message: String| {
-            AtomicCounters::add(&counters.segments_rejected, 1);
+        let reject = |why: Rejection, message: String| {
             shared.event(
-                EventLevel::Warning,
-                code,
+                Event::Rejected(why),
                 key_instrument.as_deref(),
                 None,
                 None,
@@ -821,7 +835,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         // 2. Decode and check.
         let Some(enc) = enc else {
             reject(
-                "unknown_encoding",
+                Rejection::UnknownEncoding,
                 format!(
                     "segment on {} has encoding {:?}; use application/json or application/cbor",
                     r.key, r.encoding
@@ -831,7 +845,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         };
         if too_big {
             reject(
-                "too_large",
+                Rejection::TooLarge,
                 format!(
                     "segment on {} is {} bytes, more than max_message_bytes = {}",
                     r.key,
@@ -844,13 +858,14 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         let msg = match SegmentMsg::decode(&r.payload, enc) {
             Ok(m) => m,
             Err(e) => {
-                reject(e.code(), format!("segment on {}: {e}", r.key));
+                let why = Rejection::Decode { code: e.code() };
+                reject(why, format!("segment on {}: {e}", r.key));
                 continue;
             }
         };
         if key_instrument.as_deref() != Some(msg.instrument.as_str()) {
             reject(
-                "key_mismatch",
+                Rejection::KeyMismatch,
                 format!(
                     "segment of instrument {:?} (curve {}) was published on {}; publish on {}",
                     msg.instrument,
@@ -867,17 +882,8 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         }
         let (assembled, notices) = assembler.accept(&msg);
         for n in notices {
-            if n.code == "seq_gap" {
-                AtomicCounters::add(&counters.seq_gaps, n.missing);
-            }
-            let level = if n.code == "calibration_changed" {
-                EventLevel::Info
-            } else {
-                EventLevel::Warning
-            };
             shared.event(
-                level,
-                n.code,
+                n.event,
                 Some(&n.instrument),
                 n.curve_id.as_deref(),
                 n.seq,
@@ -888,13 +894,12 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         // their ticket counters and result order go too, once every result
         // they were issued has been put out.
         for id in assembler.take_expired() {
-            let issued = |stage| tickets.get(&(id.clone(), stage)).copied().unwrap_or(0);
+            let issued = |stage| tickets.issued(&id, stage);
             if shared
                 .outbox
                 .forget_if_drained(&id, issued(Stage::Approach), issued(Stage::Final))
             {
-                tickets.remove(&(id.clone(), Stage::Approach));
-                tickets.remove(&(id.clone(), Stage::Final));
+                tickets.forget(&id);
             }
         }
         counters
@@ -909,55 +914,55 @@ fn intake_loop(rx: Receiver<Received>, shared: &Shared, queue: &JobQueue) {
         let (stage, curve) = match assembled {
             Assembled::Approach(c) if shared.config.approach_results => (Stage::Approach, c),
             Assembled::Complete(c) => (Stage::Final, c),
-            Assembled::Rejected => {
-                AtomicCounters::add(&counters.segments_rejected, 1);
-                continue;
-            }
+            // Refused: counted by its notice's event (`segments_rejected`).
+            Assembled::Rejected => continue,
             _ => continue,
         };
-        let t = tickets.entry((msg.instrument.clone(), stage)).or_insert(0);
-        let ticket = *t;
-        *t += 1;
-        let pushed = queue.push(Job {
-            instrument: msg.instrument.clone(),
-            ticket,
+        let opts = shared.pipeline();
+        let about = CurveRef::new(
+            &msg.instrument,
+            &msg.curve_id,
             stage,
-            curve_id: msg.curve_id.clone(),
+            &curve,
+            msg.seq,
+            r.received_ns,
+        );
+        let models = opts.fits.iter().map(|f| f.model).collect();
+        let outlet: Arc<dyn ticket::Outlet> = Arc::clone(shared) as _;
+        let pushed = queue.push(Job {
+            ticket: tickets.issue(outlet, about, models),
             curve,
-            seq: msg.seq,
-            received_ns: r.received_ns,
-            opts: shared.pipeline(),
+            opts,
         });
         counters
             .queue_fit
             .store(pushed.len as u64, Ordering::Relaxed);
         if let Some(job) = pushed.superseded {
             AtomicCounters::add(&counters.approach_fits_coalesced, 1);
-            shared.outbox.done(shared, work::skipped(&job));
+            work::coalesce(job);
         }
         for job in pushed.shed {
-            if job.stage == Stage::Approach {
+            if job.ticket.about().stage == Stage::Approach {
                 // A preview: the final result will follow.
                 AtomicCounters::add(&counters.approach_fits_coalesced, 1);
-                shared.outbox.done(shared, work::skipped(&job));
+                work::coalesce(job);
                 continue;
             }
-            AtomicCounters::add(&counters.curves_shed, 1);
+            if let Some(c) = shed_counter {
+                counters.bump(c, 1);
+            }
             shed_since_report += 1;
-            shared
-                .outbox
-                .done(shared, work::shed(&job, &shared.config.fitter_id));
+            work::shed(job);
         }
         if shed_since_report > 0 && last_shed_report.elapsed() >= Duration::from_secs(1) {
             shared.event(
-                EventLevel::Warning,
-                "overload",
+                Event::Overload,
                 None,
                 None,
                 None,
                 format!(
                     "fitting is behind (fit queue of {} full): {shed_since_report} curve(s) not fitted in the last {:.1} s, published with status `shed`; raw segments are all logged",
-                    shared.config.fit_queue,
+                    shared.config.queues.fit.bound,
                     last_shed_report.elapsed().as_secs_f64()
                 ),
             );
@@ -979,6 +984,80 @@ mod tests {
         assert!(manifest.contains(&format!("mcap = {{ version = \"{MCAP_VERSION}\"")));
         let pins = include_str!("../../tests/python/requirements.txt");
         assert!(pins.contains(&format!("eclipse-zenoh=={ZENOH_VERSION}")));
+    }
+
+    /// A daemon's shared parts on a zenoh session of its own (no
+    /// endpoints, no scouting: it reaches only its own subscribers), no log.
+    fn local_shared() -> (Arc<Shared>, zenoh::Session) {
+        use zenoh::Wait;
+        let config = ServeConfig {
+            listen: Vec::new(),
+            log_enabled: false,
+            ..ServeConfig::default()
+        };
+        let session = zenoh::open(config.zenoh().unwrap()).wait().unwrap();
+        let status = Arc::new(Status::default());
+        let shared = Arc::new(Shared {
+            pipeline: RwLock::new(Arc::new(config.pipeline.clone())),
+            keys: Keys::new(&config.key_prefix, &config.fitter_id),
+            status: Arc::clone(&status),
+            log: None,
+            schemas: HashMap::new(),
+            outbox: publish::Outbox::new(session.clone(), status, config.queues.publish).unwrap(),
+            config,
+        });
+        (shared, session)
+    }
+
+    /// A ticket dropped on an error path (here a fitting thread that
+    /// panics holding its job) is answered `skipped`, once per model, and
+    /// the instrument's next curve still goes out, after it.
+    #[test]
+    fn a_dropped_ticket_is_answered_skipped_once_and_does_not_hold_back_the_next_curve() {
+        use zenoh::Wait;
+        let (shared, session) = local_shared();
+        let fits = session.declare_subscriber("afm/i/fits/*").wait().unwrap();
+        let mut tickets = Tickets::default();
+        let mut job = |id: &str| {
+            let curve = crate::synth::synthesize(&crate::synth::SynthParams::default(), 1);
+            let opts = shared.pipeline();
+            let models = opts.fits.iter().map(|f| f.model).collect();
+            let about = CurveRef::new("i", id, Stage::Final, &curve, 0, now_ns());
+            let outlet: Arc<dyn ticket::Outlet> = Arc::clone(&shared) as _;
+            Job {
+                ticket: tickets.issue(outlet, about, models),
+                curve,
+                opts,
+            }
+        };
+        let (a, b) = (job("a"), job("b"));
+        let crashed = std::thread::spawn(move || {
+            let _held = a;
+            panic!("a fit crashed (on purpose, in a test)");
+        })
+        .join();
+        assert!(crashed.is_err());
+        // b goes through the queue and a real fitting thread.
+        let queue = JobQueue::new(4);
+        queue.push(b);
+        queue.close();
+        work::worker(&queue, &shared.status, 10);
+        shared.outbox.close();
+        let got: Vec<crate::wire::FitMsg> = std::iter::from_fn(|| fits.try_recv().ok().flatten())
+            .map(|s| serde_json::from_slice(&s.payload().to_bytes()).unwrap())
+            .collect();
+        let models = shared.pipeline().fits.len();
+        let of = |id: &str| got.iter().filter(|f| f.curve_id == id).collect::<Vec<_>>();
+        let (a, b) = (of("a"), of("b"));
+        assert_eq!((a.len(), b.len()), (models, models), "{got:#?}");
+        assert!(a.iter().all(|f| f.result.status == "skipped"
+            && f.result.reason.contains("i/a: dropped without a result")));
+        assert!(b.iter().all(|f| f.result.status != "skipped"), "{b:#?}");
+        // In order: a's answers, then b's.
+        assert!(got[..models].iter().all(|f| f.curve_id == "a"));
+        let c = &shared.status.counters;
+        assert_eq!(c.fits_published.load(Ordering::Relaxed), 2 * models as u64);
+        assert_eq!(c.curves_completed.load(Ordering::Relaxed), 2);
     }
 
     #[test]

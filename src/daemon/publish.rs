@@ -5,9 +5,10 @@
 //! zenoh publishers (one per key, congestion control `Block`: no result is
 //! dropped on the way) and sends in order. Fitting threads and the intake
 //! never wait on zenoh: a slow or stalled subscriber fills the publisher's
-//! queue, bounded in bytes (`publish_queue_bytes`); past the bound, newest
-//! messages are not sent to zenoh and are counted (`publish_dropped`), and
-//! they are still in the log.
+//! queue, bounded in bytes (`queues.publish`, TOML `publish_queue_bytes`);
+//! past the bound, newest messages are not sent to zenoh and are counted
+//! (`publish_dropped`, the policy's counter), and they are still in the
+//! log.
 //!
 //! Order, per instrument: final results leave in the order their curves
 //! were completed; approach-stage results in the order their approaches
@@ -16,9 +17,11 @@
 //! the next result in order publishes it and any that were waiting on it,
 //! so an in-order result costs no extra thread hop.
 
-use super::status::Status;
-use super::work::Done;
+use super::config::QueuePolicy;
+use super::status::{Counter, Status};
+use super::work::{Done, FitOut};
 use super::{now_ns, Shared};
+use crate::fit::Status as FitStatus;
 use crate::wire::{EventMsg, Stage};
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex};
@@ -49,6 +52,8 @@ struct State {
 pub(super) struct Outbox {
     state: Mutex<State>,
     queue: Arc<PublishQueue>,
+    /// Counts messages not queued for zenoh (the queue's policy).
+    dropped: Option<Counter>,
     thread: Mutex<Option<std::thread::JoinHandle<()>>>,
 }
 
@@ -170,16 +175,17 @@ fn publisher_loop(session: zenoh::Session, queue: &PublishQueue, status: &Status
 
 impl Outbox {
     /// An outbox whose publisher thread sends on `session`, buffering at
-    /// most `max_bytes` of messages.
+    /// most `policy.bound` bytes of messages (its policy is `DropNewest`,
+    /// checked by `ServeConfig::check`).
     pub(super) fn new(
         session: zenoh::Session,
         status: Arc<Status>,
-        max_bytes: usize,
+        policy: QueuePolicy,
     ) -> std::io::Result<Self> {
         let queue = Arc::new(PublishQueue {
             inner: Mutex::new(PublishInner::default()),
             ready: Condvar::new(),
-            max_bytes: max_bytes.max(1),
+            max_bytes: policy.bound.max(1),
         });
         let q = Arc::clone(&queue);
         let thread = std::thread::Builder::new()
@@ -188,6 +194,7 @@ impl Outbox {
         Ok(Outbox {
             state: Mutex::new(State::default()),
             queue,
+            dropped: policy.when_full.counter(),
             thread: Mutex::new(Some(thread)),
         })
     }
@@ -223,8 +230,8 @@ impl Outbox {
             bytes,
             received_ns,
         });
-        if !queued {
-            super::AtomicCounters::add(&shared.status.counters.publish_dropped, 1);
+        if let (false, Some(c)) = (queued, self.dropped) {
+            shared.status.counters.bump(c, 1);
         }
     }
 
@@ -379,47 +386,47 @@ struct Ready {
 
 impl Ready {
     fn of(shared: &Shared, done: Done) -> Ready {
-        // A final fit that failed on its input (not shed) is also an event
-        // naming the curve and the reason, once per curve.
+        // A final fit that failed on its input (not shed, not skipped) is
+        // also an event naming the curve and the reason, once per curve.
         let failed: Vec<String> = done
             .fits
             .iter()
-            .filter(|(f, _)| {
-                f.stage == Stage::Final && !f.result.is_ok() && f.result.status != "shed"
+            .filter(|f| {
+                f.msg.stage == Stage::Final
+                    && !matches!(
+                        f.status,
+                        FitStatus::Ok | FitStatus::Shed | FitStatus::Skipped
+                    )
             })
-            .map(|(f, _)| {
-                format!(
-                    "{} {}: {}",
-                    f.result.model, f.result.status, f.result.reason
-                )
+            .map(|f| {
+                let r = &f.msg.result;
+                format!("{} {}: {}", r.model, r.status, r.reason)
             })
             .collect();
         let failed = match (failed.is_empty(), done.fits.first()) {
-            (false, Some((f, _))) => {
-                shared
-                    .status
-                    .error(format!("fit_failed: {}", failed.join("; ")));
-                Some(EventMsg {
-                    schema_version: crate::wire::SCHEMA_VERSION,
-                    fitter: shared.config.fitter_id.clone(),
-                    time_ns: now_ns(),
-                    level: crate::wire::EventLevel::Warning,
-                    code: "fit_failed".into(),
-                    instrument: Some(f.instrument.clone()),
-                    curve_id: Some(f.curve_id.clone()),
-                    seq: Some(f.seq),
-                    message: format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
-                })
-            }
+            (false, Some(FitOut { msg: f, .. })) => Some(super::events::emit(
+                &shared.status,
+                &shared.keys.fitter,
+                super::events::Event::FitFailed,
+                Some(&f.instrument),
+                Some(&f.curve_id),
+                Some(f.seq),
+                format!("{}/{}: {}", f.instrument, f.curve_id, failed.join("; ")),
+            )),
             _ => None,
         };
         let mut fits = Vec::with_capacity(done.fits.len());
         let mut curves = Vec::new();
-        for (fit, fitted) in done.fits {
+        for FitOut {
+            msg: fit,
+            curve: fitted,
+            status,
+        } in done.fits
+        {
             fits.push(ReadyFit {
                 key: shared.keys.fits(&fit.instrument, &fit.result.model),
                 bytes: serde_json::to_vec(&fit).unwrap_or_default(),
-                ok: fit.result.is_ok(),
+                ok: status.is_ok(),
                 received_ns: fit.received_ns,
             });
             if let Some(c) = fitted {

@@ -2,6 +2,7 @@
 //! persists per instrument, and the rules for which segment completes a
 //! curve. Pure (no I/O), so every rule has a unit test.
 
+use super::events::Event;
 use crate::curve::{Curve, Metadata, SegmentKind};
 use crate::wire::SegmentMsg;
 use std::collections::HashMap;
@@ -30,16 +31,14 @@ pub struct Notice {
     /// Instrument concerned (not always the sender's: evicting the oldest
     /// open curve may concern another instrument).
     pub instrument: String,
-    /// Event code (`seq_gap`, `seq_repeat`, `orphan_segment`, …).
-    pub code: &'static str,
+    /// What happened (`SeqGap`, `SeqRepeat`, `OrphanSegment`, …).
+    pub event: Event,
     /// Curve concerned.
     pub curve_id: Option<String>,
     /// Sequence number concerned.
     pub seq: Option<u64>,
     /// The reason, naming the curve.
     pub message: String,
-    /// Segments missing (for `seq_gap`), else 0.
-    pub missing: u64,
 }
 
 struct Instrument {
@@ -78,13 +77,12 @@ impl Instrument {
         for (id, _) in self.open.drain() {
             notices.push(Notice {
                 instrument: instrument.to_string(),
-                code: "incomplete_curve",
+                event: Event::IncompleteCurve,
                 curve_id: Some(id.clone()),
                 seq: None,
                 message: format!(
                     "{instrument}/{id}: dropped unfinished, {why}; its segments are in the log"
                 ),
-                missing: 0,
             });
         }
         self.open_bytes = 0;
@@ -250,33 +248,33 @@ impl Assembler {
             Some(last) if msg.seq.abs_diff(last) > MAX_SEQ_JUMP => {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "seq_restart",
+                    event: Event::SeqRestart,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!(
                         "{}: sequence number jumped from {last} to {} (more than {MAX_SEQ_JUMP} away): taken as a new run, not as a gap",
                         msg.instrument, msg.seq
                     ),
-                    missing: 0,
                 });
             }
             Some(last) if msg.seq <= last => {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "seq_repeat",
+                    event: Event::SeqRepeat,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!(
                         "{name} segment {}: sequence number {} is not after the last one ({last}); duplicate or out of order, refused",
                         msg.segment_index, msg.seq
                     ),
-                    missing: 0,
                 });
                 return (Assembled::Rejected, false);
             }
             Some(last) if msg.seq > last + 1 => notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "seq_gap",
+                event: Event::SeqGap {
+                    missing: msg.seq - last - 1,
+                },
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
@@ -285,7 +283,6 @@ impl Assembler {
                     msg.seq,
                     msg.seq - last - 1
                 ),
-                missing: msg.seq - last - 1,
             }),
             _ => {}
         }
@@ -296,11 +293,10 @@ impl Assembler {
             if inst.take(&msg.curve_id).is_some() {
                 notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                    code: "incomplete_curve",
+                    event: Event::IncompleteCurve,
                     curve_id: Some(msg.curve_id.clone()),
                     seq: Some(msg.seq),
                     message: format!("{name}: started again before it was complete; the unfinished copy is dropped"),
-                    missing: 0,
                 });
             }
             if inst.open.len() >= MAX_OPEN_CURVES {
@@ -313,14 +309,13 @@ impl Assembler {
                     inst.take(&oldest);
                     notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                        code: "incomplete_curve",
+                        event: Event::IncompleteCurve,
                         curve_id: Some(oldest.clone()),
                         seq: Some(msg.seq),
                         message: format!(
                             "{}/{oldest}: dropped unfinished, more than {MAX_OPEN_CURVES} curves open",
                             msg.instrument
                         ),
-                        missing: 0,
                     });
                 }
             }
@@ -343,14 +338,13 @@ impl Assembler {
         let Some(open) = inst.open.get_mut(&msg.curve_id) else {
             notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "orphan_segment",
+                event: Event::OrphanSegment,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name} segment {} ({}): its curve has no segment 0 (approach) here; refused",
                     msg.segment_index, msg.kind
                 ),
-                missing: 0,
             });
             return (Assembled::Rejected, false);
         };
@@ -358,14 +352,13 @@ impl Assembler {
         if msg.segment_index != expected {
             notices.push(Notice {
                     instrument: msg.instrument.clone(),
-                code: "segment_order",
+                event: Event::SegmentOrder,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name}: segment {} arrived where segment {expected} was expected; the curve is dropped",
                     msg.segment_index
                 ),
-                missing: 0,
             });
             inst.take(&msg.curve_id);
             return (Assembled::Rejected, starts);
@@ -385,14 +378,13 @@ impl Assembler {
             // publish there).
             notices.push(Notice {
                 instrument: msg.instrument.clone(),
-                code: "calibration_changed",
+                event: Event::CalibrationChanged,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
                     "{name} segment {} (seq {}) changed the instrument's calibration for its later curves: {change}",
                     msg.segment_index, msg.seq
                 ),
-                missing: 0,
             });
         }
         inst.calibration = calibration;
@@ -480,14 +472,13 @@ impl Assembler {
                 self.open_bytes -= o.bytes;
                 notices.push(Notice {
                     instrument: i.clone(),
-                    code: "incomplete_curve",
+                    event: Event::IncompleteCurve,
                     curve_id: Some(c.clone()),
                     seq: None,
                     message: format!(
                         "{i}/{c}: dropped unfinished, open curves held more than {} bytes (the oldest is dropped); its segments are in the log",
                         self.limits.max_open_bytes
                     ),
-                    missing: 0,
                 });
             }
         }
@@ -523,188 +514,4 @@ impl Assembler {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn seg(curve: &str, index: u32, kind: SegmentKind, seq: u64) -> SegmentMsg {
-        let mut m = SegmentMsg::new("i", curve, 0, kind, seq);
-        m.segment_index = index;
-        m.force_N = Some(vec![0.0; 3]);
-        m.height_measured_m = Some(vec![0.0; 3]);
-        m
-    }
-
-    #[test]
-    fn approach_then_retract_makes_a_curve() {
-        let mut a = Assembler::default();
-        let mut s = seg("c", 0, SegmentKind::Approach, 1);
-        s.spring_constant_N_per_m = Some(0.1);
-        let (r, n) = a.accept(&s);
-        assert!(matches!(r, Assembled::Approach(ref c) if c.segments.len() == 1));
-        assert!(n.is_empty());
-        let (r, _) = a.accept(&seg("c", 1, SegmentKind::Pause, 2));
-        assert_eq!(r, Assembled::Stored);
-        let (r, _) = a.accept(&seg("c", 2, SegmentKind::Retract, 3));
-        let Assembled::Complete(c) = r else {
-            panic!("{r:?}")
-        };
-        assert_eq!(c.segments.len(), 3);
-        assert_eq!(c.meta.spring_constant, Some(0.1));
-        assert_eq!(a.open_curves(), 0);
-        // Calibration persists to the next curve of the instrument.
-        let (r, _) = a.accept(&seg("d", 0, SegmentKind::Approach, 4));
-        let Assembled::Approach(c) = r else { panic!() };
-        assert_eq!(c.meta.spring_constant, Some(0.1));
-    }
-
-    #[test]
-    fn sequence_rules() {
-        let mut a = Assembler::default();
-        a.accept(&seg("c", 0, SegmentKind::Approach, 5));
-        let (r, n) = a.accept(&seg("c", 1, SegmentKind::Retract, 5));
-        assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "seq_repeat");
-        let (r, n) = a.accept(&seg("c", 1, SegmentKind::Retract, 9));
-        assert!(matches!(r, Assembled::Complete(_)));
-        assert_eq!((n[0].code, n[0].missing), ("seq_gap", 3));
-        // A restart at 0 is accepted and drops what was open.
-        a.accept(&seg("d", 0, SegmentKind::Approach, 10));
-        let (r, n) = a.accept(&seg("e", 0, SegmentKind::Approach, 0));
-        assert!(matches!(r, Assembled::Approach(_)));
-        assert_eq!(n[0].code, "incomplete_curve");
-    }
-
-    #[test]
-    fn one_huge_number_does_not_lock_an_instrument_out() {
-        let mut a = Assembler::default();
-        a.accept(&seg("c", 0, SegmentKind::Approach, 0));
-        a.accept(&seg("c", 1, SegmentKind::Retract, 1));
-        // Another peer publishes seq = 2^64 - 1 for this instrument.
-        let (_, n) = a.accept(&seg("rogue", 0, SegmentKind::Approach, u64::MAX));
-        assert_eq!(n[0].code, "seq_restart");
-        assert_eq!(n[0].missing, 0);
-        // The instrument goes on with its own numbers: re-based once, then
-        // accepted as usual, no gap counted.
-        let (r, n) = a.accept(&seg("d", 0, SegmentKind::Approach, 2));
-        assert!(matches!(r, Assembled::Approach(_)), "{r:?}");
-        assert_eq!(n[0].code, "seq_restart");
-        let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
-        assert!(matches!(r, Assembled::Complete(_)), "{r:?}");
-        assert!(
-            n.is_empty(),
-            "{:?}",
-            n.iter().map(|n| n.code).collect::<Vec<_>>()
-        );
-        // A real repeat is still refused.
-        let (r, n) = a.accept(&seg("d", 1, SegmentKind::Retract, 3));
-        assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "seq_repeat");
-    }
-
-    #[test]
-    fn orphans_and_disorder_are_refused() {
-        let mut a = Assembler::default();
-        let (r, n) = a.accept(&seg("x", 1, SegmentKind::Retract, 1));
-        assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "orphan_segment");
-        assert!(n[0].message.contains("i/x"), "{}", n[0].message);
-        a.accept(&seg("y", 0, SegmentKind::Approach, 2));
-        let (r, n) = a.accept(&seg("y", 2, SegmentKind::Retract, 3));
-        assert_eq!(r, Assembled::Rejected);
-        assert_eq!(n[0].code, "segment_order");
-        // An approach that is also the last segment completes at once.
-        let mut s = seg("z", 0, SegmentKind::Approach, 4);
-        s.last = Some(true);
-        assert!(matches!(a.accept(&s).0, Assembled::Complete(_)));
-    }
-
-    fn seg_of(
-        instrument: &str,
-        curve: &str,
-        index: u32,
-        kind: SegmentKind,
-        seq: u64,
-    ) -> SegmentMsg {
-        let mut m = seg(curve, index, kind, seq);
-        m.instrument = instrument.to_string();
-        m
-    }
-
-    #[test]
-    fn open_curve_bytes_are_bounded_across_instruments_oldest_first() {
-        let one = sample_bytes(&seg("x", 0, SegmentKind::Approach, 0));
-        assert!(one > 0);
-        let mut a = Assembler::with_limits(Limits {
-            max_open_bytes: 2 * one,
-            ..Limits::default()
-        });
-        a.accept(&seg_of("a", "a1", 0, SegmentKind::Approach, 0));
-        a.accept(&seg_of("b", "b1", 0, SegmentKind::Approach, 0));
-        assert_eq!(a.open_bytes(), 2 * one);
-        // A third open curve passes the bound: a's (the oldest) goes.
-        let (_, n) = a.accept(&seg_of("b", "b2", 0, SegmentKind::Approach, 1));
-        assert_eq!(n.len(), 1, "{n:?}");
-        assert_eq!(
-            (n[0].code, n[0].instrument.as_str()),
-            ("incomplete_curve", "a")
-        );
-        assert_eq!(n[0].curve_id.as_deref(), Some("a1"));
-        assert!(n[0].message.contains("in the log"), "{}", n[0].message);
-        assert_eq!((a.open_curves(), a.open_bytes()), (2, 2 * one));
-        // Completing a curve frees its bytes.
-        let (r, _) = a.accept(&seg_of("b", "b1", 1, SegmentKind::Retract, 2));
-        assert!(matches!(r, Assembled::Complete(_)));
-        assert_eq!((a.open_curves(), a.open_bytes()), (1, one));
-    }
-
-    #[test]
-    fn instruments_are_bounded_and_idle_ones_forgotten() {
-        let mut a = Assembler::with_limits(Limits {
-            max_instruments: 3,
-            ..Limits::default()
-        });
-        for (i, id) in ["a", "b", "c", "d", "e"].iter().enumerate() {
-            a.accept(&seg_of(id, "k", 0, SegmentKind::Approach, 0));
-            assert!(a.instruments() <= 3, "after {i}");
-        }
-        assert_eq!(a.instruments(), 3);
-        assert_eq!(a.take_expired(), vec!["a".to_string(), "b".to_string()]);
-        assert_eq!(a.open_curves(), 3);
-        let mut a = Assembler::with_limits(Limits {
-            idle: Duration::from_millis(100),
-            ..Limits::default()
-        });
-        a.accept(&seg_of("quiet", "q", 0, SegmentKind::Approach, 0));
-        std::thread::sleep(Duration::from_millis(1100));
-        let (_, n) = a.accept(&seg_of("busy", "b", 0, SegmentKind::Approach, 0));
-        assert_eq!(a.take_expired(), vec!["quiet".to_string()]);
-        assert!(n
-            .iter()
-            .any(|n| n.code == "incomplete_curve" && n.instrument == "quiet"));
-        assert_eq!((a.instruments(), a.open_curves()), (1, 1));
-    }
-
-    #[test]
-    fn a_calibration_change_is_reported() {
-        let mut a = Assembler::default();
-        let mut m = seg("c", 0, SegmentKind::Approach, 0);
-        m.spring_constant_N_per_m = Some(0.05);
-        let (_, n) = a.accept(&m);
-        assert!(n.is_empty(), "a first calibration is no change: {n:?}");
-        let mut m = seg("d", 0, SegmentKind::Approach, 1);
-        m.spring_constant_N_per_m = Some(0.5);
-        let (_, n) = a.accept(&m);
-        assert_eq!(n[0].code, "calibration_changed");
-        assert!(n[0].message.contains("5e-2 → 5e-1 N/m"), "{}", n[0].message);
-        assert!(n[0].message.contains("i/d"), "{}", n[0].message);
-    }
-
-    #[test]
-    fn open_curves_are_bounded() {
-        let mut a = Assembler::default();
-        for i in 0..(MAX_OPEN_CURVES as u64 + 5) {
-            a.accept(&seg(&format!("c{i}"), 0, SegmentKind::Approach, i + 1));
-        }
-        assert_eq!(a.open_curves(), MAX_OPEN_CURVES);
-    }
-}
+mod tests;
