@@ -7,11 +7,11 @@
 //! certificate but no role, and a peer without a certificate, change
 //! nothing: the counters, the configuration and the MCAP log show it.
 
-use super::util::free_port;
+use super::util::{collect_finals, free_port, runtime, Wait};
 use afmfit::daemon::client::{Client, FitStream};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
-use afmfit::wire::{EventMsg, FitMsg, SegmentMsg, Stage, WireEncoding};
+use afmfit::wire::{EventMsg, FitMsg, SegmentMsg, WireEncoding};
 use rcgen::{
     BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa,
     KeyPair, KeyUsagePurpose,
@@ -178,20 +178,15 @@ async fn send_curve(
     sent
 }
 
-/// The final fits of `want` curve-model pairs (bounded wait).
+/// The final fits of `want` curve-model pairs (none more than [`T`]
+/// after the one before); fails with what came when fewer came.
 async fn finals(fits: &FitStream, want: usize) -> Vec<FitMsg> {
-    let mut out = Vec::new();
-    while out.len() < want {
-        let Some(f) = fits.next(T).await else {
-            panic!(
-                "only {} of {want} final fits after {T:?}: {out:?}",
-                out.len()
-            )
-        };
-        if f.stage == Stage::Final {
-            out.push(f);
-        }
-    }
+    let out = collect_finals(fits, want, Wait::quiet(T)).await.finals;
+    assert!(
+        out.len() == want,
+        "only {} of {want} final fits after {T:?}: {out:?}",
+        out.len()
+    );
     out
 }
 
@@ -223,11 +218,7 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
     let curve_b = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(2), 2);
     let per_curve = curve_a.segments.len();
     assert_eq!(per_curve, curve_b.segments.len());
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = runtime();
     let (accepted, report) = rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
         let open = |cn: Option<&str>| Client::open(peer_config(certs.path(), port, cn), "afm");

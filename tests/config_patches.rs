@@ -4,7 +4,9 @@
 //! announced or logged, a flood of `config/set` puts stays bounded; and
 //! `approach_fits_coalesced` counts each curve once.
 
-use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
+use super::util::{
+    cbor_publisher, collect_finals_by, connected, fitter_config, free_port, runtime, Wait,
+};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::{EventMsg, SegmentMsg, Stage};
@@ -145,16 +147,14 @@ fn coalesced_approach_fits_are_counted_once_per_curve() {
                 p.send(&m).await.unwrap();
             }
         }
-        let mut approach: HashSet<String> = HashSet::new();
-        let mut finals: HashSet<String> = HashSet::new();
-        let t0 = Instant::now();
-        while finals.len() < n && t0.elapsed() < Duration::from_secs(60) {
-            let Some(f) = fits.next(T).await else { break };
-            match f.stage {
-                Stage::Approach => approach.insert(f.curve_id.clone()),
-                Stage::Final => finals.insert(f.curve_id.clone()),
-            };
-        }
+        // Until every curve has a final (of one model or more).
+        let wait = Wait::quiet(T).at_most(Duration::from_secs(60));
+        let (finals, all) = collect_finals_by(&fits, n, wait, |f| f.curve_id.clone()).await;
+        let mut approach: HashSet<String> = all
+            .iter()
+            .filter(|f| f.stage == Stage::Approach)
+            .map(|f| f.curve_id.clone())
+            .collect();
         assert_eq!(finals.len(), n, "every curve answered");
         // Late approach messages, if any, arrive before the status is read.
         while let Some(f) = fits.next(Duration::from_millis(500)).await {

@@ -2,30 +2,29 @@
 //! parts: a full file system (a size-limited tmpfs), a zenoh router that
 //! goes away and comes back, SIGTERM while curves pour in.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{
+    cbor_publisher, collect_finals_where, connected, fitter_config, free_port, runtime, Wait,
+};
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::{read_messages, summarize};
-use afmfit::wire::{EventMsg, SegmentMsg, Stage, WireEncoding};
+use afmfit::wire::{EventMsg, SegmentMsg, WireEncoding};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
 
-/// Waits for `n` final fits of `curve_id`s starting with `prefix`.
+/// Waits (at most [`T`], through quiet spells) for `n` final fits of
+/// `curve_id`s starting with `prefix`, each a success; their number.
 async fn finals(fits: &afmfit::daemon::client::FitStream, prefix: &str, n: usize) -> usize {
-    let t0 = Instant::now();
-    let mut got = 0;
-    while got < n && t0.elapsed() < T {
-        if let Some(f) = fits.next(Duration::from_secs(1)).await {
-            if f.stage == Stage::Final && f.curve_id.starts_with(prefix) {
-                assert!(f.result.is_ok(), "{}: {:?}", f.curve_id, f.result);
-                got += 1;
-            }
-        }
+    let got = collect_finals_where(fits, n, Wait::within(T), |f| f.curve_id.starts_with(prefix))
+        .await
+        .finals;
+    for f in &got {
+        assert!(f.result.is_ok(), "{}: {:?}", f.curve_id, f.result);
     }
-    got
+    got.len()
 }
 
 /// Segments of `topic` in the log files of `dir`, by curve id.
@@ -120,12 +119,7 @@ fn disk_full_then_space_returns() {
         return;
     };
     let port = free_port();
-    let cfg = ServeConfig {
-        fitter_id: "full".into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: logs.clone(),
-        ..ServeConfig::default()
-    };
+    let cfg = fitter_config(port, &logs, "full");
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
     let rt = runtime();
     rt.block_on(async {
@@ -212,7 +206,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     };
     // The crashed run's file: a finished log cut in half.
     let first = {
-        let cfg = super::util::fitter_config(free_port(), &logs, "crash");
+        let cfg = fitter_config(free_port(), &logs, "crash");
         let rt = runtime();
         rt.block_on(async { Daemon::start(cfg).await.unwrap().stop().await.unwrap() })
             .log_files
@@ -222,7 +216,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     std::fs::write(&first, &bytes[..bytes.len() / 2]).unwrap();
     let filler = fill(&logs);
     let port = free_port();
-    let cfg = super::util::fitter_config(port, &logs, "full2");
+    let cfg = fitter_config(port, &logs, "full2");
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
     let rt = runtime();
     rt.block_on(async {

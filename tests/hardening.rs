@@ -3,17 +3,15 @@
 //! cannot lock an instrument out; many instrument ids and open curves
 //! cost bounded state.
 
-use super::util::{cbor_publisher, connected, fitter_config, free_port, runtime};
+use super::util::{
+    cbor_publisher, connected, finals_per_curve, fitter_config, free_port, runtime, Wait,
+};
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
-use afmfit::wire::{EventMsg, SegmentMsg, Stage};
+use afmfit::wire::{EventMsg, SegmentMsg};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
-
-fn config(port: u16, dir: &std::path::Path, id: &str) -> ServeConfig {
-    fitter_config(port, dir, id)
-}
 
 /// Resident memory of this process, in bytes (Linux), for the reports.
 fn rss_bytes() -> Option<u64> {
@@ -29,7 +27,9 @@ fn input_on_wildcard_keys_is_answered_on_the_fitters_own_events_key() {
     let port = free_port();
     let rt = runtime();
     let (other, own) = rt.block_on(async {
-        let daemon = Daemon::start(config(port, dir.path(), "wk")).await.unwrap();
+        let daemon = Daemon::start(fitter_config(port, dir.path(), "wk"))
+            .await
+            .unwrap();
         let client = connected(port, T).await;
         // Another instrument's event subscriber, and the fitter's own.
         let other = client.events("lab-b").await.unwrap();
@@ -74,7 +74,9 @@ fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
     let port = free_port();
     let rt = runtime();
     let status = rt.block_on(async {
-        let daemon = Daemon::start(config(port, dir.path(), "sq")).await.unwrap();
+        let daemon = Daemon::start(fitter_config(port, dir.path(), "sq"))
+            .await
+            .unwrap();
         let client = connected(port, T).await;
         let fits = client.fits("lab").await.unwrap();
         let p = cbor_publisher(&client, "lab", T).await;
@@ -94,15 +96,8 @@ fn a_huge_sequence_number_from_another_peer_does_not_lock_an_instrument_out() {
         for m in send("second", seq) {
             p.send(&m).await.unwrap();
         }
-        let mut finals = std::collections::HashSet::new();
-        let t0 = Instant::now();
-        while finals.len() < 2 * models && t0.elapsed() < T {
-            if let Some(f) = fits.next(T).await {
-                if f.stage == Stage::Final {
-                    finals.insert((f.curve_id.clone(), f.result.model.clone()));
-                }
-            }
-        }
+        let finals = finals_per_curve(&fits, 2 * models, Wait::quiet(T).at_most(T)).await;
+        let finals: std::collections::HashSet<_> = finals.into_keys().collect();
         assert!(finals.iter().any(|(c, _)| c == "second"), "{finals:?}");
         let status = client.status("sq").await.unwrap();
         client.close().await;
@@ -131,7 +126,7 @@ fn many_instruments_and_open_curves_stay_bounded() {
             max_open_curve_bytes: 1 << 20,
             // No approach-stage previews: only the assembly is under test.
             approach_results: false,
-            ..config(port, dir.path(), "mem")
+            ..fitter_config(port, dir.path(), "mem")
         };
         let daemon = Daemon::start(cfg).await.unwrap();
         let client = connected(port, T).await;

@@ -6,9 +6,9 @@
 //! stopped with SIGSTOP for 10 s and resumed with SIGCONT: its socket
 //! stops being read, as a hung client's would.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{cbor_publisher, collect_finals, connected, free_port, runtime, Wait};
 use afmfit::mcap_log::read_messages;
-use afmfit::wire::{FitMsg, SegmentMsg, Stage};
+use afmfit::wire::SegmentMsg;
 use std::collections::HashSet;
 use std::time::{Duration, Instant};
 
@@ -65,16 +65,8 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
         // stalled subscriber's case: after 5 s zenoh closes its link).
         let models = 2;
         let reader = tokio::spawn(async move {
-            let mut finals: Vec<FitMsg> = Vec::new();
-            let deadline = Instant::now() + Duration::from_secs(180);
-            while finals.len() < n * models && Instant::now() < deadline {
-                match fits.next(Duration::from_secs(60)).await {
-                    Some(f) if f.stage == Stage::Final => finals.push(f),
-                    Some(_) => {}
-                    None => break,
-                }
-            }
-            finals
+            let wait = Wait::quiet(Duration::from_secs(60)).at_most(Duration::from_secs(180));
+            collect_finals(&fits, n * models, wait).await.finals
         });
         let t0 = Instant::now();
         let mut seq = 0;

@@ -2,7 +2,9 @@
 //! the daemon in this process or as `afmfit serve`, curves published as
 //! segments, fits received, the MCAP log read back.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{
+    cbor_publisher, collect_finals, connected, fitter_config, free_port, runtime, Fits, Wait,
+};
 use afmfit::curve::Curve;
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
@@ -15,15 +17,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
-
-fn config(port: u16, log_dir: &Path, id: &str) -> ServeConfig {
-    ServeConfig {
-        fitter_id: id.into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: log_dir.to_path_buf(),
-        ..ServeConfig::default()
-    }
-}
 
 /// The shipped real curve and example curves, plus synthetic ones.
 fn curves() -> Vec<Curve> {
@@ -55,21 +48,6 @@ fn same_result(a: &afmfit::fit::FitRow, b: &afmfit::fit::FitRow) -> bool {
     serde_json::to_string(&a).unwrap() == serde_json::to_string(&b).unwrap()
 }
 
-async fn collect_finals(
-    fits: &afmfit::daemon::client::FitStream,
-    want: usize,
-) -> (Vec<FitMsg>, Vec<FitMsg>) {
-    let (mut finals, mut all) = (Vec::new(), Vec::new());
-    while finals.len() < want {
-        let Some(f) = fits.next(T).await else { break };
-        if f.stage == Stage::Final {
-            finals.push(f.clone());
-        }
-        all.push(f);
-    }
-    (finals, all)
-}
-
 /// Real and synthetic curves, JSON and CBOR: every final fit equals the
 /// batch pipeline's to the last bit; the log holds every segment byte for
 /// byte, every fit as published, schemas and the run metadata.
@@ -77,7 +55,7 @@ async fn collect_finals(
 fn daemon_fits_equal_batch_and_log_is_byte_exact() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let cfg = config(port, dir.path(), "t1");
+    let cfg = fitter_config(port, dir.path(), "t1");
     let opts = cfg.pipeline.clone();
     let models = opts.fits.len();
     let curves = curves();
@@ -104,7 +82,8 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
                 }
             }
         }
-        let (finals, all) = collect_finals(&fits, 2 * curves.len() * models).await;
+        let Fits { finals, all } =
+            collect_finals(&fits, 2 * curves.len() * models, Wait::quiet(T)).await;
         client.close().await;
         let report = daemon.stop().await.unwrap();
         (sent, finals, all, report)
@@ -264,7 +243,7 @@ fn queryables_config_changes_and_bad_input() {
     let (events, report, finals) = rt.block_on(async {
         let daemon = Daemon::start(ServeConfig {
             allow_config_changes: true,
-            ..config(port, dir.path(), "t2")
+            ..fitter_config(port, dir.path(), "t2")
         })
         .await
         .unwrap();
@@ -312,7 +291,7 @@ fn queryables_config_changes_and_bad_input() {
         for m in SegmentMsg::from_curve(&curve, "lab", "good", 3) {
             p.send(&m).await.unwrap();
         }
-        let (finals, _) = collect_finals(&fits, 1).await;
+        let finals = collect_finals(&fits, 1, Wait::quiet(T)).await.finals;
         let status = client.status("t2").await.unwrap();
         assert_eq!(status.counters.segments_received, 7);
         assert_eq!(status.counters.segments_rejected, 5);
@@ -486,7 +465,7 @@ fn bad_samples_and_a_vanishing_log_directory() {
     let port = free_port();
     let cfg = ServeConfig {
         max_message_bytes: 200_000,
-        ..config(port, &logs, "t3")
+        ..fitter_config(port, &logs, "t3")
     };
     let good = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 8);
     let rt = runtime();
@@ -599,7 +578,9 @@ fn bad_samples_and_a_vanishing_log_directory() {
             .find(|e| e.code == "too_large")
             .unwrap_or_else(|| panic!("no too_large event: {codes:?}"));
         assert!(big.message.contains("max_message_bytes"), "{}", big.message);
-        let (finals, _) = collect_finals(&fits, 2 * (cases.len() + 1)).await;
+        let finals = collect_finals(&fits, 2 * (cases.len() + 1), Wait::quiet(T))
+            .await
+            .finals;
         let ok: Vec<_> = finals.iter().filter(|f| f.curve_id == "good").collect();
         assert_eq!(ok.len(), 2);
         assert!(ok.iter().all(|f| f.result.is_ok()), "{ok:?}");
@@ -616,7 +597,7 @@ fn bad_samples_and_a_vanishing_log_directory() {
             seq += 1;
             p.send(&m).await.unwrap();
         }
-        let (finals, _) = collect_finals(&fits, 2).await;
+        let finals = collect_finals(&fits, 2, Wait::quiet(T)).await.finals;
         assert_eq!(
             finals.len(),
             2,
@@ -631,7 +612,7 @@ fn bad_samples_and_a_vanishing_log_directory() {
         for m in SegmentMsg::from_curve(&good, "lab", "after", seq) {
             p.send(&m).await.unwrap();
         }
-        let (finals, _) = collect_finals(&fits, 2).await;
+        let finals = collect_finals(&fits, 2, Wait::quiet(T)).await.finals;
         assert_eq!(finals.len(), 2);
         client.close().await;
         let report = daemon.stop().await.unwrap();

@@ -9,10 +9,9 @@
 //! browser tests print `SKIP view::<name>: <reason>`; with `CI` set they
 //! fail instead. The back-pressure test needs no browser.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{cbor_publisher, connected, finals_per_curve, free_port, runtime, Wait};
 use afmfit::curve::Curve;
-use afmfit::daemon::client::FitStream;
-use afmfit::wire::{FitMsg, SegmentMsg, Stage};
+use afmfit::wire::{FitMsg, SegmentMsg};
 use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -141,22 +140,12 @@ fn stream_paced(
             }
             tokio::time::sleep(pace).await;
         }
-        let finals = finals(&fits, curves.len() * models).await;
+        let want = curves.len() * models;
+        let finals = finals_per_curve(&fits, want, Wait::quiet(T)).await;
+        assert_eq!(finals.len(), want, "every curve and model got a final fit");
         client.close().await;
         finals
     })
-}
-
-async fn finals(fits: &FitStream, want: usize) -> HashMap<(String, String), FitMsg> {
-    let mut out = HashMap::new();
-    while out.len() < want {
-        let Some(f) = fits.next(T).await else { break };
-        if f.stage == Stage::Final {
-            out.insert((f.curve_id.clone(), f.result.model.clone()), f);
-        }
-    }
-    assert_eq!(out.len(), want, "every curve and model got a final fit");
-    out
 }
 
 /// GET `path` of the view at `url` (plain HTTP/1.1); the body as JSON.
@@ -684,8 +673,12 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
             }
         }
         let sent_for = t0.elapsed();
-        let got = finals(&fits, curves.len()).await;
-        assert_eq!(got.len(), curves.len());
+        let got = finals_per_curve(&fits, curves.len(), Wait::quiet(T)).await;
+        assert_eq!(
+            got.len(),
+            curves.len(),
+            "every curve and model got a final fit"
+        );
         // The drop is counted (wait for it if it came after the last curve).
         let t1 = Instant::now();
         loop {

@@ -2,12 +2,17 @@
 //! - [`data`]: where the shipped and the shared data live, tables read;
 //! - [`session`]: zenoh sessions on loopback (port, runtime, client,
 //!   publisher);
-//! - [`fitter`]: a fitter in the test's process (its configuration).
+//! - [`fitter`]: a fitter in the test's process (its configuration);
+//! - [`fits`]: final fits collected from a fit stream, the wait bounded.
 
 pub mod data;
+pub mod fits;
 pub mod fitter;
 pub mod session;
 
 pub use data::{median, num, read_table, shared, shipped};
+pub use fits::{
+    collect_finals, collect_finals_by, collect_finals_where, finals_per_curve, Fits, Wait,
+};
 pub use fitter::fitter_config;
 pub use session::{cbor_publisher, connected, free_port, runtime};
