@@ -2,12 +2,7 @@
 //! codes, error messages; and the same numbers as the library pipeline
 //! (one pipeline, many front ends).
 
-use super::util::shipped;
-use std::process::Command;
-
-fn afmfit() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_afmfit"))
-}
+use super::util::{afmfit, shipped, Serve};
 
 /// Runs `afmfit synth -n count --dir dir` and checks it succeeded.
 fn synth_into(dir: &std::path::Path, count: u32) {
@@ -606,14 +601,9 @@ fn messages_are_for_people() {
     let busy = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
     let port = busy.local_addr().expect("addr").port();
     let logs = tempfile::tempdir().expect("dir");
-    let out = afmfit()
-        .args([
-            "serve",
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--log-dir",
-        ])
-        .arg(logs.path())
+    let out = Serve::on(port)
+        .log_dir(logs.path())
+        .command()
         .output()
         .expect("runs");
     assert!(!out.status.success());

@@ -3,7 +3,7 @@
 //! goes away and comes back, SIGTERM while curves pour in.
 
 use super::util::{
-    cbor_publisher, collect_finals_where, connected, fitter_config, free_port, runtime, Wait,
+    cbor_publisher, collect_finals_where, connected, fitter_config, free_port, runtime, Serve, Wait,
 };
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
@@ -392,20 +392,7 @@ fn router_goes_away_and_comes_back() {
 fn sigterm_under_load_finishes_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_afmfit"))
-        .args([
-            "serve",
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--id",
-            "term",
-            "--log-dir",
-        ])
-        .arg(dir.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = Serve::on(port).id("term").log_dir(dir.path()).spawn();
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 7);
     let rt = runtime();
     let sent = rt.block_on(async {
@@ -425,12 +412,7 @@ fn sigterm_under_load_finishes_the_log() {
             }
             sent += 1;
             if !termed && t0.elapsed() > Duration::from_secs(2) {
-                let ok = Command::new("kill")
-                    .args(["-TERM", &child.id().to_string()])
-                    .status()
-                    .unwrap()
-                    .success();
-                assert!(ok);
+                child.signal("-TERM");
                 termed = true;
             }
             tokio::task::yield_now().await;
@@ -438,21 +420,9 @@ fn sigterm_under_load_finishes_the_log() {
         client.close().await;
         sent
     });
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < T,
-            "serve did not stop within {T:?} of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(status.success(), "{status}");
-    let out = child.wait_with_output().unwrap();
-    let printed = String::from_utf8_lossy(&out.stdout);
-    let file = PathBuf::from(printed.lines().last().expect("serve prints its log file"));
+    let exit = child.wait_within(T);
+    assert!(exit.status.success(), "{}", exit.status);
+    let file = exit.log_file();
     let s = summarize(&file).unwrap();
     assert!(s.finished, "{file:?}");
     let ids = logged_curve_ids(dir.path(), "/afm/load/segments");

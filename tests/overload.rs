@@ -6,7 +6,9 @@
 //! stopped with SIGSTOP for 10 s and resumed with SIGCONT: its socket
 //! stops being read, as a hung client's would.
 
-use super::util::{cbor_publisher, collect_finals, connected, free_port, runtime, Wait};
+use super::util::{
+    afmfit, cbor_publisher, collect_finals, connected, free_port, runtime, Proc, Serve, Wait,
+};
 use afmfit::mcap_log::read_messages;
 use afmfit::wire::SegmentMsg;
 use std::collections::HashSet;
@@ -26,37 +28,20 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
         // The fitter in its own process, as deployed (a full intake holds
         // its zenoh receive thread: in this process that would also hold
         // the test's own sessions, which share zenoh's runtime).
-        let mut fitter = std::process::Command::new(env!("CARGO_BIN_EXE_afmfit"))
-            .args([
-                "serve",
-                "--listen",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--id",
-                "ov",
-            ])
-            .arg("--log-dir")
-            .arg(dir.path())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
+        let fitter = Serve::on(port).id("ov").log_dir(dir.path()).spawn();
         // The stalled subscriber: another process that subscribes to the
         // fits, then stops reading (SIGSTOP) at the first curve for 10 s.
-        let mut viewer = std::process::Command::new(env!("CARGO_BIN_EXE_afmfit"))
-            .args(["view", "--connect", &format!("tcp/127.0.0.1:{port}")])
-            .args(["--http", &format!("127.0.0.1:{}", free_port())])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
+        let viewer = Proc(
+            afmfit()
+                .args(["view", "--connect", &format!("tcp/127.0.0.1:{port}")])
+                .args(["--http", &format!("127.0.0.1:{}", free_port())])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
         tokio::time::sleep(Duration::from_secs(3)).await; // connected, subscribed
-        let signal = |sig: &str| {
-            let st = std::process::Command::new("kill")
-                .args([sig, &viewer.id().to_string()])
-                .status()
-                .unwrap();
-            assert!(st.success(), "kill {sig}");
-        };
+        let signal = |sig: &str| viewer.signal(sig);
         // The instrument and a normal reader.
         let client = connected(port, Duration::from_secs(20)).await;
         let fits = client.fits("lab").await.unwrap();
@@ -97,15 +82,9 @@ fn a_stalled_subscriber_costs_no_segment_and_no_answer() {
         let finals = reader.await.unwrap();
         let status = client.status("ov").await.unwrap();
         client.close().await;
-        let _ = viewer.kill();
-        let _ = viewer.wait();
-        // SIGTERM finishes the log.
-        let st = std::process::Command::new("kill")
-            .args(["-TERM", &fitter.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(st.success());
-        assert!(fitter.wait().unwrap().success(), "the fitter stops cleanly");
+        drop(viewer); // killed
+                      // SIGTERM finishes the log.
+        assert!(fitter.term().status.success(), "the fitter stops cleanly");
         let logs: Vec<std::path::PathBuf> = std::fs::read_dir(dir.path())
             .unwrap()
             .flatten()

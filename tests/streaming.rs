@@ -3,7 +3,7 @@
 //! segments, fits received, the MCAP log read back.
 
 use super::util::{
-    cbor_publisher, collect_finals, connected, fitter_config, free_port, runtime, Fits, Wait,
+    cbor_publisher, collect_finals, connected, fitter_config, free_port, runtime, Fits, Serve, Wait,
 };
 use afmfit::curve::Curve;
 use afmfit::daemon::client::Client;
@@ -13,7 +13,7 @@ use afmfit::mcap_log::{read_messages, summarize};
 use afmfit::pipeline::run_curve;
 use afmfit::wire::{EventMsg, FitMsg, SegmentMsg, Stage, WireEncoding};
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
@@ -358,24 +358,8 @@ fn queryables_config_changes_and_bad_input() {
 fn kill_9_then_restart_recovers_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let exe = env!("CARGO_BIN_EXE_afmfit");
-    let spawn = || {
-        std::process::Command::new(exe)
-            .args([
-                "serve",
-                "--listen",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--id",
-                "k9",
-                "--log-dir",
-            ])
-            .arg(dir.path())
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap()
-    };
-    let mut first = spawn();
+    let serve = Serve::on(port).id("k9").log_dir(dir.path());
+    let mut first = serve.spawn();
     let rt = runtime();
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 4);
     let (sent_before_last_second, sent_total) = rt.block_on(async {
@@ -397,8 +381,7 @@ fn kill_9_then_restart_recovers_the_log() {
         // A moment for the last ones to arrive, then the kill.
         tokio::time::sleep(Duration::from_millis(100)).await;
         let kill_at = Instant::now();
-        first.kill().unwrap();
-        let _ = first.wait();
+        first.kill();
         client.close().await;
         let before = stamps
             .iter()
@@ -415,7 +398,7 @@ fn kill_9_then_restart_recovers_the_log() {
     assert_eq!(unfinished.len(), 1, "{unfinished:?}");
     assert!(!afmfit::mcap_log::reader::is_finished(&unfinished[0]).unwrap());
     // Restart: recovery runs first.
-    let second = spawn();
+    let second = serve.spawn();
     let t0 = Instant::now();
     let recovered = loop {
         let found: Vec<PathBuf> = std::fs::read_dir(dir.path())
@@ -441,15 +424,8 @@ fn kill_9_then_restart_recovers_the_log() {
         "recovered {segs} segments; {sent_before_last_second} were sent more than 1.4 s before the kill, {sent_total} in all"
     );
     // A clean stop of the second run finishes its file.
-    let status = std::process::Command::new("kill")
-        .args(["-TERM", &second.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = second.wait_with_output().unwrap();
-    let printed = String::from_utf8_lossy(&out.stdout);
-    let file = printed.lines().last().expect("serve prints its log file");
-    assert!(summarize(Path::new(file)).unwrap().finished, "{file}");
+    let file = second.term().log_file();
+    assert!(summarize(&file).unwrap().finished, "{}", file.display());
 }
 
 /// Bad samples (empty, one point, NaN, no contact, absurd metadata) and an

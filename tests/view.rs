@@ -9,7 +9,9 @@
 //! browser tests print `SKIP view::<name>: <reason>`; with `CI` set they
 //! fail instead. The back-pressure test needs no browser.
 
-use super::util::{cbor_publisher, connected, finals_per_curve, free_port, runtime, Wait};
+use super::util::{
+    afmfit, cbor_publisher, connected, finals_per_curve, free_port, runtime, Proc, Serve, Wait,
+};
 use afmfit::curve::Curve;
 use afmfit::wire::{FitMsg, SegmentMsg};
 use serde_json::{json, Value};
@@ -20,54 +22,20 @@ use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(40);
-const EXE: &str = env!("CARGO_BIN_EXE_afmfit");
 
-/// A child process, killed when dropped (a failing test leaves nothing).
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Proc {
-    /// SIGTERM, then the process's standard output.
-    fn term(mut self) -> String {
-        let pid = self.0.id().to_string();
-        assert!(Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success());
-        let mut out = String::new();
-        if let Some(mut o) = self.0.stdout.take() {
-            o.read_to_string(&mut out).unwrap();
-        }
-        let _ = self.0.wait();
-        out
-    }
-}
-
-/// `afmfit serve` on loopback `port`.
+/// `afmfit serve` on loopback `port`, with two workers.
 fn serve(port: u16, log_dir: &Path, id: &str, extra: &[&str]) -> Proc {
-    Proc(
-        Command::new(EXE)
-            .args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
-            .args(["--id", id, "--workers", "2", "--log-dir"])
-            .arg(log_dir)
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    )
+    Serve::on(port)
+        .id(id)
+        .args(&["--workers", "2"])
+        .log_dir(log_dir)
+        .args(extra)
+        .spawn()
 }
 
 /// `afmfit view ARGS`; returns the process and the URL it printed first.
 fn view(args: &[&str]) -> (Proc, String) {
-    let mut cmd = Command::new(EXE);
+    let mut cmd = afmfit();
     cmd.arg("view").args(args);
     with_page(cmd)
 }
@@ -564,12 +532,8 @@ fn restarts_token_and_recording() {
     assert_eq!(poisson, json!(0.45));
 
     // The first run's log, recorded: the same fits, a slider.
-    let log = log1
-        .lines()
-        .last()
-        .expect("serve prints its log file")
-        .to_string();
-    let (_rec, rec_url) = view(&[&log, "--http", "127.0.0.1:0"]);
+    let log = log1.log_file();
+    let (_rec, rec_url) = view(&[log.to_str().unwrap(), "--http", "127.0.0.1:0"]);
     b.cmd(json!({ "goto": rec_url })).unwrap();
     b.wait(
         &format!(
@@ -768,9 +732,10 @@ fn files_are_fitted_and_served() {
 #[test]
 fn serve_http_serves_the_page_beside_the_fitter() {
     let port = free_port();
-    let mut cmd = Command::new(EXE);
-    cmd.args(["serve", "--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--id", "v5", "--no-log", "--http", "127.0.0.1:0"]);
+    let cmd = Serve::on(port)
+        .id("v5")
+        .args(&["--no-log", "--http", "127.0.0.1:0"])
+        .command();
     let (fitter, url) = with_page(cmd);
     let t0 = Instant::now();
     while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v5"]) {

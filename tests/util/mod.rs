@@ -2,7 +2,9 @@
 //! - [`data`]: where the shipped and the shared data live, tables read;
 //! - [`session`]: zenoh sessions on loopback (port, runtime, client,
 //!   publisher);
-//! - [`fitter`]: a fitter in the test's process (its configuration);
+//! - [`fitter`]: `afmfit serve` as a process (options, signals, waits,
+//!   killed when dropped), or a fitter in the test's process (its
+//!   configuration);
 //! - [`fits`]: final fits collected from a fit stream, the wait bounded.
 
 pub mod data;
@@ -14,5 +16,5 @@ pub use data::{median, num, read_table, shared, shipped};
 pub use fits::{
     collect_finals, collect_finals_by, collect_finals_where, finals_per_curve, Fits, Wait,
 };
-pub use fitter::fitter_config;
+pub use fitter::{afmfit, fitter_config, Proc, Serve};
 pub use session::{cbor_publisher, connected, free_port, runtime};
