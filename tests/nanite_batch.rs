@@ -21,12 +21,11 @@
 //!
 //! Every file must read (afmformats' HDF5 export included).
 
-use super::util::{num, read_table, shared};
+use super::util::{nanite, num, read_table, shared};
 use afmfit::curve::Curve;
-use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints};
 use afmfit::formats::{read_path, ReadOptions};
 use afmfit::models::ModelKind;
-use afmfit::pipeline::{fit_with_range, PipelineOptions};
+use afmfit::pipeline::fit_with_range;
 use afmfit::preprocess::{preprocess, ContactPointMethod, PreprocessOptions, SplitMode};
 use std::collections::HashMap;
 
@@ -56,7 +55,7 @@ fn batch_agrees_with_nanite_on_real_files() {
         {
             continue;
         }
-        let model: ModelKind = row["model"].parse().expect("known model");
+        let model = nanite::model(row);
         let label = format!("{} #{} {}", row["file"], row["curve"], row["model"]);
         let curves = files
             .entry(row["file"].clone())
@@ -65,15 +64,19 @@ fn batch_agrees_with_nanite_on_real_files() {
             panic!("{label}: afmfit cannot read the file");
         };
         let curve = &curves[row["curve"].parse::<usize>().expect("curve index")];
-        let pre = PreprocessOptions {
-            split: SplitMode::TurningPoint,
-            contact_point_method: ContactPointMethod::FitLinePolynomial,
-            tip_radius: Some(num(&row["R"])),
-            velocity: Some(num(&row["velocity_used"])),
-            poisson: 0.5,
-            ..PreprocessOptions::default()
-        };
-        let ind = preprocess(curve, &pre).unwrap_or_else(|e| panic!("{label}: {e}"));
+        // From the original file: split at the turning point, tip offset
+        // from `fit_line_polynomial`, ν = 0.5.
+        let opts = nanite::options(
+            row,
+            PreprocessOptions {
+                split: SplitMode::TurningPoint,
+                contact_point_method: ContactPointMethod::FitLinePolynomial,
+                poisson: 0.5,
+                ..PreprocessOptions::default()
+            },
+        );
+        let pre = &opts.preprocess;
+        let ind = preprocess(curve, pre).unwrap_or_else(|e| panic!("{label}: {e}"));
 
         // 1. Same input as nanite's fit.
         let theirs = read_path(
@@ -130,28 +133,10 @@ fn batch_agrees_with_nanite_on_real_files() {
         }
 
         // 2. Same fit.
-        let mut fit = FitOptions {
-            weight_cp: 1e-6,
-            fit_tilt: false,
-            ..FitOptions::for_model(model)
-        };
         let (ours_field, theirs_field) = if model == ModelKind::Kvm {
-            fit.fixed = FixedParams {
-                eta: Some(num(&row["eta"])),
-                baseline: Some(0.0),
-                ..FixedParams::default()
-            };
-            fit.eta_mode = EtaMode::Fit;
-            fit.t_ind = Some(num(&row["time_ind"]));
-            fit.lambda_bounds = (0.2, 10.0);
-            fit.kvm_constraints = KvmConstraints::Nanite;
             ("Eapp", "Eapp")
         } else {
             ("E", "E")
-        };
-        let opts = PipelineOptions {
-            preprocess: pre,
-            fits: vec![fit],
         };
         let r = fit_with_range(&ind, &opts.fits[0], &opts.preprocess.range);
         assert!(r.is_ok(), "{label}: {} {}", r.status, r.reason);

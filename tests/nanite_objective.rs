@@ -5,11 +5,9 @@
 //! For KVM, η and t_ind are fixed to nanite's values and the baseline to
 //! 0 as nanite did, on nanite's feasible set (E0 may be negative).
 
-use super::util::{median, num, read_table, shared};
-use afmfit::fit::{EtaMode, FitOptions, FixedParams, KvmConstraints};
+use super::util::{median, nanite, num, read_table, shared};
 use afmfit::formats::{read_path, ReadOptions};
-use afmfit::models::ModelKind;
-use afmfit::pipeline::{run_curve, PipelineOptions};
+use afmfit::pipeline::run_curve;
 use afmfit::preprocess::PreprocessOptions;
 
 #[test]
@@ -30,31 +28,13 @@ fn chi2_never_above_nanite_on_its_objective() {
         if !nanite_chi2.is_finite() {
             continue;
         }
-        let model: ModelKind = row["model"].parse().expect("known model");
-        let mut fit = FitOptions {
-            weight_cp: 1e-6,
-            fit_tilt: false,
-            ..FitOptions::for_model(model)
-        };
-        if model == ModelKind::Kvm {
-            fit.fixed = FixedParams {
-                eta: Some(num(&row["eta"])),
-                baseline: Some(0.0),
-                ..FixedParams::default()
-            };
-            fit.eta_mode = EtaMode::Fit;
-            fit.t_ind = Some(num(&row["time_ind"]));
-            fit.kvm_constraints = KvmConstraints::Nanite;
-        }
-        let opts = PipelineOptions {
-            preprocess: PreprocessOptions {
+        let opts = nanite::options(
+            row,
+            PreprocessOptions {
                 correct_offset: false, // the files are nanite's preprocessed curves
-                tip_radius: Some(num(&row["R"])),
-                velocity: Some(num(&row["velocity_used"])),
                 ..PreprocessOptions::default()
             },
-            fits: vec![fit],
-        };
+        );
         let path = dir.join(&row["preprocessed_csv"]);
         let curve = read_path(&path, &ReadOptions::default())
             .expect("preprocessed curve reads")

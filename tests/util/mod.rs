@@ -5,11 +5,13 @@
 //! - [`fitter`]: `afmfit serve` as a process (options, signals, waits,
 //!   killed when dropped), or a fitter in the test's process (its
 //!   configuration);
-//! - [`fits`]: final fits collected from a fit stream, the wait bounded.
+//! - [`fits`]: final fits collected from a fit stream, the wait bounded;
+//! - [`nanite`]: nanite's reference run as afmfit options, row by row.
 
 pub mod data;
 pub mod fits;
 pub mod fitter;
+pub mod nanite;
 pub mod session;
 
 pub use data::{median, num, read_table, shared, shipped};
