@@ -38,26 +38,42 @@ pub fn repo_file(rel: &str) -> Option<Vec<u8>> {
     std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)).ok()
 }
 
-/// Asserts that `detect` accepts exactly the shared files whose names
-/// start with `prefix`, and none of this repository's plain CSV fixtures
-/// (which share the `.csv`/`.txt` suffixes).
-pub fn assert_detects_only(detect: fn(&[u8]) -> bool, prefix: &str) {
-    let Some(dir) = data_dir() else { return };
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        return;
-    };
+/// The detection skeleton: asserts `detect(bytes) == claims(name)` for
+/// every shared real-data file whose name `among` selects; how many were
+/// checked, or `None` without the shared data (skipped, reason printed).
+pub fn check_detection(
+    detect: fn(&[u8]) -> bool,
+    among: impl Fn(&str) -> bool,
+    claims: impl Fn(&str) -> bool,
+) -> Option<usize> {
+    let dir = data_dir()?;
+    let entries = std::fs::read_dir(&dir).ok()?;
     let mut n = 0;
     for e in entries.flatten() {
         let fname = e.file_name().to_string_lossy().into_owned();
-        if !fname.starts_with("fmt-") && !fname.starts_with("force-") {
+        if !among(&fname) {
             continue;
         }
         let Ok(bytes) = std::fs::read(e.path()) else {
             continue;
         };
-        assert_eq!(detect(&bytes), fname.starts_with(prefix), "{fname}");
+        assert_eq!(detect(&bytes), claims(&fname), "{fname}");
         n += 1;
     }
+    Some(n)
+}
+
+/// Asserts that `detect` accepts exactly the shared files whose names
+/// start with `prefix`, and none of this repository's plain CSV fixtures
+/// (which share the `.csv`/`.txt` suffixes).
+pub fn assert_detects_only(detect: fn(&[u8]) -> bool, prefix: &str) {
+    let Some(mut n) = check_detection(
+        detect,
+        |f| f.starts_with("fmt-") || f.starts_with("force-"),
+        |f| f.starts_with(prefix),
+    ) else {
+        return;
+    };
     for rel in [
         "tests/data/spot3_approach_force_cfo.txt",
         "examples/data/synth_001.csv",

@@ -3,7 +3,7 @@
 
 use super::*;
 #[allow(unused_imports)]
-use crate::formats::test_support::{data_dir, load, repo_file};
+use crate::formats::test_support::{check_detection, load, repo_file};
 
 const U3: &str = "fmt-igor-fd_U3_3_p10004.ibw";
 const SIN: &str = "fmt-igor-fd_SiN_FD_plot.ibw";
@@ -175,19 +175,10 @@ fn clock() {
 
 #[test]
 fn detect_only_igor() {
-    let Some(dir) = data_dir() else { return };
-    let Ok(entries) = std::fs::read_dir(&dir) else {
+    // Every shared file, whatever its name: only the `.ibw` ones are Igor's.
+    let Some(n) = check_detection(detect, |_| true, |f| f.ends_with(".ibw")) else {
         return;
     };
-    let mut n = 0;
-    for e in entries.flatten() {
-        let fname = e.file_name().to_string_lossy().into_owned();
-        let Ok(bytes) = std::fs::read(e.path()) else {
-            continue;
-        };
-        assert_eq!(detect(&bytes), fname.ends_with(".ibw"), "{fname}");
-        n += 1;
-    }
     assert!(n > 5, "only {n} files checked");
     assert!(!detect(b""));
     assert!(!detect(&[5, 0, 0, 0]));
