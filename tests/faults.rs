@@ -2,30 +2,29 @@
 //! parts: a full file system (a size-limited tmpfs), a zenoh router that
 //! goes away and comes back, SIGTERM while curves pour in.
 
-use super::util::{cbor_publisher, connected, free_port, runtime};
+use super::util::{
+    cbor_publisher, collect_finals_where, connected, fitter_config, free_port, runtime, Serve, Wait,
+};
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::{read_messages, summarize};
-use afmfit::wire::{EventMsg, SegmentMsg, Stage, WireEncoding};
+use afmfit::wire::{EventMsg, SegmentMsg, WireEncoding};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
 
-/// Waits for `n` final fits of `curve_id`s starting with `prefix`.
+/// Waits (at most [`T`], through quiet spells) for `n` final fits of
+/// `curve_id`s starting with `prefix`, each a success; their number.
 async fn finals(fits: &afmfit::daemon::client::FitStream, prefix: &str, n: usize) -> usize {
-    let t0 = Instant::now();
-    let mut got = 0;
-    while got < n && t0.elapsed() < T {
-        if let Some(f) = fits.next(Duration::from_secs(1)).await {
-            if f.stage == Stage::Final && f.curve_id.starts_with(prefix) {
-                assert!(f.result.is_ok(), "{}: {:?}", f.curve_id, f.result);
-                got += 1;
-            }
-        }
+    let got = collect_finals_where(fits, n, Wait::within(T), |f| f.curve_id.starts_with(prefix))
+        .await
+        .finals;
+    for f in &got {
+        assert!(f.result.is_ok(), "{}: {:?}", f.curve_id, f.result);
     }
-    got
+    got.len()
 }
 
 /// Segments of `topic` in the log files of `dir`, by curve id.
@@ -120,12 +119,7 @@ fn disk_full_then_space_returns() {
         return;
     };
     let port = free_port();
-    let cfg = ServeConfig {
-        fitter_id: "full".into(),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        log_dir: logs.clone(),
-        ..ServeConfig::default()
-    };
+    let cfg = fitter_config(port, &logs, "full");
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
     let rt = runtime();
     rt.block_on(async {
@@ -212,7 +206,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     };
     // The crashed run's file: a finished log cut in half.
     let first = {
-        let cfg = super::util::fitter_config(free_port(), &logs, "crash");
+        let cfg = fitter_config(free_port(), &logs, "crash");
         let rt = runtime();
         rt.block_on(async { Daemon::start(cfg).await.unwrap().stop().await.unwrap() })
             .log_files
@@ -222,7 +216,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
     std::fs::write(&first, &bytes[..bytes.len() / 2]).unwrap();
     let filler = fill(&logs);
     let port = free_port();
-    let cfg = super::util::fitter_config(port, &logs, "full2");
+    let cfg = fitter_config(port, &logs, "full2");
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
     let rt = runtime();
     rt.block_on(async {
@@ -398,20 +392,7 @@ fn router_goes_away_and_comes_back() {
 fn sigterm_under_load_finishes_the_log() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_afmfit"))
-        .args([
-            "serve",
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--id",
-            "term",
-            "--log-dir",
-        ])
-        .arg(dir.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = Serve::on(port).id("term").log_dir(dir.path()).spawn();
     let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 7);
     let rt = runtime();
     let sent = rt.block_on(async {
@@ -431,12 +412,7 @@ fn sigterm_under_load_finishes_the_log() {
             }
             sent += 1;
             if !termed && t0.elapsed() > Duration::from_secs(2) {
-                let ok = Command::new("kill")
-                    .args(["-TERM", &child.id().to_string()])
-                    .status()
-                    .unwrap()
-                    .success();
-                assert!(ok);
+                child.signal("-TERM");
                 termed = true;
             }
             tokio::task::yield_now().await;
@@ -444,21 +420,9 @@ fn sigterm_under_load_finishes_the_log() {
         client.close().await;
         sent
     });
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < T,
-            "serve did not stop within {T:?} of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(status.success(), "{status}");
-    let out = child.wait_with_output().unwrap();
-    let printed = String::from_utf8_lossy(&out.stdout);
-    let file = PathBuf::from(printed.lines().last().expect("serve prints its log file"));
+    let exit = child.wait_within(T);
+    assert!(exit.status.success(), "{}", exit.status);
+    let file = exit.log_file();
     let s = summarize(&file).unwrap();
     assert!(s.finished, "{file:?}");
     let ids = logged_curve_ids(dir.path(), "/afm/load/segments");
