@@ -472,7 +472,9 @@ impl SegmentMsg {
                     curve_id,
                     curve.index as u64,
                     s.kind,
-                    seq + i as u64,
+                    // Wraps past u64::MAX (a run restarted by the fitter's
+                    // sequence rules), never panics.
+                    seq.wrapping_add(i as u64),
                 );
                 m.segment_index = i as u32;
                 let col = |v: &Vec<f64>| (!v.is_empty()).then(|| v.clone());
