@@ -99,3 +99,57 @@ pub fn fit_with_range(ind: &Indentation, opts: &FitOptions, range: &FitRange) ->
     }
     r
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::ModelKind;
+    use crate::synth::{synthesize, SynthParams};
+
+    /// With a range relative to the contact point, the result reports the
+    /// last fit's range (a window around its contact point), and that is
+    /// what `--plots` shades, as indentation; the full-range fit shades the
+    /// whole approach.
+    #[test]
+    fn plots_shade_the_range_the_last_fit_used() {
+        let curve = synthesize(&SynthParams::default(), 7);
+        let ind = preprocess(&curve, &PreprocessOptions::default()).unwrap();
+        let hertz = FitOptions {
+            model: ModelKind::HertzPara,
+            ..FitOptions::default()
+        };
+        let k = ind.deformation_factor;
+        let full = fit_with_range(&ind, &hertz, &FitRange::Full);
+        let c = full.contact_point_m.unwrap().value * k;
+        let (lo, hi) = full.fit_range_indentation_m(k).unwrap();
+        let whole = (c - ind.range.1, c - ind.range.0);
+        assert!((lo - whole.0).abs() < 1e-12 && (hi - whole.1).abs() < 1e-12);
+
+        // Tip positions c − 0.3 µm … c + 0.1 µm: δ from −0.1 to +0.3 µm.
+        let rel = FitRange::RelativeToContact {
+            min: -0.3e-6,
+            max: 0.1e-6,
+        };
+        let r = fit_with_range(&ind, &hertz, &rel);
+        assert!(r.is_ok(), "{}", r.reason);
+        let c = r.contact_point_m.unwrap().value;
+        let (a, b) = r.fit_range_m.unwrap();
+        // The reported range is the last fit's: inside its own contact
+        // point + [min, max] (the points nearest those ends).
+        assert!(
+            a >= c - 0.3e-6 - 1e-12 && b <= c + 0.1e-6 + 1e-12,
+            "{a} {b} {c}"
+        );
+        let (lo, hi) = r.fit_range_indentation_m(k).unwrap();
+        assert!((-0.1e-6 - 1e-12..-0.09e-6).contains(&lo), "{lo}");
+        assert!((0.29e-6..0.3e-6 + 1e-12).contains(&hi), "{hi}");
+        assert!(
+            hi - lo < 0.5 * (whole.1 - whole.0),
+            "{lo}..{hi} vs {whole:?}"
+        );
+
+        let mut failed = r.clone();
+        failed.contact_point_m = None;
+        assert_eq!(failed.fit_range_indentation_m(k), None);
+    }
+}

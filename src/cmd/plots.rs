@@ -61,7 +61,10 @@ pub fn curve_pngs(dir: &Path, source: &str, curve: &Curve, fits: &CurveFits) -> 
         .flatten()
         .collect();
         let subtitle = parts.join(", ");
-        let range = Some((c - ind.range.1, c - ind.range.0));
+        // The points the (last) fit used, around its own contact point:
+        // for a range relative to the contact point a window, not the
+        // whole approach the first fit saw.
+        let range = r.fit_range_indentation_m(ind.deformation_factor);
         let path = dir.join(format!("{}_c{}_{}.png", stem(source), curve.index, r.model));
         let plot = CurvePlot {
             title: &title,

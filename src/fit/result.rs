@@ -196,4 +196,31 @@ impl FitResult {
             None => None,
         }
     }
+
+    /// The range of points the fit used ([`FitResult::fit_range_m`], tip
+    /// positions) as indentation δ = contact point − tip position, m,
+    /// ascending: what a plot against δ shades. `deformation_factor` is the
+    /// K the fitted [`Indentation`](crate::preprocess::Indentation) applied
+    /// to its tip positions (results are reported with K divided out; the
+    /// δ returned is in the indentation's scaled coordinates, × K). For a
+    /// range relative to the contact point this is the last fit's range
+    /// around its own contact point, not the whole approach. `None` without
+    /// a contact point or a fit range (a failed fit), or for a non-finite
+    /// bound.
+    ///
+    /// ```
+    /// use afmfit::fit::{Estimate, FitResult, Status};
+    /// let mut r = FitResult::failed(afmfit::ModelKind::HertzPara, Status::Ok, "");
+    /// r.contact_point_m = Some(Estimate::new(18e-6, None));
+    /// r.fit_range_m = Some((17.9e-6, 18.5e-6));
+    /// let (lo, hi) = r.fit_range_indentation_m(1.0).unwrap();
+    /// assert!((lo + 0.5e-6).abs() < 1e-12 && (hi - 0.1e-6).abs() < 1e-12);
+    /// ```
+    pub fn fit_range_indentation_m(&self, deformation_factor: f64) -> Option<(f64, f64)> {
+        let c = self.contact_point_m?.value;
+        let (a, b) = self.fit_range_m?;
+        let k = deformation_factor;
+        let (d0, d1) = ((c - a) * k, (c - b) * k);
+        (d0.is_finite() && d1.is_finite()).then(|| (d0.min(d1), d0.max(d1)))
+    }
 }
