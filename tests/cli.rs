@@ -419,6 +419,10 @@ fn plots_are_written() {
     };
     png("fmt-jpk-fd_spot3-0192.jpk-force_c0_kvm.png");
     png("fmt-jpk-fd_spot3-0192.jpk-force_c0_hertz_para.png");
+    assert_eq!(
+        png_size(&pics.join("fmt-jpk-fd_spot3-0192.jpk-force_c0_kvm.png")),
+        (900, 700)
+    );
     if map.is_some() {
         png("fmt-jpk-fd_map2x2_extracted.jpk-force-map_c3_kvm.png");
         for p in ["kvm_Eapp", "kvm_eta", "kvm_contact_point", "hertz_para_E"] {
@@ -427,6 +431,57 @@ fn plots_are_written() {
             ));
         }
     }
+}
+
+/// Width and height of a PNG from its IHDR chunk (after checking the
+/// signature).
+fn png_size(path: &std::path::Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(bytes.len() > 24, "{}: too short", path.display());
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    (be(16), be(20))
+}
+
+/// `--plots` with a fit range relative to the contact point on the shipped
+/// JPK curve: the PNG is written at the documented 900 × 700 px, and the
+/// table's fit range (what the picture shades) is the window around the
+/// final contact point, not the whole approach.
+#[test]
+fn plots_with_range_cp_write_a_900x700_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let pics = dir.path().join("pics");
+    let table = dir.path().join("t.csv");
+    let out = afmfit()
+        .args([
+            "fit",
+            "-q",
+            "-m",
+            "hertz_para",
+            "--range-cp=-0.08um,0.03um",
+            "-o",
+        ])
+        .arg(&table)
+        .arg("--plots")
+        .arg(&pics)
+        .arg(shipped("fmt-jpk-fd_spot3-0192.jpk-force"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let png = pics.join("fmt-jpk-fd_spot3-0192.jpk-force_c0_hertz_para.png");
+    assert_eq!(png_size(&png), (900, 700));
+    let mut rdr = csv::Reader::from_path(&table).unwrap();
+    let h = rdr.headers().unwrap().clone();
+    let row = rdr.records().next().unwrap().unwrap();
+    let get = |k: &str| -> f64 { row[h.iter().position(|c| c == k).unwrap()].parse().unwrap() };
+    let (lo, hi) = (get("fit_range_min_m"), get("fit_range_max_m"));
+    // The approach spans 17.9–22.8 µm of tip position; the window 0.11 µm.
+    assert!(hi - lo < 0.12e-6, "fit range {lo}..{hi}");
 }
 
 #[test]

@@ -55,6 +55,14 @@ pub struct CurvePlot<'a> {
 /// subtitle above. Axis labels "indentation δ (µm)", "force (nN)",
 /// "residual (pN)".
 ///
+/// When the contact region is a small part of the curve (a real
+/// instrument's long baseline: δ from −4.75 to +0.13 µm), both panels zoom
+/// on it: δ from a little before the contact point (δ = 0) to the maximum
+/// indentation (at least 10 % and at most 50 % of the maximum indentation
+/// before contact, more of it when the fit range starts earlier), with the
+/// whole curve as an inset in the top panel's upper left corner, the
+/// zoomed window marked on it by a box.
+///
 /// NaN/±inf samples are skipped (see [`CurvePlot`]). The file is written
 /// atomically (temporary file + rename); any extension is fine.
 ///
@@ -81,6 +89,52 @@ pub fn plot_curve_sized(path: &Path, p: &CurvePlot, size_px: (u32, u32)) -> Resu
     write_png(path, size_px, |root| draw(root, p, &data, size_px))
 }
 
+/// Least pre-contact part of the zoomed panels, as a fraction of the
+/// maximum indentation: enough baseline to see the contact point.
+const BEFORE_MIN: f64 = 0.1;
+/// Most pre-contact part of the zoomed panels, as a fraction of the
+/// maximum indentation (a fit range reaching further back is shown whole
+/// in the inset only).
+const BEFORE_MAX: f64 = 0.5;
+/// The panels zoom only when the zoomed span is below this fraction of the
+/// whole curve's.
+const ZOOM_BELOW: f64 = 0.6;
+
+/// The indentation range `(start, end)`, m, the force and residual panels
+/// show when they zoom on the contact region; `None` for the whole curve.
+///
+/// `data_m` is the (min, max) indentation of the samples, m; `fit_m` the
+/// fit range, m, ascending, if any. Zoomed: from the contact point (δ = 0)
+/// back by the fit range's pre-contact part, at least 10 % and at most
+/// 50 % of the maximum indentation (never past the first sample), to the
+/// maximum indentation. Only when that is below 60 % of the whole span and
+/// the curve reaches contact (maximum indentation > 0); so a fit range
+/// relative to the contact point that starts less than half the maximum
+/// indentation before contact is shown whole.
+pub(super) fn zoom_range_m(data_m: (f64, f64), fit_m: Option<(f64, f64)>) -> Option<(f64, f64)> {
+    let (lo, hi) = data_m;
+    if !(lo.is_finite() && hi.is_finite()) || hi <= 0.0 || hi <= lo {
+        return None;
+    }
+    let pre = fit_m.map_or(f64::INFINITY, |(a, _)| -a);
+    let before = if pre.is_nan() {
+        BEFORE_MAX * hi
+    } else {
+        pre.clamp(BEFORE_MIN * hi, BEFORE_MAX * hi)
+    };
+    let z = ((-before).max(lo), hi);
+    (z.1 - z.0 < ZOOM_BELOW * (hi - lo)).then_some(z)
+}
+
+/// The whole curve, drawn as an inset when the panels zoom.
+struct Inset {
+    /// Axis ranges, µm and nN.
+    x: (f64, f64),
+    y: (f64, f64),
+    /// Fit range in µm, clipped to `x`, if any.
+    fit_um: Option<(f64, f64)>,
+}
+
 /// The finite samples in display units (µm, nN, pN) and the axis ranges.
 struct CurveData {
     /// (δ µm, F nN), finite.
@@ -91,9 +145,12 @@ struct CurveData {
     residual: Vec<(f64, f64)>,
     /// Fit range in µm, clipped to the x axis, if any.
     fit_um: Option<(f64, f64)>,
+    /// Axis ranges of the panels (zoomed or not): δ µm, F nN, residual pN.
     x: (f64, f64),
     y: (f64, f64),
     r: (f64, f64),
+    /// The whole curve, when the panels zoom.
+    inset: Option<Inset>,
 }
 
 impl CurveData {
@@ -115,6 +172,7 @@ impl CurveData {
         let mut measured = Vec::with_capacity(n);
         let mut model = Vec::with_capacity(n);
         let mut residual = Vec::with_capacity(n);
+        let mut data_m = None::<(f64, f64)>;
         for ((&d, &f), &m) in p.indentation_m.iter().zip(p.force_N).zip(p.model_N) {
             let x = d * 1e6;
             if !x.is_finite() {
@@ -123,6 +181,7 @@ impl CurveData {
             let (f_nn, m_nn, r_pn) = (f * 1e9, m * 1e9, (f - m) * 1e12);
             if f_nn.is_finite() {
                 measured.push((x, f_nn));
+                data_m = Some(data_m.map_or((d, d), |(a, b)| (a.min(d), b.max(d))));
             }
             if m_nn.is_finite() {
                 model.push((x, m_nn));
@@ -131,52 +190,87 @@ impl CurveData {
                 residual.push((x, r_pn));
             }
         }
-        if measured.is_empty() {
+        let Some(data_m) = data_m else {
             return Err(PlotError::no_data(
                 path,
                 format!("none of the {n} samples has a finite indentation and force"),
             ));
-        }
+        };
         model.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let fit_m = p
+            .fit_range_m
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .map(|(a, b)| (a.min(b), a.max(b)));
 
+        // The whole curve; `measured` is non-empty and finite, so these
+        // are `Some`.
         let all = || measured.iter().chain(&model);
-        // `measured` is non-empty and finite, so these are `Some`.
         let (x0, x1) = finite_min_max(all().map(|s| s.0)).unwrap_or((0.0, 1.0));
         let (y0, y1) = finite_min_max(all().map(|s| s.1)).unwrap_or((0.0, 1.0));
-        let x = padded(x0, x1, 0.02);
-        let y = padded(y0, y1, 0.06);
-        let rmax = residual.iter().fold(0.0_f64, |a, s| a.max(s.1.abs()));
+        let whole_x = padded(x0, x1, 0.02);
+        let whole_y = padded(y0, y1, 0.06);
+        let zoom = zoom_range_m(data_m, fit_m);
+        // The inset's force axis is the measured data's: a model fitted near
+        // the contact can extrapolate far off along a long baseline (a
+        // fitted tilt), and would squash the curve into a line.
+        let inset_y = finite_min_max(measured.iter().map(|s| s.1))
+            .map_or(whole_y, |(a, b)| padded(a, b, 0.08));
+        let (x, y, within) = match zoom {
+            Some((a, b)) => {
+                let (a, b) = (a * 1e6, b * 1e6);
+                let x = padded(a, b, 0.02);
+                let inside = move |v: f64| v >= x.0 && v <= x.1;
+                let (y0, y1) =
+                    finite_min_max(all().filter(|s| inside(s.0)).map(|s| s.1)).unwrap_or((y0, y1));
+                (x, padded(y0, y1, 0.06), x)
+            }
+            None => (whole_x, whole_y, whole_x),
+        };
+        let rmax = residual
+            .iter()
+            .filter(|s| s.0 >= within.0 && s.0 <= within.1)
+            .fold(0.0_f64, |a, s| a.max(s.1.abs()));
         let r = if rmax > 0.0 {
             (-1.12 * rmax, 1.12 * rmax)
         } else {
             (-1.0, 1.0)
         };
-        let bounds = [x.0, x.1, y.0, y.1, r.0, r.1];
-        if bounds.iter().any(|b| !b.is_finite())
-            || [x, y, r].iter().any(|a| !(a.1 - a.0).is_finite())
+        let bounds = [x, y, r, whole_x, whole_y, inset_y];
+        if bounds
+            .iter()
+            .any(|a| !(a.0.is_finite() && a.1.is_finite() && (a.1 - a.0).is_finite()))
         {
             return Err(PlotError::invalid(
                 path,
                 "values too large to plot (axis range overflows f64)",
             ));
         }
-        let fit_um = p.fit_range_m.and_then(|(a, b)| {
-            let (a, b) = (a * 1e6, b * 1e6);
-            if !(a.is_finite() && b.is_finite()) {
-                return None;
-            }
-            let (lo, hi) = (a.min(b).max(x.0), a.max(b).min(x.1));
-            (lo < hi).then_some((lo, hi))
+        let clip = |axis: (f64, f64)| {
+            fit_m.and_then(|(a, b)| {
+                let (lo, hi) = ((a * 1e6).max(axis.0), (b * 1e6).min(axis.1));
+                (lo < hi).then_some((lo, hi))
+            })
+        };
+        let inset = zoom.map(|_| Inset {
+            x: whole_x,
+            y: inset_y,
+            fit_um: clip(whole_x),
         });
         Ok(Self {
+            fit_um: clip(x),
             measured,
             model,
             residual,
-            fit_um,
             x,
             y,
             r,
+            inset,
         })
+    }
+
+    /// True when δ (µm) is on the panels' x axis.
+    fn on_x(&self, x: f64) -> bool {
+        x >= self.x.0 && x <= self.x.1
     }
 }
 
@@ -252,17 +346,22 @@ fn draw(
     c.draw_series(
         d.measured
             .iter()
+            .filter(|s| d.on_x(s.0))
             .map(|&(x, y)| Circle::new((x, y), 2, MEASURED.mix(0.55).filled())),
     )?;
     if !d.model.is_empty() {
         c.draw_series(LineSeries::new(
-            d.model.iter().copied(),
+            d.model.iter().copied().filter(|s| d.on_x(s.0)),
             MODEL.stroke_width(2),
         ))?;
     }
     frame(root, &c)?;
     let w_top = y_labels(root, &c, ny, &fy, false)?;
-    legend(root, &c, d.fit_um.is_some(), !d.model.is_empty())?;
+    let legend_x = match &d.inset {
+        Some(inset) => draw_inset(root, &c, d, inset)? + 12,
+        None => c.plotting_area().get_pixel_range().0.start + 12,
+    };
+    legend(root, &c, legend_x, d.fit_um.is_some(), !d.model.is_empty())?;
     let top_chart = c;
 
     // --- bottom: residuals ---
@@ -289,6 +388,7 @@ fn draw(
     c.draw_series(
         d.residual
             .iter()
+            .filter(|s| d.on_x(s.0))
             .map(|&(x, y)| Circle::new((x, y), 2, MEASURED.mix(0.55).filled())),
     )?;
     c.draw_series(std::iter::once(PathElement::new(
@@ -317,9 +417,131 @@ fn shade(root: &super::Area<'_>, c: &Chart, (a, b): (f64, f64)) -> super::DrawRe
     Ok(())
 }
 
-/// Legend box in the top-left corner of the force panel.
-fn legend(root: &super::Area<'_>, c: &Chart, shade: bool, model: bool) -> super::DrawResult {
+/// Font size of the inset's text, px (even).
+const INSET_SIZE: u32 = 12;
+
+/// Draws the whole curve `s` as an inset in the upper left corner of the
+/// force panel `c` (whose zoomed window it marks); returns the inset's
+/// right edge, px.
+fn draw_inset(
+    root: &super::Area<'_>,
+    c: &Chart,
+    d: &CurveData,
+    s: &Inset,
+) -> super::DrawResult<i32> {
+    use plotters::coord::ranged1d::{BoldPoints, Ranged};
+    use plotters::coord::types::RangedCoordf64;
     let (xr, yr) = c.plotting_area().get_pixel_range();
+    let (pw, ph) = (xr.end - xr.start, yr.end - yr.start);
+    let (w, h) = ((pw * 36 / 100).max(150), (ph * 42 / 100).max(100));
+    let (x0, y0) = (xr.start + 12, yr.start + 12);
+    let size = INSET_SIZE;
+    let lh = line_h(size);
+    root.draw(&Rectangle::new(
+        [(x0, y0), (x0 + w, y0 + h)],
+        WHITE.filled(),
+    ))?;
+    root.draw(&Rectangle::new(
+        [(x0, y0), (x0 + w, y0 + h)],
+        RGBColor(170, 170, 170),
+    ))?;
+    text::draw(
+        root,
+        "whole curve (δ µm, F nN)",
+        (x0 + 8, y0 + 5),
+        size,
+        text::TOP_LEFT,
+        Dir::Right,
+        &BLACK,
+    )?;
+    // Tick values depend only on the range, so the y labels' width is
+    // known before the chart is laid out.
+    let (nx, ny) = (5, 3);
+    let (sx, sy) = (s.x.1 - s.x.0, s.y.1 - s.y.0);
+    let fx = move |v: f64| fmt_tick(v, sx);
+    let fy = move |v: f64| fmt_tick(v, sy);
+    let y_ticks = RangedCoordf64::from(s.y.0..s.y.1).key_points(BoldPoints(ny));
+    let label_w = y_ticks
+        .iter()
+        .map(|&v| text::width(&fy(v), f64::from(size)))
+        .fold(0.0, f64::max)
+        .ceil() as i32;
+    let left = x0 + 8 + label_w + GAP_INSET;
+    let top = y0 + 5 + lh + 8;
+    let (right, bottom) = (x0 + w - 12, y0 + h - 5 - lh - GAP_INSET);
+    let area = root
+        .clone()
+        .shrink((left, top), ((right - left).max(1), (bottom - top).max(1)));
+    let mut ic = ChartBuilder::on(&area).build_cartesian_2d(s.x.0..s.x.1, s.y.0..s.y.1)?;
+    if let Some(fit) = s.fit_um {
+        shade(root, &ic, fit)?;
+    }
+    ic.draw_series(
+        d.measured
+            .iter()
+            .map(|&(x, y)| Circle::new((x, y), 1, MEASURED.mix(0.6).filled())),
+    )?;
+    // The model where it is on the inset's axes, one line per stretch.
+    for run in d
+        .model
+        .chunk_by(|a, b| inside(a.1, s.y) == inside(b.1, s.y))
+        .filter(|run| run.first().is_some_and(|p| inside(p.1, s.y)))
+    {
+        ic.draw_series(LineSeries::new(run.iter().copied(), MODEL.stroke_width(1)))?;
+    }
+    // The zoomed window of the panels, within the inset's axes.
+    let clamp = |v: f64, a: (f64, f64)| v.clamp(a.0, a.1);
+    ic.draw_series(std::iter::once(Rectangle::new(
+        [
+            (clamp(d.x.0, s.x), clamp(d.y.1, s.y)),
+            (clamp(d.x.1, s.x), clamp(d.y.0, s.y)),
+        ],
+        RGBColor(60, 60, 60).stroke_width(1),
+    )))?;
+    frame(root, &ic)?;
+    let (ixr, iyr) = ic.plotting_area().get_pixel_range();
+    for (v, px) in super::ticks(&ic, nx, true) {
+        text::draw(
+            root,
+            &fx(v),
+            (px, iyr.end + GAP_INSET),
+            size,
+            text::TOP_CENTER,
+            Dir::Right,
+            &BLACK,
+        )?;
+    }
+    for (v, py) in super::ticks(&ic, ny, false) {
+        text::draw(
+            root,
+            &fy(v),
+            (ixr.start - GAP_INSET, py),
+            size,
+            text::CENTER_RIGHT,
+            Dir::Right,
+            &BLACK,
+        )?;
+    }
+    Ok(x0 + w)
+}
+
+/// True when `v` is in `[a.0, a.1]`.
+fn inside(v: f64, a: (f64, f64)) -> bool {
+    v >= a.0 && v <= a.1
+}
+
+/// Gap between the inset's axes and its tick labels, px.
+const GAP_INSET: i32 = 4;
+
+/// Legend box at the top of the force panel, its left edge at `x0` px.
+fn legend(
+    root: &super::Area<'_>,
+    c: &Chart,
+    x0: i32,
+    shade: bool,
+    model: bool,
+) -> super::DrawResult {
+    let (_, yr) = c.plotting_area().get_pixel_range();
     let mut rows: Vec<(&str, u8)> = Vec::new();
     if shade {
         rows.push(("fit range", 0));
@@ -336,7 +558,7 @@ fn legend(root: &super::Area<'_>, c: &Chart, shade: bool, model: bool) -> super:
         .map(|r| text::width(r.0, f64::from(size)))
         .fold(0.0, f64::max)
         .ceil() as i32;
-    let (x0, y0) = (xr.start + 12, yr.start + 12);
+    let y0 = yr.start + 12;
     let (bw, bh) = (
         pad + sw + 8 + text_w + pad,
         6 + row_h * rows.len() as i32 + 6,
@@ -501,6 +723,105 @@ mod tests {
         plot_curve(&path, &plot(&d, &[0.0, 1e-9], &[0.0, 1e-9])).unwrap();
         let d = [0.0, 1e-300, 2e-300];
         plot_curve(&path, &plot(&d, &[0.0, 1e-310, 2e-310], &[0.0; 3])).unwrap();
+    }
+
+    /// Like a JPK curve: a 4.75 µm baseline, then 0.13 µm of indentation.
+    fn long_baseline() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = 2000;
+        let k = 4e-9 / (0.13e-6_f64).powf(1.5);
+        let (mut d, mut f, mut m) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            let delta = -4.75e-6 + 4.88e-6 * i as f64 / (n - 1) as f64;
+            let model = if delta > 0.0 {
+                k * delta.powf(1.5)
+            } else {
+                0.0
+            };
+            d.push(delta);
+            m.push(model);
+            f.push(model + 20e-12 * (i as f64 * 0.7).sin());
+        }
+        (d, f, m)
+    }
+
+    #[test]
+    fn zoom_covers_contact_and_max_indentation_of_a_long_baseline() {
+        // A whole-curve fit: the panels show δ from half the maximum
+        // indentation before contact to the maximum indentation.
+        let data = (-4.75e-6, 0.13e-6);
+        let (a, b) = zoom_range_m(data, Some(data)).unwrap();
+        assert!((-0.5 * 0.13e-6 - 1e-15..0.0).contains(&a), "{a}");
+        assert_eq!(b, 0.13e-6);
+        assert!(b - a < 0.05 * (data.1 - data.0));
+        // Without a fit range, the same.
+        assert_eq!(zoom_range_m(data, None), Some((a, b)));
+        // A fit range relative to the contact point (δ −0.05…0.13 µm): shown
+        // whole, with the contact point.
+        let fit = (-0.05e-6, 0.13e-6);
+        let (a, b) = zoom_range_m(data, Some(fit)).unwrap();
+        assert!(a <= fit.0 && a <= 0.0 && b >= fit.1, "{a} {b}");
+        // A fit range starting in contact: at least 10 % of δ_max before 0.
+        let (a, _) = zoom_range_m(data, Some((0.02e-6, 0.1e-6))).unwrap();
+        assert!((a + 0.013e-6).abs() < 1e-15, "{a}");
+        // NaN bounds are treated as no fit range.
+        assert_eq!(
+            zoom_range_m(data, Some((f64::NAN, 0.1e-6))),
+            zoom_range_m(data, None)
+        );
+    }
+
+    #[test]
+    fn no_zoom_when_contact_fills_the_curve_or_is_never_reached() {
+        // The synthetic curves: 0.3 µm baseline, 0.6 µm indentation.
+        assert_eq!(
+            zoom_range_m((-0.3e-6, 0.6e-6), Some((-0.3e-6, 0.6e-6))),
+            None
+        );
+        // No contact, degenerate or non-finite data.
+        assert_eq!(zoom_range_m((-4e-6, -1e-6), None), None);
+        assert_eq!(zoom_range_m((0.1e-6, 0.1e-6), None), None);
+        assert_eq!(zoom_range_m((f64::NEG_INFINITY, 1e-7), None), None);
+    }
+
+    #[test]
+    fn zoomed_plot_has_an_inset_and_shades_only_the_fit_range() {
+        let (d, f, m) = long_baseline();
+        let mut p = plot(&d, &f, &m);
+        p.fit_range_m = Some((-0.05e-6, 0.13e-6));
+        let path = Path::new("unused.png");
+        let data = CurveData::new(path, &p).unwrap();
+        let inset = data.inset.as_ref().expect("zoomed: an inset");
+        // The panels cover the fit range, the contact point and δ_max; the
+        // inset the whole curve.
+        let fit = data.fit_um.unwrap();
+        assert!(
+            (fit.0 + 0.05).abs() < 1e-9 && (fit.1 - 0.13).abs() < 1e-9,
+            "{fit:?}"
+        );
+        assert!(
+            data.x.0 < -0.05 && data.x.1 > 0.13 && data.x.1 < 0.14,
+            "{:?}",
+            data.x
+        );
+        assert!(inset.x.0 < -4.75 && inset.x.1 > 0.13);
+        // The force axis is the zoomed window's (0…4 nN), not more.
+        assert!(
+            data.y.0 < 0.0 && data.y.1 > 4.0 && data.y.1 < 4.5,
+            "{:?}",
+            data.y
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("jpk_like.png");
+        plot_curve(&path, &p).unwrap();
+        let (w, h, len) = png_info(&path);
+        assert_eq!((w, h), CURVE_SIZE_PX);
+        assert!(len > 10_000, "PNG only {len} bytes");
+        // The synthetic-like curve is not zoomed.
+        let (d, f, m) = hertz();
+        let data = CurveData::new(Path::new("unused.png"), &plot(&d, &f, &m)).unwrap();
+        assert!(data.inset.is_none());
+        assert_no_temp_files(dir.path());
     }
 
     #[test]
