@@ -226,8 +226,72 @@ impl SynthParams {
     }
 }
 
+/// The generating parameters of a synthetic curve as [`write_csv`] states
+/// them in its `# truth:` comment line (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// E0, Pa.
+    pub e0_pa: f64,
+    /// E1, Pa.
+    pub e1_pa: f64,
+    /// η, Pa·s.
+    pub eta_pa_s: f64,
+    /// λ, s.
+    pub lambda_s: f64,
+    /// Indentation velocity, m/s.
+    pub velocity_m_per_s: f64,
+    /// Apparent modulus Eapp at the curve's t_ind (see
+    /// [`true_apparent_modulus`]), Pa.
+    pub eapp_pa: f64,
+}
+
+/// Reads the `# truth:` line [`write_csv`] writes among the comment lines
+/// before the header row of `bytes` (a whole file, or its start). `None`
+/// when there is none (any other file, binary ones included) or when one
+/// of the six values is missing or not a finite number.
+///
+/// ```
+/// use afmfit::synth::{read_truth, synthesize, write_csv, SynthParams};
+/// let p = SynthParams::default();
+/// let mut csv = Vec::new();
+/// write_csv(&mut csv, &p, &synthesize(&p, 1)).unwrap();
+/// let t = read_truth(&csv).unwrap();
+/// assert_eq!((t.e0_pa, t.eta_pa_s), (p.e0, p.eta));
+/// assert_eq!(read_truth(b"time_s,force_N\n0,0\n"), None);
+/// ```
+pub fn read_truth(bytes: &[u8]) -> Option<Truth> {
+    for line in bytes.split(|&b| b == b'\n').take(64) {
+        let line = std::str::from_utf8(line).ok()?.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let rest = line.strip_prefix('#')?.trim();
+        let Some(values) = rest.strip_prefix("truth:") else {
+            continue;
+        };
+        let get = |key: &str| {
+            values
+                .split_whitespace()
+                .filter_map(|kv| kv.split_once('='))
+                .find(|(k, _)| *k == key)
+                .and_then(|(_, v)| v.parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+        };
+        return Some(Truth {
+            e0_pa: get("E0_Pa")?,
+            e1_pa: get("E1_Pa")?,
+            eta_pa_s: get("eta_Pa_s")?,
+            lambda_s: get("lambda_s")?,
+            velocity_m_per_s: get("velocity_m_per_s")?,
+            eapp_pa: get("Eapp_Pa")?,
+        });
+    }
+    None
+}
+
 /// Writes a curve as the plain CSV `afmfit fit` reads, with the
-/// generating parameters as `#` comment lines.
+/// generating parameters as `#` comment lines (read back by
+/// [`read_truth`]).
 pub fn write_csv(
     out: &mut impl std::io::Write,
     p: &SynthParams,
@@ -264,4 +328,33 @@ pub fn write_csv(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truth_round_trips_and_is_absent_elsewhere() {
+        let p = SynthParams::varied(3);
+        let curve = synthesize(&p, 3);
+        let mut csv = Vec::new();
+        write_csv(&mut csv, &p, &curve).unwrap();
+        let t = read_truth(&csv).unwrap();
+        assert_eq!(
+            (t.e0_pa, t.e1_pa, t.eta_pa_s, t.lambda_s, t.velocity_m_per_s),
+            (p.e0, p.e1, p.eta, p.lambda, p.velocity)
+        );
+        assert_eq!(t.eapp_pa, true_apparent_modulus(&p, &curve));
+        // A shipped example: its header's values.
+        let shipped = include_bytes!("../examples/data/synth_001.csv");
+        let t = read_truth(shipped).unwrap();
+        assert!((t.eapp_pa - 2824.0433446974253).abs() < 1e-9);
+        // No truth line, a truth line with a value missing, binary data.
+        assert_eq!(read_truth(b"# tip_radius_m: 1e-6\ntime_s,force_N\n"), None);
+        assert_eq!(read_truth(b"# truth: E0_Pa=1 E1_Pa=2\nt\n"), None);
+        assert_eq!(read_truth(b"PK\x03\x04\xff\xfe"), None);
+        // A truth line past the header row is not the file's.
+        assert_eq!(read_truth(b"t,f\n# truth: E0_Pa=1\n"), None);
+    }
 }
