@@ -686,3 +686,64 @@ fn messages_are_for_people() {
         "no log file left by a fitter that could not start"
     );
 }
+
+/// `afmfit demo` (piped, no view): each synthetic curve gets a `true`
+/// line with the values from its file's `# truth:` header, the JPK curve
+/// none; approach-stage lines are marked as previews, carry their flags
+/// and no η; the contact column's header says it is a tip position.
+#[test]
+fn demo_prints_the_truth_and_marks_approach_previews() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = afmfit()
+        .args(["demo", "--no-view", "--log-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let cells = |l: &str| l.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
+    let header = text
+        .lines()
+        .find(|l| l.starts_with("curve "))
+        .expect("header");
+    assert!(header.contains("contact (tip pos.)"), "{header}");
+
+    let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data");
+    for n in 1..=4 {
+        let name = format!("synth_{n:03}.csv");
+        let truth = afmfit::synth::read_truth(&std::fs::read(examples.join(&name)).unwrap())
+            .expect("the shipped example states its truth");
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{name}#0")) && cells(l)[1] == "true")
+            .unwrap_or_else(|| panic!("no truth line for {name}:\n{text}"));
+        let eapp = format!("{:.3} kPa", truth.eapp_pa * 1e-3);
+        let eta = format!("{:.3} Pa·s", truth.eta_pa_s);
+        assert!(line.contains(&eapp) && line.contains(&eta), "{line}");
+    }
+    assert!(
+        !text
+            .lines()
+            .any(|l| l.starts_with("fmt-jpk") && cells(l)[1] == "true"),
+        "a truth line for a curve without known truth:\n{text}"
+    );
+
+    // Previews can be overtaken by their finals on a loaded machine, but
+    // not all of them at 150 ms between segments.
+    let approach: Vec<&str> = text
+        .lines()
+        .filter(|l| cells(l).get(2).is_some_and(|s| s == "approach"))
+        .collect();
+    assert!(!approach.is_empty(), "no approach-stage line:\n{text}");
+    for l in &approach {
+        assert!(l.contains("preview"), "{l}");
+        assert!(!l.contains("Pa·s"), "an η on an approach line: {l}");
+        if cells(l)[1] == "kvm" {
+            assert!(l.contains("eta_jump_unavailable"), "flag not printed: {l}");
+        }
+    }
+}

@@ -5,8 +5,11 @@
 use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::formats::{read_bytes, ReadOptions};
-use afmfit::wire::{SegmentMsg, Stage, WireEncoding};
+use afmfit::synth::{read_truth, Truth};
+use afmfit::wire::{FitMsg, SegmentMsg, Stage, WireEncoding};
+use afmfit::FitRow;
 use anyhow::{Context, Result};
+use std::collections::HashMap;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -71,6 +74,116 @@ fn si(x: Option<f64>, scale: f64, unit: &str) -> String {
     x.map_or("–".into(), |v| format!("{:.3} {unit}", v * scale))
 }
 
+/// Widths of the table's columns after the curve id: model, stage,
+/// modulus, η, contact, rms, latency.
+const W: [usize; 7] = [10, 8, 12, 12, 18, 10, 9];
+
+/// One row of the demo's table: `curve` left-aligned in `w_id` characters,
+/// the seven cells of [`W`] (model and stage left, numbers right), then
+/// `tail`.
+fn row(w_id: usize, curve: &str, cells: [&str; 7], tail: &str) -> String {
+    let mut line = format!("{curve:<w_id$}");
+    for (i, (cell, w)) in cells.iter().zip(W).enumerate() {
+        if i < 2 {
+            line.push_str(&format!(" {cell:<w$}"));
+        } else {
+            line.push_str(&format!(" {cell:>w$}"));
+        }
+    }
+    line.push_str("  ");
+    line.push_str(tail);
+    line.trim_end().to_string()
+}
+
+/// The table's header.
+fn header(w_id: usize) -> String {
+    row(
+        w_id,
+        "curve",
+        [
+            "model",
+            "stage",
+            "Eapp or E",
+            "η",
+            "contact (tip pos.)",
+            "rms",
+            "latency",
+        ],
+        "status",
+    )
+}
+
+/// The status cell of a fit: an approach-stage result says it is a preview
+/// (fitted to the approach alone, before the retract is in: η needs the
+/// force jump at the turning point, so it is left out), and every flag the
+/// result carries is printed, with the reason of a failure.
+fn status_cell(stage: Stage, r: &FitRow) -> String {
+    let mut s = match (stage, r.is_ok()) {
+        (Stage::Final, true) => r.status.clone(),
+        (Stage::Final, false) => format!("{}: {}", r.status, r.reason),
+        (_, true) => "preview from the approach alone (final follows)".to_string(),
+        (_, false) => format!("preview {}: {}", r.status, r.reason),
+    };
+    if !r.flags.is_empty() {
+        s.push_str(&format!(" [{}]", r.flags));
+    }
+    s
+}
+
+/// The line printed for one fit message.
+fn fit_line(w_id: usize, f: &FitMsg) -> String {
+    let r = &f.result;
+    let final_ = f.stage == Stage::Final;
+    let modulus = si(r.Eapp_Pa.or(r.E_Pa), 1e-3, "kPa");
+    // An approach-stage η comes from the approach alone (no force jump
+    // yet): not shown, the final line gives it.
+    let eta = match (final_, r.eta_Pa_s) {
+        (true, eta) => si(eta, 1.0, "Pa·s"),
+        (false, Some(_)) => "(at final)".to_string(),
+        (false, None) => "–".to_string(),
+    };
+    let latency_ms = f.fitted_ns.saturating_sub(f.received_ns) as f64 * 1e-6;
+    row(
+        w_id,
+        &f.curve_id,
+        [
+            &r.model,
+            if final_ { "final" } else { "approach" },
+            &modulus,
+            &eta,
+            &si(r.contact_point_m, 1e6, "µm"),
+            &si(r.rms_N, 1e12, "pN"),
+            &format!("{latency_ms:.2} ms"),
+        ],
+        &status_cell(f.stage, r),
+    )
+}
+
+/// The line under a synthetic curve's final fits: the values it was
+/// generated with, from its file's `# truth:` line, in the modulus and η
+/// columns (Eapp beside the KVM Eapp and the elastic models' E).
+fn truth_line(w_id: usize, curve: &str, t: &Truth) -> String {
+    row(
+        w_id,
+        curve,
+        [
+            "true",
+            "(file)",
+            &si(Some(t.eapp_pa), 1e-3, "kPa"),
+            &si(Some(t.eta_pa_s), 1.0, "Pa·s"),
+            "",
+            "",
+            "",
+        ],
+        &format!(
+            "generating values (E0 {}, E1 {}, λ {})",
+            si(Some(t.e0_pa), 1e-3, "kPa"),
+            si(Some(t.e1_pa), 1e-3, "kPa"),
+            si(Some(t.lambda_s), 1e3, "ms")
+        ),
+    )
+}
+
 /// Runs the demo.
 pub fn run(a: DemoArgs) -> Result<()> {
     let port = match a.port {
@@ -90,9 +203,25 @@ pub fn run(a: DemoArgs) -> Result<()> {
         WireEncoding::Cbor
     };
     let mut curves = Vec::new();
+    // The synthetic examples' true values, from their own header lines,
+    // by curve id (`source#index`, as the segments are sent).
+    let mut truths: HashMap<String, Truth> = HashMap::new();
     for (name, bytes) in EXAMPLES {
-        curves.extend(read_bytes(name, bytes, &ReadOptions::default())?);
+        let read = read_bytes(name, bytes, &ReadOptions::default())?;
+        if let Some(t) = read_truth(bytes) {
+            truths.extend(
+                read.iter()
+                    .map(|c| (format!("{}#{}", c.source, c.index), t)),
+            );
+        }
+        curves.extend(read);
     }
+    let w_id = curves
+        .iter()
+        .map(|c| format!("{}#{}", c.source, c.index).chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(5);
     let models = config.pipeline.fits.len();
     let model_names: Vec<&str> = config.pipeline.fits.iter().map(|f| f.model.key()).collect();
     let model_names = model_names.join(", ");
@@ -133,9 +262,14 @@ pub fn run(a: DemoArgs) -> Result<()> {
             a.pace_ms
         )?;
         writeln!(out,
-            "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>8}  status",
-            "curve", "model", "stage", "E/Eapp", "eta", "contact(tip)", "rms", "latency"
+            "afmfit demo: stage approach = a preview fitted before the retract is in (η left out: it needs the \
+             retract's force jump), final = the result; true = a synthetic curve's generating values, from its file"
         )?;
+        writeln!(out,
+            "afmfit demo: contact = the tip position at contact in the file's own height coordinate \
+             (absolute: about 0 on the synthetic curves, 18 µm on the JPK one)"
+        )?;
+        writeln!(out, "{}", header(w_id))?;
         let expected = curves.len() * models;
         let pace = Duration::from_millis(a.pace_ms);
         // Segments go out from their own task, paced like an instrument,
@@ -153,36 +287,22 @@ pub fn run(a: DemoArgs) -> Result<()> {
             anyhow::Ok(())
         });
         let mut finals = 0;
+        let mut finals_of: HashMap<String, usize> = HashMap::new();
         while finals < expected {
             let Some(f) = fits.next(Duration::from_secs(20)).await else {
                 anyhow::bail!("no fit within 20 s ({finals} of {expected} final results received)");
             };
+            writeln!(out, "{}", fit_line(w_id, &f))?;
             if f.stage == Stage::Final {
                 finals += 1;
-            }
-            let r = &f.result;
-            let modulus = r.Eapp_Pa.or(r.E_Pa);
-            // An approach-stage η comes from the approach alone (no force
-            // jump yet): not shown, the final line gives it.
-            let eta = if f.stage == Stage::Final { r.eta_Pa_s } else { None };
-            let latency_ms = f.fitted_ns.saturating_sub(f.received_ns) as f64 * 1e-6;
-            writeln!(out,
-                "{:<38} {:<10} {:<8} {:>12} {:>12} {:>12} {:>10} {:>6.2}ms  {}{}",
-                f.curve_id,
-                r.model,
-                if f.stage == Stage::Final { "final" } else { "approach" },
-                si(modulus, 1e-3, "kPa"),
-                si(eta, 1.0, "Pa·s"),
-                si(r.contact_point_m, 1e6, "µm"),
-                si(r.rms_N, 1e12, "pN"),
-                latency_ms,
-                if f.stage == Stage::Final { r.status.clone() } else { format!("{} (preview)", r.status) },
-                match (r.is_ok(), r.flags.is_empty()) {
-                    (false, _) => format!(": {}", r.reason),
-                    (true, true) => String::new(),
-                    (true, false) => format!(" [{}]", r.flags),
+                let n = finals_of.entry(f.curve_id.clone()).or_default();
+                *n += 1;
+                if *n == models {
+                    if let Some(t) = truths.get(&f.curve_id) {
+                        writeln!(out, "{}", truth_line(w_id, &f.curve_id, t))?;
+                    }
                 }
-            )?;
+            }
         }
         sender.await??;
         let status = client.status("demo").await.map_err(anyhow::Error::msg)?;
