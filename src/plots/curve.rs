@@ -58,10 +58,11 @@ pub struct CurvePlot<'a> {
 /// When the contact region is a small part of the curve (a real
 /// instrument's long baseline: δ from −4.75 to +0.13 µm), both panels zoom
 /// on it: δ from a little before the contact point (δ = 0) to the maximum
-/// indentation (at least 10 % and at most 50 % of the maximum indentation
-/// before contact, more of it when the fit range starts earlier), with the
-/// whole curve as an inset in the top panel's upper left corner, the
-/// zoomed window marked on it by a box.
+/// indentation (before contact: as much as the fit range covers there,
+/// between 10 % and 50 % of the maximum indentation), with the whole
+/// curve as an inset in the top panel's upper left corner, the zoomed
+/// window marked on it by a box (the inset only when the force panel is
+/// at least 500 × 250 px, as at the default size).
 ///
 /// NaN/±inf samples are skipped (see [`CurvePlot`]). The file is written
 /// atomically (temporary file + rename); any extension is fine.
@@ -357,10 +358,11 @@ fn draw(
     }
     frame(root, &c)?;
     let w_top = y_labels(root, &c, ny, &fy, false)?;
-    let legend_x = match &d.inset {
-        Some(inset) => draw_inset(root, &c, d, inset)? + 12,
-        None => c.plotting_area().get_pixel_range().0.start + 12,
+    let inset_right = match &d.inset {
+        Some(inset) => draw_inset(root, &c, d, inset)?,
+        None => None,
     };
+    let legend_x = inset_right.unwrap_or(c.plotting_area().get_pixel_range().0.start) + 12;
     legend(root, &c, legend_x, d.fit_um.is_some(), !d.model.is_empty())?;
     let top_chart = c;
 
@@ -420,20 +422,28 @@ fn shade(root: &super::Area<'_>, c: &Chart, (a, b): (f64, f64)) -> super::DrawRe
 /// Font size of the inset's text, px (even).
 const INSET_SIZE: u32 = 12;
 
+/// Smallest force panel, px, that gets the inset (the default size's is
+/// about 780 × 370).
+const INSET_MIN_PANEL: (i32, i32) = (500, 250);
+
 /// Draws the whole curve `s` as an inset in the upper left corner of the
 /// force panel `c` (whose zoomed window it marks); returns the inset's
-/// right edge, px.
+/// right edge, px, or `None` (nothing drawn) when the panel is smaller
+/// than [`INSET_MIN_PANEL`].
 fn draw_inset(
     root: &super::Area<'_>,
     c: &Chart,
     d: &CurveData,
     s: &Inset,
-) -> super::DrawResult<i32> {
+) -> super::DrawResult<Option<i32>> {
     use plotters::coord::ranged1d::{BoldPoints, Ranged};
     use plotters::coord::types::RangedCoordf64;
     let (xr, yr) = c.plotting_area().get_pixel_range();
     let (pw, ph) = (xr.end - xr.start, yr.end - yr.start);
-    let (w, h) = ((pw * 36 / 100).max(150), (ph * 42 / 100).max(100));
+    if pw < INSET_MIN_PANEL.0 || ph < INSET_MIN_PANEL.1 {
+        return Ok(None);
+    }
+    let (w, h) = (pw * 36 / 100, ph * 42 / 100);
     let (x0, y0) = (xr.start + 12, yr.start + 12);
     let size = INSET_SIZE;
     let lh = line_h(size);
@@ -522,7 +532,7 @@ fn draw_inset(
             &BLACK,
         )?;
     }
-    Ok(x0 + w)
+    Ok(Some(x0 + w))
 }
 
 /// True when `v` is in `[a.0, a.1]`.
@@ -817,6 +827,9 @@ mod tests {
         let (w, h, len) = png_info(&path);
         assert_eq!((w, h), CURVE_SIZE_PX);
         assert!(len > 10_000, "PNG only {len} bytes");
+        // The smallest size zooms too, without an inset (no room).
+        plot_curve_sized(&path, &p, (400, 300)).unwrap();
+        assert_eq!(png_info(&path).0, 400);
         // The synthetic-like curve is not zoomed.
         let (d, f, m) = hertz();
         let data = CurveData::new(Path::new("unused.png"), &plot(&d, &f, &m)).unwrap();
