@@ -414,6 +414,10 @@ fn plots_are_written() {
     };
     png("fmt-jpk-fd_spot3-0192.jpk-force_c0_kvm.png");
     png("fmt-jpk-fd_spot3-0192.jpk-force_c0_hertz_para.png");
+    assert_eq!(
+        png_size(&pics.join("fmt-jpk-fd_spot3-0192.jpk-force_c0_kvm.png")),
+        (900, 700)
+    );
     if map.is_some() {
         png("fmt-jpk-fd_map2x2_extracted.jpk-force-map_c3_kvm.png");
         for p in ["kvm_Eapp", "kvm_eta", "kvm_contact_point", "hertz_para_E"] {
@@ -422,6 +426,57 @@ fn plots_are_written() {
             ));
         }
     }
+}
+
+/// Width and height of a PNG from its IHDR chunk (after checking the
+/// signature).
+fn png_size(path: &std::path::Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(bytes.len() > 24, "{}: too short", path.display());
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+    (be(16), be(20))
+}
+
+/// `--plots` with a fit range relative to the contact point on the shipped
+/// JPK curve: the PNG is written at the documented 900 × 700 px, and the
+/// table's fit range (what the picture shades) is the window around the
+/// final contact point, not the whole approach.
+#[test]
+fn plots_with_range_cp_write_a_900x700_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let pics = dir.path().join("pics");
+    let table = dir.path().join("t.csv");
+    let out = afmfit()
+        .args([
+            "fit",
+            "-q",
+            "-m",
+            "hertz_para",
+            "--range-cp=-0.08um,0.03um",
+            "-o",
+        ])
+        .arg(&table)
+        .arg("--plots")
+        .arg(&pics)
+        .arg(shipped("fmt-jpk-fd_spot3-0192.jpk-force"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let png = pics.join("fmt-jpk-fd_spot3-0192.jpk-force_c0_hertz_para.png");
+    assert_eq!(png_size(&png), (900, 700));
+    let mut rdr = csv::Reader::from_path(&table).unwrap();
+    let h = rdr.headers().unwrap().clone();
+    let row = rdr.records().next().unwrap().unwrap();
+    let get = |k: &str| -> f64 { row[h.iter().position(|c| c == k).unwrap()].parse().unwrap() };
+    let (lo, hi) = (get("fit_range_min_m"), get("fit_range_max_m"));
+    // The approach spans 17.9–22.8 µm of tip position; the window 0.11 µm.
+    assert!(hi - lo < 0.12e-6, "fit range {lo}..{hi}");
 }
 
 #[test]
@@ -620,4 +675,65 @@ fn messages_are_for_people() {
         mcaps, 0,
         "no log file left by a fitter that could not start"
     );
+}
+
+/// `afmfit demo` (piped, no view): each synthetic curve gets a `true`
+/// line with the values from its file's `# truth:` header, the JPK curve
+/// none; approach-stage lines are marked as previews, carry their flags
+/// and no η; the contact column's header says it is a tip position.
+#[test]
+fn demo_prints_the_truth_and_marks_approach_previews() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = afmfit()
+        .args(["demo", "--no-view", "--log-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let cells = |l: &str| l.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
+    let header = text
+        .lines()
+        .find(|l| l.starts_with("curve "))
+        .expect("header");
+    assert!(header.contains("contact (tip pos.)"), "{header}");
+
+    let examples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data");
+    for n in 1..=4 {
+        let name = format!("synth_{n:03}.csv");
+        let truth = afmfit::synth::read_truth(&std::fs::read(examples.join(&name)).unwrap())
+            .expect("the shipped example states its truth");
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{name}#0")) && cells(l)[1] == "true")
+            .unwrap_or_else(|| panic!("no truth line for {name}:\n{text}"));
+        let eapp = format!("{:.3} kPa", truth.eapp_pa * 1e-3);
+        let eta = format!("{:.3} Pa·s", truth.eta_pa_s);
+        assert!(line.contains(&eapp) && line.contains(&eta), "{line}");
+    }
+    assert!(
+        !text
+            .lines()
+            .any(|l| l.starts_with("fmt-jpk") && cells(l)[1] == "true"),
+        "a truth line for a curve without known truth:\n{text}"
+    );
+
+    // Previews can be overtaken by their finals on a loaded machine, but
+    // not all of them at 150 ms between segments.
+    let approach: Vec<&str> = text
+        .lines()
+        .filter(|l| cells(l).get(2).is_some_and(|s| s == "approach"))
+        .collect();
+    assert!(!approach.is_empty(), "no approach-stage line:\n{text}");
+    for l in &approach {
+        assert!(l.contains("preview"), "{l}");
+        assert!(!l.contains("Pa·s"), "an η on an approach line: {l}");
+        if cells(l)[1] == "kvm" {
+            assert!(l.contains("eta_jump_unavailable"), "flag not printed: {l}");
+        }
+    }
 }
