@@ -503,30 +503,32 @@ fn bad_samples_and_a_vanishing_log_directory() {
         let approach = |id: &str| SegmentMsg::from_curve(&good, "lab", id, 0).remove(0);
         let mut cases = Vec::new();
         let mut m = approach("empty");
-        for f in [
-            "time_s",
-            "height_measured_m",
-            "force_N",
-            "tip_position_m",
-            "deflection_m",
-        ] {
-            if let Some(Some(c)) = m.column_mut(f) {
-                c.clear();
-            }
+        for c in [
+            &mut m.time_s,
+            &mut m.height_measured_m,
+            &mut m.force_N,
+            &mut m.tip_position_m,
+            &mut m.deflection_m,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            c.clear();
         }
         m.last = Some(true);
         cases.push((m, "empty"));
         let mut m = approach("one-point");
-        for f in [
-            "time_s",
-            "height_measured_m",
-            "force_N",
-            "tip_position_m",
-            "deflection_m",
-        ] {
-            if let Some(Some(c)) = m.column_mut(f) {
-                c.truncate(1);
-            }
+        for c in [
+            &mut m.time_s,
+            &mut m.height_measured_m,
+            &mut m.force_N,
+            &mut m.tip_position_m,
+            &mut m.deflection_m,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            c.truncate(1);
         }
         m.last = Some(true);
         cases.push((m, "too_few_points"));
