@@ -1,15 +1,28 @@
-//! CBOR (RFC 8949) for segments: one map with the JSON keys. Columns are
-//! RFC 8746 typed arrays when written here (tag 86, float64 little
-//! endian: the samples' bytes as they are in memory, so a 2,000-sample
-//! column decodes with one copy); on input also tags 82 (float64 BE),
-//! 85/81 (float32 LE/BE) and plain arrays of numbers are accepted, so any
-//! CBOR library can publish.
+//! CBOR (RFC 8949) for segments: one map with the JSON keys, through
+//! serde like the JSON. Two kinds of [`SegmentMsg`] field need more than
+//! serde's defaults there, and get them from the modules here (named in
+//! the fields' `#[serde(with)]`):
 //!
-//! Scalars go through the same serde checks as JSON (unknown fields,
-//! types), by way of a small `serde_json::Value` holding only the scalars.
+//! - the sample columns ([`column`]) are written as RFC 8746 typed arrays
+//!   (tag 86, float64 little endian: the samples' bytes as they are in
+//!   memory); on input also tags 82 (float64 BE), 85/81 (float32 LE/BE)
+//!   and plain arrays of numbers (integers, half, single and double
+//!   floats) are accepted, so any CBOR library can publish;
+//! - the float scalars ([`number`]) are also read from integers (serde's
+//!   CBOR float takes only floats, JSON's takes both) and must be finite.
+//!
+//! In JSON both are serde's `Option<Vec<f64>>` and `Option<f64>`,
+//! unchanged. Decoding is one pass of `ciborium::from_reader`; only when
+//! it fails is the input read again to say which field it failed at.
+//!
+//! No fast path: the hand-written reader this replaced (up to `2bb5441`)
+//! decoded the 2,000-sample segment of `cargo bench --bench stream` only
+//! about 1.3× faster (fastest criterion samples 5.0 µs against 6.6 µs,
+//! medians 10.4 against 14.1 µs, AMD EPYC, 2 cores shared with other
+//! builds), short of the 2× that would have kept it.
 
-use super::{SegmentMsg, WireError, COLUMN_FIELDS, SCHEMA_VERSION};
-use ciborium::Value;
+use super::{SegmentMsg, WireError, SCHEMA_VERSION};
+use serde::Deserialize;
 
 /// RFC 8746 tags for typed arrays of IEEE 754 floats.
 const TAG_F64_LE: u64 = 86;
@@ -24,605 +37,383 @@ fn malformed(reason: impl Into<String>) -> WireError {
     }
 }
 
-/// Head of a CBOR item: major type and argument, shortest form.
-fn write_head(out: &mut Vec<u8>, major: u8, arg: u64) {
-    let m = major << 5;
-    match arg {
-        0..=23 => out.push(m | arg as u8),
-        24..=0xff => out.extend_from_slice(&[m | 24, arg as u8]),
-        0x100..=0xffff => {
-            out.push(m | 25);
-            out.extend_from_slice(&(arg as u16).to_be_bytes());
-        }
-        0x1_0000..=0xffff_ffff => {
-            out.push(m | 26);
-            out.extend_from_slice(&(arg as u32).to_be_bytes());
-        }
-        _ => {
-            out.push(m | 27);
-            out.extend_from_slice(&arg.to_be_bytes());
-        }
-    }
-}
-
-/// Scalars through ciborium (shortest float forms), then each column as
-/// a tag-86 typed array written straight into the output: one copy of
-/// the samples.
+/// The segment as one CBOR map, in field order (the columns among the
+/// scalars where the struct has them).
 pub(super) fn encode_segment(msg: &SegmentMsg) -> Vec<u8> {
-    let map = match serde_json::to_value(msg.clone_scalars()) {
-        Ok(serde_json::Value::Object(map)) => map,
-        _ => serde_json::Map::new(),
-    };
-    let columns: Vec<(&str, &Vec<f64>)> = COLUMN_FIELDS
+    let columns = super::COLUMN_FIELDS
         .iter()
-        .filter_map(|f| msg.column(f).map(|c| (*f, c)))
-        .collect();
-    let mut out = Vec::with_capacity(msg.len() * 8 * columns.len() + 512);
-    write_head(&mut out, 5, (map.len() + columns.len()) as u64);
-    for (k, v) in map {
-        // Writing into a Vec cannot fail.
-        let _ = ciborium::into_writer(&Value::Text(k), &mut out);
-        let _ = ciborium::into_writer(&value_from_json(v), &mut out);
-    }
-    for (f, c) in columns {
-        write_head(&mut out, 3, f.len() as u64);
-        out.extend_from_slice(f.as_bytes());
-        write_head(&mut out, 6, TAG_F64_LE);
-        write_head(&mut out, 2, (c.len() * 8) as u64);
-        let start = out.len();
-        out.resize(start + c.len() * 8, 0);
-        for (dst, x) in out[start..].chunks_exact_mut(8).zip(c) {
-            dst.copy_from_slice(&x.to_le_bytes());
-        }
-    }
+        .filter(|f| msg.column(f).is_some())
+        .count();
+    let mut out = Vec::with_capacity(msg.len() * 8 * columns + 512);
+    // Serialising plain data into a Vec cannot fail.
+    let _ = ciborium::into_writer(msg, &mut out);
     out
 }
 
-fn value_from_json(v: serde_json::Value) -> Value {
-    match v {
-        serde_json::Value::Null => Value::Null,
-        serde_json::Value::Bool(b) => Value::Bool(b),
-        serde_json::Value::Number(n) => {
-            if let Some(u) = n.as_u64() {
-                Value::Integer(u.into())
-            } else if let Some(i) = n.as_i64() {
-                Value::Integer(i.into())
-            } else {
-                Value::Float(n.as_f64().unwrap_or(f64::NAN))
-            }
-        }
-        serde_json::Value::String(s) => Value::Text(s),
-        serde_json::Value::Array(a) => Value::Array(a.into_iter().map(value_from_json).collect()),
-        serde_json::Value::Object(m) => Value::Map(
-            m.into_iter()
-                .map(|(k, v)| (Value::Text(k), value_from_json(v)))
-                .collect(),
-        ),
+/// The segment in `bytes`, or why not: the field it failed at and the
+/// reason, or a wrong `schema_version`.
+pub(super) fn decode_segment(bytes: &[u8]) -> Result<SegmentMsg, WireError> {
+    // Major type 5: a map. ciborium would skip a tag in front of one, and
+    // word anything else as a type error.
+    if bytes.first().is_some_and(|b| b >> 5 != 5) {
+        return Err(malformed("top level is not a map"));
     }
-}
-
-fn json_from_value(v: Value, path: &str) -> Result<serde_json::Value, WireError> {
-    Ok(match v {
-        Value::Null => serde_json::Value::Null,
-        Value::Bool(b) => serde_json::Value::Bool(b),
-        Value::Integer(i) => {
-            let i = i128::from(i);
-            if let Ok(u) = u64::try_from(i) {
-                serde_json::Value::from(u)
-            } else if let Ok(s) = i64::try_from(i) {
-                serde_json::Value::from(s)
-            } else {
-                return Err(malformed(format!("{path}: integer {i} out of range")));
-            }
+    // ciborium reads each byte string into this scratch space and the
+    // column is converted from there; one the size of the input holds any
+    // of them (with its default 4 KiB, longer ones are gathered in a Vec
+    // first: a copy and a few reallocations more per column).
+    let mut scratch = vec![0u8; bytes.len()];
+    ciborium::de::from_reader_with_buffer(bytes, &mut scratch[..]).map_err(|e| {
+        // A newer schema may have new fields: its version gets its own
+        // error, as in JSON.
+        #[derive(Deserialize)]
+        struct Version {
+            schema_version: Option<u64>,
         }
-        Value::Float(x) => serde_json::Number::from_f64(x)
-            .map(serde_json::Value::Number)
-            .ok_or_else(|| malformed(format!("{path}: {x} is not a finite number")))?,
-        Value::Text(s) => serde_json::Value::String(s),
-        Value::Array(a) => serde_json::Value::Array(
-            a.into_iter()
-                .enumerate()
-                .map(|(i, v)| json_from_value(v, &format!("{path}/{i}")))
-                .collect::<Result<_, _>>()?,
-        ),
-        Value::Map(m) => {
-            let mut out = serde_json::Map::new();
-            for (k, v) in m {
-                let Value::Text(k) = k else {
-                    return Err(malformed(format!("{path}: map key is not text")));
+        if let Ok(Version {
+            schema_version: Some(v),
+        }) = ciborium::from_reader(bytes)
+        {
+            if v != u64::from(SCHEMA_VERSION) {
+                return WireError::SchemaVersion {
+                    found: u32::try_from(v).unwrap_or(u32::MAX),
+                    expected: SCHEMA_VERSION,
                 };
-                let v = json_from_value(v, &format!("{path}/{k}"))?;
-                out.insert(k, v);
             }
-            serde_json::Value::Object(out)
         }
-        Value::Bytes(_) => return Err(malformed(format!("{path}: unexpected byte string"))),
-        Value::Tag(t, _) => return Err(malformed(format!("{path}: unexpected tag {t}"))),
-        _ => return Err(malformed(format!("{path}: unsupported CBOR item"))),
+        let reason = match e {
+            ciborium::de::Error::Io(_) => "truncated (unexpected end of input)".to_string(),
+            ciborium::de::Error::Syntax(at) => format!("not valid CBOR at byte {at}"),
+            ciborium::de::Error::Semantic(_, msg) => msg,
+            ciborium::de::Error::RecursionLimitExceeded => "nested too deeply".to_string(),
+        };
+        match failed_at(bytes) {
+            Some(path) => malformed(format!("{path}: {reason}")),
+            None => malformed(reason),
+        }
     })
 }
 
-fn column_from_value(v: Value, field: &str) -> Result<Option<Vec<f64>>, WireError> {
-    let typed = |bytes: &[u8], width: usize, f: &dyn Fn(&[u8]) -> f64| {
-        if !bytes.len().is_multiple_of(width) {
-            return Err(malformed(format!(
-                "{field}: typed array of {} bytes is not a whole number of {width}-byte floats",
-                bytes.len()
-            )));
-        }
-        Ok(Some(bytes.chunks_exact(width).map(f).collect()))
-    };
-    let arr8 = |c: &[u8]| {
-        let mut a = [0u8; 8];
-        a.copy_from_slice(c);
-        a
-    };
-    let arr4 = |c: &[u8]| {
-        let mut a = [0u8; 4];
-        a.copy_from_slice(c);
-        a
-    };
-    match v {
-        Value::Null => Ok(None),
-        Value::Tag(tag, inner) => {
-            let Value::Bytes(b) = *inner else {
-                return Err(malformed(format!(
-                    "{field}: tag {tag} must wrap a byte string"
-                )));
+/// Where decoding `bytes` as a segment fails: the field, and for nested
+/// scalars the index (`grid_index/1`). A second pass over the input with
+/// [`serde_path_to_error`], taken only for a message that failed (the
+/// tracking allocates per key); ciborium keeps no path itself.
+fn failed_at(bytes: &[u8]) -> Option<String> {
+    struct FailedAt(Option<String>);
+    impl<'de> Deserialize<'de> for FailedAt {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            use serde_path_to_error::Segment;
+            let Err(e) = serde_path_to_error::deserialize::<_, SegmentMsg>(d) else {
+                return Ok(FailedAt(None));
             };
-            match tag {
-                TAG_F64_LE => typed(&b, 8, &|c| f64::from_le_bytes(arr8(c))),
-                TAG_F64_BE => typed(&b, 8, &|c| f64::from_be_bytes(arr8(c))),
-                TAG_F32_LE => typed(&b, 4, &|c| f32::from_le_bytes(arr4(c)) as f64),
-                TAG_F32_BE => typed(&b, 4, &|c| f32::from_be_bytes(arr4(c)) as f64),
-                _ => Err(malformed(format!(
-                    "{field}: tag {tag} is not a float typed array (RFC 8746 tags 81, 82, 85, 86)"
-                ))),
-            }
+            // Up to the first enum: below it are ciborium's tag internals.
+            let parts: Vec<String> = e
+                .path()
+                .iter()
+                .map_while(|s| match s {
+                    Segment::Map { key } => Some(key.clone()),
+                    Segment::Seq { index } => Some(index.to_string()),
+                    Segment::Enum { .. } | Segment::Unknown => None,
+                })
+                .collect();
+            Ok(FailedAt((!parts.is_empty()).then(|| parts.join("/"))))
         }
-        Value::Array(a) => a
-            .into_iter()
-            .enumerate()
-            .map(|(i, v)| match v {
-                Value::Float(x) => Ok(x),
-                Value::Integer(n) => Ok(i128::from(n) as f64),
-                _ => Err(malformed(format!("{field}/{i}: not a number"))),
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map(Some),
-        _ => Err(malformed(format!(
-            "{field}: expected an array of numbers or a typed array"
-        ))),
     }
+    ciborium::from_reader::<FailedAt, _>(bytes).ok()?.0
 }
 
-/// One top-level field of a segment: a scalar (checked by serde like
-/// JSON) or a sample column (`None` for CBOR null).
-enum Field {
-    Scalar(serde_json::Value),
-    Column(Option<Vec<f64>>),
-}
-
-pub(super) fn decode_segment(bytes: &[u8]) -> Result<SegmentMsg, WireError> {
-    let fields = match fast::fields(bytes) {
-        Some(f) => f,
-        None => general_fields(bytes)?,
+/// Serde for a sample column (`Option<Vec<f64>>`), for `#[serde(with)]`.
+pub(super) mod column {
+    use super::{TAG_F32_BE, TAG_F32_LE, TAG_F64_BE, TAG_F64_LE};
+    use ciborium::tag::Required;
+    use serde::de::{
+        self, DeserializeSeed, Deserializer, EnumAccess, SeqAccess, VariantAccess, Visitor,
     };
-    let mut scalars = serde_json::Map::new();
-    let mut columns = Vec::new();
-    for (k, f) in fields {
-        if scalars.contains_key(&k) || columns.iter().any(|(c, _)| *c == k) {
-            return Err(malformed(format!("duplicate field `{k}`")));
-        }
-        match f {
-            Field::Column(c) => columns.push((k, c)),
-            Field::Scalar(v) => {
-                scalars.insert(k, v);
-            }
-        }
-    }
-    if let Some(v) = scalars.get("schema_version").and_then(|v| v.as_u64()) {
-        if v != u64::from(SCHEMA_VERSION) {
-            return Err(WireError::SchemaVersion {
-                found: u32::try_from(v).unwrap_or(u32::MAX),
-                expected: SCHEMA_VERSION,
-            });
-        }
-    }
-    let mut msg: SegmentMsg = serde_json::from_value(serde_json::Value::Object(scalars))
-        .map_err(|e| malformed(e.to_string()))?;
-    for (k, c) in columns {
-        if let Some(slot) = msg.column_mut(&k) {
-            *slot = c;
-        }
-    }
-    Ok(msg)
-}
+    use serde::{Deserialize, Serialize, Serializer};
+    use std::fmt;
 
-/// Fields through ciborium's generic [`Value`]: any valid CBOR, and the
-/// error messages for what is not a segment.
-fn general_fields(bytes: &[u8]) -> Result<Vec<(String, Field)>, WireError> {
-    let value: Value = ciborium::from_reader(bytes).map_err(|e| malformed(e.to_string()))?;
-    let Value::Map(entries) = value else {
-        return Err(malformed("top level is not a map"));
-    };
-    let mut out = Vec::with_capacity(entries.len());
-    for (k, v) in entries {
-        let Value::Text(k) = k else {
-            return Err(malformed("map key is not text"));
-        };
-        let f = if COLUMN_FIELDS.contains(&k.as_str()) {
-            Field::Column(column_from_value(v, &k)?)
-        } else {
-            Field::Scalar(json_from_value(v, &k)?)
-        };
-        out.push((k, f));
-    }
-    Ok(out)
-}
+    /// Elements reserved ahead from an array's declared length (the rest
+    /// as they arrive: the length is the sender's word).
+    const MAX_PREALLOC: usize = 1 << 16;
 
-/// The common shape read straight from the bytes: a definite-length map
-/// of text keys, typed-array (or null) columns and plain scalars. It
-/// borrows the input and copies each column once, where the generic path
-/// builds a [`Value`] tree first (a byte-string copy per column and an
-/// allocation per item): 18 us for a 2,000-sample segment that way. Any
-/// other form (indefinite lengths, plain number arrays as columns, tags
-/// on scalars, trailing bytes, truncation) gives `None`, and the generic
-/// path decodes it or says what is wrong.
-mod fast {
-    use super::{Field, COLUMN_FIELDS, TAG_F32_BE, TAG_F32_LE, TAG_F64_BE, TAG_F64_LE};
-
-    /// Nesting allowed inside a scalar (the schema has one level).
-    const MAX_DEPTH: usize = 8;
-
-    struct Cursor<'a> {
-        b: &'a [u8],
-        i: usize,
-    }
-
-    impl<'a> Cursor<'a> {
-        fn take(&mut self, n: usize) -> Option<&'a [u8]> {
-            let end = self.i.checked_add(n)?;
-            let s = self.b.get(self.i..end)?;
-            self.i = end;
-            Some(s)
-        }
-
-        fn uint(&mut self, n: usize) -> Option<u64> {
-            Some(
-                self.take(n)?
-                    .iter()
-                    .fold(0u64, |a, &x| (a << 8) | u64::from(x)),
-            )
-        }
-
-        /// Major type, additional information and argument of the next
-        /// item's head (definite lengths only).
-        fn head(&mut self) -> Option<(u8, u8, u64)> {
-            let byte = *self.take(1)?.first()?;
-            let (major, info) = (byte >> 5, byte & 0x1f);
-            let arg = match info {
-                0..=23 => u64::from(info),
-                24 => self.uint(1)?,
-                25 => self.uint(2)?,
-                26 => self.uint(4)?,
-                27 => self.uint(8)?,
-                _ => return None,
-            };
-            Some((major, info, arg))
-        }
-
-        fn len(&self, arg: u64) -> Option<usize> {
-            usize::try_from(arg)
-                .ok()
-                .filter(|&n| n <= self.b.len() - self.i)
-        }
-
-        /// A text string of `arg` bytes (its head already read).
-        fn str_of(&mut self, arg: u64) -> Option<&'a str> {
-            let n = self.len(arg)?;
-            std::str::from_utf8(self.take(n)?).ok()
-        }
-
-        fn text(&mut self) -> Option<&'a str> {
-            let (major, _, arg) = self.head()?;
-            if major != 3 {
-                return None;
-            }
-            self.str_of(arg)
-        }
-
-        fn scalar(&mut self, depth: usize) -> Option<serde_json::Value> {
-            use serde_json::Value as J;
-            if depth > MAX_DEPTH {
-                return None;
-            }
-            let (major, info, arg) = self.head()?;
-            Some(match major {
-                0 => J::from(arg),
-                1 => J::from(-1 - i64::try_from(arg).ok()?),
-                3 => J::String(self.str_of(arg)?.to_string()),
-                4 => {
-                    let n = self.len(arg)?;
-                    J::Array(
-                        (0..n)
-                            .map(|_| self.scalar(depth + 1))
-                            .collect::<Option<_>>()?,
-                    )
+    /// JSON: a sequence. CBOR: a tag-86 typed array (float64 LE bytes).
+    pub(crate) fn serialize<S: Serializer>(
+        column: &Option<Vec<f64>>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        match column {
+            Some(v) if !s.is_human_readable() => {
+                let mut bytes = vec![0u8; v.len() * 8];
+                for (dst, x) in bytes.chunks_exact_mut(8).zip(v) {
+                    dst.copy_from_slice(&x.to_le_bytes());
                 }
-                5 => {
-                    let n = self.len(arg)?;
-                    let mut m = serde_json::Map::new();
-                    for _ in 0..n {
-                        let k = self.text()?.to_string();
-                        let v = self.scalar(depth + 1)?;
-                        if m.insert(k, v).is_some() {
-                            return None;
-                        }
-                    }
-                    J::Object(m)
-                }
-                7 => match info {
-                    20 => J::Bool(false),
-                    21 => J::Bool(true),
-                    22 => J::Null,
-                    25 => number(f16_to_f64(arg as u16))?,
-                    26 => number(f64::from(f32::from_bits(arg as u32)))?,
-                    27 => number(f64::from_bits(arg))?,
-                    _ => return None,
-                },
-                _ => return None,
-            })
-        }
-
-        fn column(&mut self) -> Option<Option<Vec<f64>>> {
-            let (major, info, tag) = self.head()?;
-            if major == 7 && info == 22 {
-                return Some(None);
+                Required::<ByteString, TAG_F64_LE>(ByteString(bytes)).serialize(s)
             }
-            if major != 6 {
-                return None;
-            }
-            let (major, _, arg) = self.head()?;
-            if major != 2 {
-                return None;
-            }
-            let n = self.len(arg)?;
-            let b = self.take(n)?;
-            fn floats<const W: usize>(b: &[u8], f: impl Fn([u8; W]) -> f64) -> Option<Vec<f64>> {
-                if !b.len().is_multiple_of(W) {
-                    return None;
-                }
-                let mut out = Vec::with_capacity(b.len() / W);
-                out.extend(b.chunks_exact(W).map(|c| {
-                    let mut a = [0u8; W];
-                    a.copy_from_slice(c);
-                    f(a)
-                }));
-                Some(out)
-            }
-            Some(Some(match tag {
-                TAG_F64_LE => floats::<8>(b, f64::from_le_bytes)?,
-                TAG_F64_BE => floats::<8>(b, f64::from_be_bytes)?,
-                TAG_F32_LE => floats::<4>(b, |a| f64::from(f32::from_le_bytes(a)))?,
-                TAG_F32_BE => floats::<4>(b, |a| f64::from(f32::from_be_bytes(a)))?,
-                _ => return None,
-            }))
+            column => column.serialize(s),
         }
     }
 
-    /// A finite number as JSON (the generic path rejects the others, with
-    /// its message).
-    fn number(x: f64) -> Option<serde_json::Value> {
-        serde_json::Number::from_f64(x).map(serde_json::Value::Number)
+    /// JSON: a sequence of numbers (or null). CBOR: null, a float typed
+    /// array (tags 86, 82, 85, 81) or a plain array of numbers.
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<Option<Vec<f64>>, D::Error> {
+        if d.is_human_readable() {
+            return Option::<Vec<f64>>::deserialize(d);
+        }
+        struct OrNull;
+        impl<'de> Visitor<'de> for OrNull {
+            type Value = Option<Vec<f64>>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("an array of numbers, a float typed array or null")
+            }
+            fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+                Ok(None)
+            }
+            fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+                d.deserialize_enum(TAG_ENUM, TAG_VARIANTS, Column).map(Some)
+            }
+        }
+        d.deserialize_option(OrNull)
     }
 
-    /// IEEE 754 half precision (RFC 8949 appendix D).
-    pub(super) fn f16_to_f64(h: u16) -> f64 {
-        let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
-        let exp = i32::from((h >> 10) & 0x1f);
-        let frac = f64::from(h & 0x3ff);
-        match exp {
-            0 => sign * frac * 2f64.powi(-24),
-            31 if frac == 0.0 => sign * f64::INFINITY,
-            31 => f64::NAN,
-            e => sign * (1.0 + frac / 1024.0) * 2f64.powi(e - 15),
-        }
-    }
+    /// ciborium's protocol for tags (what `ciborium::tag::Captured` asks
+    /// for): an enum of this name whose variant says whether the item is
+    /// tagged; the tagged variant is a (tag, item) pair. Asked for here
+    /// rather than through `Captured`, the byte string under the tag is
+    /// converted as it is read, knowing its tag (`Captured` would keep it
+    /// in a `Vec<u8>` first: a copy more per column).
+    const TAG_ENUM: &str = "@@TAG@@";
+    const TAG_VARIANTS: &[&str] = &["@@UNTAGGED@@", "@@TAGGED@@"];
 
-    /// The segment's fields, or `None` when the generic path must decide.
-    pub(super) fn fields(bytes: &[u8]) -> Option<Vec<(String, Field)>> {
-        let mut c = Cursor { b: bytes, i: 0 };
-        let (major, _, arg) = c.head()?;
-        if major != 5 {
-            return None;
+    /// A CBOR column: the enum of ciborium's tag protocol.
+    struct Column;
+
+    impl<'de> Visitor<'de> for Column {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("an array of numbers or a float typed array")
         }
-        let n = c.len(arg)?;
-        let mut out = Vec::with_capacity(n);
-        for _ in 0..n {
-            let k = c.text()?;
-            let f = if COLUMN_FIELDS.contains(&k) {
-                Field::Column(c.column()?)
+        fn visit_enum<A: EnumAccess<'de>>(self, data: A) -> Result<Vec<f64>, A::Error> {
+            let (Tagged(tagged), item) = data.variant()?;
+            if tagged {
+                item.tuple_variant(2, TypedArray)
             } else {
-                Field::Scalar(c.scalar(0)?)
-            };
-            out.push((k.to_string(), f));
+                item.newtype_variant_seed(Plain)
+            }
         }
-        (c.i == bytes.len()).then_some(out)
+    }
+
+    /// Which variant of the tag protocol: tagged or not.
+    struct Tagged(bool);
+
+    impl<'de> Deserialize<'de> for Tagged {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct Variant;
+            impl Visitor<'_> for Variant {
+                type Value = Tagged;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a tag protocol variant")
+                }
+                fn visit_str<E: de::Error>(self, v: &str) -> Result<Tagged, E> {
+                    match v {
+                        "@@TAGGED@@" => Ok(Tagged(true)),
+                        "@@UNTAGGED@@" => Ok(Tagged(false)),
+                        _ => Err(E::unknown_variant(v, TAG_VARIANTS)),
+                    }
+                }
+            }
+            d.deserialize_identifier(Variant)
+        }
+    }
+
+    /// A tagged column: the tag, then the byte string it wraps.
+    struct TypedArray;
+
+    impl<'de> Visitor<'de> for TypedArray {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("a tag and its item")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<f64>, A::Error> {
+            let missing = || de::Error::invalid_length(0, &self);
+            let tag: u64 = seq.next_element()?.ok_or_else(missing)?;
+            seq.next_element_seed(Bytes(tag))?.ok_or_else(missing)
+        }
+    }
+
+    /// The byte string under `tag`, as samples.
+    struct Bytes(u64);
+
+    impl<'de> DeserializeSeed<'de> for Bytes {
+        type Value = Vec<f64>;
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Vec<f64>, D::Error> {
+            d.deserialize_any(self)
+        }
+    }
+
+    impl Visitor<'_> for Bytes {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            write!(f, "a byte string under tag {}", self.0)
+        }
+        fn visit_bytes<E: de::Error>(self, b: &[u8]) -> Result<Vec<f64>, E> {
+            match self.0 {
+                TAG_F64_LE => floats::<8>(b, f64::from_le_bytes),
+                TAG_F64_BE => floats::<8>(b, f64::from_be_bytes),
+                TAG_F32_LE => floats::<4>(b, |a| f64::from(f32::from_le_bytes(a))),
+                TAG_F32_BE => floats::<4>(b, |a| f64::from(f32::from_be_bytes(a))),
+                tag => Err(format!(
+                    "tag {tag} is not a float typed array (RFC 8746 tags 81, 82, 85, 86)"
+                )),
+            }
+            .map_err(E::custom)
+        }
+    }
+
+    /// An untagged column: an array of numbers.
+    struct Plain;
+
+    impl<'de> DeserializeSeed<'de> for Plain {
+        type Value = Vec<f64>;
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Vec<f64>, D::Error> {
+            d.deserialize_any(self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Plain {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("an array of numbers or a float typed array")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<f64>, A::Error> {
+            let n = seq.size_hint().unwrap_or(0).min(MAX_PREALLOC);
+            let mut out = Vec::with_capacity(n);
+            while let Some(Number(x)) = seq.next_element()? {
+                out.push(x);
+            }
+            Ok(out)
+        }
+        fn visit_bytes<E: de::Error>(self, _: &[u8]) -> Result<Vec<f64>, E> {
+            Err(E::custom(
+                "a byte string without a typed-array tag (RFC 8746 tags 81, 82, 85, 86)",
+            ))
+        }
+    }
+
+    /// A byte string, written as one (serde writes a `Vec<u8>` as an
+    /// array of integers).
+    struct ByteString(Vec<u8>);
+
+    impl Serialize for ByteString {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_bytes(&self.0)
+        }
+    }
+
+    /// One element of a plain array: an integer or a float (any width,
+    /// NaN included: the pipeline names the curve when it refuses one).
+    struct Number(f64);
+
+    impl<'de> Deserialize<'de> for Number {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct NumberVisitor;
+            impl Visitor<'_> for NumberVisitor {
+                type Value = Number;
+                fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                    f.write_str("a number")
+                }
+                fn visit_u64<E: de::Error>(self, v: u64) -> Result<Number, E> {
+                    Ok(Number(v as f64))
+                }
+                fn visit_i64<E: de::Error>(self, v: i64) -> Result<Number, E> {
+                    Ok(Number(v as f64))
+                }
+                fn visit_u128<E: de::Error>(self, v: u128) -> Result<Number, E> {
+                    Ok(Number(v as f64))
+                }
+                fn visit_i128<E: de::Error>(self, v: i128) -> Result<Number, E> {
+                    Ok(Number(v as f64))
+                }
+                fn visit_f64<E: de::Error>(self, v: f64) -> Result<Number, E> {
+                    Ok(Number(v))
+                }
+            }
+            d.deserialize_any(NumberVisitor)
+        }
+    }
+
+    /// The `W`-byte floats of a typed array, each converted by `f`.
+    fn floats<const W: usize>(b: &[u8], f: impl Fn([u8; W]) -> f64) -> Result<Vec<f64>, String> {
+        if !b.len().is_multiple_of(W) {
+            return Err(format!(
+                "typed array of {} bytes is not a whole number of {W}-byte floats",
+                b.len()
+            ));
+        }
+        Ok(b.chunks_exact(W)
+            .map(|c| {
+                let mut a = [0u8; W];
+                a.copy_from_slice(c);
+                f(a)
+            })
+            .collect())
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// Serde for a float scalar (`Option<f64>`: calibration, rate, speed,
+/// position), for `#[serde(with)]`.
+pub(super) mod number {
+    use serde::de::{self, Deserializer, Visitor};
+    use serde::{Deserialize, Serializer};
+    use std::fmt;
 
-    /// Both paths, field by field (columns bit for bit).
-    fn same_fields(bytes: &[u8]) {
-        let fast = fast::fields(bytes).expect("fast path takes it");
-        let general = general_fields(bytes).expect("general path takes it");
-        assert_eq!(fast.len(), general.len());
-        for ((k1, f1), (k2, f2)) in fast.iter().zip(&general) {
-            assert_eq!(k1, k2);
-            match (f1, f2) {
-                (Field::Scalar(a), Field::Scalar(b)) => assert_eq!(a, b, "{k1}"),
-                (Field::Column(a), Field::Column(b)) => {
-                    let bits = |c: &Option<Vec<f64>>| {
-                        c.as_ref()
-                            .map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
-                    };
-                    assert_eq!(bits(a), bits(b), "{k1}");
+    /// The number, or null when it is not finite (as serde_json writes
+    /// NaN, so a CBOR NaN does not make the message undecodable either).
+    pub(crate) fn serialize<S: Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match x {
+            Some(x) if x.is_finite() => s.serialize_some(x),
+            _ => s.serialize_none(),
+        }
+    }
+
+    /// JSON: a number or null. CBOR: null, an integer or a finite float.
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        if d.is_human_readable() {
+            return Option::<f64>::deserialize(d);
+        }
+        struct Finite;
+        impl<'de> Visitor<'de> for Finite {
+            type Value = Option<f64>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a finite number or null")
+            }
+            fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+                Ok(None)
+            }
+            fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+                d.deserialize_any(self)
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Self::Value, E> {
+                Ok(Some(v as f64))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Self::Value, E> {
+                Ok(Some(v as f64))
+            }
+            fn visit_u128<E: de::Error>(self, v: u128) -> Result<Self::Value, E> {
+                Ok(Some(v as f64))
+            }
+            fn visit_i128<E: de::Error>(self, v: i128) -> Result<Self::Value, E> {
+                Ok(Some(v as f64))
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Self::Value, E> {
+                if v.is_finite() {
+                    Ok(Some(v))
+                } else {
+                    Err(E::custom(format!("{v} is not a finite number")))
                 }
-                _ => panic!("{k1}: different kinds"),
             }
         }
-    }
-
-    fn entry(k: &str, v: Value) -> (Value, Value) {
-        (Value::Text(k.into()), v)
-    }
-
-    fn write(v: &Value) -> Vec<u8> {
-        let mut out = Vec::new();
-        ciborium::into_writer(v, &mut out).unwrap();
-        out
-    }
-
-    #[test]
-    fn fast_path_equals_general_path() {
-        let xs = [0.0, -1.5e-9, 3.25, f64::MIN_POSITIVE, 1e300, -0.0];
-        let le: Vec<u8> = xs.iter().flat_map(|x| x.to_le_bytes()).collect();
-        let be: Vec<u8> = xs.iter().flat_map(|x| x.to_be_bytes()).collect();
-        let le32: Vec<u8> = xs.iter().flat_map(|&x| (x as f32).to_le_bytes()).collect();
-        let be32: Vec<u8> = xs.iter().flat_map(|&x| (x as f32).to_be_bytes()).collect();
-        let tagged = |t: u64, b: &[u8]| Value::Tag(t, Box::new(Value::Bytes(b.to_vec())));
-        let msg = Value::Map(vec![
-            entry("schema_version", Value::Integer(1.into())),
-            entry("instrument", Value::Text("afm-1 µ".into())),
-            entry("seq", Value::Integer(u64::MAX.into())),
-            entry("offset", Value::Integer((-70_000i64).into())),
-            // ciborium writes these as half, single and double floats.
-            entry("sampling_rate_Hz", Value::Float(1000.0)),
-            entry("speed_m_per_s", Value::Float(0.1f32 as f64)),
-            entry("tip_radius_m", Value::Float(2.5e-6)),
-            entry("tiny", Value::Float(5.960464477539063e-8)),
-            entry("last", Value::Bool(true)),
-            entry("gone", Value::Null),
-            entry(
-                "grid_index",
-                Value::Array(vec![Value::Integer(3.into()), Value::Integer(4.into())]),
-            ),
-            entry(
-                "extra",
-                Value::Map(vec![entry("a", Value::Array(vec![Value::Float(-2.0)]))]),
-            ),
-            entry("time_s", tagged(TAG_F64_LE, &le)),
-            entry("force_N", tagged(TAG_F64_BE, &be)),
-            entry("height_measured_m", tagged(TAG_F32_LE, &le32)),
-            entry("tip_position_m", tagged(TAG_F32_BE, &be32)),
-            entry("deflection_m", Value::Null),
-        ]);
-        same_fields(&write(&msg));
-        let mut seg = SegmentMsg::new("i", "c/1", 2, crate::wire::SegmentKind::Retract, 9);
-        seg.force_N = Some(xs.to_vec());
-        seg.tip_position_m = Some(xs.iter().map(|x| x * 0.5).collect());
-        seg.sampling_rate_Hz = Some(2048.0);
-        seg.spring_constant_N_per_m = Some(0.0412);
-        seg.grid_index = Some([3, 9]);
-        seg.timestamp_ns = Some(1_765_000_000_123_456_789);
-        let bytes = encode_segment(&seg);
-        same_fields(&bytes);
-        assert_eq!(decode_segment(&bytes).unwrap(), seg);
-    }
-
-    /// The direct writer gives the bytes ciborium gives for the same tree.
-    #[test]
-    fn encoder_writes_what_ciborium_writes() {
-        let mut seg = SegmentMsg::new(
-            "inst",
-            "c/2",
-            300,
-            crate::wire::SegmentKind::Approach,
-            70_000,
-        );
-        seg.time_s = Some((0..40).map(|i| i as f64 * 1e-3).collect());
-        seg.force_N = Some((0..40).map(|i| (i as f64).sin() * 1e-9).collect());
-        seg.sampling_rate_Hz = Some(1000.0);
-        seg.tip_radius_m = Some(2.5e-6);
-        let mut entries = Vec::new();
-        let mut scalars = seg.clone();
-        for f in COLUMN_FIELDS {
-            if let Some(c) = scalars.column_mut(f) {
-                *c = None;
-            }
-        }
-        if let Ok(serde_json::Value::Object(map)) = serde_json::to_value(&scalars) {
-            for (k, v) in map {
-                entries.push((Value::Text(k), value_from_json(v)));
-            }
-        }
-        for f in COLUMN_FIELDS {
-            if let Some(c) = seg.column(f) {
-                let bytes = c.iter().flat_map(|x| x.to_le_bytes()).collect();
-                entries.push((
-                    Value::Text(f.to_string()),
-                    Value::Tag(TAG_F64_LE, Box::new(Value::Bytes(bytes))),
-                ));
-            }
-        }
-        assert_eq!(encode_segment(&seg), write(&Value::Map(entries)));
-        let mut heads = Vec::new();
-        for arg in [0, 23, 24, 255, 256, 65535, 65536, u32::MAX as u64, 1 << 40] {
-            heads.clear();
-            write_head(&mut heads, 0, arg);
-            assert_eq!(heads, write(&Value::Integer(arg.into())), "{arg}");
-        }
-    }
-
-    #[test]
-    fn half_floats_decode() {
-        assert_eq!(fast::f16_to_f64(0x3c00), 1.0);
-        assert_eq!(fast::f16_to_f64(0xc000), -2.0);
-        assert_eq!(fast::f16_to_f64(0x7bff), 65504.0);
-        assert_eq!(fast::f16_to_f64(0x0001), 5.960464477539063e-8);
-        assert_eq!(fast::f16_to_f64(0x7c00), f64::INFINITY);
-        assert!(fast::f16_to_f64(0x7e00).is_nan());
-    }
-
-    #[test]
-    fn other_forms_go_to_the_general_path() {
-        let plain = Value::Map(vec![entry(
-            "time_s",
-            Value::Array(vec![Value::Float(1.0), Value::Integer(2.into())]),
-        )]);
-        let b = write(&plain);
-        assert!(fast::fields(&b).is_none());
-        assert!(general_fields(&b).is_ok());
-        // Indefinite-length map with one field.
-        let indefinite = [0xbf, 0x63, b's', b'e', b'q', 0x01, 0xff];
-        assert!(fast::fields(&indefinite).is_none());
-        assert!(general_fields(&indefinite).is_ok());
-        // Trailing bytes, truncation, a non-finite scalar, a column tag of
-        // the wrong kind, an odd typed-array length.
-        let ok = write(&Value::Map(vec![entry("seq", Value::Integer(1.into()))]));
-        assert!(fast::fields(&ok).is_some());
-        let mut trailing = ok.clone();
-        trailing.push(0);
-        assert!(fast::fields(&trailing).is_none());
-        assert!(fast::fields(&ok[..ok.len() - 1]).is_none());
-        let nan = write(&Value::Map(vec![entry("x", Value::Float(f64::NAN))]));
-        assert!(fast::fields(&nan).is_none());
-        assert!(general_fields(&nan).is_err());
-        let wrong = write(&Value::Map(vec![entry(
-            "force_N",
-            Value::Tag(64, Box::new(Value::Bytes(vec![0; 8]))),
-        )]));
-        assert!(fast::fields(&wrong).is_none());
-        assert!(general_fields(&wrong).is_err());
-        let odd = write(&Value::Map(vec![entry(
-            "force_N",
-            Value::Tag(TAG_F64_LE, Box::new(Value::Bytes(vec![0; 12]))),
-        )]));
-        assert!(fast::fields(&odd).is_none());
-        assert!(general_fields(&odd).is_err());
+        d.deserialize_option(Finite)
     }
 }

@@ -173,45 +173,73 @@ pub struct SegmentMsg {
     pub timestamp_ns: Option<u64>,
     /// Sampling rate, Hz.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub sampling_rate_Hz: Option<f64>,
     /// Sample time, s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub time_s: Option<Vec<f64>>,
     /// Measured (sensor) cantilever base height, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub height_measured_m: Option<Vec<f64>>,
     /// Piezo (commanded) height, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub height_piezo_m: Option<Vec<f64>>,
     /// Cantilever deflection, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub deflection_m: Option<Vec<f64>>,
     /// Cantilever deflection, V (needs `sensitivity_m_per_V`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub deflection_V: Option<Vec<f64>>,
     /// Force, N.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub force_N: Option<Vec<f64>>,
     /// Tip position, m (height + deflection), if the instrument computes it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::column")]
+    #[schemars(with = "Option<Vec<f64>>")]
     pub tip_position_m: Option<Vec<f64>>,
     /// Cantilever spring constant, N/m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub spring_constant_N_per_m: Option<f64>,
     /// Deflection sensitivity, m/V.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub sensitivity_m_per_V: Option<f64>,
     /// Tip radius, m (spherical indenters).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub tip_radius_m: Option<f64>,
     /// Piezo speed of this segment, m/s (positive).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub speed_m_per_s: Option<f64>,
     /// Map position x, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub position_x_m: Option<f64>,
     /// Map position y, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
     pub position_y_m: Option<f64>,
     /// Map grid index `[column, row]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -221,8 +249,8 @@ pub struct SegmentMsg {
     pub source: Option<String>,
 }
 
-/// The sample columns of a [`SegmentMsg`], in field order. The CBOR codec
-/// and the checks walk this list.
+/// The sample columns of a [`SegmentMsg`], in field order. The checks walk
+/// this list.
 pub(crate) const COLUMN_FIELDS: [&str; 7] = [
     "time_s",
     "height_measured_m",
@@ -269,53 +297,6 @@ impl SegmentMsg {
             grid_index: None,
             source: None,
         }
-    }
-
-    /// A copy without the sample columns (the CBOR writer's scalars).
-    /// Every field is named, so a new field cannot be forgotten here.
-    pub(crate) fn clone_scalars(&self) -> SegmentMsg {
-        SegmentMsg {
-            schema_version: self.schema_version,
-            instrument: self.instrument.clone(),
-            curve_id: self.curve_id.clone(),
-            curve_index: self.curve_index,
-            segment_index: self.segment_index,
-            kind: self.kind,
-            seq: self.seq,
-            last: self.last,
-            timestamp_ns: self.timestamp_ns,
-            sampling_rate_Hz: self.sampling_rate_Hz,
-            time_s: None,
-            height_measured_m: None,
-            height_piezo_m: None,
-            deflection_m: None,
-            deflection_V: None,
-            force_N: None,
-            tip_position_m: None,
-            spring_constant_N_per_m: self.spring_constant_N_per_m,
-            sensitivity_m_per_V: self.sensitivity_m_per_V,
-            tip_radius_m: self.tip_radius_m,
-            speed_m_per_s: self.speed_m_per_s,
-            position_x_m: self.position_x_m,
-            position_y_m: self.position_y_m,
-            grid_index: self.grid_index,
-            source: self.source.clone(),
-        }
-    }
-
-    /// The column called `name` (`force_N`, `time_s`, …), to change it in
-    /// place; `None` for a name that is not a column.
-    pub fn column_mut(&mut self, name: &str) -> Option<&mut Option<Vec<f64>>> {
-        Some(match name {
-            "time_s" => &mut self.time_s,
-            "height_measured_m" => &mut self.height_measured_m,
-            "height_piezo_m" => &mut self.height_piezo_m,
-            "deflection_m" => &mut self.deflection_m,
-            "deflection_V" => &mut self.deflection_V,
-            "force_N" => &mut self.force_N,
-            "tip_position_m" => &mut self.tip_position_m,
-            _ => return None,
-        })
     }
 
     /// The column called `name`, if present.

@@ -160,7 +160,11 @@ fn bad_messages_get_reasons() {
         .unwrap();
     entries[i].1 = ciborium::Value::Float(f64::NAN);
     let e = SegmentMsg::decode(&enc(value.clone()), WireEncoding::Cbor).unwrap_err();
-    assert!(e.to_string().contains("not a finite number"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("spring_constant_N_per_m: NaN is not a finite number"),
+        "{e}"
+    );
     let entries = value.as_map_mut().unwrap();
     entries[i].1 = ciborium::Value::Float(0.05);
     let dup = entries[0].clone();
@@ -175,7 +179,11 @@ fn bad_messages_get_reasons() {
         .unwrap();
     entries[j].1 = ciborium::Value::Tag(86, Box::new(ciborium::Value::Bytes(vec![0; 12])));
     let e = SegmentMsg::decode(&enc(value.clone()), WireEncoding::Cbor).unwrap_err();
-    assert!(e.to_string().contains("whole number"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("force_N: typed array of 12 bytes is not a whole number"),
+        "{e}"
+    );
     let e = SegmentMsg::decode(&enc(ciborium::Value::Integer(3.into())), WireEncoding::Cbor)
         .unwrap_err();
     assert!(e.to_string().contains("not a map"), "{e}");
@@ -183,6 +191,229 @@ fn bad_messages_get_reasons() {
 
 fn entries_pop(v: &mut ciborium::Value) {
     v.as_map_mut().unwrap().pop();
+}
+
+fn cbor(v: &ciborium::Value) -> Vec<u8> {
+    let mut b = Vec::new();
+    ciborium::into_writer(v, &mut b).unwrap();
+    b
+}
+
+/// The identity fields of a segment, as CBOR map entries.
+fn cbor_identity() -> Vec<(ciborium::Value, ciborium::Value)> {
+    use ciborium::Value;
+    let text = |s: &str| Value::Text(s.into());
+    vec![
+        (text("schema_version"), Value::Integer(1.into())),
+        (text("instrument"), text("py")),
+        (text("curve_id"), text("c")),
+        (text("curve_index"), Value::Integer(0.into())),
+        (text("segment_index"), Value::Integer(0.into())),
+        (text("kind"), text("approach")),
+        (text("seq"), Value::Integer(0.into())),
+    ]
+}
+
+/// Our CBOR read back by ciborium's generic reader (as another library
+/// would read it): the JSON's keys in the same order, every column a
+/// tag-86 byte string of the samples in little endian, the scalars the
+/// JSON's values.
+#[test]
+fn cbor_is_the_json_map_with_typed_array_columns() {
+    use ciborium::Value;
+    let m = sample(40);
+    let json: serde_json::Value = serde_json::from_slice(&m.encode(WireEncoding::Json)).unwrap();
+    let json = json.as_object().unwrap();
+    let value: Value = ciborium::from_reader(&m.encode(WireEncoding::Cbor)[..]).unwrap();
+    let entries = value.as_map().unwrap();
+    let keys: Vec<&str> = entries.iter().map(|(k, _)| k.as_text().unwrap()).collect();
+    assert_eq!(keys, json.keys().map(String::as_str).collect::<Vec<_>>());
+    for (k, v) in entries {
+        let k = k.as_text().unwrap();
+        if let Some(c) = m.column(k) {
+            let Value::Tag(86, inner) = v else {
+                panic!("{k}: {v:?}")
+            };
+            let le: Vec<u8> = c.iter().flat_map(|x| x.to_le_bytes()).collect();
+            assert_eq!(inner.as_bytes(), Some(&le), "{k}");
+        } else {
+            let back: serde_json::Value = v.deserialized().unwrap();
+            assert_eq!(&back, &json[k], "{k}");
+        }
+    }
+}
+
+/// Every accepted form of a column gives the same samples: the four
+/// typed-array tags (bit for bit where the width allows) and plain
+/// arrays of integers and half, single and double floats.
+#[test]
+fn cbor_columns_in_every_form_decode() {
+    use ciborium::Value;
+    let xs = [0.0, -1.5e-9, 3.25, f64::MIN_POSITIVE, 1e300, -0.0];
+    let tagged = |t: u64, b: Vec<u8>| Value::Tag(t, Box::new(Value::Bytes(b)));
+    let decode = |column: Value| {
+        let mut entries = cbor_identity();
+        entries.push((Value::Text("force_N".into()), column));
+        entries.push((
+            Value::Text("tip_position_m".into()),
+            Value::Array(vec![Value::Integer(0.into()); 6]),
+        ));
+        let m = SegmentMsg::decode(&cbor(&Value::Map(entries)), WireEncoding::Cbor)
+            .unwrap_or_else(|e| panic!("{e}"));
+        m.force_N.unwrap()
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let f32s: Vec<f64> = xs.iter().map(|&x| f64::from(x as f32)).collect();
+    let le = tagged(86, xs.iter().flat_map(|x| x.to_le_bytes()).collect());
+    let be = tagged(82, xs.iter().flat_map(|x| x.to_be_bytes()).collect());
+    assert_eq!(bits(&decode(le)), bits(&xs));
+    assert_eq!(bits(&decode(be)), bits(&xs));
+    let le32 = tagged(
+        85,
+        xs.iter().flat_map(|&x| (x as f32).to_le_bytes()).collect(),
+    );
+    let be32 = tagged(
+        81,
+        xs.iter().flat_map(|&x| (x as f32).to_be_bytes()).collect(),
+    );
+    assert_eq!(bits(&decode(le32)), bits(&f32s));
+    assert_eq!(bits(&decode(be32)), bits(&f32s));
+    // ciborium writes each float in its shortest exact form: 1.0 and
+    // 2^-24 as half, 0.1f32 as single, 1e-9 as double.
+    let plain = Value::Array(vec![
+        Value::Integer(3.into()),
+        Value::Integer((-70_000i64).into()),
+        Value::Float(1.0),
+        Value::Float(5.960464477539063e-8),
+        Value::Float(f64::from(0.1f32)),
+        Value::Float(1e-9),
+    ]);
+    let want = [
+        3.0,
+        -70_000.0,
+        1.0,
+        5.960464477539063e-8,
+        f64::from(0.1f32),
+        1e-9,
+    ];
+    assert_eq!(bits(&decode(plain)), bits(&want));
+    // Half floats written by hand: -2, 65504, +inf (a column may hold
+    // non-finite samples; the pipeline refuses them naming the curve).
+    let mut entries = cbor(&Value::Map(cbor_identity()));
+    entries[0] += 2; // two more entries
+    for (key, column) in [
+        (
+            "force_N",
+            &[0x83, 0xf9, 0xc0, 0x00, 0xf9, 0x7b, 0xff, 0xf9, 0x7c, 0x00][..],
+        ),
+        ("tip_position_m", &[0x83, 0, 0, 0][..]),
+    ] {
+        entries.push(0x60 + key.len() as u8);
+        entries.extend_from_slice(key.as_bytes());
+        entries.extend_from_slice(column);
+    }
+    let m = SegmentMsg::decode(&entries, WireEncoding::Cbor).unwrap();
+    assert_eq!(m.force_N, Some(vec![-2.0, 65504.0, f64::INFINITY]));
+    // Indefinite-length map and arrays.
+    let mut indefinite = vec![0xbf];
+    indefinite.extend_from_slice(&entries[1..]);
+    indefinite.push(0xff);
+    assert_eq!(
+        SegmentMsg::decode(&indefinite, WireEncoding::Cbor).unwrap(),
+        m
+    );
+}
+
+#[test]
+fn cbor_float_scalars_take_integers_and_must_be_finite() {
+    use ciborium::Value;
+    let with = |v: Value| {
+        let mut entries = cbor_identity();
+        for (k, c) in [("force_N", 1e-9), ("height_piezo_m", 1e-6)] {
+            entries.push((Value::Text(k.into()), Value::Array(vec![Value::Float(c)])));
+        }
+        entries.push((Value::Text("sampling_rate_Hz".into()), v));
+        SegmentMsg::decode(&cbor(&Value::Map(entries)), WireEncoding::Cbor)
+    };
+    let m = with(Value::Integer(2048.into())).unwrap();
+    assert_eq!(m.sampling_rate_Hz, Some(2048.0));
+    assert_eq!(with(Value::Null).unwrap().sampling_rate_Hz, None);
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let e = with(Value::Float(bad)).unwrap_err().to_string();
+        assert!(
+            e.contains("sampling_rate_Hz") && e.contains("is not a finite number"),
+            "{e}"
+        );
+    }
+    for bad in [
+        Value::Text("2048".into()),
+        Value::Tag(1, Box::new(Value::Float(2.0))),
+    ] {
+        let e = with(bad).unwrap_err().to_string();
+        assert!(
+            e.contains("sampling_rate_Hz") && e.contains("expected a finite number"),
+            "{e}"
+        );
+    }
+    // A non-finite scalar is written as null (as JSON writes it), so the
+    // message still decodes, without it.
+    let mut m = sample(3);
+    m.spring_constant_N_per_m = Some(f64::NAN);
+    for enc in [WireEncoding::Json, WireEncoding::Cbor] {
+        let back = SegmentMsg::decode(&m.encode(enc), enc).unwrap();
+        assert_eq!(back.spring_constant_N_per_m, None, "{enc:?}");
+    }
+}
+
+#[test]
+fn cbor_column_errors_name_the_field_and_the_reason() {
+    use ciborium::Value;
+    let tagged = |t: u64, v: Value| Value::Tag(t, Box::new(v));
+    let cases = [
+        (
+            tagged(86, Value::Bytes(vec![0; 12])),
+            "typed array of 12 bytes is not a whole number of 8-byte floats",
+        ),
+        (
+            tagged(85, Value::Bytes(vec![0; 6])),
+            "typed array of 6 bytes is not a whole number of 4-byte floats",
+        ),
+        (
+            tagged(64, Value::Bytes(vec![0; 8])),
+            "tag 64 is not a float typed array",
+        ),
+        (
+            tagged(86, Value::Array(vec![Value::Float(1.0)])),
+            "expected a byte string under tag 86",
+        ),
+        (
+            Value::Bytes(vec![0; 8]),
+            "a byte string without a typed-array tag",
+        ),
+        (
+            Value::Array(vec![Value::Float(1.0), Value::Text("x".into())]),
+            "expected a number",
+        ),
+        (
+            Value::Array(vec![tagged(86, Value::Bytes(vec![0; 8]))]),
+            "expected a number",
+        ),
+        (Value::Integer(3.into()), "expected an array of numbers"),
+        (Value::Bool(true), "expected an array of numbers"),
+    ];
+    for (column, want) in cases {
+        let mut entries = cbor_identity();
+        entries.push((Value::Text("force_N".into()), column));
+        entries.push((
+            Value::Text("height_piezo_m".into()),
+            Value::Array(vec![Value::Float(0.0)]),
+        ));
+        let e = SegmentMsg::decode(&cbor(&Value::Map(entries)), WireEncoding::Cbor)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("malformed cbor message: force_N"), "{e}");
+        assert!(e.contains(want), "{want}: {e}");
+    }
 }
 
 #[test]
