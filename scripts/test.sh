@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole test suite, as the README gives it: `cargo test --release
+# The whole test suite, as the README gives it: `cargo test --release --no-fail-fast
 # --workspace` (arguments are passed on), then a summary naming every
 # check that was skipped and why, and every ignored test. A test that lacks
 # its data prints `SKIP <test>: <reason>` (afmfit::testing::skip); with
@@ -9,7 +9,7 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
-cargo test --release --workspace "$@" 2>&1 | tee "$log"
+cargo test --release --workspace --no-fail-fast "$@" 2>&1 | tee "$log"
 rc=${PIPESTATUS[0]}
 skips=$(grep -E '^SKIP ' "$log" | sort -u || true)
 ignored=$(grep -E '^test .* \.\.\. ignored' "$log" | sort -u || true)
