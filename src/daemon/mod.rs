@@ -5,7 +5,7 @@
 //! ```text
 //!  zenoh's threads                 afmfit-intake                        afmfit-fit-N (`workers`; 0 = one per core)
 //!  segments subscriber ─▶ [intake] ─▶ log the raw bytes; decode,  ─▶ [fit] ─▶ pipeline::run_curve_keep,
-//!  callback: copy the bytes,          check, assemble, events;                then ResultTicket::complete
+//!  callback: copy the bytes once,     check, assemble, events;                then ResultTicket::complete
 //!  stamp the arrival time             a ResultTicket per job                          │
 //!                                           │                                         ▼
 //!                                           │                  outbox (in the caller's thread): each instrument's
@@ -66,7 +66,7 @@ pub mod work;
 
 pub use config::ServeConfig;
 
-use crate::mcap_log::{LogOptions, LogRecord, LogSender, LogWriter, SchemaSpec};
+use crate::mcap_log::{Bytes, LogOptions, LogRecord, LogSender, LogWriter, SchemaSpec};
 use crate::pipeline::PipelineOptions;
 use crate::wire::{SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
 use assemble::{Assembled, Assembler};
@@ -157,8 +157,20 @@ pub(crate) fn zenoh_message(raw: &str) -> String {
 struct Received {
     key: String,
     encoding: String,
-    payload: Vec<u8>,
+    /// The payload, copied out of zenoh's buffers once; the log record and
+    /// the decoder share it.
+    payload: Bytes,
     received_ns: u64,
+}
+
+/// `payload` in a [`Bytes`] of its own, with one copy: a contiguous
+/// payload is copied out of zenoh's buffer, a fragmented one is gathered
+/// into a new buffer, which is kept.
+fn own_payload(payload: &zenoh::bytes::ZBytes) -> Bytes {
+    match payload.to_bytes() {
+        std::borrow::Cow::Borrowed(b) => Bytes::copy_from_slice(b),
+        std::borrow::Cow::Owned(v) => Bytes::from(v),
+    }
 }
 
 /// Keys of one fitter.
@@ -259,14 +271,7 @@ impl Shared {
         self.outbox.event(self, ev);
     }
 
-    fn log(
-        &self,
-        topic: String,
-        encoding: &str,
-        schema: Option<&str>,
-        time_ns: u64,
-        data: Vec<u8>,
-    ) {
+    fn log(&self, topic: String, encoding: &str, schema: Option<&str>, time_ns: u64, data: Bytes) {
         if let Some(log) = &self.log {
             let rec = LogRecord::Message {
                 topic,
@@ -452,7 +457,7 @@ impl Daemon {
             session
                 .declare_subscriber(keys.segments_all())
                 .callback(move |sample| {
-                    let payload = sample.payload().to_bytes().into_owned();
+                    let payload = own_payload(sample.payload());
                     let rec = Received {
                         key: sample.key_expr().as_str().to_string(),
                         encoding: sample.encoding().to_string(),
@@ -830,7 +835,7 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
             &mcap_encoding,
             schema,
             r.received_ns,
-            r.payload.clone(),
+            r.payload.clone(), // a handle: the bytes are shared, not copied
         );
         // 2. Decode and check.
         let Some(enc) = enc else {

@@ -22,6 +22,7 @@ use super::status::{Counter, Status};
 use super::work::{Done, FitOut};
 use super::{now_ns, Shared};
 use crate::fit::Status as FitStatus;
+use crate::mcap_log::Bytes;
 use crate::wire::{EventMsg, Stage};
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex};
@@ -60,7 +61,8 @@ pub(super) struct Outbox {
 /// A message for the publisher thread.
 struct Outgoing {
     key: String,
-    bytes: Vec<u8>,
+    /// Shared with the log record (zenoh takes `Bytes` without a copy).
+    bytes: Bytes,
     /// For fit messages: arrival of the segment that completed the input,
     /// ns since the Unix epoch (the latency is measured when it is sent).
     received_ns: Option<u64>,
@@ -208,7 +210,8 @@ impl Outbox {
         }
     }
 
-    /// Logs `bytes` and queues them for zenoh on `key`.
+    /// Logs `bytes` and queues them for zenoh on `key` (the log and
+    /// zenoh share one buffer).
     fn put(
         &self,
         shared: &Shared,
@@ -218,6 +221,7 @@ impl Outbox {
         time_ns: u64,
         received_ns: Option<u64>,
     ) {
+        let bytes = Bytes::from(bytes);
         shared.log(
             format!("/{key}"),
             "json",

@@ -13,7 +13,9 @@
 //!
 //! - **Raw segments byte for byte.** A [`LogRecord::Message`] is written with
 //!   exactly the bytes and message encoding it was given; nothing is decoded
-//!   or re-encoded on the way.
+//!   or re-encoded on the way. Its payload is a [`Bytes`] (shared, reference
+//!   counted): a producer that also needs the bytes (the daemon decodes a
+//!   segment, publishes a result) keeps a clone of the handle, not a copy.
 //! - **Bounded memory.** Producers talk to the writer through a
 //!   [`std::sync::mpsc::sync_channel`] of `queue_capacity` records; a full
 //!   queue blocks [`LogWriter::send`] or hands the record back from
@@ -55,7 +57,7 @@
 //!     log_time_ns: 1,
 //!     publish_time_ns: 1,
 //!     sequence: 0,
-//!     data: br#"{"kind":"start"}"#.to_vec(),
+//!     data: br#"{"kind":"start"}"#.to_vec().into(),
 //! })?;
 //! println!("recovered {} files, wrote {:?}", recovered.len(), log.close()?);
 //! # Ok(()) }
@@ -70,6 +72,10 @@ pub mod reader;
 pub mod recover;
 pub mod writer;
 
+/// The payload type of [`LogRecord::Message`] (the `bytes` crate's, as
+/// zenoh takes it): `Vec<u8>` and `&'static [u8]` convert into it without a
+/// copy.
+pub use bytes::Bytes;
 pub use reader::{
     for_each_item, is_finished, read_messages, summarize, ChannelSummary, LogSummary, LoggedItem,
     LoggedMessage, MetadataList,
@@ -110,8 +116,9 @@ pub enum LogRecord {
         publish_time_ns: u64,
         /// Free-form sequence number (e.g. the sender's counter).
         sequence: u32,
-        /// The payload, exactly as received.
-        data: Vec<u8>,
+        /// The payload, exactly as received (shared, not copied: see
+        /// [`Bytes`]).
+        data: Bytes,
     },
     /// A metadata record (e.g. name `"afmfit.run"` with config and versions).
     ///

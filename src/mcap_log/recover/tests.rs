@@ -48,7 +48,7 @@ fn finished_file(dir: &Path, n: u32) -> (PathBuf, Vec<Vec<u8>>) {
             log_time_ns: u64::from(i),
             publish_time_ns: u64::from(i),
             sequence: i,
-            data,
+            data: data.into(),
         })
         .unwrap();
         if i % 50 == 49 {

@@ -76,7 +76,7 @@ fn message(i: u32, schema: &Arc<SchemaSpec>) -> LogRecord {
         log_time_ns: t,
         publish_time_ns: t - 500,
         sequence: i,
-        data,
+        data: data.into(),
     }
 }
 
@@ -100,7 +100,7 @@ fn opts(dir: &Path) -> LogOptions {
 
 fn data_of(rec: &LogRecord) -> &[u8] {
     match rec {
-        LogRecord::Message { data, .. } => data,
+        LogRecord::Message { data, .. } => &data[..],
         LogRecord::Metadata { .. } => &[],
     }
 }
@@ -168,7 +168,7 @@ fn round_trip() {
         assert_eq!(g.log_time_ns, *log_time_ns);
         assert_eq!(g.publish_time_ns, *publish_time_ns);
         assert_eq!(g.sequence, *sequence);
-        assert_eq!(&g.data, data, "payload of message {sequence}");
+        assert_eq!(g.data, data[..], "payload of message {sequence}");
     }
 
     let sum = summarize(&files[0]).unwrap();
