@@ -631,3 +631,41 @@ fn messages_are_for_people() {
         "no log file left by a fitter that could not start"
     );
 }
+
+/// `--log-compression` takes none, lz4 or zstd (over the file's
+/// `log_compression`), and refuses anything else naming the flag.
+#[test]
+fn serve_log_compression_flag() {
+    let dir = tempfile::tempdir().expect("dir");
+    let file = dir.path().join("fitter.toml");
+    std::fs::write(&file, "log_compression = \"none\"\n").expect("write");
+    let config = |args: &[&str]| {
+        let out = afmfit()
+            .args(["serve", "--print-config"])
+            .args(args)
+            .output()
+            .expect("runs");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, toml, _) = config(&[]);
+    assert!(ok && toml.contains("log_compression = \"zstd\""), "{toml}");
+    let path = file.to_str().expect("utf-8 path");
+    let (ok, toml, _) = config(&["-c", path]);
+    assert!(ok && toml.contains("log_compression = \"none\""), "{toml}");
+    let (ok, toml, _) = config(&["-c", path, "--log-compression", "lz4"]);
+    assert!(ok && toml.contains("log_compression = \"lz4\""), "{toml}");
+    let (ok, _, err) = config(&["--log-compression", "gzip"]);
+    assert!(!ok, "gzip accepted");
+    assert!(
+        err.contains("--log-compression") && err.contains("lz4"),
+        "{err}"
+    );
+    std::fs::write(&file, "log_compression = \"gzip\"\n").expect("write");
+    let (ok, _, err) = config(&["-c", path]);
+    assert!(!ok, "gzip accepted in the file");
+    assert!(err.contains("log_compression = \"gzip\""), "{err}");
+}

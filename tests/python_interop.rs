@@ -10,21 +10,9 @@ use std::process::Command;
 #[test]
 fn python_interop() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let venv = root.join("target").join("venv-interop");
-    let require = std::env::var("AFMFIT_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
-    let env_ok = Command::new("bash")
-        .arg(root.join("scripts/python_env.sh"))
-        .arg(&venv)
-        .status()
-        .is_ok_and(|s| s.success());
-    if !env_ok {
-        assert!(!require, "scripts/python_env.sh failed");
-        afmfit::testing::skip(
-            "python_interop",
-            "no Python venv (scripts/python_env.sh could not make target/venv-interop)",
-        );
+    let Some(venv) = super::util::python_venv("python_interop") else {
         return;
-    }
+    };
     let out = Command::new(venv.join("bin/python"))
         .arg(root.join("tests/python/interop.py"))
         .arg("--afmfit")

@@ -649,3 +649,127 @@ fn bad_samples_and_a_vanishing_log_directory() {
         );
     });
 }
+
+/// The log's chunk compression is a choice: a fitter logging with each of
+/// `none`, `lz4` and `zstd` writes files whose chunks say so, and both the
+/// crate's reader and Python's `mcap` (where the interop venv can be made)
+/// read every segment back byte for byte.
+#[test]
+fn log_compression_none_lz4_zstd_is_read_back_here_and_in_python() {
+    use afmfit::mcap_log::LogCompression;
+    let dir = tempfile::tempdir().unwrap();
+    let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 3);
+    let topic = "/afm/lc/segments";
+    let python = super::util::python_venv("log_compression (Python reader)");
+    let rt = runtime();
+    for compression in LogCompression::ALL {
+        let name = compression.name();
+        let port = free_port();
+        let cfg = ServeConfig {
+            log_compression: compression,
+            ..config(port, &dir.path().join(name), &format!("lc-{name}"))
+        };
+        let models = cfg.pipeline.fits.len();
+        let (sent, files) = rt.block_on(async {
+            let daemon = Daemon::start(cfg).await.unwrap();
+            let client = connected(port, T).await;
+            let fits = client.fits("lc").await.unwrap();
+            let p = cbor_publisher(&client, "lc", T).await;
+            let mut sent = Vec::new();
+            let mut seq = 0;
+            for i in 0..3 {
+                for m in SegmentMsg::from_curve(&curve, "lc", &format!("c{i}"), seq) {
+                    seq = m.seq + 1;
+                    let bytes = m.encode(WireEncoding::Cbor);
+                    p.send_raw(bytes.clone(), WireEncoding::Cbor.mime())
+                        .await
+                        .unwrap();
+                    sent.push(bytes);
+                }
+            }
+            let (finals, _) = collect_finals(&fits, 3 * models).await;
+            assert_eq!(finals.len(), 3 * models, "{name}: every curve fitted");
+            assert!(finals.iter().all(|f| f.result.is_ok()), "{name}");
+            client.close().await;
+            (sent, daemon.stop().await.unwrap().log_files)
+        });
+        assert_eq!(files.len(), 1, "{name}: {files:?}");
+        let file = &files[0];
+        // The chunks are compressed as asked (the MCAP summary's chunk
+        // indexes name it; "" is none).
+        let bytes = std::fs::read(file).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(!summary.chunk_indexes.is_empty(), "{name}: chunked");
+        let want = if compression == LogCompression::None {
+            ""
+        } else {
+            name
+        };
+        for c in &summary.chunk_indexes {
+            assert_eq!(c.compression, want, "{name}: chunk compression");
+        }
+        // The crate's reader: every segment, byte for byte, and the fits.
+        let (messages, metadata, stopped) = read_messages(file).unwrap();
+        assert_eq!(stopped, None, "{name}");
+        let logged: Vec<&[u8]> = messages
+            .iter()
+            .filter(|m| m.topic == topic)
+            .map(|m| &m.data[..])
+            .collect();
+        assert_eq!(logged.len(), sent.len(), "{name}: every segment logged");
+        assert!(
+            logged.iter().zip(&sent).all(|(l, s)| *l == &s[..]),
+            "{name}: segments byte for byte"
+        );
+        let logged_fits = messages
+            .iter()
+            .filter(|m| m.topic.starts_with("/afm/lc/fits/"))
+            .count();
+        assert!(logged_fits >= 3 * models, "{name}: {logged_fits} fits");
+        assert!(metadata.iter().any(|(n, _)| n == "afmfit"), "{name}");
+        // Python's reader, where the venv is there.
+        if let Some(venv) = &python {
+            let out_path = dir.path().join(format!("{name}.py.bin"));
+            let out = std::process::Command::new(venv.join("bin/python"))
+                .arg("-c")
+                .arg(PY_SEGMENTS)
+                .arg(file)
+                .arg(topic)
+                .arg(&out_path)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{name}: Python mcap: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let said = String::from_utf8_lossy(&out.stdout);
+            assert_eq!(
+                said.trim(),
+                format!("{want} {}", sent.len()).trim(),
+                "{name}: Python sees the chunk compression and every segment"
+            );
+            assert_eq!(
+                std::fs::read(&out_path).unwrap(),
+                sent.concat(),
+                "{name}: Python reads the segments byte for byte"
+            );
+        }
+    }
+}
+
+/// Python: prints the chunk compressions and the number of messages on
+/// `argv[2]` in `argv[1]`, and writes their payloads, concatenated, to
+/// `argv[3]`.
+const PY_SEGMENTS: &str = r#"
+import sys
+from mcap.reader import make_reader
+path, topic, out = sys.argv[1], sys.argv[2], sys.argv[3]
+with open(path, "rb") as f:
+    r = make_reader(f)
+    comps = sorted({c.compression for c in r.get_summary().chunk_indexes})
+    data = [m.data for _, _, m in r.iter_messages(topics=[topic], log_time_order=False)]
+with open(out, "wb") as o:
+    o.write(b"".join(data))
+print(",".join(comps), len(data))
+"#;

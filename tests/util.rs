@@ -1,6 +1,7 @@
 //! Shared helpers: where the shipped and the shared data live.
 
 use std::path::PathBuf;
+use std::sync::OnceLock;
 
 /// Data shipped in the repository (`tests/data`).
 pub fn shipped(name: &str) -> PathBuf {
@@ -122,4 +123,33 @@ pub fn fitter_config(
         log_dir: log_dir.to_path_buf(),
         ..afmfit::daemon::ServeConfig::default()
     }
+}
+
+/// The Python venv of the interoperability checks
+/// (`target/venv-interop`, made or brought up to date by
+/// `scripts/python_env.sh` with `tests/python/requirements.txt`, once per
+/// test run), or `None` with a printed reason when it cannot be made
+/// (no python3, no network). With `AFMFIT_REQUIRE_PYTHON=1` (CI) that is
+/// a failure instead.
+pub fn python_venv(test: &str) -> Option<PathBuf> {
+    static MADE: OnceLock<bool> = OnceLock::new();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let venv = root.join("target").join("venv-interop");
+    let ok = *MADE.get_or_init(|| {
+        std::process::Command::new("bash")
+            .arg(root.join("scripts/python_env.sh"))
+            .arg(&venv)
+            .status()
+            .is_ok_and(|s| s.success())
+    });
+    if ok {
+        return Some(venv);
+    }
+    let require = std::env::var("AFMFIT_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
+    assert!(!require, "scripts/python_env.sh failed");
+    afmfit::testing::skip(
+        test,
+        "no Python venv (scripts/python_env.sh could not make target/venv-interop)",
+    );
+    None
 }

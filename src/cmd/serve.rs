@@ -1,6 +1,7 @@
 //! `afmfit serve`: runs the daemon until SIGINT/SIGTERM.
 
 use afmfit::daemon::{Daemon, ServeConfig};
+use afmfit::mcap_log::LogCompression;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 
@@ -29,6 +30,11 @@ pub struct ServeArgs {
     /// Do not write an MCAP log.
     #[arg(long)]
     pub no_log: bool,
+    /// Compression of the MCAP log's chunks: none (largest files, no
+    /// compression work), lz4 (fast) or zstd (smallest) [default: zstd].
+    #[arg(long, value_name = "none|lz4|zstd",
+          value_parser = clap::builder::PossibleValuesParser::new(LogCompression::NAMES))]
+    pub log_compression: Option<String>,
     /// Fitting threads [default: one per core].
     #[arg(long)]
     pub workers: Option<usize>,
@@ -84,6 +90,11 @@ pub fn config(a: &ServeArgs, pipeline_given: bool) -> Result<ServeConfig> {
     }
     if a.no_log {
         c.log_enabled = false;
+    }
+    if let Some(name) = &a.log_compression {
+        c.log_compression = name
+            .parse()
+            .with_context(|| format!("--log-compression {name}"))?;
     }
     if let Some(w) = a.workers {
         c.workers = w;

@@ -6,6 +6,7 @@
 //! listen = ["tcp/127.0.0.1:7447"]
 //! connect = []
 //! log_dir = "afmfit-logs"
+//! log_compression = "zstd"           # or "lz4", "none"
 //!
 //! [zenoh_set]                        # any zenoh config key, value in JSON5
 //! "scouting/gossip/enabled" = "false"
@@ -20,6 +21,7 @@
 //! ```
 
 use super::status::Counter;
+use crate::mcap_log::LogCompression;
 use crate::pipeline::PipelineOptions;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -57,6 +59,9 @@ pub struct ServeConfig {
     pub log_max_file_bytes: u64,
     /// Rotate the log after this many seconds; default 3,600.
     pub log_max_file_age_s: f64,
+    /// Compression of the log's chunks: `none`, `lz4` or `zstd` (default;
+    /// TOML `log_compression = "lz4"`, flag `--log-compression lz4`).
+    pub log_compression: LogCompression,
     /// Fitting threads; 0 = one per core (default).
     pub workers: usize,
     /// The daemon's queues: each one's bound and what it does when full
@@ -111,6 +116,7 @@ impl Default for ServeConfig {
             log_enabled: true,
             log_max_file_bytes: 512 << 20,
             log_max_file_age_s: 3600.0,
+            log_compression: LogCompression::Zstd,
             workers: 0,
             queues: Queues::default(),
             max_message_bytes: 64 << 20,
@@ -372,6 +378,8 @@ struct ServeConfigFile {
     log_enabled: bool,
     log_max_file_bytes: u64,
     log_max_file_age_s: f64,
+    #[serde(deserialize_with = "log_compression_setting")]
+    log_compression: LogCompression,
     workers: usize,
     intake_queue: usize,
     fit_queue: usize,
@@ -384,6 +392,20 @@ struct ServeConfigFile {
     approach_results: bool,
     allow_config_changes: bool,
     pipeline: PipelineOptions,
+}
+
+/// `log_compression` as TOML gives it, refused with the key's name.
+fn log_compression_setting<'de, D>(d: D) -> Result<LogCompression, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    let name = String::deserialize(d)?;
+    name.parse().map_err(|_| {
+        serde::de::Error::custom(format!(
+            "log_compression = {name:?}: use one of {}",
+            LogCompression::NAMES.join(", ")
+        ))
+    })
 }
 
 impl Default for ServeConfigFile {
@@ -406,6 +428,7 @@ impl From<ServeConfig> for ServeConfigFile {
             log_enabled,
             log_max_file_bytes,
             log_max_file_age_s,
+            log_compression,
             workers,
             queues,
             max_message_bytes,
@@ -429,6 +452,7 @@ impl From<ServeConfig> for ServeConfigFile {
             log_enabled,
             log_max_file_bytes,
             log_max_file_age_s,
+            log_compression,
             workers,
             intake_queue: queues.intake.bound,
             fit_queue: queues.fit.bound,
@@ -459,6 +483,7 @@ impl From<ServeConfigFile> for ServeConfig {
             log_enabled,
             log_max_file_bytes,
             log_max_file_age_s,
+            log_compression,
             workers,
             intake_queue,
             fit_queue,
@@ -488,6 +513,7 @@ impl From<ServeConfigFile> for ServeConfig {
             log_enabled,
             log_max_file_bytes,
             log_max_file_age_s,
+            log_compression,
             workers,
             queues,
             max_message_bytes,
@@ -771,6 +797,31 @@ mod tests {
                     let c = format!("`{}`", c.name());
                     assert!(row.contains(&c), "{doc}, {name}: {c} in {row}");
                 }
+            }
+        }
+    }
+
+    /// `log_compression` takes none, lz4 or zstd (default), and names
+    /// itself when refused.
+    #[test]
+    fn log_compression_is_a_named_choice() {
+        assert_eq!(ServeConfig::default().log_compression, LogCompression::Zstd);
+        for (name, want) in LogCompression::NAMES.into_iter().zip(LogCompression::ALL) {
+            let c = ServeConfig::from_toml(&format!("log_compression = {name:?}")).unwrap();
+            assert_eq!(c.log_compression, want);
+            let text = toml::to_string(&c).unwrap();
+            assert!(
+                text.contains(&format!("log_compression = {name:?}")),
+                "{text}"
+            );
+        }
+        for bad in ["\"gzip\"", "\"ZSTD\"", "3"] {
+            let e = ServeConfig::from_toml(&format!("log_compression = {bad}"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("log_compression"), "{bad}: {e}");
+            if bad != "3" {
+                assert!(e.contains("none, lz4, zstd"), "{bad}: {e}");
             }
         }
     }

@@ -357,6 +357,7 @@ impl Daemon {
                 max_file_age: Duration::from_secs_f64(config.log_max_file_age_s.max(1.0)),
                 library: format!("afmfit {}", env!("CARGO_PKG_VERSION")),
                 queue_capacity: config.queues.log.bound.max(1),
+                compression: config.log_compression,
                 ..LogOptions::default()
             });
             match w {

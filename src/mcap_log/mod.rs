@@ -37,7 +37,8 @@
 //!
 //! Files are named `<dir>/<prefix>-<YYYYMMDDTHHMMSSZ>-<nnnn>.mcap` (UTC time
 //! the file was opened, `nnnn` a per-writer counter) and are never
-//! overwritten. Each file is zstd-compressed, carries every channel seen so
+//! overwritten. Each file's chunks are compressed as
+//! [`LogOptions::compression`] says (zstd by default, or lz4, or none), carries every channel seen so
 //! far and repeats the latest [`LogRecord::Metadata`] record of every name at
 //! its start. Recovery writes `<stem>.recovered.mcap` and renames the torn
 //! original to `<name>.mcap.unfinished`.
@@ -81,7 +82,10 @@ pub use reader::{
     LoggedMessage, MetadataList,
 };
 pub use recover::{recover_dir, recover_file, RecoveryReport};
-pub use writer::{utc_from_ns, LogOptions, LogSender, LogStatus, LogWriter, TrySendError};
+pub use writer::{
+    utc_from_ns, LogCompression, LogOptions, LogSender, LogStatus, LogWriter, TrySendError,
+    UnknownCompression,
+};
 
 /// A schema attached to a channel (e.g. name `"afmfit.Segment"`, encoding
 /// `"jsonschema"`, data = the JSON Schema bytes).

@@ -5,7 +5,8 @@
 //! # Threads and queue
 //!
 //! All writes go through one thread ("afmfit-mcap-log") so that the MCAP
-//! writer (blocking file I/O and zstd compression) never runs on a zenoh or
+//! writer (blocking file I/O and chunk compression, see
+//! [`LogOptions::compression`]) never runs on a zenoh or
 //! tokio thread and records keep their order. Producers hold a
 //! [`LogSender`] on a [`std::sync::mpsc::sync_channel`] of
 //! [`LogOptions::queue_capacity`] records: the bound is what keeps memory
@@ -71,6 +72,7 @@ use super::recover::{recover_dir, RecoveryReport};
 use super::{LogError, LogRecord};
 
 mod channels;
+mod compression;
 mod counting_file;
 mod naming;
 mod state;
@@ -80,6 +82,7 @@ mod time_format;
 #[cfg(test)]
 mod tests;
 
+pub use compression::{LogCompression, UnknownCompression};
 use state::State;
 pub use time_format::utc_from_ns;
 
@@ -101,13 +104,15 @@ pub struct LogOptions {
     pub flush_interval: Duration,
     /// Capacity of the bounded queue, records (at least 1). Default 4096.
     pub queue_capacity: usize,
-    /// Target chunk size, bytes uncompressed (zstd-compressed chunks).
-    /// Default 1 MiB.
+    /// Target chunk size, bytes uncompressed. Default 1 MiB.
     pub chunk_size: u64,
+    /// Compression of the chunks. Default [`LogCompression::Zstd`].
+    pub compression: LogCompression,
     /// Library string in the MCAP header, e.g. `"afmfit 0.1.0"`.
     /// Default `"afmfit"`.
     pub library: String,
-    /// zstd level of the chunks; negative levels are zstd's fast levels
+    /// zstd level of the chunks (with [`LogCompression::Zstd`]; the other
+    /// choices have no level); negative levels are zstd's fast levels
     /// (no entropy coding of literals). Default −3: raw float samples
     /// barely compress at any level, and the writer thread shares the
     /// cores with the fits (measured: at level 1 it was the busiest thread
@@ -125,6 +130,7 @@ impl Default for LogOptions {
             flush_interval: Duration::from_secs(1),
             queue_capacity: 4096,
             chunk_size: 1024 * 1024,
+            compression: LogCompression::Zstd,
             library: "afmfit".to_owned(),
             compression_level: -3,
         }

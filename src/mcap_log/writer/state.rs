@@ -11,14 +11,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
 use mcap::records::{MessageHeader, Metadata};
-use mcap::{Compression, WriteOptions};
+use mcap::WriteOptions;
 
 use super::super::{LogError, LogRecord, SchemaSpec};
 use super::channels::{channel_id, register, ChannelKey, ChannelSlot};
 use super::counting_file::CountingFile;
 use super::naming::create_unique_file;
 use super::sync::{sync_and_record, SyncJob, Syncer};
-use super::{Command, LogOptions, Shared};
+use super::{Command, LogCompression, LogOptions, Shared};
 
 /// How often the thread tries to open a new file after an error.
 const RETRY_INTERVAL: Duration = Duration::from_secs(1);
@@ -356,12 +356,18 @@ impl State {
             shared_len: Arc::clone(&bytes),
         };
         let mcap_err = |err| LogError::mcap("cannot write MCAP data to", path, err);
-        let mut writer = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .chunk_size(Some(self.opts.chunk_size.max(1)))
+        let compression = self.opts.compression;
+        let level = match compression {
             // The mcap crate takes the level as u32 and hands it to zstd as
             // `level as i32`: the round trip keeps negative levels.
-            .compression_level(self.opts.compression_level as u32)
+            LogCompression::Zstd => self.opts.compression_level as u32,
+            // lz4's default (fast, not HC); no level without compression.
+            LogCompression::Lz4 | LogCompression::None => 0,
+        };
+        let mut writer = WriteOptions::new()
+            .compression(compression.mcap())
+            .chunk_size(Some(self.opts.chunk_size.max(1)))
+            .compression_level(level)
             .profile("")
             .library(self.opts.library.clone())
             // Compress on this thread only: one writer thread by design, and
