@@ -265,8 +265,10 @@ pub struct Queues {
     /// is dropped before it is logged.
     pub intake: QueuePolicy,
     /// The intake (raw segments) and the outbox (results and events) →
-    /// the log writer thread (`afmfit-mcap-log`): 4,096 records. Full:
-    /// **block**, the sender waits (a slow disk becomes backpressure).
+    /// the log writer thread (`afmfit-mcap-log`): 4,096 records (the
+    /// bound counts single records; the thread takes what is queued in
+    /// batches of up to 256). Full: **block**, the sender waits (a slow
+    /// disk becomes backpressure).
     pub log: QueuePolicy,
     /// The intake → the fitting threads (`afmfit-fit-N`): 1,024 curves
     /// (`fit_queue`). Full: **shed oldest**, approach previews first, then

@@ -27,7 +27,7 @@
 //! | queue | producers → consumer | bound | when full |
 //! |---|---|---|---|
 //! | intake | the segments subscriber callback (zenoh's threads) → `afmfit-intake` | `intake_queue` = 8,192 segments | **block**: the callback waits (backpressure), counted in `intake_backpressure`, reported by a `backpressure` event |
-//! | log | `afmfit-intake` (raw segments), the outbox (results, events) → `afmfit-mcap-log` | 4,096 records | **block**: the sender waits |
+//! | log | `afmfit-intake` (raw segments), the outbox (results, events) → `afmfit-mcap-log` (takes what is queued, up to 256 records a batch) | 4,096 records | **block**: the sender waits |
 //! | fit | `afmfit-intake` → `afmfit-fit-N` | `fit_queue` = 1,024 curves | **shed oldest**: previews first, each answered `shed`, counted in `curves_shed`, reported by an `overload` event |
 //! | publish | the outbox (results and events, from the fitting threads, the intake and the tasks) → `afmfit-publish` | `publish_queue_bytes` = 256 MiB | **drop newest**: not sent, counted in `publish_dropped` (already logged) |
 //! | config patches | the `config/set` subscriber callback → the applier task | 16 patches | **drop newest**: refused with a `config_rejected` event |

@@ -14,12 +14,18 @@
 //! blocks while the queue is full; [`LogSender::try_send`] returns the record
 //! instead, so the caller can count an overload.
 //!
+//! The thread takes records in batches: after a blocking receive it takes
+//! what is already queued, up to 256 commands, writes them in order, then
+//! updates [`LogStatus`] and checks the flush interval once (the status's
+//! counts may lag by one batch). The bound still counts single records: a
+//! batch is only what the thread takes off the queue at once.
+//!
 //! # Flushing
 //!
 //! The thread calls `mcap::Writer::flush` (closes the open chunk, flushes the
 //! buffers to the OS) at least every [`LogOptions::flush_interval`]: after a
-//! message when the interval has passed, and on a timer (`recv_timeout`)
-//! when no record arrives. A killed process therefore loses at most the
+//! batch of records when the interval has passed, and on a timer
+//! (`recv_timeout`) when no record arrives. A killed process therefore loses at most the
 //! records of the last interval; [`super::recover_dir`] restores the rest.
 //!
 //! # Rotation
@@ -27,8 +33,8 @@
 //! A file is finished and the next one started when it reaches
 //! [`LogOptions::max_file_bytes`] bytes (bytes handed to the file, checked
 //! after each message; the open chunk counts once it is closed) or is older
-//! than [`LogOptions::max_file_age`] (checked per message and on the timer,
-//! the timer only rotating files that hold messages). A rotated file's
+//! than [`LogOptions::max_file_age`] (checked per batch of records and on the
+//! timer, the timer only rotating files that hold messages). A rotated file's
 //! fsync runs on a second thread ("afmfit-mcap-sync"), so the writer goes
 //! on with the next file at once; the file is listed as finished once it
 //! is synced. At a close, every file is synced before `close` returns. The next file is

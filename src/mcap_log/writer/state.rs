@@ -24,6 +24,12 @@ use super::{Command, LogCompression, LogOptions, Shared};
 const RETRY_INTERVAL: Duration = Duration::from_secs(1);
 /// Buffer between the MCAP writer and the file, bytes.
 const FILE_BUFFER_BYTES: usize = 64 * 1024;
+/// Commands handled per batch at most: after a blocking receive the thread
+/// takes up to this many, counting the first, of those already queued
+/// (without waiting for more), writes them, then updates the status and
+/// checks the flush interval once. Bounds how long the status lags behind
+/// under a steady load; the queue's bound is unchanged (records).
+pub(super) const MAX_BATCH: usize = 256;
 
 /// The file being written.
 pub(super) struct OpenFile {
@@ -62,6 +68,9 @@ pub(super) struct State {
     closed_bytes: u64,
     /// Syncs rotated files off this thread.
     syncer: Syncer,
+    /// Messages written since [`State::commit_status`] last added them to
+    /// the status (the status is updated once per batch).
+    pending_written: u64,
     /// Recovery of the directory's unfinished files failed at start (e.g.
     /// the disk was full): tried again before the next file is opened.
     pub(super) pending_recovery: bool,
@@ -80,6 +89,7 @@ impl State {
             retry_at: None,
             failing: false,
             closed_bytes: 0,
+            pending_written: 0,
             pending_recovery: false,
         }
     }
@@ -89,26 +99,22 @@ impl State {
         loop {
             let timeout = self.next_timeout(Instant::now());
             match rx.recv_timeout(timeout) {
-                Ok(Command::Record(rec)) => {
-                    self.shared.queued.fetch_sub(1, Ordering::Relaxed);
-                    self.handle_record(rec);
+                Ok(first) => {
+                    if self.batch(first, &rx) {
+                        break;
+                    }
                 }
-                Ok(Command::Flush(reply)) => {
-                    self.flush_now();
-                    // The caller may have given up waiting; nothing to do then.
-                    let _ = reply.send(());
-                }
-                Ok(Command::Close) => break,
                 Err(RecvTimeoutError::Timeout) => self.tick(),
                 Err(RecvTimeoutError::Disconnected) => break,
             }
         }
         // Drain what was queued before the close, but do not wait for more.
+        let now = Instant::now();
         while let Ok(cmd) = rx.try_recv() {
             match cmd {
                 Command::Record(rec) => {
                     self.shared.queued.fetch_sub(1, Ordering::Relaxed);
-                    self.handle_record(rec);
+                    self.handle_record(rec, now);
                 }
                 Command::Flush(reply) => {
                     let _ = reply.send(());
@@ -116,6 +122,7 @@ impl State {
                 Command::Close => {}
             }
         }
+        self.commit_status();
         // Earlier files first, so `files_finished` stays in file order.
         self.syncer.join();
         let last = self.finish_file(true);
@@ -128,6 +135,65 @@ impl State {
             "MCAP log closed"
         );
         last.map(|()| status.files_finished.clone())
+    }
+
+    /// Handles `first` and up to [`MAX_BATCH`] − 1 more commands already
+    /// queued, in order; then updates the status and flushes if the
+    /// interval has passed. Returns true at a [`Command::Close`] (the
+    /// commands after it are left to the caller's drain).
+    fn batch(&mut self, first: Command, rx: &Receiver<Command>) -> bool {
+        // One clock reading for the batch's age checks and retries.
+        let now = Instant::now();
+        if let Some(f) = &self.file {
+            if now.duration_since(f.opened_at) >= self.opts.max_file_age {
+                let _ = self.finish_file(false);
+            }
+        }
+        let mut next = Some(first);
+        let mut taken = 0;
+        let mut closed = false;
+        while let Some(cmd) = next.take() {
+            taken += 1;
+            match cmd {
+                Command::Record(rec) => {
+                    self.shared.queued.fetch_sub(1, Ordering::Relaxed);
+                    self.handle_record(rec, now);
+                }
+                Command::Flush(reply) => {
+                    self.flush_now();
+                    // The caller may have given up waiting; nothing to do then.
+                    let _ = reply.send(());
+                }
+                Command::Close => {
+                    closed = true;
+                    break;
+                }
+            }
+            if taken < MAX_BATCH {
+                next = rx.try_recv().ok();
+            }
+        }
+        self.commit_status();
+        if let Some(f) = &self.file {
+            if f.dirty && f.last_flush.elapsed() >= self.opts.flush_interval {
+                self.flush_now();
+            }
+        }
+        closed
+    }
+
+    /// Adds the messages written since the last call to the status, with
+    /// the current file's size. Called once per batch, and before anything
+    /// that reads or corrects the status's counts (a flush, finishing or
+    /// abandoning a file).
+    fn commit_status(&mut self) {
+        let bytes = self.file.as_ref().map(|f| f.bytes.load(Ordering::Relaxed));
+        let mut s = self.shared.lock();
+        s.messages_written += std::mem::take(&mut self.pending_written);
+        if let Some(bytes) = bytes {
+            s.current_file_bytes = bytes;
+            s.bytes_written = self.closed_bytes + bytes;
+        }
     }
 
     /// How long to wait for the next record before [`State::tick`].
@@ -172,7 +238,8 @@ impl State {
         }
     }
 
-    fn handle_record(&mut self, rec: LogRecord) {
+    /// Writes one record; `now` is the batch's clock reading.
+    fn handle_record(&mut self, rec: LogRecord, now: Instant) {
         match rec {
             LogRecord::Message {
                 topic,
@@ -189,9 +256,9 @@ impl State {
                     log_time: log_time_ns,
                     publish_time: publish_time_ns,
                 };
-                self.write_message(&topic, &message_encoding, schema, header, &data);
+                self.write_message(&topic, &message_encoding, schema, header, &data, now);
             }
-            LogRecord::Metadata { name, entries } => self.write_metadata(name, entries),
+            LogRecord::Metadata { name, entries } => self.write_metadata(name, entries, now),
         }
     }
 
@@ -202,13 +269,9 @@ impl State {
         schema: Option<Arc<SchemaSpec>>,
         mut header: MessageHeader,
         data: &[u8],
+        now: Instant,
     ) {
-        let now = Instant::now();
-        if let Some(f) = &self.file {
-            if now.duration_since(f.opened_at) >= self.opts.max_file_age {
-                let _ = self.finish_file(false);
-            }
-        }
+        // The file's age was checked at the start of the batch.
         if !self.ensure_file(now) {
             self.shared.lock().messages_dropped += 1;
             return;
@@ -242,24 +305,16 @@ impl State {
         f.messages += 1;
         f.unflushed += 1;
         f.dirty = true;
-        let bytes = f.bytes.load(Ordering::Relaxed);
-        let flush_due = now.duration_since(f.last_flush) >= self.opts.flush_interval;
-        {
-            let mut s = self.shared.lock();
-            s.messages_written += 1;
-            s.current_file_bytes = bytes;
-            s.bytes_written = self.closed_bytes + bytes;
-        }
-        if bytes >= self.opts.max_file_bytes {
+        self.pending_written += 1;
+        // The size is checked after each message; the flush interval once
+        // per batch.
+        if f.bytes.load(Ordering::Relaxed) >= self.opts.max_file_bytes {
             let _ = self.finish_file(false);
-        } else if flush_due {
-            self.flush_now();
         }
     }
 
-    fn write_metadata(&mut self, name: String, entries: BTreeMap<String, String>) {
+    fn write_metadata(&mut self, name: String, entries: BTreeMap<String, String>, now: Instant) {
         self.metadata.insert(name.clone(), entries.clone());
-        let now = Instant::now();
         if self.file.is_none() {
             // A newly opened file gets every metadata record, this one included.
             self.ensure_file(now);
@@ -402,6 +457,7 @@ impl State {
 
     /// Flushes the open file and checks that it still exists.
     fn flush_now(&mut self) {
+        self.commit_status();
         let Some(f) = self.file.as_mut() else { return };
         if let Err(err) = f.writer.flush() {
             let path = f.path.clone();
@@ -437,6 +493,7 @@ impl State {
     /// close is synced here, after every earlier one, so its error is the
     /// close's.
     fn finish_file(&mut self, last: bool) -> Result<(), LogError> {
+        self.commit_status();
         let Some(mut f) = self.file.take() else {
             return Ok(());
         };
@@ -488,6 +545,7 @@ impl State {
     /// (or, if `whole_file_lost`, all messages of the file) move from the
     /// written to the dropped count, and `dropped_now` more are dropped.
     fn fail_file(&mut self, err: LogError, dropped_now: u64, whole_file_lost: bool) {
+        self.commit_status();
         self.record_error(&err);
         self.retry_at = Some(Instant::now() + RETRY_INTERVAL);
         let Some(f) = self.file.take() else { return };

@@ -532,3 +532,62 @@ fn drop_finishes_the_file_and_names_do_not_collide() {
         assert_eq!(read_messages(f).unwrap().0.len(), 1);
     }
 }
+
+/// Records from several producers, queued faster than single writes would
+/// take them (so the thread takes them in batches of up to `MAX_BATCH`),
+/// with flushes and a metadata record among them: each producer's records
+/// are written in its order, and the status counts every one after a
+/// flush, exactly (the batch's counts are added before a flush answers).
+#[test]
+fn batches_keep_each_producers_order_and_the_counts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, _) = LogWriter::start(LogOptions {
+        queue_capacity: 2 * state::MAX_BATCH,
+        ..opts(tmp.path())
+    })
+    .unwrap();
+    let schema = json_schema();
+    let (producers, each) = (4u32, 3000u32);
+    std::thread::scope(|s| {
+        for p in 0..producers {
+            let sender = log.sender();
+            let schema = Arc::clone(&schema);
+            s.spawn(move || {
+                for i in 0..each {
+                    let mut rec = message(p * each + i, &schema);
+                    if let LogRecord::Message { topic, .. } = &mut rec {
+                        *topic = format!("/p{p}");
+                    }
+                    sender.send(rec).unwrap();
+                    if p == 0 && i == each / 2 {
+                        sender.send(run_metadata()).unwrap();
+                    }
+                }
+            });
+        }
+        for _ in 0..20 {
+            log.flush().unwrap();
+        }
+    });
+    log.flush().unwrap();
+    let status = log.status();
+    let total = u64::from(producers * each);
+    assert_eq!(status.messages_written, total, "{status:?}");
+    assert_eq!(status.messages_dropped, 0);
+    assert_eq!(status.queue_depth, 0);
+    let files = log.close().unwrap();
+    assert_eq!(files.len(), 1);
+    let (got, metadata, stopped) = read_messages(&files[0]).unwrap();
+    assert_eq!(stopped, None);
+    assert_eq!(got.len() as u64, total);
+    assert_eq!(metadata.len(), 1);
+    for p in 0..producers {
+        let seqs: Vec<u32> = got
+            .iter()
+            .filter(|m| m.topic == format!("/p{p}"))
+            .map(|m| m.sequence)
+            .collect();
+        let want: Vec<u32> = (p * each..(p + 1) * each).collect();
+        assert_eq!(seqs, want, "producer {p} in order");
+    }
+}
