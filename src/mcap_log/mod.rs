@@ -13,7 +13,9 @@
 //!
 //! - **Raw segments byte for byte.** A [`LogRecord::Message`] is written with
 //!   exactly the bytes and message encoding it was given; nothing is decoded
-//!   or re-encoded on the way.
+//!   or re-encoded on the way. Its payload is a [`Bytes`] (shared, reference
+//!   counted): a producer that also needs the bytes (the daemon decodes a
+//!   segment, publishes a result) keeps a clone of the handle, not a copy.
 //! - **Bounded memory.** Producers talk to the writer through a
 //!   [`std::sync::mpsc::sync_channel`] of `queue_capacity` records; a full
 //!   queue blocks [`LogWriter::send`] or hands the record back from
@@ -35,7 +37,8 @@
 //!
 //! Files are named `<dir>/<prefix>-<YYYYMMDDTHHMMSSZ>-<nnnn>.mcap` (UTC time
 //! the file was opened, `nnnn` a per-writer counter) and are never
-//! overwritten. Each file is zstd-compressed, carries every channel seen so
+//! overwritten. Each file's chunks are compressed as
+//! [`LogOptions::compression`] says (zstd by default, or lz4, or none), carries every channel seen so
 //! far and repeats the latest [`LogRecord::Metadata`] record of every name at
 //! its start. Recovery writes `<stem>.recovered.mcap` and renames the torn
 //! original to `<name>.mcap.unfinished`.
@@ -55,7 +58,7 @@
 //!     log_time_ns: 1,
 //!     publish_time_ns: 1,
 //!     sequence: 0,
-//!     data: br#"{"kind":"start"}"#.to_vec(),
+//!     data: br#"{"kind":"start"}"#.to_vec().into(),
 //! })?;
 //! println!("recovered {} files, wrote {:?}", recovered.len(), log.close()?);
 //! # Ok(()) }
@@ -70,12 +73,19 @@ pub mod reader;
 pub mod recover;
 pub mod writer;
 
+/// The payload type of [`LogRecord::Message`] (the `bytes` crate's, as
+/// zenoh takes it): `Vec<u8>` and `&'static [u8]` convert into it without a
+/// copy.
+pub use bytes::Bytes;
 pub use reader::{
     for_each_item, is_finished, read_messages, summarize, ChannelSummary, LogSummary, LoggedItem,
     LoggedMessage, MetadataList,
 };
 pub use recover::{recover_dir, recover_file, RecoveryReport};
-pub use writer::{utc_from_ns, LogOptions, LogSender, LogStatus, LogWriter, TrySendError};
+pub use writer::{
+    utc_from_ns, LogCompression, LogOptions, LogSender, LogStatus, LogWriter, TrySendError,
+    UnknownCompression,
+};
 
 /// A schema attached to a channel (e.g. name `"afmfit.Segment"`, encoding
 /// `"jsonschema"`, data = the JSON Schema bytes).
@@ -110,8 +120,9 @@ pub enum LogRecord {
         publish_time_ns: u64,
         /// Free-form sequence number (e.g. the sender's counter).
         sequence: u32,
-        /// The payload, exactly as received.
-        data: Vec<u8>,
+        /// The payload, exactly as received (shared, not copied: see
+        /// [`Bytes`]).
+        data: Bytes,
     },
     /// A metadata record (e.g. name `"afmfit.run"` with config and versions).
     ///

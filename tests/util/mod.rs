@@ -19,4 +19,4 @@ pub use fits::{
     collect_finals, collect_finals_by, collect_finals_where, finals_per_curve, Fits, Wait,
 };
 pub use fitter::{afmfit, fitter_config, Proc, Serve};
-pub use session::{cbor_publisher, connected, free_port, runtime};
+pub use session::{cbor_publisher, connected, free_port, python_venv, runtime};

@@ -44,3 +44,32 @@ pub async fn cbor_publisher(
     p.wait_matching(t).await.expect("fitter subscribed");
     p
 }
+
+/// The Python venv of the interoperability checks
+/// (`target/venv-interop`, made or brought up to date by
+/// `scripts/python_env.sh` with `tests/python/requirements.txt`, once per
+/// test run), or `None` with a printed reason when it cannot be made
+/// (no python3, no network). With `AFMFIT_REQUIRE_PYTHON=1` (CI) that is
+/// a failure instead.
+pub fn python_venv(test: &str) -> Option<std::path::PathBuf> {
+    static MADE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let venv = root.join("target").join("venv-interop");
+    let ok = *MADE.get_or_init(|| {
+        std::process::Command::new("bash")
+            .arg(root.join("scripts/python_env.sh"))
+            .arg(&venv)
+            .status()
+            .is_ok_and(|s| s.success())
+    });
+    if ok {
+        return Some(venv);
+    }
+    let require = std::env::var("AFMFIT_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
+    assert!(!require, "scripts/python_env.sh failed");
+    afmfit::testing::skip(
+        test,
+        "no Python venv (scripts/python_env.sh could not make target/venv-interop)",
+    );
+    None
+}

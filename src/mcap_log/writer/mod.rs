@@ -5,7 +5,8 @@
 //! # Threads and queue
 //!
 //! All writes go through one thread ("afmfit-mcap-log") so that the MCAP
-//! writer (blocking file I/O and zstd compression) never runs on a zenoh or
+//! writer (blocking file I/O and chunk compression, see
+//! [`LogOptions::compression`]) never runs on a zenoh or
 //! tokio thread and records keep their order. Producers hold a
 //! [`LogSender`] on a [`std::sync::mpsc::sync_channel`] of
 //! [`LogOptions::queue_capacity`] records: the bound is what keeps memory
@@ -13,12 +14,18 @@
 //! blocks while the queue is full; [`LogSender::try_send`] returns the record
 //! instead, so the caller can count an overload.
 //!
+//! The thread takes records in batches: after a blocking receive it takes
+//! what is already queued, up to 256 commands, writes them in order, then
+//! updates [`LogStatus`] and checks the flush interval once (the status's
+//! counts may lag by one batch). The bound still counts single records: a
+//! batch is only what the thread takes off the queue at once.
+//!
 //! # Flushing
 //!
 //! The thread calls `mcap::Writer::flush` (closes the open chunk, flushes the
 //! buffers to the OS) at least every [`LogOptions::flush_interval`]: after a
-//! message when the interval has passed, and on a timer (`recv_timeout`)
-//! when no record arrives. A killed process therefore loses at most the
+//! batch of records when the interval has passed, and on a timer
+//! (`recv_timeout`) when no record arrives. A killed process therefore loses at most the
 //! records of the last interval; [`super::recover_dir`] restores the rest.
 //!
 //! # Rotation
@@ -26,8 +33,8 @@
 //! A file is finished and the next one started when it reaches
 //! [`LogOptions::max_file_bytes`] bytes (bytes handed to the file, checked
 //! after each message; the open chunk counts once it is closed) or is older
-//! than [`LogOptions::max_file_age`] (checked per message and on the timer,
-//! the timer only rotating files that hold messages). A rotated file's
+//! than [`LogOptions::max_file_age`] (checked per batch of records and on the
+//! timer, the timer only rotating files that hold messages). A rotated file's
 //! fsync runs on a second thread ("afmfit-mcap-sync"), so the writer goes
 //! on with the next file at once; the file is listed as finished once it
 //! is synced. At a close, every file is synced before `close` returns. The next file is
@@ -71,6 +78,7 @@ use super::recover::{recover_dir, RecoveryReport};
 use super::{LogError, LogRecord};
 
 mod channels;
+mod compression;
 mod counting_file;
 mod naming;
 mod state;
@@ -80,6 +88,7 @@ mod time_format;
 #[cfg(test)]
 mod tests;
 
+pub use compression::{LogCompression, UnknownCompression};
 use state::State;
 pub use time_format::utc_from_ns;
 
@@ -101,13 +110,15 @@ pub struct LogOptions {
     pub flush_interval: Duration,
     /// Capacity of the bounded queue, records (at least 1). Default 4096.
     pub queue_capacity: usize,
-    /// Target chunk size, bytes uncompressed (zstd-compressed chunks).
-    /// Default 1 MiB.
+    /// Target chunk size, bytes uncompressed. Default 1 MiB.
     pub chunk_size: u64,
+    /// Compression of the chunks. Default [`LogCompression::Zstd`].
+    pub compression: LogCompression,
     /// Library string in the MCAP header, e.g. `"afmfit 0.1.0"`.
     /// Default `"afmfit"`.
     pub library: String,
-    /// zstd level of the chunks; negative levels are zstd's fast levels
+    /// zstd level of the chunks (with [`LogCompression::Zstd`]; the other
+    /// choices have no level); negative levels are zstd's fast levels
     /// (no entropy coding of literals). Default −3: raw float samples
     /// barely compress at any level, and the writer thread shares the
     /// cores with the fits (measured: at level 1 it was the busiest thread
@@ -125,6 +136,7 @@ impl Default for LogOptions {
             flush_interval: Duration::from_secs(1),
             queue_capacity: 4096,
             chunk_size: 1024 * 1024,
+            compression: LogCompression::Zstd,
             library: "afmfit".to_owned(),
             compression_level: -3,
         }
