@@ -775,3 +775,46 @@ fn serve_log_compression_flag() {
     assert!(!ok, "gzip accepted in the file");
     assert!(err.contains("log_compression = \"gzip\""), "{err}");
 }
+
+/// The summary `scripts/test.sh` prints at the end names every skipped
+/// check with its reason (once, however often it was printed) and every
+/// ignored test; a run without skips says so.
+#[test]
+fn the_test_summary_names_each_skipped_check_and_why() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = dir.path().join("test.log");
+    std::fs::write(
+        &log,
+        "running 3 tests\n\
+         SKIP nanite_batch: ../shared/data/reference not found\n\
+         test nanite_batch ... ok\n\
+         SKIP view::page: no chromium\n\
+         SKIP nanite_batch: ../shared/data/reference not found\n\
+         test formats::jpk::tests::read_speed ... ignored\n\
+         test result: ok. 2 passed; 0 failed; 1 ignored\n",
+    )
+    .expect("write");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/skip_summary.sh");
+    let run = |log: &std::path::Path| {
+        let out = std::process::Command::new("bash")
+            .arg(&script)
+            .arg(log)
+            .output()
+            .expect("runs");
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).expect("utf-8")
+    };
+    let text = run(&log);
+    assert!(text.contains("== 2 check(s) skipped"), "{text}");
+    assert!(
+        text.contains("  nanite_batch: ../shared/data/reference not found")
+            && text.contains("  view::page: no chromium"),
+        "{text}"
+    );
+    assert!(
+        text.contains("== 1 test(s) ignored") && text.contains("formats::jpk::tests::read_speed"),
+        "{text}"
+    );
+    std::fs::write(&log, "test a ... ok\ntest result: ok. 1 passed\n").expect("write");
+    assert_eq!(run(&log).trim(), "== no check skipped");
+}
