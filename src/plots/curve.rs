@@ -613,15 +613,14 @@ mod tests {
     use super::super::test_util::{assert_no_temp_files, png_info};
     use super::*;
 
-    /// Hertz-like synthetic curve: −0.3…+0.6 µm, 0…3 nN, ±20 pN wiggle.
-    fn hertz() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        let n = 600;
-        let k = 3e-9 / (0.6e-6_f64).powf(1.5);
-        let mut d = Vec::new();
-        let mut f = Vec::new();
-        let mut m = Vec::new();
+    /// A Hertz-like curve of `n` points from indentation `start` to `end`
+    /// (m), reaching `f_max` (N) at `end`, with a ±20 pN wiggle: (δ m,
+    /// measured N, model N).
+    fn hertz_like(n: usize, start: f64, end: f64, f_max: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let k = f_max / end.powf(1.5);
+        let (mut d, mut f, mut m) = (Vec::new(), Vec::new(), Vec::new());
         for i in 0..n {
-            let delta = -0.3e-6 + 0.9e-6 * i as f64 / (n - 1) as f64;
+            let delta = start + (end - start) * i as f64 / (n - 1) as f64;
             let model = if delta > 0.0 {
                 k * delta.powf(1.5)
             } else {
@@ -632,6 +631,11 @@ mod tests {
             f.push(model + 20e-12 * (i as f64 * 0.7).sin());
         }
         (d, f, m)
+    }
+
+    /// Hertz-like synthetic curve: −0.3…+0.6 µm, 0…3 nN.
+    fn hertz() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        hertz_like(600, -0.3e-6, 0.6e-6, 3e-9)
     }
 
     fn plot<'a>(d: &'a [f64], f: &'a [f64], m: &'a [f64]) -> CurvePlot<'a> {
@@ -735,23 +739,10 @@ mod tests {
         plot_curve(&path, &plot(&d, &[0.0, 1e-310, 2e-310], &[0.0; 3])).unwrap();
     }
 
-    /// Like a JPK curve: a 4.75 µm baseline, then 0.13 µm of indentation.
+    /// Like a JPK curve: a 4.75 µm baseline, then 0.13 µm of indentation
+    /// reaching 4 nN.
     fn long_baseline() -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        let n = 2000;
-        let k = 4e-9 / (0.13e-6_f64).powf(1.5);
-        let (mut d, mut f, mut m) = (Vec::new(), Vec::new(), Vec::new());
-        for i in 0..n {
-            let delta = -4.75e-6 + 4.88e-6 * i as f64 / (n - 1) as f64;
-            let model = if delta > 0.0 {
-                k * delta.powf(1.5)
-            } else {
-                0.0
-            };
-            d.push(delta);
-            m.push(model);
-            f.push(model + 20e-12 * (i as f64 * 0.7).sin());
-        }
-        (d, f, m)
+        hertz_like(2000, -4.75e-6, 0.13e-6, 4e-9)
     }
 
     #[test]
