@@ -215,11 +215,14 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
     let cfg = fitter_config(certs.path(), port, logs.path());
     let models = cfg.pipeline.fits.len();
     let curve_a = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 1);
-    let curve_b = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(2), 2);
+    let mut curve_b = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(2), 2);
+    // A new spring constant: the instrument's second curve changes its
+    // calibration, and the event must say who sent it.
+    curve_b.meta.spring_constant = curve_a.meta.spring_constant.map(|k| 10.0 * k);
     let per_curve = curve_a.segments.len();
     assert_eq!(per_curve, curve_b.segments.len());
     let rt = runtime();
-    let (accepted, report) = rt.block_on(async {
+    let (accepted, report, inst_zid) = rt.block_on(async {
         let daemon = Daemon::start(cfg).await.unwrap();
         let open = |cn: Option<&str>| Client::open(peer_config(certs.path(), port, cn), "afm");
 
@@ -331,10 +334,11 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
             "{}",
             changed.message
         );
+        let inst_zid = inst.session().zid().to_string();
         for c in [inst, viewer, intruder, anonymous] {
             c.close().await;
         }
-        (accepted, daemon.stop().await.unwrap())
+        (accepted, daemon.stop().await.unwrap(), inst_zid)
     });
     let s = &report.status.counters;
     assert_eq!(s.segments_received, 2 * per_curve as u64);
@@ -376,5 +380,19 @@ fn only_allowed_peers_publish_segments_or_change_the_config() {
         codes.iter().filter(|c| c.starts_with("config_")).count(),
         1,
         "{codes:?}"
+    );
+    // The calibration change is recorded in the log with who sent it: the
+    // zenoh id the instrument's session states, and the one certificate the
+    // ACL lets publish on that key.
+    let calibration: Vec<&EventMsg> = events
+        .iter()
+        .filter(|e| e.code == "calibration_changed")
+        .collect();
+    assert_eq!(calibration.len(), 1, "{codes:?}");
+    let m = &calibration[0].message;
+    assert!(m.contains(&format!("zenoh peer {inst_zid}")), "{m}");
+    assert!(
+        m.contains("lets only certificate CN instrument-a publish"),
+        "{m}"
     );
 }

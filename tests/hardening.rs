@@ -208,3 +208,91 @@ fn many_instruments_and_open_curves_stay_bounded() {
         );
     }
 }
+
+/// A calibration change is recorded with who sent it, as far as zenoh lets
+/// the fitter know: the zenoh id afmfit's publisher states in its
+/// attachment (a raw put states none), and who may publish on the key
+/// (here: no access control, so any peer). Both in the event and the log.
+#[test]
+fn a_calibration_change_names_the_stated_sender_and_who_may_publish() {
+    use afmfit::wire::WireEncoding;
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    let (events, zid, logs) = rt.block_on(async {
+        let daemon = Daemon::start(fitter_config(port, dir.path(), "cal"))
+            .await
+            .unwrap();
+        let client = connected(port, T).await;
+        let events = client.events("lab").await.unwrap();
+        let fits = client.fits("lab").await.unwrap();
+        let p = cbor_publisher(&client, "lab", T).await;
+        let mut curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 5);
+        let k = curve.meta.spring_constant.unwrap();
+        let mut seq = 0;
+        // 1: the first calibration (no change); 2: ×10 through afmfit's
+        // publisher; 3: ×0.5 by a raw put without attachment.
+        for (id, factor, raw) in [
+            ("one", 1.0, false),
+            ("two", 10.0, false),
+            ("three", 0.5, true),
+        ] {
+            curve.meta.spring_constant = Some(k * factor);
+            for m in SegmentMsg::from_curve(&curve, "lab", id, seq) {
+                seq = m.seq + 1;
+                if raw {
+                    client
+                        .session()
+                        .put("afm/lab/segments", m.encode(WireEncoding::Cbor))
+                        .encoding(WireEncoding::Cbor.mime())
+                        .await
+                        .unwrap();
+                } else {
+                    p.send(&m).await.unwrap();
+                }
+            }
+        }
+        let finals = finals_per_curve(&fits, 3 * 2, Wait::quiet(T).at_most(T)).await;
+        assert_eq!(finals.len(), 3 * 2, "{finals:?}");
+        let mut got = Vec::new();
+        while let Some(e) = events.next(Duration::from_secs(2)).await {
+            if e.code == "calibration_changed" {
+                got.push(e);
+            }
+        }
+        let zid = client.session().zid().to_string();
+        client.close().await;
+        let report = daemon.stop().await.unwrap();
+        (got, zid, report.log_files)
+    });
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert!(
+        events[0]
+            .message
+            .contains(&format!("sent by zenoh peer {zid}")),
+        "{}",
+        events[0].message
+    );
+    assert!(
+        events[1].message.contains("did not state its zenoh id"),
+        "{}",
+        events[1].message
+    );
+    for e in &events {
+        assert!(
+            e.message.contains("no access control: any peer"),
+            "{}",
+            e.message
+        );
+    }
+    let logged: Vec<String> = logs
+        .iter()
+        .flat_map(|f| read_messages(f).unwrap().0)
+        .filter(|m| m.topic.ends_with("/events"))
+        .map(|m| serde_json::from_slice::<EventMsg>(&m.data).unwrap())
+        .filter(|e| e.code == "calibration_changed")
+        .map(|e| e.message)
+        .collect();
+    let sent: Vec<String> = events.into_iter().map(|e| e.message).collect();
+    assert_eq!(logged, sent, "the log holds the same two records");
+}

@@ -153,6 +153,11 @@ impl Client {
             publisher,
             encoding,
             key,
+            sender: format!(
+                "{}{}",
+                super::provenance::SENDER_ATTACHMENT_PREFIX,
+                self.session.zid()
+            ),
         })
     }
 
@@ -220,6 +225,10 @@ pub struct SegmentPublisher {
     publisher: zenoh::pubsub::Publisher<'static>,
     encoding: WireEncoding,
     key: String,
+    /// Attachment of every put: `zid=<this session's zenoh id>`, so the
+    /// fitter can say who sent a calibration change
+    /// ([`super::provenance`]).
+    sender: String,
 }
 
 impl SegmentPublisher {
@@ -259,6 +268,7 @@ impl SegmentPublisher {
         self.publisher
             .put(bytes)
             .encoding(Encoding::from(encoding.to_string()))
+            .attachment(self.sender.as_str())
             .await
             .map_err(zerr)
     }

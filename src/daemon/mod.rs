@@ -56,6 +56,7 @@ pub mod client;
 pub mod config;
 #[doc(hidden)]
 pub mod events;
+pub mod provenance;
 mod publish;
 #[doc(hidden)]
 pub mod status;
@@ -161,6 +162,9 @@ struct Received {
     /// the decoder share it.
     payload: Bytes,
     received_ns: u64,
+    /// The zenoh id the publisher states in the attachment
+    /// ([`provenance::stated_sender`]).
+    stated_sender: Option<String>,
 }
 
 /// `payload` in a [`Bytes`] of its own, with one copy: a contiguous
@@ -239,6 +243,9 @@ struct Shared {
     log: Option<LogSender>,
     schemas: HashMap<&'static str, Arc<SchemaSpec>>,
     outbox: publish::Outbox,
+    /// Who the access control lets publish on a key (for
+    /// `calibration_changed`).
+    rights: provenance::PublishRights,
 }
 
 impl Shared {
@@ -349,6 +356,7 @@ impl Daemon {
         // zenoh first: a fitter that cannot listen (port in use) stops
         // before it creates a log file.
         let zcfg = config.zenoh()?;
+        let rights = provenance::PublishRights::from_config(&zcfg);
         let session = zenoh::open(zcfg).await.map_err(zerr)?;
         let (log, recovered) = if config.log_enabled {
             let w = LogWriter::start(LogOptions {
@@ -384,6 +392,7 @@ impl Daemon {
                 Arc::clone(&status),
                 config.queues.publish,
             )?,
+            rights,
         });
         if let Some(log) = &shared.log {
             let mut entries = BTreeMap::new();
@@ -464,6 +473,9 @@ impl Daemon {
                         encoding: sample.encoding().to_string(),
                         payload,
                         received_ns: now_ns(),
+                        stated_sender: sample
+                            .attachment()
+                            .and_then(|a| provenance::stated_sender(&a.to_bytes())),
                     };
                     // Count before sending: the intake thread decrements.
                     status.counters.queue_intake.fetch_add(1, Ordering::Relaxed);
@@ -887,7 +899,16 @@ fn intake_loop(rx: Receiver<Received>, shared: &Arc<Shared>, queue: &JobQueue) {
             shared.outbox.new_run(&msg.instrument);
         }
         let (assembled, notices) = assembler.accept(&msg);
-        for n in notices {
+        for mut n in notices {
+            if n.event == Event::CalibrationChanged {
+                // Who: the id the publisher states and who may publish
+                // on this key (the authenticated part, under an ACL).
+                n.message = format!(
+                    "{}; {}",
+                    n.message,
+                    provenance::describe_sender(r.stated_sender.as_deref(), &r.key, &shared.rights)
+                );
+            }
             shared.event(
                 n.event,
                 Some(&n.instrument),
@@ -1010,6 +1031,7 @@ mod tests {
             log: None,
             schemas: HashMap::new(),
             outbox: publish::Outbox::new(session.clone(), status, config.queues.publish).unwrap(),
+            rights: provenance::PublishRights::default(),
             config,
         });
         (shared, session)

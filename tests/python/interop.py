@@ -323,8 +323,10 @@ def run(args, c: Checks) -> None:
             encoding=zenoh.Encoding.APPLICATION_JSON,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
+        # The attachment states who sends (schemas/README.md): optional.
+        sender = f"zid={session.info.zid()}"
         for payload, encoding in zip(sent, encodings):
-            pub.put(payload, encoding=encoding)
+            pub.put(payload, encoding=encoding, attachment=sender)
             time.sleep(0.02)
         pub.put(sent_bad)
 
