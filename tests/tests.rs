@@ -9,6 +9,7 @@ mod cli;
 mod config_patches;
 mod core_only;
 mod faults;
+mod foxglove;
 mod fuzz_regressions;
 mod hardening;
 mod jpk_map;

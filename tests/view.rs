@@ -61,7 +61,7 @@ fn with_page(mut cmd: Command) -> (Proc, String) {
 }
 
 /// Curves of a `nx` × `ny` force map (grid index set), seeded synthetic.
-fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
+pub(super) fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
     let mut out = Vec::new();
     for y in 0..ny {
         for x in 0..nx {

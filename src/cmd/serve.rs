@@ -54,6 +54,11 @@ pub struct ServeArgs {
     /// 127.0.0.1:8080; loopback unless another address is given).
     #[arg(long, value_name = "ADDR")]
     pub http: Option<std::net::SocketAddr>,
+    /// Also serve the live topics (fits, fitted curves, events, status)
+    /// over the Foxglove WebSocket protocol on this address (e.g.
+    /// 127.0.0.1:8765; loopback unless another address is given).
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove: Option<std::net::SocketAddr>,
     /// With --http: let the page change the pipeline, with the token it
     /// prints (implies --allow-config-changes).
     #[arg(long, requires = "http")]
@@ -144,10 +149,16 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 .log_file()
                 .map_or("off".to_string(), |p| p.display().to_string())
         );
-        if let Some(http) = a.http {
+        if a.http.is_some() || a.foxglove.is_some() {
             // The fitter goes on without its page rather than stop unclean.
-            if let Err(e) =
-                super::view::beside_fitter(&c.listen, &c.key_prefix, http, a.allow_config).await
+            if let Err(e) = super::view::beside_fitter(
+                &c.listen,
+                &c.key_prefix,
+                a.http,
+                a.foxglove,
+                a.allow_config,
+            )
+            .await
             {
                 eprintln!("afmfit serve: live view not started: {e:#}");
             }

@@ -6,12 +6,14 @@
 use afmfit::daemon::client::Client;
 use afmfit::formats::ReadOptions;
 use afmfit::models::ModelKind;
+use afmfit::view::foxglove::{Foxglove, FoxgloveOptions};
 use afmfit::view::model::Mode;
 use afmfit::view::{offline, View, ViewOptions};
 use anyhow::{Context, Result};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Settings of `afmfit view`.
@@ -39,6 +41,12 @@ pub struct ViewArgs {
     /// (e.g. 0.0.0.0:8080) serves the lab network and must be given here.
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub http: SocketAddr,
+    /// Live only: also serve the fitter's topics over the Foxglove
+    /// WebSocket protocol on this address (e.g. 127.0.0.1:8765, Foxglove's
+    /// default; loopback unless another address is given), for the
+    /// Foxglove app ("Open connection", Foxglove WebSocket).
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove: Option<SocketAddr>,
     /// Let the page change the fitter's pipeline, with the token printed
     /// at start (read-only otherwise).
     #[arg(long)]
@@ -106,9 +114,18 @@ pub fn run(a: ViewArgs) -> Result<()> {
                 Client::connect_configured(&endpoints, &a.prefix, a.zenoh_config.as_deref(), &set)
                     .await
                     .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?;
-            view.attach(client, &a.prefix).await?;
+            let client = Arc::new(client);
+            view.attach(Arc::clone(&client), &a.prefix).await?;
             announce(&view, &format!("live, fitter at {endpoints:?}"))?;
+            let _foxglove = match a.foxglove {
+                Some(addr) => Some(foxglove(client, &a.prefix, addr).await?),
+                None => None,
+            };
             view.run(super::shutdown_signal()).await?;
+        } else if a.foxglove.is_some() {
+            anyhow::bail!(
+                "--foxglove serves a live fitter; for a recording or files, open the MCAP log in Foxglove (examples/foxglove/)"
+            );
         } else if recording {
             let path = a.inputs[0].clone();
             let view = View::bind(
@@ -150,13 +167,40 @@ pub fn run(a: ViewArgs) -> Result<()> {
     })
 }
 
-/// The page beside a fitter in the same process (`serve --http`, `demo`):
-/// a zenoh client of the fitter's own loopback `listen` endpoint. Binds
-/// `http`, prints the URL first, and serves until the runtime ends.
+/// Starts a Foxglove WebSocket server on `addr` over `client` and prints
+/// its URL (`afmfit foxglove: ws://…`).
+async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result<Foxglove> {
+    if !addr.ip().is_loopback() {
+        tracing::warn!(
+            "serving Foxglove on {addr} (not loopback): anyone on that network can see the fits"
+        );
+    }
+    let opts = FoxgloveOptions {
+        addr,
+        ..FoxgloveOptions::default()
+    };
+    let fox = Foxglove::start(client, prefix, opts)
+        .await
+        .with_context(|| format!("serving Foxglove on {addr}"))?;
+    let mut out = std::io::stdout();
+    writeln!(
+        out,
+        "afmfit foxglove: {} (Foxglove WebSocket, live topics under /{prefix})",
+        fox.url()
+    )?;
+    out.flush()?;
+    Ok(fox)
+}
+
+/// The page (`http`) and the Foxglove server (`foxglove`) beside a fitter
+/// in the same process (`serve --http/--foxglove`, `demo`): one zenoh
+/// client of the fitter's own loopback `listen` endpoint. Binds, prints
+/// the URLs first (the page's first), and serves until the runtime ends.
 pub async fn beside_fitter(
     listen: &[String],
     prefix: &str,
-    http: SocketAddr,
+    http: Option<SocketAddr>,
+    foxglove_addr: Option<SocketAddr>,
     allow_config: bool,
 ) -> Result<()> {
     // A fitter listening on every interface is reached on loopback here.
@@ -164,23 +208,35 @@ pub async fn beside_fitter(
         .iter()
         .map(|e| e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
         .collect();
-    let mut view = View::bind(
-        &options(http, allow_config, 5.0),
-        Mode::Live {
-            endpoints: endpoints.clone(),
-        },
-    )
-    .await
-    .with_context(|| format!("binding the web page to {http}"))?;
-    let client = Client::connect(&endpoints, prefix)
+    let client = Arc::new(
+        Client::connect(&endpoints, prefix)
+            .await
+            .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?,
+    );
+    if let Some(http) = http {
+        let mut view = View::bind(
+            &options(http, allow_config, 5.0),
+            Mode::Live {
+                endpoints: endpoints.clone(),
+            },
+        )
         .await
-        .with_context(|| format!("the view connecting to its fitter at {endpoints:?}"))?;
-    view.attach(client, prefix).await?;
-    announce(&view, "live view of this fitter")?;
-    tokio::spawn(async move {
-        if let Err(e) = view.run(std::future::pending()).await {
-            tracing::error!("live view: {e}");
-        }
-    });
+        .with_context(|| format!("binding the web page to {http}"))?;
+        view.attach(Arc::clone(&client), prefix).await?;
+        announce(&view, "live view of this fitter")?;
+        tokio::spawn(async move {
+            if let Err(e) = view.run(std::future::pending()).await {
+                tracing::error!("live view: {e}");
+            }
+        });
+    }
+    if let Some(addr) = foxglove_addr {
+        let fox = foxglove(client, prefix, addr).await?;
+        // Serves as long as the process (the runtime) runs.
+        tokio::spawn(async move {
+            let _fox = fox;
+            std::future::pending::<()>().await;
+        });
+    }
     Ok(())
 }

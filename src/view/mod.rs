@@ -13,7 +13,9 @@
 //! - [`feed`]: the zenoh side of a live view;
 //! - [`offline`]: a recorded MCAP log, or instrument files fitted here;
 //! - [`conn`]: one browser connection's frames and their coalescing;
-//! - [`server`]: the routes, the embedded page and the security checks.
+//! - [`server`]: the routes, the embedded page and the security checks;
+//! - [`foxglove`]: the same live topics over the Foxglove WebSocket
+//!   protocol, for the Foxglove app.
 //!
 //! The fitter is never made to wait: zenoh's callbacks only enqueue (and
 //! drop, counted, when the queue is full), and browsers read from the
@@ -21,6 +23,7 @@
 
 pub mod conn;
 pub mod feed;
+pub mod foxglove;
 pub mod model;
 pub mod offline;
 pub mod server;
@@ -115,10 +118,9 @@ impl View {
         })
     }
 
-    /// Feeds the view from a fitter over zenoh through `client`, keys
-    /// under `prefix`.
-    pub async fn attach(&mut self, client: Client, prefix: &str) -> Result<(), ViewError> {
-        let client = Arc::new(client);
+    /// Feeds the view from a fitter over zenoh through `client` (which a
+    /// [`foxglove::Foxglove`] server may share), keys under `prefix`.
+    pub async fn attach(&mut self, client: Arc<Client>, prefix: &str) -> Result<(), ViewError> {
         self._feed = Some(feed::start(Arc::clone(&client), prefix, self.model()).await?);
         self.state.client = Some(client);
         Ok(())

@@ -94,7 +94,7 @@ pub async fn run(
 }
 
 /// Whether `host` (a `Host` header value) names the loopback interface.
-fn loopback_host(host: &str) -> bool {
+pub(crate) fn loopback_host(host: &str) -> bool {
     let name = if let Some(rest) = host.strip_prefix('[') {
         rest.split(']').next().unwrap_or("")
     } else {

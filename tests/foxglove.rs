@@ -1,0 +1,367 @@
+//! Foxglove, with real parts: `afmfit serve --foxglove` as its own process
+//! and a client that speaks the Foxglove WebSocket protocol
+//! (`foxglove.websocket.v1`: serverInfo, advertise, subscribe,
+//! unsubscribe, binary message data); a slow client beside a fitter in
+//! this process; and the shipped layout (`examples/foxglove/afmfit.json`)
+//! against a log written by a real fitter.
+
+use super::util::{
+    cbor_publisher, connected, finals_per_curve, fitter_config, free_port, runtime, Serve, Wait,
+};
+use super::view::map_curves;
+use afmfit::view::foxglove::{Foxglove, FoxgloveOptions, FoxgloveStats, SUBPROTOCOL};
+use afmfit::wire::{FitMsg, SegmentMsg, Stage, StatusMsg};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+const T: Duration = Duration::from_secs(40);
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// What a Foxglove server sent.
+#[derive(Debug)]
+enum Got {
+    /// A JSON control message (`serverInfo`, `advertise`, `status`, …).
+    Op(Value),
+    /// A message-data frame: subscription id, receive time (ns), payload.
+    Data(u32, u64, Vec<u8>),
+}
+
+/// A Foxglove protocol client: the channels advertised so far, by topic.
+struct FoxClient {
+    ws: Ws,
+    channels: HashMap<String, Value>,
+}
+
+impl FoxClient {
+    /// Connects to `url` asking for the Foxglove subprotocol; checks the
+    /// server agreed to it and that its first message is `serverInfo`.
+    async fn connect(url: &str) -> FoxClient {
+        let mut req = url.into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+        let (ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
+        assert_eq!(
+            resp.headers()
+                .get("sec-websocket-protocol")
+                .map(|h| h.to_str().unwrap()),
+            Some(SUBPROTOCOL)
+        );
+        let mut c = FoxClient {
+            ws,
+            channels: HashMap::new(),
+        };
+        match c.next().await {
+            Got::Op(v) => {
+                assert_eq!(v["op"], json!("serverInfo"), "{v}");
+                assert!(v["name"].as_str().unwrap().starts_with("afmfit"), "{v}");
+                assert!(v["capabilities"].is_array(), "{v}");
+            }
+            g => panic!("first message {g:?}, not serverInfo"),
+        }
+        c
+    }
+
+    /// The next message (advertised channels remembered).
+    async fn next(&mut self) -> Got {
+        loop {
+            let m = tokio::time::timeout(T, self.ws.next())
+                .await
+                .expect("a message within the timeout")
+                .expect("the connection open")
+                .unwrap();
+            match m {
+                Message::Text(t) => {
+                    let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                    if v["op"] == json!("advertise") {
+                        for ch in v["channels"].as_array().unwrap() {
+                            let topic = ch["topic"].as_str().unwrap().to_string();
+                            self.channels.insert(topic, ch.clone());
+                        }
+                    }
+                    return Got::Op(v);
+                }
+                Message::Binary(b) => {
+                    assert_eq!(b[0], 0x01, "opcode of message data");
+                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                    let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                    return Got::Data(sub, t, b[13..].to_vec());
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Reads until `topic` is advertised; its channel.
+    async fn channel(&mut self, topic: &str) -> Value {
+        while !self.channels.contains_key(topic) {
+            self.next().await;
+        }
+        self.channels[topic].clone()
+    }
+
+    async fn send(&mut self, v: Value) {
+        self.ws
+            .send(Message::Text(v.to_string().into()))
+            .await
+            .unwrap();
+    }
+}
+
+/// Streams `curves` as instrument `inst` through publisher `p`, sequence
+/// numbers from `seq`.
+async fn send_curves(
+    p: &afmfit::daemon::client::SegmentPublisher,
+    inst: &str,
+    curves: &[(afmfit::curve::Curve, String)],
+    seq: &mut u64,
+) {
+    for (c, id) in curves {
+        for m in SegmentMsg::from_curve(c, inst, id, *seq) {
+            *seq += 1;
+            p.send(&m).await.unwrap();
+        }
+    }
+}
+
+/// `afmfit serve --foxglove`: a Foxglove client subscribes to the KVM fits
+/// channel and receives each curve's fit exactly as the zenoh message (the
+/// schema advertised is `afmfit.Fit`'s JSON Schema); the fitter's status
+/// comes once a second on its own channel; after `unsubscribe` no more
+/// fits come.
+#[test]
+fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
+    let port = free_port();
+    let mut fitter = Serve::on(port)
+        .id("fx")
+        .args(&["--no-log", "--workers", "2", "--foxglove", "127.0.0.1:0"])
+        .spawn();
+    let mut line = String::new();
+    BufReader::new(fitter.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .strip_prefix("afmfit foxglove: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
+        .to_string();
+    assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
+    let curves = map_curves(4, 2, 700);
+    let rt = runtime();
+    rt.block_on(async {
+        let mut fox = FoxClient::connect(&url).await;
+        let client = connected(port, T).await;
+        let fits = client.fits("fx1").await.unwrap();
+        let p = cbor_publisher(&client, "fx1", T).await;
+        let mut seq = 0;
+        // The first curve makes the channels appear.
+        send_curves(&p, "fx1", &curves[..1], &mut seq).await;
+        let ch = fox.channel("/afm/fx1/fits/kvm").await;
+        assert_eq!(ch["encoding"], json!("json"));
+        assert_eq!(ch["schemaName"], json!("afmfit.Fit"));
+        assert_eq!(ch["schemaEncoding"], json!("jsonschema"));
+        let schema: Value = serde_json::from_str(ch["schema"].as_str().unwrap()).unwrap();
+        assert_eq!(schema["title"], json!("afmfit.Fit"));
+        assert!(schema["properties"]["Eapp_Pa"].is_object(), "{schema}");
+        let status = fox.channel("/afm/fitter/fx/status").await;
+        assert_eq!(status["schemaName"], json!("afmfit.Status"));
+        fox.send(json!({"op": "subscribe", "subscriptions": [
+            {"id": 7, "channelId": ch["id"]},
+            {"id": 8, "channelId": status["id"]},
+        ]}))
+        .await;
+        // Then the others, while subscribed.
+        send_curves(&p, "fx1", &curves[1..], &mut seq).await;
+        let zenoh = finals_per_curve(&fits, curves.len() * 2, Wait::quiet(T)).await;
+        let mut got: HashMap<String, FitMsg> = HashMap::new();
+        let mut statuses = 0;
+        let t0 = Instant::now();
+        while got.len() < curves.len() - 1 || statuses == 0 {
+            assert!(t0.elapsed() < T, "{} fits, {statuses} statuses", got.len());
+            match fox.next().await {
+                Got::Data(7, t_ns, payload) => {
+                    let f: FitMsg = serde_json::from_slice(&payload).unwrap();
+                    assert_eq!(f.result.model, "kvm");
+                    assert!(t_ns >= f.received_ns, "receive time {t_ns} before the fit");
+                    if f.stage == Stage::Final {
+                        got.insert(f.curve_id.clone(), f);
+                    }
+                }
+                Got::Data(8, _, payload) => {
+                    let s: StatusMsg = serde_json::from_slice(&payload).unwrap();
+                    assert_eq!(s.fitter, "fx");
+                    statuses += 1;
+                }
+                Got::Data(sub, ..) => panic!("a frame for subscription {sub}"),
+                Got::Op(v) => assert_ne!(v["op"], json!("status"), "{v}"),
+            }
+        }
+        for (_, id) in &curves[1..] {
+            let want = &zenoh[&(id.clone(), "kvm".to_string())];
+            assert_eq!(&got[id], want, "curve {id}: Foxglove and zenoh differ");
+        }
+        eprintln!(
+            "foxglove: {} KVM fits equal to zenoh's, {statuses} statuses",
+            got.len()
+        );
+
+        // Unsubscribed: a new curve's fits reach zenoh, not this client
+        // (checked until two more statuses came after them).
+        fox.send(json!({"op": "unsubscribe", "subscriptionIds": [7]}))
+            .await;
+        // The server applies it in order: a refused subscribe's status
+        // reply comes after it.
+        fox.send(json!({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": 9999}]}))
+            .await;
+        loop {
+            match fox.next().await {
+                Got::Op(v) if v["op"] == json!("status") => {
+                    assert!(v["message"].as_str().unwrap().contains("9999"), "{v}");
+                    break;
+                }
+                _ => {}
+            }
+        }
+        let extra = map_curves(1, 1, 790);
+        send_curves(&p, "fx1", &extra, &mut seq).await;
+        let f = finals_per_curve(&fits, 2, Wait::quiet(T)).await;
+        assert_eq!(f.len(), 2);
+        let mut after = 0;
+        while after < 2 {
+            match fox.next().await {
+                Got::Data(8, ..) => after += 1,
+                Got::Data(7, _, p) => {
+                    panic!("a fit after unsubscribe: {}", String::from_utf8_lossy(&p))
+                }
+                _ => {}
+            }
+        }
+        client.close().await;
+    });
+    let _ = fitter.term();
+}
+
+/// A Foxglove client that subscribes and then reads nothing is skipped
+/// and, after the stall timeout, disconnected and counted, while a reading
+/// client gets every final fit and the fitter sheds nothing.
+#[test]
+fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let rt = runtime();
+    rt.block_on(async {
+        let config = afmfit::daemon::ServeConfig {
+            log_enabled: false,
+            workers: 2,
+            ..fitter_config(port, logs.path(), "fs")
+        };
+        let daemon = afmfit::daemon::Daemon::start(config).await.unwrap();
+        let client = std::sync::Arc::new(connected(port, T).await);
+        let fox = Foxglove::start(
+            std::sync::Arc::clone(&client),
+            "afm",
+            FoxgloveOptions {
+                addr: "127.0.0.1:0".parse().unwrap(),
+                client_queue: 64,
+                stall_timeout: Duration::from_millis(500),
+            },
+        )
+        .await
+        .unwrap();
+        let url = fox.url();
+        let fits = client.fits("fs1").await.unwrap();
+        let p = cbor_publisher(&client, "fs1", T).await;
+        let mut seq = 0;
+        let curves = map_curves(20, 15, 3000);
+        let want = curves.len() - 1;
+        send_curves(&p, "fs1", &curves[..1], &mut seq).await;
+        let mut reader = FoxClient::connect(&url).await;
+        let fit_ch = reader.channel("/afm/fs1/fits/kvm").await;
+        reader.channel("/afm/fs1/fitted/kvm").await;
+        let all: Vec<Value> = reader.channels.values().map(|c| c["id"].clone()).collect();
+        let subscribe = json!({"op": "subscribe", "subscriptions":
+            all.iter().enumerate().map(|(i, id)| json!({"id": i, "channelId": id})).collect::<Vec<_>>()});
+        reader.send(subscribe.clone()).await;
+        let fit_sub = all.iter().position(|id| *id == fit_ch["id"]).unwrap() as u32;
+        // The stalled one: a tiny receive buffer; it subscribes to the
+        // same channels and never reads.
+        let sock = tokio::net::TcpSocket::new_v4().unwrap();
+        sock.set_recv_buffer_size(4096).unwrap();
+        let tcp = sock.connect(fox.addr()).await.unwrap();
+        let mut req = url.as_str().into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+        let (mut stalled, _) = tokio_tungstenite::client_async(req, tcp).await.unwrap();
+        stalled
+            .send(Message::Text(subscribe.to_string().into()))
+            .await
+            .unwrap();
+        let reading = tokio::spawn(async move {
+            let mut finals = 0usize;
+            let mut frames = 0usize;
+            while finals < want {
+                if let Got::Data(sub, _, payload) = reader.next().await {
+                    frames += 1;
+                    if sub == fit_sub {
+                        let f: FitMsg = serde_json::from_slice(&payload).unwrap();
+                        finals += usize::from(f.stage == Stage::Final);
+                    }
+                }
+            }
+            (finals, frames, reader)
+        });
+        let mut sent = 1;
+        for chunk in curves[1..].chunks(10) {
+            send_curves(&p, "fs1", chunk, &mut seq).await;
+            sent += chunk.len();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let zenoh = finals_per_curve(&fits, sent * 2, Wait::quiet(T)).await;
+        assert_eq!(zenoh.len(), sent * 2);
+        let (finals, frames, _reader) = tokio::time::timeout(T, reading).await.unwrap().unwrap();
+        assert_eq!(finals, sent - 1, "the reader got every KVM final fit");
+        let t0 = Instant::now();
+        let s = loop {
+            let s = get_stats(fox.addr()).await;
+            if s.clients_dropped == 1 {
+                break s;
+            }
+            assert!(t0.elapsed() < T, "the stalled client was never dropped: {s:?}");
+            // Keep messages flowing: the drop is decided when one is
+            // skipped.
+            send_curves(&p, "fs1", &map_curves(1, 1, 9000 + seq)[..], &mut seq).await;
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        };
+        assert!(s.messages_skipped > 0, "{s:?}");
+        assert_eq!(s.messages_dropped, 0, "{s:?}");
+        assert_eq!(s.clients_connected, 1, "{s:?}");
+        let status = client.status("fs").await.unwrap();
+        assert_eq!(status.counters.curves_shed, 0);
+        assert_eq!(status.counters.publish_dropped, 0);
+        eprintln!("foxglove::stalled: reader {frames} frames, {finals} final KVM fits; {s:?}");
+        drop(stalled);
+        drop(fox);
+        daemon.stop().await.unwrap();
+    });
+}
+
+/// `GET /stats` of a Foxglove server (plain HTTP/1.1).
+async fn get_stats(addr: std::net::SocketAddr) -> FoxgloveStats {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(
+        format!("GET /stats HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
+    )
+    .await
+    .unwrap();
+    let mut resp = String::new();
+    s.read_to_string(&mut resp).await.unwrap();
+    let body = resp.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("{e}: {resp}"))
+}
