@@ -365,3 +365,145 @@ async fn get_stats(addr: std::net::SocketAddr) -> FoxgloveStats {
     let body = resp.split_once("\r\n\r\n").map_or("", |(_, b)| b);
     serde_json::from_str(body).unwrap_or_else(|e| panic!("{e}: {resp}"))
 }
+
+/// A message path of a Foxglove panel (`/topic{field=="value"}.a.b[:]`):
+/// the topic, the filter's field and value, and the fields after it.
+fn message_path(path: &str) -> (String, Option<(String, String)>, Vec<String>) {
+    let end = path.find(['{', '.']).unwrap_or(path.len());
+    let (topic, mut rest) = path.split_at(end);
+    let mut filter = None;
+    if let Some(r) = rest.strip_prefix('{') {
+        let (f, after) = r.split_once('}').unwrap();
+        let (k, v) = f.split_once("==").unwrap();
+        filter = Some((k.trim().to_string(), v.trim().trim_matches('"').to_string()));
+        rest = after;
+    }
+    let fields = rest
+        .split('.')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.split('[').next().unwrap().to_string())
+        .collect();
+    (topic.to_string(), filter, fields)
+}
+
+/// Every message path of a layout's panels.
+fn layout_paths(layout: &Value) -> Vec<String> {
+    let mut out = Vec::new();
+    for panel in layout["configById"].as_object().unwrap().values() {
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            out.push(p["value"].as_str().unwrap().to_string());
+        }
+        for key in ["topicPath", "xAxisPath"] {
+            let v = &panel[key];
+            if let Some(s) = v.as_str().or(v["value"].as_str()) {
+                out.push(s.to_string());
+            }
+        }
+    }
+    out
+}
+
+/// `examples/foxglove/afmfit.json` against the log of a real fitter
+/// (`afmfit serve`, default id, curves of instrument `replay` as
+/// `afmfit-replay` sends them): every topic a panel names is a JSON
+/// channel of the log with a schema, every field it plots is in that
+/// schema, its filter (`stage=="final"`) matches logged messages that
+/// carry the field, and the layout covers the fits, the fitted curves and
+/// the events. With the Python venv, the Python `mcap` reader sees the
+/// same topics.
+#[test]
+fn the_foxglove_layout_names_what_a_real_log_holds() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let layout: Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("examples/foxglove/afmfit.json")).unwrap(),
+    )
+    .unwrap();
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let fitter = Serve::on(port)
+        .args(&["--workers", "2"])
+        .log_dir(logs.path())
+        .spawn();
+    let curves = map_curves(3, 2, 800);
+    let rt = runtime();
+    rt.block_on(async {
+        let client = connected(port, T).await;
+        let fits = client.fits("replay").await.unwrap();
+        let p = cbor_publisher(&client, "replay", T).await;
+        send_curves(&p, "replay", &curves, &mut 0).await;
+        let f = finals_per_curve(&fits, curves.len() * 2, Wait::quiet(T)).await;
+        assert_eq!(f.len(), curves.len() * 2);
+        client.close().await;
+    });
+    let log = fitter.term().log_file();
+    let summary = afmfit::mcap_log::summarize(&log).unwrap();
+    let (messages, _, _) = afmfit::mcap_log::read_messages(&log).unwrap();
+    let paths = layout_paths(&layout);
+    let mut topics = std::collections::BTreeSet::new();
+    for path in &paths {
+        let (topic, filter, fields) = message_path(path);
+        let ch = summary
+            .channels
+            .iter()
+            .find(|c| c.topic == topic)
+            .unwrap_or_else(|| panic!("{path}: no channel {topic} in the log"));
+        assert_eq!(ch.message_encoding, "json", "{topic}");
+        let name = ch
+            .schema_name
+            .clone()
+            .unwrap_or_else(|| panic!("{topic}: no schema"));
+        let schema: Value =
+            serde_json::from_str(&afmfit::wire::schema::by_name(&name).unwrap().json).unwrap();
+        for f in filter.iter().map(|(k, _)| k).chain(fields.first()) {
+            assert!(
+                schema["properties"][f].is_object(),
+                "{path}: {name} has no field {f}"
+            );
+        }
+        if let (Some((k, v)), Some(field)) = (&filter, fields.first()) {
+            let shown = messages
+                .iter()
+                .filter(|m| m.topic == topic)
+                .map(|m| serde_json::from_slice::<Value>(&m.data).unwrap())
+                .filter(|m| m[k] == json!(v) && m[field].is_number())
+                .count();
+            assert!(shown > 0, "{path}: no logged message to plot");
+        }
+        topics.insert(topic);
+    }
+    for kind in ["/fits/", "/fitted/", "/events"] {
+        assert!(
+            topics.iter().any(|t| t.contains(kind)),
+            "the layout shows no {kind} topic: {topics:?}"
+        );
+    }
+    eprintln!(
+        "foxglove layout: {} message paths on {topics:?}",
+        paths.len()
+    );
+    let Some(venv) =
+        super::util::python_venv("foxglove::the_foxglove_layout_names_what_a_real_log_holds")
+    else {
+        return;
+    };
+    let script = "import sys\nfrom mcap.reader import make_reader\n\
+        r = make_reader(open(sys.argv[1], 'rb'))\n\
+        for ch in r.get_summary().channels.values(): print(ch.topic, ch.message_encoding)\n";
+    let out = std::process::Command::new(venv.join("bin/python"))
+        .args(["-c", script])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let listed = String::from_utf8(out.stdout).unwrap();
+    for t in &topics {
+        assert!(
+            listed.lines().any(|l| l == format!("{t} json")),
+            "python mcap does not list {t}: {listed}"
+        );
+    }
+}
