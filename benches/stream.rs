@@ -71,6 +71,7 @@ fn bench_pipeline(c: &mut Criterion) {
         curve_index: 0,
         source: Some("synth".into()),
         grid_index: None,
+        position_m: None,
         stage: Stage::Final,
         seq: 1,
         received_ns: 1,

@@ -60,7 +60,8 @@ fn with_page(mut cmd: Command) -> (Proc, String) {
     (Proc(child), url)
 }
 
-/// Curves of a `nx` × `ny` force map (grid index set), seeded synthetic.
+/// Curves of a `nx` × `ny` force map (grid index set; stage position
+/// x = 10 µm + 2 µm × column, y = 20 µm + 3 µm × row), seeded synthetic.
 pub(super) fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
     let mut out = Vec::new();
     for y in 0..ny {
@@ -70,6 +71,8 @@ pub(super) fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
             c.source = "synth-map".into();
             c.index = (y * nx + x) as usize;
             c.meta.grid_index = Some((x, y));
+            c.meta.position_x = Some(10e-6 + f64::from(x) * 2e-6);
+            c.meta.position_y = Some(20e-6 + f64::from(y) * 3e-6);
             out.push((c, format!("map{seed0}-x{x}-y{y}")));
         }
     }
@@ -301,6 +304,15 @@ fn assert_shows(shown: &Value, id: &str, fits: &HashMap<(String, String), FitMsg
     );
 }
 
+/// JavaScript that selects `value` in the `<select>` `sel` as a person
+/// would (a change event).
+fn select(sel: &str, value: &str) -> String {
+    format!(
+        "(() => {{ const s = document.querySelector('{sel}'); s.value = '{value}'; \
+         s.dispatchEvent(new Event('change')); return s.value; }})()"
+    )
+}
+
 fn last_id(curves: &[(Curve, String)]) -> &str {
     &curves[curves.len() - 1].1
 }
@@ -345,7 +357,6 @@ fn live_page_shows_the_fits_and_the_map() {
         (info["width"].clone(), info["height"].clone()),
         (json!("12"), json!("8"))
     );
-    b.shot("view-live.png", Some("view.png"));
 
     // Click the pixel at grid (2, 1): that curve and its fits.
     let at = b.eval("afmView.pixelToClient(2, 1)");
@@ -360,6 +371,73 @@ fn live_page_shows_the_fits_and_the_map() {
         b.eval("document.querySelector('#follow').hidden"),
         json!(false)
     );
+
+    // Over stage position (µm): the same 12 × 8 cells in steps of 2 × 3
+    // µm; clicking at a curve's stage position shows that curve.
+    b.eval(&select("#map-axes", "stage"));
+    b.wait(
+        "document.querySelector('#map-info').dataset.axes === 'stage' && \
+         document.querySelector('#map-info').dataset.filled === '96'",
+        "the map over stage position",
+    );
+    let info = b.eval("({...document.querySelector('#map-info').dataset, text: document.querySelector('#map-info').textContent})");
+    assert_eq!(
+        (&info["width"], &info["height"]),
+        (&json!("12"), &json!("8"))
+    );
+    assert!(
+        info["text"]
+            .as_str()
+            .unwrap()
+            .contains("stage steps 2 × 3 µm"),
+        "{info}"
+    );
+    let (c, id) = &curves[3 * 12 + 7];
+    let at = b.eval(&format!(
+        "afmView.stageToClient({}, {})",
+        c.meta.position_x.unwrap(),
+        c.meta.position_y.unwrap()
+    ));
+    b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{id}'"),
+        "the curve at stage position (24, 29) µm",
+    );
+    assert_shows(&b.eval(SHOWN), id, &fits);
+    let text = b.eval("document.querySelector('#curve-id').textContent");
+    assert!(
+        text.as_str().unwrap().contains("stage (24, 29) µm"),
+        "{text}"
+    );
+
+    // History against time since the first curve (s): the last curve's
+    // point is at its fitter arrival time, with its Eapp (kPa).
+    b.eval(&select("#param-select", "kvm|Eapp_Pa"));
+    b.eval(&select("#history-x", "time"));
+    b.wait(
+        "document.querySelector('#history-plot').dataset.x === 'time' && \
+         document.querySelector('#history-plot').dataset.points === '96'",
+        "the history against time",
+    );
+    let last = last_id(&curves);
+    let point = b.eval(&format!("afmView.historyPoint('{last}')"));
+    let t_ms = |id: &str| fits[&(id.to_string(), "kvm".to_string())].received_ns / 1_000_000;
+    let t0 = curves.iter().map(|(_, id)| t_ms(id)).min().unwrap();
+    assert_eq!(point["key"], json!("Eapp_Pa"), "{point}");
+    assert_eq!(
+        point["x"].as_f64(),
+        Some((t_ms(last) - t0) as f64 / 1000.0),
+        "{point}"
+    );
+    let eapp = fits[&(last.to_string(), "kvm".to_string())].result.Eapp_Pa;
+    assert_eq!(point["y"].as_f64(), eapp.map(|e| e * 1e-3), "{point}");
+    // Back from the clicked curve to the latest one.
+    b.cmd(json!({"clickSel": "#follow"})).unwrap();
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{last}'"),
+        "the latest curve again",
+    );
+    b.shot("view-live.png", Some("view.png"));
 
     // Read-only by default: the page shows the refusal and its reason.
     b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
@@ -389,8 +467,6 @@ fn live_page_shows_the_fits_and_the_map() {
         let p = cbor_publisher(&client, "afm1", T).await;
         (client, p)
     });
-    // Back from the clicked curve to the latest one.
-    b.cmd(json!({"clickSel": "#follow"})).unwrap();
     let segs = SegmentMsg::from_curve(&curve, "afm1", &id, 0);
     rt.block_on(p.send(&segs[0])).unwrap();
     b.wait(

@@ -53,6 +53,8 @@ const S = {
   fitters: {}, stats: {}, pipeline: null, feedError: null, progress: null,
   events: [], models: new Set(),
   timeMax: null,            // recording: show rows with t_ms <= timeMax
+  staged: new Set(),        // map names with curves that carry a stage position
+  history: { xs: [], ys: [], ids: [] }, // the points of the last history drawn
   dirty: { map: true, history: true, curve: true, fitter: true },
   token: new URLSearchParams(location.search).get("token") || sessionStorage.getItem("afmfit-token") || "",
 };
@@ -98,6 +100,7 @@ function applyFrame(f) {
       S.rows.set(uid, r);
       const cached = mapCache.get(r.mapName);
       if (cached && cached.complete) cacheRow(r);
+      if (r.pos_m && !S.staged.has(r.mapName)) { S.staged.add(r.mapName); refreshAxesSelect(); }
       for (const m of Object.keys(r.fits)) {
         if (!S.models.has(m)) { S.models.add(m); refreshParamSelect(); }
       }
@@ -173,6 +176,13 @@ function refreshMapSelect() {
   sel.innerHTML = "";
   for (const n of names) sel.add(new Option(n, n));
   sel.value = names.includes(cur) ? cur : names[names.length - 1];
+  refreshAxesSelect();
+}
+// The stage-position choice is offered for maps whose curves carry one.
+function refreshAxesSelect() {
+  const sel = $("map-axes"), staged = S.staged.has($("map-select").value);
+  sel.querySelector("option[value=stage]").disabled = !staged;
+  if (!staged && sel.value === "stage") sel.value = "grid";
   S.dirty.map = true;
 }
 function paramChoices() {
@@ -302,7 +312,8 @@ function drawCurve() {
   if (!d) { ctx.fillStyle = "#666"; ctx.fillText("no curve yet", 80, 60); drawParams(null); return; }
   const idEl = $("curve-id");
   idEl.dataset.curveId = d.curve_id; idEl.dataset.n = d.n;
-  const where = d.grid ? "grid (" + d.grid[0] + ", " + d.grid[1] + ")" : "index " + d.index;
+  const where = (d.grid ? "grid (" + d.grid[0] + ", " + d.grid[1] + ")" : "index " + d.index) +
+    (d.pos_m ? " · stage (" + fmt(d.pos_m[0] * 1e6) + ", " + fmt(d.pos_m[1] * 1e6) + ") µm" : "");
   idEl.textContent = "curve " + d.curve_id + " · " + d.instrument + " · " + where + " · " + new Date(d.t_ms).toLocaleTimeString();
   const curves = d.fitted || [];
   const main = { x: 74, y: 12, w: w - 90, h: h * 0.62 - 12 };
@@ -399,6 +410,7 @@ function cacheRow(r) {
   c.W = Math.max(c.W, g[0] + 1); c.H = Math.max(c.H, g[1] + 1);
 }
 function mapPixels(name) {
+  if ($("map-axes").value === "stage" && S.staged.has(name)) return mapPixelsStage(name);
   const cached = mapCache.get(name);
   if (cached && cached.complete && S.timeMax === null) return cached;
   const built = mapPixelsBuild(name);
@@ -429,6 +441,32 @@ function mapPixelsBuild(name) {
   }
   return { pixels, W, H, gridded };
 }
+// Cells over stage position: each axis's pitch is the median step between
+// neighbouring distinct positions (steps under 1/1000 of the range, a
+// stage's read-back jitter, do not count), and a curve goes to the cell
+// nearest its position. A regular scan gives one cell per curve.
+function stageAxis(vals) {
+  const u = [...new Set(vals)].sort((a, b) => a - b);
+  const lo = u[0], hi = u[u.length - 1], steps = [];
+  for (let i = 1; i < u.length; i++) if (u[i] - u[i - 1] > (hi - lo) / 1000) steps.push(u[i] - u[i - 1]);
+  steps.sort((a, b) => a - b);
+  const p = steps.length ? steps[Math.floor(steps.length / 2)] : 1;
+  return { lo, p, n: Math.min(1024, Math.round((hi - lo) / p) + 1) };
+}
+function mapPixelsStage(name) {
+  const rows = [];
+  for (const r of S.rows.values()) if (r.mapName === name && r.pos_m) rows.push(r);
+  const ax = stageAxis(rows.map((r) => r.pos_m[0] * 1e6)), ay = stageAxis(rows.map((r) => r.pos_m[1] * 1e6));
+  const cellOf = (a, v) => Math.max(0, Math.min(a.n - 1, Math.round((v - a.lo) / a.p)));
+  const pixels = new Map();
+  for (const r of rows) {
+    if (!visible(r)) continue;
+    const g = [cellOf(ax, r.pos_m[0] * 1e6), cellOf(ay, r.pos_m[1] * 1e6)], k = g[0] + "," + g[1];
+    const old = pixels.get(k);
+    if (!old || old.row.t_ms <= r.t_ms) pixels.set(k, { g, row: r });
+  }
+  return { pixels, W: ax.n, H: ay.n, gridded: true, stage: { x0: ax.lo, y0: ay.lo, px: ax.p, py: ay.p } };
+}
 function drawMap() {
   const c = $("map-canvas");
   const { ctx, w, h } = setupCanvas(c);
@@ -436,7 +474,7 @@ function drawMap() {
   const { model, p } = selectedParam();
   const info = $("map-info");
   if (!name || !S.models.size) { info.textContent = "no curve yet"; info.dataset.filled = 0; mapGeom = null; return; }
-  const { pixels, W, H, gridded } = mapPixels(name);
+  const { pixels, W, H, gridded, stage } = mapPixels(name);
   const vals = [];
   for (const px of pixels.values()) { const v = valueOf(px.row, model, p); if (!p.categorical && v !== null && isFinite(v)) vals.push(v); }
   const sortedVals = sortedSample(vals);
@@ -445,8 +483,11 @@ function drawMap() {
   // Pixel box, square cells.
   const cb = p.categorical ? 110 : 120;
   const avail = { w: w - 70 - cb, h: h - 60 };
-  const cell = Math.max(1e-3, Math.min(avail.w / W, avail.h / H));
-  const box = { x: 58, y: 10, w: cell * W, h: cell * H };
+  // Cells as wide and high as the stage's steps (square over grid index).
+  const sx = stage ? stage.px : 1, sy = stage ? stage.py : 1;
+  const unit = Math.max(1e-6, Math.min(avail.w / (W * sx), avail.h / (H * sy)));
+  const cellX = unit * sx, cellY = unit * sy;
+  const box = { x: 58, y: 10, w: cellX * W, h: cellY * H };
   const img = ctx.createImageData(W, H);
   // One 32-bit write per pixel (RGBA bytes, little endian), colours from tables.
   const buf = new Uint32Array(img.data.buffer);
@@ -465,8 +506,11 @@ function drawMap() {
   off.getContext("2d").putImageData(img, 0, 0);
   ctx.imageSmoothingEnabled = false;
   ctx.drawImage(off, box.x, box.y, box.w, box.h);
-  // Integer ticks at pixel centres.
-  const A = axes(ctx, box, [-0.5, W - 0.5], [-0.5, H - 0.5], gridded ? "grid column" : "curves in arrival order, " + W + " per row", gridded ? "grid row" : "row", { grid: false, xticks: Math.min(6, W), yticks: Math.min(5, H) });
+  // Integer ticks at pixel centres; over stage position, µm.
+  const A = stage
+    ? axes(ctx, box, [stage.x0 - stage.px / 2, stage.x0 + (W - 0.5) * stage.px], [stage.y0 - stage.py / 2, stage.y0 + (H - 0.5) * stage.py],
+      "stage x (µm)", "stage y (µm)", { grid: false })
+    : axes(ctx, box, [-0.5, W - 0.5], [-0.5, H - 0.5], gridded ? "grid column" : "curves in arrival order, " + W + " per row", gridded ? "grid row" : "row", { grid: false, xticks: Math.min(6, W), yticks: Math.min(5, H) });
   // Colour bar.
   const bar = { x: box.x + box.w + 18, y: box.y, w: 16, h: Math.min(box.h, 300) };
   ctx.textAlign = "left"; ctx.textBaseline = "middle"; ctx.fillStyle = "#222";
@@ -481,21 +525,29 @@ function drawMap() {
     ctx.save(); ctx.translate(bar.x + bar.w + 58, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
     ctx.fillText(p.label + (p.unit ? " (" + p.unit + ")" : ""), 0, 0); ctx.restore();
   }
-  mapGeom = { box, W, H, pixels, cell, A };
+  mapGeom = { box, W, H, pixels, cellX, cellY, A, stage };
   info.dataset.filled = filled; info.dataset.width = W; info.dataset.height = H;
+  info.dataset.axes = stage ? "stage" : "grid";
   info.textContent = filled + " of " + W * H + " pixels filled (" + W + " × " + H + ")" +
+    (stage ? " · stage steps " + fmt(stage.px, 3) + " × " + fmt(stage.py, 3) + " µm" : "") +
     (p.categorical ? "" : " · colour range " + fmt(lo, 3) + "–" + fmt(hi, 3) + " " + p.unit + " (2nd–98th percentile)") + " · click a pixel for its curve";
 }
 // Page coordinates of the centre of grid pixel (gx, gy), for tests and tools.
 function pixelToClient(gx, gy) {
   if (!mapGeom) return null;
   const r = $("map-canvas").getBoundingClientRect(), g = mapGeom;
-  return { x: r.left + g.box.x + (gx + 0.5) * g.cell, y: r.top + g.box.y + (g.H - 1 - gy + 0.5) * g.cell };
+  return { x: r.left + g.box.x + (gx + 0.5) * g.cellX, y: r.top + g.box.y + (g.H - 1 - gy + 0.5) * g.cellY };
+}
+// Page coordinates of stage position (x, y) in m on a map drawn over stage position.
+function stageToClient(x, y) {
+  if (!mapGeom || !mapGeom.stage) return null;
+  const r = $("map-canvas").getBoundingClientRect(), A = mapGeom.A;
+  return { x: r.left + A.X(x * 1e6), y: r.top + A.Y(y * 1e6) };
 }
 $("map-canvas").addEventListener("click", (ev) => {
   if (!mapGeom) return;
   const r = ev.currentTarget.getBoundingClientRect(), g = mapGeom;
-  const gx = Math.floor((ev.clientX - r.left - g.box.x) / g.cell), gy = g.H - 1 - Math.floor((ev.clientY - r.top - g.box.y) / g.cell);
+  const gx = Math.floor((ev.clientX - r.left - g.box.x) / g.cellX), gy = g.H - 1 - Math.floor((ev.clientY - r.top - g.box.y) / g.cellY);
   const px = g.pixels.get(gx + "," + gy);
   if (px) pin(px.row);
 });
@@ -511,13 +563,15 @@ async function pin(row) {
 // What the page knows of a curve it can no longer ask the view about.
 function rowAsDetail(row) {
   return {
-    n: row.n, curve_id: row.id, index: row.index, grid: row.grid, t_ms: row.t_ms, instrument: row.mapName,
+    n: row.n, curve_id: row.id, index: row.index, grid: row.grid, pos_m: row.pos_m, t_ms: row.t_ms, instrument: row.mapName,
     fits: Object.entries(row.fits).map(([m, f]) => Object.assign({ model: m, flags: f.flagged ? "flagged" : "", reason: "", n_points: "–" }, f)),
     fitted: [],
   };
 }
 $("follow").addEventListener("click", () => { S.pinned = null; S.dirty.curve = true; });
-$("map-select").addEventListener("change", () => { S.dirty.map = true; });
+$("map-select").addEventListener("change", refreshAxesSelect);
+$("map-axes").addEventListener("change", () => { S.dirty.map = true; });
+$("history-x").addEventListener("change", () => { S.dirty.history = true; });
 $("param-select").addEventListener("change", () => { S.dirty.map = S.dirty.history = true; });
 
 // ---------------------------------------------------------------- history
@@ -543,20 +597,29 @@ function scatterImage(c, n, xOf, yOf, colourOf) {
 function drawHistory() {
   const { model, p } = selectedParam();
   $("history-param").textContent = S.models.size ? "— " + model + " · " + p.label + (p.unit ? " (" + p.unit + ")" : "") : "";
-  const xs = [], ys = [], cls = [];
+  // Against curve number (arrival order, from 1) or time since the first
+  // curve shown (s, the fitter's arrival times).
+  const byTime = $("history-x").value === "time";
+  const xlabel = byTime ? "time since the first curve (s)" : "curve number (arrival order)";
+  let t0 = Infinity;
+  if (byTime) for (const r of S.order) if (visible(r) && r.t_ms < t0) t0 = r.t_ms;
+  const xs = [], ys = [], cls = [], ids = [];
   let k = 0;
   for (const r of S.order) {
     if (!visible(r)) continue;
     k++;
     const v = valueOf(r, model, p);
     if (v === null) continue;
-    xs.push(k); ys.push(v); cls.push(statusClass(r.fits[model]));
+    xs.push(byTime ? (r.t_ms - t0) / 1000 : k); ys.push(v); cls.push(statusClass(r.fits[model])); ids.push(r.id);
   }
+  S.history = { xs, ys, ids, model, key: p.key };
+  $("history-plot").dataset.x = byTime ? "time" : "number";
+  $("history-plot").dataset.points = xs.length;
   const c1 = setupCanvas($("history-plot"));
   const box = { x: 74, y: 10, w: c1.w - 90, h: c1.h - 60 };
   if (p.categorical) {
     const code = { ok: 0, flagged: 1, failed: 2 };
-    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), [-0.5, 2.5], "curve number (arrival order)", "status", { yticks: 1 });
+    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), [-0.5, 2.5], xlabel, "status", { yticks: 1 });
     c1.ctx.textAlign = "left";
     for (const [k, col] of Object.entries(STATUS_COLOURS)) {
       c1.ctx.fillStyle = col; c1.ctx.beginPath();
@@ -567,7 +630,7 @@ function drawHistory() {
     const sorted = sortedSample(ys);
     let lo = percentile(sorted, 0.005), hi = percentile(sorted, 0.995);
     const yr = extent([lo, hi], 0.08);
-    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), yr, "curve number (arrival order)", p.label + (p.unit ? " (" + p.unit + ")" : ""));
+    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), yr, xlabel, p.label + (p.unit ? " (" + p.unit + ")" : ""));
     // Points written into an image (a canvas call per point is too slow
     // for a 65,536-curve map), 2 × 2 device pixels each.
     scatterImage(c1, xs.length, (i) => A.X(xs[i]), (i) => Math.min(box.y + box.h, Math.max(box.y, A.Y(ys[i]))),
@@ -713,6 +776,11 @@ function loop(now) {
   requestAnimationFrame(loop);
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
-window.afmView = { state: S, pixelToClient, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
+// The history's point of curve `id`, {x, y} as plotted, for tests and tools.
+function historyPoint(id) {
+  const i = S.history.ids.lastIndexOf(id);
+  return i < 0 ? null : { x: S.history.xs[i], y: S.history.ys[i], model: S.history.model, key: S.history.key };
+}
+window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
 connect();
 requestAnimationFrame(loop);

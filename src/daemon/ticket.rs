@@ -50,6 +50,8 @@ pub struct CurveRef {
     pub source: String,
     /// Position in a map, if any.
     pub grid_index: Option<[u32; 2]>,
+    /// Stage position `[x, y]`, m, if the segments gave both.
+    pub position_m: Option<[f64; 2]>,
     /// Sequence number of the segment that completed the input.
     pub seq: u64,
     /// Arrival time of that segment, ns since the Unix epoch.
@@ -74,6 +76,11 @@ impl CurveRef {
             curve_index: curve.index as u64,
             source: curve.source.clone(),
             grid_index: curve.meta.grid_index.map(|(x, y)| [x, y]),
+            position_m: curve
+                .meta
+                .position_x
+                .zip(curve.meta.position_y)
+                .map(|(x, y)| [x, y]),
             seq,
             received_ns,
         }
@@ -122,6 +129,7 @@ impl ResultTicket {
             curve_index: a.curve_index,
             source: Some(a.source.clone()),
             grid_index: a.grid_index,
+            position_m: a.position_m,
             stage: a.stage,
             seq: a.seq,
             received_ns: a.received_ns,

@@ -158,6 +158,7 @@ mod tests {
             curve_index: 0,
             source: None,
             grid_index: None,
+            position_m: None,
             stage: Stage::Final,
             seq: 0,
             received_ns: 0,

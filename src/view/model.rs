@@ -80,6 +80,8 @@ pub struct CurveRecord {
     pub curve_index: u64,
     /// Map grid index `[column, row]`, if the curve has one.
     pub grid: Option<[u32; 2]>,
+    /// Stage position `[x, y]`, m, if the curve has one.
+    pub position: Option<[f64; 2]>,
     /// Fitter wall clock when the latest fit's input arrived, ns since the
     /// Unix epoch (the recording's log time for logs).
     pub time_ns: u64,
@@ -260,6 +262,7 @@ impl Model {
             curve_id: curve_id.to_string(),
             curve_index,
             grid: None,
+            position: None,
             time_ns: 0,
             fits: Vec::new(),
             fitted: Vec::new(),
@@ -305,6 +308,9 @@ impl Model {
         };
         if rec.grid.is_none() {
             rec.grid = fit.grid_index;
+        }
+        if rec.position.is_none() {
+            rec.position = fit.position_m;
         }
         match rec
             .fits
@@ -431,6 +437,7 @@ impl Model {
     }
 
     /// The compact row of a curve, for maps and histories: identity, grid,
+    /// stage position (`pos_m`, m),
     /// time, and per model the stage, status and the numbers the page maps.
     pub fn row(&self, rec: &CurveRecord) -> Value {
         let mut fits = serde_json::Map::new();
@@ -457,6 +464,7 @@ impl Model {
             "index": rec.curve_index,
             "id": rec.curve_id,
             "grid": rec.grid,
+            "pos_m": rec.position,
             "t_ms": rec.time_ns / 1_000_000,
             "fits": fits,
         })
@@ -474,6 +482,7 @@ impl Model {
             "curve_id": rec.curve_id,
             "index": rec.curve_index,
             "grid": rec.grid,
+            "pos_m": rec.position,
             "t_ms": rec.time_ns / 1_000_000,
             "fits": rec.fits,
             "fitted": rec.fitted,
@@ -496,6 +505,7 @@ mod tests {
             curve_index: 0,
             source: None,
             grid_index: Some([1, 2]),
+            position_m: None,
             stage,
             seq: 0,
             received_ns: 5_000_000,

@@ -143,6 +143,7 @@ pub fn fit_files(
                         curve_index: about.curve_index,
                         source: Some(source.clone()),
                         grid_index: about.grid_index,
+                        position_m: about.position_m,
                         stage: Stage::Final,
                         seq: 0,
                         received_ns: about.received_ns,

@@ -41,6 +41,11 @@ pub struct FitMsg {
     /// (absent for single curves); what a live map places the fit by.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grid_index: Option<[u32; 2]>,
+    /// Stage position `[x, y]` of the curve, m, from its segments
+    /// (`position_x_m`, `position_y_m`; absent unless both are given);
+    /// what a live map over stage position places the fit by.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_m: Option<[f64; 2]>,
     /// `approach` (early result) or `final` (whole curve).
     pub stage: Stage,
     /// Sequence number of the segment that triggered this fit.

@@ -523,6 +523,7 @@ fn messages_validate_against_their_schemas() {
         curve_index: 0,
         source: None,
         grid_index: None,
+        position_m: None,
         stage: Stage::Final,
         seq: 1,
         received_ns: 2,
