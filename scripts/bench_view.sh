@@ -1,0 +1,99 @@
+#!/usr/bin/env bash
+# Do viewers slow the fitter? The streaming benchmark's runs
+# (scripts/bench_stream.sh: afmfit serve with its MCAP log, afmfit-replay
+# synth:200:1000 at a fixed rate, KVM and Hertz) at 500 and 2,000 curves/s,
+# each with 0 and with 20 viewers that really read every frame
+# (tests/browser/viewers.js: WebSocket clients of the page served by
+# `afmfit serve --http`, acknowledging each frame as the page does; or,
+# with KIND=foxglove, Foxglove clients of `--foxglove` subscribed to every
+# channel). A fresh fitter per run, its page on in every run.
+#
+#   scripts/bench_view.sh [SECONDS] [page|foxglove]   # default 60 s, page
+#
+# Prints each run's replay report, then one table: curves/s sent and
+# fitted, final-fit latency p50/p99, curves shed, and the viewers' frames
+# (total, fewest per viewer), viewers closed by the server, and the
+# server's own counts (page: viewers dropped, feed messages dropped;
+# foxglove: messages skipped, clients dropped).
+#
+# BIN=DIR uses the binaries in DIR (e.g. target/debug for a quick try)
+# instead of building the release ones; RATES="500 2000" and
+# VIEWERS="0 20" change the runs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs="${1:-60}"
+kind="${2:-page}"
+rates="${RATES:-500 2000}"
+counts="${VIEWERS:-0 20}"
+if [[ -z "${BIN:-}" ]]; then
+    cargo build --release --workspace --quiet
+    BIN="${CARGO_TARGET_DIR:-target}/release"
+fi
+free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
+get() { python3 -c 'import sys, urllib.request; print(urllib.request.urlopen(sys.argv[1], timeout=5).read().decode())' "$1"; }
+work=$(mktemp -d)
+pids=()
+cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; sleep 1; rm -rf "$work"; }
+trap cleanup EXIT
+results="$work/results.jsonl"
+for rate in $rates; do
+    for n in $counts; do
+        port=$(free_port); hport=$(free_port); fport=$(free_port)
+        logs="$work/logs-$rate-$n"
+        extra=(--http "127.0.0.1:$hport")
+        [[ "$kind" == foxglove ]] && extra+=(--foxglove "127.0.0.1:$fport")
+        "$BIN/afmfit" serve --listen "tcp/127.0.0.1:$port" --log-dir "$logs" "${extra[@]}" \
+            >"$work/serve.out" 2>"$work/serve.err" &
+        spid=$!; pids+=("$spid")
+        for _ in $(seq 100); do get "http://127.0.0.1:$hport/api/stats" >/dev/null 2>&1 && break; sleep 0.1; done
+        if [[ "$kind" == foxglove ]]; then url="ws://127.0.0.1:$fport/"; else url="http://127.0.0.1:$hport/"; fi
+        vpid=""
+        if (( n > 0 )); then
+            node --experimental-websocket --no-warnings tests/browser/viewers.js "$kind" "$url" "$n" \
+                >"$work/viewers.json" &
+            vpid=$!; pids+=("$vpid")
+            sleep 2
+        fi
+        echo "== $rate curves/s, $n $kind viewers"
+        report=$("$BIN/afmfit-replay" --connect "tcp/127.0.0.1:$port" synth:200:1000 \
+            --duration "$secs" --wait -q --timeout 120 --rate "$rate" | tail -1 || true)
+        echo "$report"
+        viewers='{}'
+        if [[ -n "$vpid" ]]; then
+            kill -INT "$vpid"; wait "$vpid" || true
+            viewers=$(cat "$work/viewers.json")
+        fi
+        if [[ "$kind" == foxglove ]]; then
+            server=$(get "http://127.0.0.1:$fport/stats")
+        else
+            server=$(get "http://127.0.0.1:$hport/api/stats")
+        fi
+        kill -INT "$spid"; wait "$spid" || true
+        python3 -c 'import json, sys; print(json.dumps({"rate": int(sys.argv[1]), "n": int(sys.argv[2]), "replay": json.loads(sys.argv[3] or "{}"), "viewers": json.loads(sys.argv[4]), "server": json.loads(sys.argv[5])}))' \
+            "$rate" "$n" "$report" "$viewers" "$server" >>"$results"
+    done
+done
+echo
+echo "== side by side ($kind viewers, ${secs} s per run, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1-3 /proc/loadavg))"
+python3 - "$results" "$kind" <<'EOF'
+import json, sys
+kind = sys.argv[2]
+rows = [json.loads(l) for l in open(sys.argv[1])]
+head = ["rate/s", "viewers", "sent/s", "fitted/s", "p50 ms", "p99 ms", "shed", "frames", "min/viewer", "closed", "server"]
+print(" | ".join(head))
+for r in rows:
+    rep, v, s = r["replay"], r["viewers"], r["server"]
+    sent = rep.get("curves_sent", 0)
+    shed = rep.get("fitter_curves_shed", 0)
+    send_s = rep.get("send_s") or float("nan")
+    lat = rep.get("latency_final") or {}
+    if kind == "foxglove":
+        srv = f"skipped {s.get('messages_skipped')}, dropped clients {s.get('clients_dropped')}, feed dropped {s.get('messages_dropped')}"
+    else:
+        st = s.get("stats", {})
+        srv = f"viewers dropped {st.get('viewers_dropped')}, feed dropped {st.get('messages_dropped')}, frames sent {st.get('frames_sent')}"
+    print(" | ".join(str(x) for x in [
+        r["rate"], r["n"], f"{rep.get('curves_per_s', float('nan')):.0f}", f"{(sent - shed) / send_s:.0f}",
+        f"{lat.get('p50_ms', float('nan')):.2f}", f"{lat.get('p99_ms', float('nan')):.2f}", shed,
+        v.get("frames_total", "-"), v.get("frames_min", "-"), v.get("closed_early", "-"), srv]))
+EOF

@@ -1,0 +1,62 @@
+// N viewers that really read: WebSocket clients of `afmfit view`'s page
+// (`/ws`: every frame read and acknowledged, as the page does) or of a
+// Foxglove server (`--foxglove`: every channel subscribed, every message
+// frame read). For scripts/bench_view.sh.
+//
+//   node --experimental-websocket viewers.js page|foxglove URL N
+//
+// Runs until SIGINT or SIGTERM, then prints one JSON line: the frames and
+// bytes each viewer received, how many closed before the end (dropped by
+// the server), and errors.
+"use strict";
+
+const [kind, url, nArg] = process.argv.slice(2);
+const n = Number(nArg);
+if (!["page", "foxglove"].includes(kind) || !url || !(n >= 0)) {
+  console.error("usage: viewers.js page|foxglove URL N");
+  process.exit(2);
+}
+const viewers = [];
+for (let i = 0; i < n; i++) {
+  const v = { frames: 0, bytes: 0, closed: false, error: null };
+  viewers.push(v);
+  const ws = kind === "page"
+    ? new WebSocket(url.replace(/^http/, "ws").replace(/\/?$/, "/ws"))
+    : new WebSocket(url, "foxglove.websocket.v1");
+  ws.binaryType = "arraybuffer";
+  let sub = 0;
+  ws.onmessage = (ev) => {
+    const size = typeof ev.data === "string" ? ev.data.length : ev.data.byteLength;
+    if (kind === "page") {
+      v.frames++; v.bytes += size;
+      ws.send("ack");
+      return;
+    }
+    if (typeof ev.data === "string") {
+      const m = JSON.parse(ev.data);
+      if (m.op === "advertise") {
+        ws.send(JSON.stringify({ op: "subscribe", subscriptions: m.channels.map((c) => ({ id: sub++, channelId: c.id })) }));
+      }
+    } else {
+      v.frames++; v.bytes += size;
+    }
+  };
+  ws.onclose = () => { v.closed = true; };
+  ws.onerror = (e) => { v.error = String(e.message || e.type || e); };
+}
+function report() {
+  const frames = viewers.map((v) => v.frames);
+  console.log(JSON.stringify({
+    kind, viewers: n,
+    frames_total: frames.reduce((a, b) => a + b, 0),
+    frames_min: n ? Math.min(...frames) : 0,
+    frames_max: n ? Math.max(...frames) : 0,
+    bytes_total: viewers.reduce((a, v) => a + v.bytes, 0),
+    closed_early: viewers.filter((v) => v.closed).length,
+    errors: viewers.filter((v) => v.error).map((v) => v.error).slice(0, 3),
+  }));
+  process.exit(0);
+}
+process.on("SIGINT", report);
+process.on("SIGTERM", report);
+setInterval(() => {}, 1 << 30);
