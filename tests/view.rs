@@ -977,3 +977,104 @@ fn the_tls_viewer_role_sees_the_fits() {
     );
     rt.block_on(daemon.stop()).unwrap();
 }
+
+/// Benchmark, ignored by default: the page's frame times while a real
+/// fitter's map fills. `afmfit serve --http` (its log on, a worker per
+/// core) gets a SIDE × SIDE map of synthetic curves at RATE curves/s
+/// (`AFMFIT_BENCH_MAP_SIDE`, default 256, and `AFMFIT_BENCH_MAP_RATE`,
+/// default 2,000), generated as they are sent; the page is open in
+/// headless Chromium throughout. Printed, from the Performance API: the
+/// intervals between animation frames (p50, p95, max: what a person sees
+/// as responsiveness), the page's own work per frame, the map's and the
+/// history's redraws (p95), long tasks, and the pixels filled and curves
+/// shed. Run with
+/// `cargo test --release --test tests view::map_frame_times -- --ignored --nocapture`.
+#[test]
+#[ignore = "benchmark: prints the page's frame times; run with --ignored --nocapture"]
+fn map_frame_times_with_a_real_fitter() {
+    let Some(mut b) = Browser::start("map_frame_times_with_a_real_fitter") else {
+        return;
+    };
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let side = env("AFMFIT_BENCH_MAP_SIDE", 256.0) as u32;
+    let rate = env("AFMFIT_BENCH_MAP_RATE", 2000.0);
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cmd = Serve::on(port)
+        .id("vb")
+        .log_dir(logs.path())
+        .args(&["--http", "127.0.0.1:0"])
+        .command();
+    let (_fitter, url) = with_page(cmd);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page and its fitter",
+    );
+    b.eval(
+        "(() => { const B = window.__bench = { raf: [], long: [] }; let last = performance.now(); \
+         const f = (t) => { B.raf.push(t - last); last = t; if (!B.stop) requestAnimationFrame(f); }; \
+         requestAnimationFrame(f); \
+         try { new PerformanceObserver((l) => { for (const e of l.getEntries()) B.long.push(e.duration); }) \
+           .observe({ type: 'longtask' }); } catch (e) {} \
+         afmView.frameTimes.length = 0; afmView.drawTimes.map.length = 0; afmView.drawTimes.history.length = 0; \
+         return true; })()",
+    );
+    let rt = runtime();
+    let (sent_s, status) = rt.block_on(async {
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "bench", T).await;
+        let t0 = Instant::now();
+        let mut seq = 0;
+        for k in 0..side * side {
+            let (x, y) = (k % side, k / side);
+            let seed = 50_000 + u64::from(k);
+            let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+            c.source = "bench-map".into();
+            c.index = k as usize;
+            c.meta.grid_index = Some((x, y));
+            for m in SegmentMsg::from_curve(&c, "bench", &format!("b-x{x}-y{y}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+            let ahead = f64::from(k + 1) / rate - t0.elapsed().as_secs_f64();
+            if ahead > 0.002 {
+                tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
+            }
+        }
+        let sent_s = t0.elapsed().as_secs_f64();
+        // The last fits and frames.
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let status = client.status("vb").await.unwrap();
+        client.close().await;
+        (sent_s, status)
+    });
+    let r = b.eval(
+        "(() => { const B = window.__bench; B.stop = true; \
+         const q = (v, p) => { const s = v.slice().sort((a, b) => a - b); return s.length ? Math.round(10 * s[Math.min(s.length - 1, Math.floor(p * s.length))]) / 10 : null; }; \
+         const i = document.querySelector('#map-info').dataset; \
+         return { frames: B.raf.length, frame_p50_ms: q(B.raf, 0.5), frame_p95_ms: q(B.raf, 0.95), frame_max_ms: q(B.raf, 1), \
+           work_p50_ms: q(afmView.frameTimes, 0.5), work_p95_ms: q(afmView.frameTimes, 0.95), \
+           map_draws: afmView.drawTimes.map.length, map_p95_ms: q(afmView.drawTimes.map, 0.95), \
+           history_draws: afmView.drawTimes.history.length, history_p95_ms: q(afmView.drawTimes.history, 0.95), \
+           long_tasks: B.long.length, long_task_ms: Math.round(B.long.reduce((a, b) => a + b, 0)), \
+           filled: Number(i.filled), width: Number(i.width), height: Number(i.height) }; })()",
+    );
+    eprintln!(
+        "view::map_frame_times: {side} x {side} curves at {rate} curves/s (sent in {sent_s:.1} s, \
+         {:.0} curves/s), fitter: {} curves, {} shed, {:.0} fits/s, latency p99 {:.1} ms; page: {r}",
+        f64::from(side * side) / sent_s,
+        status.counters.curves_completed,
+        status.counters.curves_shed,
+        status.fits_per_s,
+        status.latency.p99_ms,
+    );
+    assert!(r["frames"].as_u64().unwrap() > 0, "{r}");
+    assert!(r["filled"].as_u64().unwrap() > 0, "{r}");
+}
