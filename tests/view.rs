@@ -634,6 +634,12 @@ fn restarts_token_and_recording() {
         json!("3")
     );
     b.eval("(() => { const s = document.querySelector('#time'); s.value = 600; s.dispatchEvent(new Event('input')); })()");
+    // The map redrawn for the slider (each shown curve has its own pixel).
+    b.wait(
+        "(() => { const S = afmView.state; const shown = S.order.filter((r) => r.t_ms <= S.timeMax).length; \
+         return shown > 0 && Number(document.querySelector('#map-info').dataset.filled) === shown; })()",
+        "the map at the slider's time",
+    );
     b.shot("view-recording.png", Some("view-recording.png"));
 }
 
