@@ -60,8 +60,9 @@ fn with_page(mut cmd: Command) -> (Proc, String) {
     (Proc(child), url)
 }
 
-/// Curves of a `nx` × `ny` force map (grid index set), seeded synthetic.
-fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
+/// Curves of a `nx` × `ny` force map (grid index set; stage position
+/// x = 10 µm + 2 µm × column, y = 20 µm + 3 µm × row), seeded synthetic.
+pub(super) fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
     let mut out = Vec::new();
     for y in 0..ny {
         for x in 0..nx {
@@ -70,6 +71,8 @@ fn map_curves(nx: u32, ny: u32, seed0: u64) -> Vec<(Curve, String)> {
             c.source = "synth-map".into();
             c.index = (y * nx + x) as usize;
             c.meta.grid_index = Some((x, y));
+            c.meta.position_x = Some(10e-6 + f64::from(x) * 2e-6);
+            c.meta.position_y = Some(20e-6 + f64::from(y) * 3e-6);
             out.push((c, format!("map{seed0}-x{x}-y{y}")));
         }
     }
@@ -301,6 +304,15 @@ fn assert_shows(shown: &Value, id: &str, fits: &HashMap<(String, String), FitMsg
     );
 }
 
+/// JavaScript that selects `value` in the `<select>` `sel` as a person
+/// would (a change event).
+fn select(sel: &str, value: &str) -> String {
+    format!(
+        "(() => {{ const s = document.querySelector('{sel}'); s.value = '{value}'; \
+         s.dispatchEvent(new Event('change')); return s.value; }})()"
+    )
+}
+
 fn last_id(curves: &[(Curve, String)]) -> &str {
     &curves[curves.len() - 1].1
 }
@@ -345,7 +357,6 @@ fn live_page_shows_the_fits_and_the_map() {
         (info["width"].clone(), info["height"].clone()),
         (json!("12"), json!("8"))
     );
-    b.shot("view-live.png", Some("view.png"));
 
     // Click the pixel at grid (2, 1): that curve and its fits.
     let at = b.eval("afmView.pixelToClient(2, 1)");
@@ -360,6 +371,73 @@ fn live_page_shows_the_fits_and_the_map() {
         b.eval("document.querySelector('#follow').hidden"),
         json!(false)
     );
+
+    // Over stage position (µm): the same 12 × 8 cells in steps of 2 × 3
+    // µm; clicking at a curve's stage position shows that curve.
+    b.eval(&select("#map-axes", "stage"));
+    b.wait(
+        "document.querySelector('#map-info').dataset.axes === 'stage' && \
+         document.querySelector('#map-info').dataset.filled === '96'",
+        "the map over stage position",
+    );
+    let info = b.eval("({...document.querySelector('#map-info').dataset, text: document.querySelector('#map-info').textContent})");
+    assert_eq!(
+        (&info["width"], &info["height"]),
+        (&json!("12"), &json!("8"))
+    );
+    assert!(
+        info["text"]
+            .as_str()
+            .unwrap()
+            .contains("stage steps 2 × 3 µm"),
+        "{info}"
+    );
+    let (c, id) = &curves[3 * 12 + 7];
+    let at = b.eval(&format!(
+        "afmView.stageToClient({}, {})",
+        c.meta.position_x.unwrap(),
+        c.meta.position_y.unwrap()
+    ));
+    b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{id}'"),
+        "the curve at stage position (24, 29) µm",
+    );
+    assert_shows(&b.eval(SHOWN), id, &fits);
+    let text = b.eval("document.querySelector('#curve-id').textContent");
+    assert!(
+        text.as_str().unwrap().contains("stage (24, 29) µm"),
+        "{text}"
+    );
+
+    // History against time since the first curve (s): the last curve's
+    // point is at its fitter arrival time, with its Eapp (kPa).
+    b.eval(&select("#param-select", "kvm|Eapp_Pa"));
+    b.eval(&select("#history-x", "time"));
+    b.wait(
+        "document.querySelector('#history-plot').dataset.x === 'time' && \
+         document.querySelector('#history-plot').dataset.points === '96'",
+        "the history against time",
+    );
+    let last = last_id(&curves);
+    let point = b.eval(&format!("afmView.historyPoint('{last}')"));
+    let t_ms = |id: &str| fits[&(id.to_string(), "kvm".to_string())].received_ns / 1_000_000;
+    let t0 = curves.iter().map(|(_, id)| t_ms(id)).min().unwrap();
+    assert_eq!(point["key"], json!("Eapp_Pa"), "{point}");
+    assert_eq!(
+        point["x"].as_f64(),
+        Some((t_ms(last) - t0) as f64 / 1000.0),
+        "{point}"
+    );
+    let eapp = fits[&(last.to_string(), "kvm".to_string())].result.Eapp_Pa;
+    assert_eq!(point["y"].as_f64(), eapp.map(|e| e * 1e-3), "{point}");
+    // Back from the clicked curve to the latest one.
+    b.cmd(json!({"clickSel": "#follow"})).unwrap();
+    b.wait(
+        &format!("document.querySelector('#curve-id').dataset.curveId === '{last}'"),
+        "the latest curve again",
+    );
+    b.shot("view-live.png", Some("view.png"));
 
     // Read-only by default: the page shows the refusal and its reason.
     b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
@@ -389,8 +467,6 @@ fn live_page_shows_the_fits_and_the_map() {
         let p = cbor_publisher(&client, "afm1", T).await;
         (client, p)
     });
-    // Back from the clicked curve to the latest one.
-    b.cmd(json!({"clickSel": "#follow"})).unwrap();
     let segs = SegmentMsg::from_curve(&curve, "afm1", &id, 0);
     rt.block_on(p.send(&segs[0])).unwrap();
     b.wait(
@@ -558,6 +634,12 @@ fn restarts_token_and_recording() {
         json!("3")
     );
     b.eval("(() => { const s = document.querySelector('#time'); s.value = 600; s.dispatchEvent(new Event('input')); })()");
+    // The map redrawn for the slider (each shown curve has its own pixel).
+    b.wait(
+        "(() => { const S = afmView.state; const shown = S.order.filter((r) => r.t_ms <= S.timeMax).length; \
+         return shown > 0 && Number(document.querySelector('#map-info').dataset.filled) === shown; })()",
+        "the map at the slider's time",
+    );
     b.shot("view-recording.png", Some("view-recording.png"));
 }
 
@@ -900,4 +982,105 @@ fn the_tls_viewer_role_sees_the_fits() {
         "{refusal}"
     );
     rt.block_on(daemon.stop()).unwrap();
+}
+
+/// Benchmark, ignored by default: the page's frame times while a real
+/// fitter's map fills. `afmfit serve --http` (its log on, a worker per
+/// core) gets a SIDE × SIDE map of synthetic curves at RATE curves/s
+/// (`AFMFIT_BENCH_MAP_SIDE`, default 256, and `AFMFIT_BENCH_MAP_RATE`,
+/// default 2,000), generated as they are sent; the page is open in
+/// headless Chromium throughout. Printed, from the Performance API: the
+/// intervals between animation frames (p50, p95, max: what a person sees
+/// as responsiveness), the page's own work per frame, the map's and the
+/// history's redraws (p95), long tasks, and the pixels filled and curves
+/// shed. Run with
+/// `cargo test --release --test tests view::map_frame_times -- --ignored --nocapture`.
+#[test]
+#[ignore = "benchmark: prints the page's frame times; run with --ignored --nocapture"]
+fn map_frame_times_with_a_real_fitter() {
+    let Some(mut b) = Browser::start("map_frame_times_with_a_real_fitter") else {
+        return;
+    };
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let side = env("AFMFIT_BENCH_MAP_SIDE", 256.0) as u32;
+    let rate = env("AFMFIT_BENCH_MAP_RATE", 2000.0);
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cmd = Serve::on(port)
+        .id("vb")
+        .log_dir(logs.path())
+        .args(&["--http", "127.0.0.1:0"])
+        .command();
+    let (_fitter, url) = with_page(cmd);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page and its fitter",
+    );
+    b.eval(
+        "(() => { const B = window.__bench = { raf: [], long: [] }; let last = performance.now(); \
+         const f = (t) => { B.raf.push(t - last); last = t; if (!B.stop) requestAnimationFrame(f); }; \
+         requestAnimationFrame(f); \
+         try { new PerformanceObserver((l) => { for (const e of l.getEntries()) B.long.push(e.duration); }) \
+           .observe({ type: 'longtask' }); } catch (e) {} \
+         afmView.frameTimes.length = 0; afmView.drawTimes.map.length = 0; afmView.drawTimes.history.length = 0; \
+         return true; })()",
+    );
+    let rt = runtime();
+    let (sent_s, status) = rt.block_on(async {
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "bench", T).await;
+        let t0 = Instant::now();
+        let mut seq = 0;
+        for k in 0..side * side {
+            let (x, y) = (k % side, k / side);
+            let seed = 50_000 + u64::from(k);
+            let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+            c.source = "bench-map".into();
+            c.index = k as usize;
+            c.meta.grid_index = Some((x, y));
+            for m in SegmentMsg::from_curve(&c, "bench", &format!("b-x{x}-y{y}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+            let ahead = f64::from(k + 1) / rate - t0.elapsed().as_secs_f64();
+            if ahead > 0.002 {
+                tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
+            }
+        }
+        let sent_s = t0.elapsed().as_secs_f64();
+        // The last fits and frames.
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let status = client.status("vb").await.unwrap();
+        client.close().await;
+        (sent_s, status)
+    });
+    let r = b.eval(
+        "(() => { const B = window.__bench; B.stop = true; \
+         const q = (v, p) => { const s = v.slice().sort((a, b) => a - b); return s.length ? Math.round(10 * s[Math.min(s.length - 1, Math.floor(p * s.length))]) / 10 : null; }; \
+         const i = document.querySelector('#map-info').dataset; \
+         return { frames: B.raf.length, frame_p50_ms: q(B.raf, 0.5), frame_p95_ms: q(B.raf, 0.95), frame_max_ms: q(B.raf, 1), \
+           work_p50_ms: q(afmView.frameTimes, 0.5), work_p95_ms: q(afmView.frameTimes, 0.95), \
+           map_draws: afmView.drawTimes.map.length, map_p95_ms: q(afmView.drawTimes.map, 0.95), \
+           history_draws: afmView.drawTimes.history.length, history_p95_ms: q(afmView.drawTimes.history, 0.95), \
+           long_tasks: B.long.length, long_task_ms: Math.round(B.long.reduce((a, b) => a + b, 0)), \
+           filled: Number(i.filled), width: Number(i.width), height: Number(i.height) }; })()",
+    );
+    eprintln!(
+        "view::map_frame_times: {side} x {side} curves at {rate} curves/s (sent in {sent_s:.1} s, \
+         {:.0} curves/s), fitter: {} curves, {} shed, {:.0} fits/s, latency p99 {:.1} ms; page: {r}",
+        f64::from(side * side) / sent_s,
+        status.counters.curves_completed,
+        status.counters.curves_shed,
+        status.fits_per_s,
+        status.latency.p99_ms,
+    );
+    assert!(r["frames"].as_u64().unwrap() > 0, "{r}");
+    assert!(r["filled"].as_u64().unwrap() > 0, "{r}");
 }
