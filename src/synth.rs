@@ -178,6 +178,49 @@ pub fn synthesize(params: &SynthParams, seed: u64) -> Curve {
     }
 }
 
+/// A curve without contact: pure noise (issue 17). 1,000 approach points
+/// with the tip going from 2 µm to −1 µm at 6 µm/s (2 kHz), force drawn
+/// from N(0, 2 pN), then the same back as the retract; k = 0.05 N/m,
+/// R = 2.5 µm, height = tip position − force/k. A fit must not call it a
+/// contact (`no_contact`, or at least `weak_contact`).
+///
+/// ```
+/// let c = afmfit::synth::pure_noise(1);
+/// assert_eq!(c.segments[0].len(), 1000);
+/// assert!(c.segments[0].force.iter().all(|f| f.abs() < 20e-12));
+/// ```
+pub fn pure_noise(seed: u64) -> Curve {
+    const N: usize = 1000;
+    let (k, noise, rate, v) = (0.05, 2e-12, 2000.0, 6e-6);
+    let mut rng = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D).wrapping_add(7));
+    let mut approach = Segment::new(SegmentKind::Approach);
+    let mut retract = Segment::new(SegmentKind::Retract);
+    for i in 0..2 * N {
+        let j = if i < N { i } else { 2 * N - 1 - i };
+        let z = 2e-6 - 3e-6 * j as f64 / (N - 1) as f64;
+        let f = noise * rng.normal();
+        let seg = if i < N { &mut approach } else { &mut retract };
+        seg.time.push(i as f64 / rate);
+        seg.tip_position.push(z);
+        seg.force.push(f);
+        seg.height_measured.push(z - f / k);
+    }
+    Curve {
+        source: format!("noise:{seed}"),
+        index: 0,
+        segments: vec![approach, retract],
+        meta: Metadata {
+            spring_constant: Some(k),
+            tip_radius: Some(2.5e-6),
+            speed_approach: Some(v),
+            speed_retract: Some(v),
+            sampling_rate: Some(rate),
+            format: Some("synthetic".into()),
+            ..Metadata::default()
+        },
+    }
+}
+
 /// Eapp (Pa) of the generating parameters, with t_ind from the curve's
 /// maximum indentation.
 pub fn true_apparent_modulus(params: &SynthParams, curve: &Curve) -> f64 {

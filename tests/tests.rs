@@ -7,6 +7,7 @@ mod access;
 mod bad_input;
 mod cli;
 mod config_patches;
+mod contact_evidence;
 mod core_only;
 mod faults;
 mod fuzz_regressions;

@@ -30,6 +30,11 @@ pub enum Flag {
     /// No tip radius was given nor found in the file: the default 2.5 µm
     /// was used.
     TipRadiusDefault,
+    /// The contact is marginal: the contact model explains the approach
+    /// better than a tilted baseline, but not clearly, or its contact
+    /// force is only a few noise widths (the text gives both numbers; see
+    /// [`contact_evidence`](super::contact_evidence)).
+    WeakContact(String),
 }
 
 impl Flag {
@@ -47,7 +52,27 @@ impl Flag {
             Flag::FewPointsInContact => "few_points_in_contact",
             Flag::EtaJumpUnavailable(_) => "eta_jump_unavailable",
             Flag::TipRadiusDefault => "tip_radius_default",
+            Flag::WeakContact(_) => "weak_contact",
         }
+    }
+
+    /// One flag of each kind (details empty), in declaration order: what
+    /// the tables and the schema must document.
+    pub fn every_kind() -> [Flag; 12] {
+        [
+            Flag::EAtBound,
+            Flag::E0AtBound,
+            Flag::E1AtBound,
+            Flag::EtaAtBound,
+            Flag::LambdaAtLowerBound,
+            Flag::LambdaAtUpperBound,
+            Flag::NotConverged,
+            Flag::ContactPointAtRangeEdge,
+            Flag::FewPointsInContact,
+            Flag::EtaJumpUnavailable(String::new()),
+            Flag::TipRadiusDefault,
+            Flag::WeakContact(String::new()),
+        ]
     }
 
     fn same_kind(&self, other: &Flag) -> bool {
@@ -58,7 +83,9 @@ impl Flag {
 impl fmt::Display for Flag {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Flag::EtaJumpUnavailable(why) => write!(f, "{} ({why})", self.name()),
+            Flag::EtaJumpUnavailable(why) | Flag::WeakContact(why) => {
+                write!(f, "{} ({why})", self.name())
+            }
             _ => f.write_str(self.name()),
         }
     }

@@ -15,8 +15,10 @@
 //! models (and of KVM at a fixed λ) in `elastic_search`; the KVM search over
 //! contact point and λ in `kvm_search`, with λ's bound transform in
 //! `lambda_map`; the end point both searches return in `optimum`; the 1-D
-//! and 2-D minimisers they use in `search`.
+//! and 2-D minimisers they use in `search`; whether the fit found a contact
+//! at all (`no_contact`, `weak_contact`) in [`contact_evidence`].
 
+pub mod contact_evidence;
 pub(crate) mod contact_sums;
 mod elastic_search;
 pub(crate) mod eta_jump;
@@ -72,7 +74,7 @@ pub(crate) type Failure = (Status, String);
 pub fn fit(ind: &Indentation, opts: &FitOptions) -> FitResult {
     let t0 = std::time::Instant::now();
     let mut r = match fit_inner(ind, opts) {
-        Ok(r) => r,
+        Ok((r, sums)) => contact_evidence::judge(r, ind, opts, &sums),
         Err((status, reason)) => FitResult::failed(opts.model, status, reason),
     };
     r.fit_time_s = t0.elapsed().as_secs_f64();
@@ -93,6 +95,9 @@ pub(crate) fn fit_points(ind: &Indentation) -> (Vec<f64>, Vec<f64>) {
     (x, y)
 }
 
+/// A quick refusal before any fit, of curves whose force never leaves the
+/// noise. It cannot see drift (the first fifth's noise against the peak),
+/// so the decisive test comes after the fit: [`contact_evidence`].
 fn check_contact(x: &[f64], y: &[f64]) -> Result<(), Failure> {
     // Noise from the first fifth of the approach (far from the sample in
     // acquisition order), signal from the largest force above it.
@@ -113,7 +118,11 @@ fn check_contact(x: &[f64], y: &[f64]) -> Result<(), Failure> {
     Ok(())
 }
 
-fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure> {
+/// A fit before the contact evidence is judged: the result and the sums
+/// the judgement needs.
+type Fitted = (FitResult, contact_evidence::FitSums);
+
+fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<Fitted, Failure> {
     let (x, y) = fit_points(ind);
     if x.len() < 10 {
         return Err((
@@ -123,7 +132,8 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     }
     check_contact(&x, &y)?;
     if opts.solver == Solver::NelderMead {
-        return reference::fit(ind, opts, &x, &y);
+        let r = reference::fit(ind, opts, &x, &y)?;
+        return Ok((r, contact_evidence::FitSums::of_points(&x, &y)));
     }
     if opts.model != ModelKind::Kvm {
         let problem = Problem::new(&x, &y, opts.model, ind.geometry, f64::NAN, opts);
@@ -133,7 +143,8 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
             opts.fixed.contact_point,
             f64::NAN,
         );
-        return Ok(uncertainty::finish(&problem, &opt, opts, ind, None));
+        let r = uncertainty::finish(&problem, &opt, opts, ind, None);
+        return Ok((r, contact_evidence::FitSums::of_problem(&problem, &opt)));
     }
     let v = ind
         .velocity
@@ -234,6 +245,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
         opt = other_lambda_basin(&problem, &final_opts, seed.c, opt);
     }
     opt.evals += evals;
+    let sums = contact_evidence::FitSums::of_elastic_seed(&ding, &[seed.c, opt.c]);
     let mut r = uncertainty::finish(&problem, &opt, &final_opts, ind, jump_info);
     r.velocity_m_per_s = Some(v);
     r.eta_source = Some(if jump_info.is_some() {
@@ -246,7 +258,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<FitResult, Failure>
     for f in flags {
         r.flag(f);
     }
-    Ok(r)
+    Ok((r, sums))
 }
 
 pub(crate) fn x_min(x: &[f64]) -> f64 {

@@ -217,6 +217,23 @@ impl Problem {
         }
     }
 
+    /// Σ over all points of [1, x, x², y, x·y, y²] (m, N; y less the
+    /// fixed baseline parts): the line's residual sum of squares for the
+    /// contact evidence comes from these.
+    pub fn totals(&self) -> [f64; 6] {
+        self.totals
+    }
+
+    /// The sum of squared residuals (N²) of the baseline `off + slope·x`
+    /// (N, N/m; the fixed parts included, as [`Problem::unpack`] returns
+    /// them) over points whose sums ([`Problem::suffix_at`]) are `s`.
+    pub fn baseline_tail(&self, s: &[f64; 6], off: f64, slope: f64) -> f64 {
+        let [s0, sx, sxx, sy, sxy, syy] = *s;
+        let a = off - self.offset_fixed.unwrap_or(0.0);
+        let b = slope - self.slope_fixed.unwrap_or(0.0);
+        syy - 2.0 * a * sy - 2.0 * b * sxy + a * a * s0 + 2.0 * a * b * sx + b * b * sxx
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.x.len()
@@ -663,7 +680,7 @@ impl Problem {
 }
 
 /// Σ [1, x, x², y, x·y, y²] over the points.
-fn range_sums(x: &[f64], y: &[f64]) -> [f64; 6] {
+pub(crate) fn range_sums(x: &[f64], y: &[f64]) -> [f64; 6] {
     let mut s = [0.0; 6];
     for (&a, &b) in x.iter().zip(y) {
         s[0] += 1.0;

@@ -98,7 +98,9 @@ pub struct FitRow {
     /// `E0_at_bound`, `E1_at_bound`, `eta_at_bound`, `E_at_bound`,
     /// `not_converged`, `contact_point_at_range_edge`, `few_points_in_contact`,
     /// `eta_jump_unavailable`, `tip_radius_default` (no tip radius given
-    /// nor in the file: 2.5 µm used).
+    /// nor in the file: 2.5 µm used), `weak_contact` (the contact model
+    /// beats a tilted baseline only marginally: F or contact force over
+    /// noise below the clear bounds, both given in the detail).
     pub flags: String,
     /// Solver used: `separable` or `nelder_mead`.
     pub solver: String,

@@ -492,6 +492,29 @@ fn committed_schemas_match_the_types() {
     }
 }
 
+/// A status or flag added to the code is documented where users look: the
+/// Fit schema's `flags` field (generated from `FitRow`) and README's
+/// status and flag table.
+#[test]
+fn every_status_and_flag_is_in_the_schema_and_the_readme() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let fit: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("schemas/afmfit.Fit.json")).unwrap(),
+    )
+    .unwrap();
+    let flags_doc = fit["properties"]["flags"]["description"].as_str().unwrap();
+    for f in crate::fit::Flag::every_kind() {
+        let code = format!("`{}`", f.name());
+        assert!(flags_doc.contains(&code), "{code} missing from the Fit schema's flags");
+        assert!(readme.contains(&format!("| {code} |")), "{code} missing from README's table");
+    }
+    for s in crate::fit::Status::ALL {
+        let code = format!("| `{}` |", s.code());
+        assert!(readme.contains(&code), "{code} missing from README's table");
+    }
+}
+
 #[test]
 fn messages_validate_against_their_schemas() {
     let validator = |name: &str| {
