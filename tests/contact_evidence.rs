@@ -49,10 +49,11 @@ fn batch(paths: &[PathBuf]) -> HashMap<(String, u64, String), (String, String, S
         .args(paths)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::read_to_string(&table)
-        .unwrap()
-        .lines()
+    // Exit code 1 when nothing was fitted (every fit `no_contact`): the
+    // table is written all the same.
+    let text = std::fs::read_to_string(&table)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    text.lines()
         .map(|l| {
             let r: serde_json::Value = serde_json::from_str(l).unwrap();
             let s = |k: &str| r[k].as_str().unwrap_or_default().to_string();
@@ -130,9 +131,14 @@ fn issue17_pure_noise_is_never_ok_without_a_flag() {
     for (key, (status, reason, flags)) in &rows {
         assert!(flagged(status, flags), "{key:?}: {status} {flags}");
         if status == "no_contact" {
-            assert!(reason.contains("F = "), "{key:?}: {reason}");
+            // The quick check before the fit, or the evidence after it.
+            let why = reason.contains("baseline noise") || reason.contains("F = ");
+            assert!(why, "{key:?}: {reason}");
         }
     }
+    // The quick check alone lets most of them through (4 of 5 were `ok`).
+    let judged = rows.values().filter(|(_, r, _)| r.contains("F = ")).count();
+    assert!(judged >= 4, "{judged} fits judged on their evidence: {rows:?}");
     let curves: Vec<(String, Curve)> = seeds
         .map(|s| (format!("noise_{s}.csv"), afmfit::synth::pure_noise(s)))
         .collect();
