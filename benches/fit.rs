@@ -4,12 +4,15 @@
 //! Workloads: seeded synthetic KVM curves generated at run time
 //! (`afmfit::synth`), ~250-point approaches (10 µm/s at 2 kHz, like the
 //! shared synthetic set) and 2,000-point approaches (1.25 µm/s at 2 kHz... see
-//! `long_params`). Run one case with e.g. `cargo bench --bench fit -- kvm/250`.
+//! `long_params`). Every fit includes its contact evidence
+//! (`fit::contact_evidence`); `no_contact/*` fits pure-noise curves
+//! (`synth::pure_noise`, 1,000 points), the case it turns into
+//! `no_contact`. Run one case with e.g. `cargo bench --bench fit -- kvm/250`.
 
 use afmfit::fit::{fit, FitOptions};
 use afmfit::models::ModelKind;
 use afmfit::preprocess::{preprocess, Indentation, PreprocessOptions};
-use afmfit::synth::{synthesize, SynthParams};
+use afmfit::synth::{pure_noise, synthesize, SynthParams};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 
 fn curves(params: &SynthParams, n: u64) -> Vec<Indentation> {
@@ -60,9 +63,29 @@ fn bench_fits(c: &mut Criterion) {
     }
 }
 
+/// Curves without contact: what judging them costs (issue 17).
+fn bench_no_contact(c: &mut Criterion) {
+    let set: Vec<Indentation> = (1..=8)
+        .filter_map(|seed| preprocess(&pure_noise(seed), &PreprocessOptions::default()).ok())
+        .collect();
+    let mut g = c.benchmark_group("no_contact");
+    g.throughput(Throughput::Elements(1));
+    for (name, model) in [("hertz", ModelKind::HertzPara), ("kvm", ModelKind::Kvm)] {
+        let opts = FitOptions::for_model(model);
+        g.bench_with_input(BenchmarkId::new(name, 1000), &set, |b, set| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) % set.len();
+                fit(&set[i], &opts)
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3));
-    targets = bench_fits
+    targets = bench_fits, bench_no_contact
 }
 criterion_main!(benches);

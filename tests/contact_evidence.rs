@@ -125,7 +125,10 @@ fn write_noise_csv(dir: &Path, seed: u64) -> PathBuf {
 fn issue17_pure_noise_is_never_ok_without_a_flag() {
     let dir = tempfile::tempdir().unwrap();
     let seeds = 1..=5u64;
-    let files: Vec<PathBuf> = seeds.clone().map(|s| write_noise_csv(dir.path(), s)).collect();
+    let files: Vec<PathBuf> = seeds
+        .clone()
+        .map(|s| write_noise_csv(dir.path(), s))
+        .collect();
     let rows = batch(&files);
     assert_eq!(rows.len(), 5 * MODELS.len());
     for (key, (status, reason, flags)) in &rows {
@@ -138,13 +141,22 @@ fn issue17_pure_noise_is_never_ok_without_a_flag() {
     }
     // The quick check alone lets most of them through (4 of 5 were `ok`).
     let judged = rows.values().filter(|(_, r, _)| r.contains("F = ")).count();
-    assert!(judged >= 4, "{judged} fits judged on their evidence: {rows:?}");
+    assert!(
+        judged >= 4,
+        "{judged} fits judged on their evidence: {rows:?}"
+    );
     let curves: Vec<(String, Curve)> = seeds
         .map(|s| (format!("noise_{s}.csv"), afmfit::synth::pure_noise(s)))
         .collect();
     for (id, fits) in stream(&curves) {
         for f in fits {
-            assert!(flagged(&f.status, &f.flags), "{id} {}: {} {}", f.model, f.status, f.flags);
+            assert!(
+                flagged(&f.status, &f.flags),
+                "{id} {}: {} {}",
+                f.model,
+                f.status,
+                f.flags
+            );
             let (status, _, flags) = &rows[&(id.clone(), 0, f.model.clone())];
             assert_eq!((&f.status, &f.flags), (status, flags), "{id} {}", f.model);
         }
@@ -156,7 +168,10 @@ fn issue17_pure_noise_is_never_ok_without_a_flag() {
 /// every model, in batch and in the stream.
 #[test]
 fn issue17_the_real_curve_without_contact_is_no_contact() {
-    let Some(dir) = shared("contact_evidence::issue17_the_real_curve_without_contact_is_no_contact", "formats") else {
+    let Some(dir) = shared(
+        "contact_evidence::issue17_the_real_curve_without_contact_is_no_contact",
+        "formats",
+    ) else {
         return;
     };
     let path = dir.join(NO_CONTACT_JPK);
@@ -213,7 +228,10 @@ fn issue17_shipped_and_synthetic_curves_are_not_flagged() {
     assert!(got.is_empty(), "{got:?}");
     let (_, park) = flagged_fits(&[shipped("park_synthetic.tiff")]);
     assert_eq!(park.len(), 2 * MODELS.len(), "{park:?}");
-    let Some(synth) = shared("contact_evidence::issue17_shipped_and_synthetic_curves_are_not_flagged", "synth") else {
+    let Some(synth) = shared(
+        "contact_evidence::issue17_shipped_and_synthetic_curves_are_not_flagged",
+        "synth",
+    ) else {
         return;
     };
     let (fitted, got) = flagged_fits(&find_files(&[synth]).unwrap());
@@ -228,10 +246,16 @@ fn issue17_shipped_and_synthetic_curves_are_not_flagged() {
 /// it puts the contact point 0.43–0.56 µm before the end of the approach.
 #[test]
 fn issue17_real_curves_flagged_are_those_without_a_clear_contact() {
-    let Some(real) = shared("contact_evidence::issue17_real_curves_flagged_are_those_without_a_clear_contact", "real") else {
+    let Some(real) = shared(
+        "contact_evidence::issue17_real_curves_flagged_are_those_without_a_clear_contact",
+        "real",
+    ) else {
         return;
     };
-    let Some(reference) = shared("contact_evidence::issue17_real_curves_flagged_are_those_without_a_clear_contact", "reference") else {
+    let Some(reference) = shared(
+        "contact_evidence::issue17_real_curves_flagged_are_those_without_a_clear_contact",
+        "reference",
+    ) else {
         return;
     };
     let (_, got) = flagged_fits(&find_files(&[real]).unwrap());
@@ -244,7 +268,11 @@ fn issue17_real_curves_flagged_are_those_without_a_clear_contact() {
     let qi: Vec<String> = (0..4)
         .map(|i| format!("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data#{i}"))
         .collect();
-    let want: BTreeSet<&str> = bad.iter().copied().chain(qi.iter().map(String::as_str)).collect();
+    let want: BTreeSet<&str> = bad
+        .iter()
+        .copied()
+        .chain(qi.iter().map(String::as_str))
+        .collect();
     assert_eq!(curves, want, "{got:?}");
     let nanite = read_table(&reference.join("nanite_results.csv"));
     for row in nanite.iter().filter(|r| r["model"] == "hertz_para") {
@@ -261,7 +289,11 @@ fn issue17_real_curves_flagged_are_those_without_a_clear_contact() {
                 .filter(|p| p["segment"] == "0")
                 .map(|p| super::util::num(&p["tip_position_m"]))
                 .fold(f64::INFINITY, f64::min);
-            assert!(cp - deepest > 0.3e-6, "{id}: nanite's indentation {} m", cp - deepest);
+            assert!(
+                cp - deepest > 0.3e-6,
+                "{id}: nanite's indentation {} m",
+                cp - deepest
+            );
         }
     }
 }

@@ -8,13 +8,15 @@
 //! pass over the points off the sample, and for KVM two evaluations):
 //!
 //! 1. **Significance**: an F statistic of the contact model against the
-//!    null model "a baseline that may drift and tilt", a straight line
-//!    a + b·x over the whole fit range (x the tip position, m):
+//!    null model "a baseline that may drift and tilt": its own baseline
+//!    without the contact terms, a straight line a + b·x over the whole
+//!    fit range (x the tip position, m; with `--no-tilt` or a fixed
+//!    baseline, what of it the fit leaves free):
 //!
 //!    F = ((RSS₀ − RSS₁) / q) / (RSS₁ / (n − p)),
 //!
-//!    RSS₀ the line's residual sum of squares (N², closed form from Σ1,
-//!    Σx, Σx², Σy, Σxy, Σy²: [`line_rss`]), RSS₁ the contact model's (N²),
+//!    RSS₀ the null model's residual sum of squares (N², closed form from
+//!    Σ1, Σx, Σx², Σy, Σxy, Σy²: [`line_rss`]), RSS₁ the contact model's (N²),
 //!    q the contact parameters searched (moduli, a fitted η, the contact
 //!    point, λ), p all free parameters, n the points. With E = 0 the
 //!    contact model *is* the line, so without contact F is what a free
@@ -25,10 +27,10 @@
 //!    Hence **F < 10: no contact**, F < 50: weak.
 //! 2. **Size**: the contact force at the deepest point of the fit range
 //!    (the fitted contact terms there, baseline excluded, N) against the
-//!    noise s (N): the rms residual of the fitted baseline where the tip is
-//!    off the sample (x ≥ c, at least 10 points: drift the line misses
-//!    counts as noise, a misfit of the force law in contact does not),
-//!    else √(RSS₁/(n − p)). With tens of thousands of points F is large for
+//!    noise s (N): the rms residual about a straight line through the
+//!    points off the sample (x ≥ c, at least 10 of them: drift a line
+//!    misses counts as noise, a misfit of the force law in contact does
+//!    not), else √(RSS₁/(n − p)). With tens of thousands of points F is large for
 //!    any shape a line cannot follow (a slow drift, a thermal bend), but
 //!    the force the contact term claims stays within a few noise widths:
 //!    3.6 s on that JPK curve, at most 1.3 s on noise of 1,000 points (6 s
@@ -42,6 +44,10 @@
 //! reason giving both numbers); below either "weak" bound it stays `ok`
 //! with the flag `weak_contact` ([`Flag::WeakContact`](super::Flag)). The
 //! bounds are dimensionless (F, force over noise); every input is SI.
+//! With contact-point weighting (`--weight-cp`, nanite's default) the fit
+//! leaves the points near its contact point out on purpose, so unweighted
+//! residuals cannot refuse it: "no contact" is then only flagged
+//! `weak_contact`.
 //!
 //! KVM is judged on its elastic seed (the Ding fit of the same points and
 //! baseline that starts its search, at the better of the seed's and KVM's
@@ -64,7 +70,6 @@
 //! assert_eq!(weak.verdict(), Verdict::None);
 //! ```
 
-use super::linear::MAXP;
 use super::problem::{range_sums, Problem};
 use super::{EtaSource, FitOptions, FitResult, Flag, Optimum, Params, Status};
 use crate::models::{elastic_shape, kvm, ModelKind};
@@ -107,9 +112,8 @@ pub struct ContactEvidence {
 impl ContactEvidence {
     /// From `n` points, the line's residual sum of squares `rss_line` (N²),
     /// the contact model's `rss_contact` (N²), its `contact_params` (q) and
-    /// `free_params` (p), its `contact_force` (N) and the noise (N) of its
-    /// baseline where the tip is off the sample, if known (else
-    /// √(RSS₁/(n − p))).
+    /// `free_params` (p), its `contact_force` (N) and the noise (N) of the
+    /// points off the sample, if known (else √(RSS₁/(n − p))).
     pub fn new(
         n: usize,
         rss_line: f64,
@@ -213,14 +217,14 @@ pub fn line_rss(s: &[f64; 6]) -> f64 {
 /// What the evidence needs from a fit besides its result.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct FitSums {
-    /// [Σ1, Σx, Σx², Σy, Σxy, Σy²] over the fit points (m, N; see
-    /// [`line_rss`]).
+    /// [Σ1, Σx, Σx², Σy, Σxy, Σy²] over the fit points (m, N; y less the
+    /// baseline parts the options fix).
     line: [f64; 6],
     /// The smallest tip position fitted, m (in the indentation's frame).
     x_min: f64,
-    /// Points at or beyond the contact point, and the sum of squared
-    /// residuals of the fitted baseline there (N²), when known.
-    baseline_region: Option<(f64, f64)>,
+    /// Points at or beyond the contact point (off the sample), and the
+    /// residual sum of squares of a straight line through them (N²).
+    off_sample: Option<(f64, f64)>,
     /// KVM's stand-in: its elastic seed (Ding, same points and baseline)
     /// at the seed's contact point.
     elastic_seed: Option<ElasticSeed>,
@@ -242,7 +246,7 @@ impl FitSums {
     /// From a separable fit: the problem's totals, and its suffix sums
     /// beyond the contact point of the optimum.
     pub(crate) fn of_problem(p: &Problem, opt: &Optimum) -> Self {
-        Self::at(p, opt.c, &opt.theta, None)
+        Self::at(p, opt.c, None)
     }
 
     /// For KVM: from its elastic seed, the Ding problem `ding`, evaluated
@@ -252,44 +256,43 @@ impl FitSums {
     /// from the force jump neither makes nor hides a contact, and KVM and
     /// the elastic models agree on whether there is one.
     pub(crate) fn of_elastic_seed(ding: &Problem, cs: &[f64]) -> Self {
-        let mut best: Option<(ElasticSeed, [f64; MAXP])> = None;
+        let mut best: Option<ElasticSeed> = None;
         for &c in cs {
             let s = ding.eval(c, f64::NAN);
-            if best.as_ref().is_some_and(|(b, _)| b.rss <= s.cost) {
+            if best.is_some_and(|b| b.rss <= s.cost) {
                 continue;
             }
             let (model, _, _) = ding.unpack(&s.theta);
-            let seed = ElasticSeed {
+            best = Some(ElasticSeed {
                 rss: s.cost,
                 e: model[0],
                 c,
-            };
-            best = Some((seed, s.theta));
+            });
         }
-        match best {
-            Some((seed, theta)) => Self::at(ding, seed.c, &theta, Some(seed)),
-            None => Self::at(ding, f64::NAN, &[0.0; MAXP], None),
-        }
+        Self::at(ding, best.map_or(f64::NAN, |b| b.c), best)
     }
 
-    fn at(p: &Problem, c: f64, theta: &[f64; MAXP], seed: Option<ElasticSeed>) -> Self {
+    fn at(p: &Problem, c: f64, seed: Option<ElasticSeed>) -> Self {
         let k = p.x.partition_point(|&x| x < c);
-        let (_, off, slope) = p.unpack(theta);
         let s = p.suffix_at(k);
         FitSums {
             line: p.totals(),
             x_min: p.x.first().copied().unwrap_or(f64::NAN),
-            baseline_region: Some((s[0], p.baseline_tail(&s, off, slope).max(0.0))),
+            off_sample: Some((s[0], line_rss(&s))),
             elastic_seed: seed,
         }
     }
 
-    /// From the fit points `x` (m), `y` (N) alone (the reference solver).
-    pub(crate) fn of_points(x: &[f64], y: &[f64]) -> Self {
+    /// From the fit points `x` (m), `y` (N) alone (the reference solver),
+    /// the baseline parts `opts` fix taken off as [`Problem`] does.
+    pub(crate) fn of_points(x: &[f64], y: &[f64], opts: &FitOptions) -> Self {
+        let off = opts.fixed.baseline.unwrap_or(0.0);
+        let slope = opts.fixed.tilt.unwrap_or(0.0);
+        let y: Vec<f64> = x.iter().zip(y).map(|(x, y)| y - off - slope * x).collect();
         FitSums {
-            line: range_sums(x, y),
+            line: range_sums(x, &y),
             x_min: x.iter().copied().fold(f64::INFINITY, f64::min),
-            baseline_region: None,
+            off_sample: None,
             elastic_seed: None,
         }
     }
@@ -333,7 +336,15 @@ pub(crate) fn of_fit(
                     0.0
                 };
                 let v = r.velocity_m_per_s?;
-                kvm::force(delta, p.e0_pa.value, p.e1_pa.value, eta, p.lambda_s.value, v, g)
+                kvm::force(
+                    delta,
+                    p.e0_pa.value,
+                    p.e1_pa.value,
+                    eta,
+                    p.lambda_s.value,
+                    v,
+                    g,
+                )
             }
         };
         (contact, r.rms_n? * r.rms_n? * n as f64, force)
@@ -342,12 +353,14 @@ pub(crate) fn of_fit(
         return None;
     }
     let noise = sums
-        .baseline_region
+        .off_sample
         .filter(|(nb, _)| *nb >= 10.0)
-        .map(|(nb, rss_b)| (rss_b / (nb - baseline as f64).max(1.0)).sqrt());
+        .map(|(nb, rss_b)| (rss_b / (nb - 2.0)).sqrt());
+    let offset_free = f.baseline.is_none();
+    let slope_free = opts.fit_tilt && f.tilt.is_none();
     Some(ContactEvidence::new(
         n,
-        line_rss(&sums.line),
+        baseline_rss(&sums.line, offset_free, slope_free),
         rss,
         contact,
         contact + baseline,
@@ -359,7 +372,12 @@ pub(crate) fn of_fit(
 /// Applies the verdict to a successful fit: `no_contact` (the fitted
 /// values dropped, the reason giving the numbers) or the flag
 /// `weak_contact`; anything else is returned as it is.
-pub(crate) fn judge(r: FitResult, ind: &Indentation, opts: &FitOptions, sums: &FitSums) -> FitResult {
+pub(crate) fn judge(
+    r: FitResult,
+    ind: &Indentation,
+    opts: &FitOptions,
+    sums: &FitSums,
+) -> FitResult {
     if !r.is_ok() {
         return r;
     }
@@ -367,7 +385,14 @@ pub(crate) fn judge(r: FitResult, ind: &Indentation, opts: &FitOptions, sums: &F
         return r;
     };
     tracing::debug!(curve = %ind.name, model = %r.model, f = e.f_statistic, force_to_noise = e.force_to_noise(), "contact evidence");
-    match e.verdict() {
+    // With contact-point weighting the fit leaves the points near its
+    // contact point out on purpose, so unweighted residuals cannot refuse
+    // it: at most flagged.
+    let verdict = match e.verdict() {
+        Verdict::None if opts.weight_cp > 0.0 => Verdict::Weak,
+        v => v,
+    };
+    match verdict {
         Verdict::Clear => r,
         Verdict::Weak => {
             let mut r = r;
@@ -381,6 +406,20 @@ pub(crate) fn judge(r: FitResult, ind: &Indentation, opts: &FitOptions, sums: &F
             ..FitResult::failed(r.model, Status::NoContact, e.reason())
         },
     }
+}
+
+/// Residual sum of squares (N²) of the null model: the contact model's own
+/// baseline with its contact terms removed, from the sums `s` (as
+/// [`line_rss`], y less the fixed baseline parts): a free line, a free
+/// offset, a free slope through 0, or nothing free.
+fn baseline_rss(s: &[f64; 6], offset_free: bool, slope_free: bool) -> f64 {
+    let rss = match (offset_free, slope_free) {
+        (true, true) => return line_rss(s),
+        (true, false) if s[0] > 0.0 => s[5] - s[3] * s[3] / s[0],
+        (false, true) if s[2] > 0.0 => s[5] - s[4] * s[4] / s[2],
+        _ => s[5],
+    };
+    rss.max(0.0)
 }
 
 #[cfg(test)]

@@ -133,7 +133,7 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<Fitted, Failure> {
     check_contact(&x, &y)?;
     if opts.solver == Solver::NelderMead {
         let r = reference::fit(ind, opts, &x, &y)?;
-        return Ok((r, contact_evidence::FitSums::of_points(&x, &y)));
+        return Ok((r, contact_evidence::FitSums::of_points(&x, &y, opts)));
     }
     if opts.model != ModelKind::Kvm {
         let problem = Problem::new(&x, &y, opts.model, ind.geometry, f64::NAN, opts);

@@ -224,16 +224,6 @@ impl Problem {
         self.totals
     }
 
-    /// The sum of squared residuals (N²) of the baseline `off + slope·x`
-    /// (N, N/m; the fixed parts included, as [`Problem::unpack`] returns
-    /// them) over points whose sums ([`Problem::suffix_at`]) are `s`.
-    pub fn baseline_tail(&self, s: &[f64; 6], off: f64, slope: f64) -> f64 {
-        let [s0, sx, sxx, sy, sxy, syy] = *s;
-        let a = off - self.offset_fixed.unwrap_or(0.0);
-        let b = slope - self.slope_fixed.unwrap_or(0.0);
-        syy - 2.0 * a * sy - 2.0 * b * sxy + a * a * s0 + 2.0 * a * b * sx + b * b * sxx
-    }
-
     /// Number of points.
     pub fn len(&self) -> usize {
         self.x.len()

@@ -159,9 +159,10 @@ pub(crate) fn finish(
     if !weighted {
         // Residual r = y − a − b·x with y the forces less the fixed
         // baseline parts and (a, b) the free parts of offset and slope.
-        let sums = p.suffix_at(k_contact);
-        let tail = p.baseline_tail(&sums, off, slope);
-        let [s0, sx, sxx, ..] = sums;
+        let [s0, sx, sxx, sy, sxy, syy] = p.suffix_at(k_contact);
+        let a = off - p.offset_fixed.unwrap_or(0.0);
+        let b = slope - p.slope_fixed.unwrap_or(0.0);
+        let tail = syy - 2.0 * a * sy - 2.0 * b * sxy + a * a * s0 + 2.0 * a * b * sx + b * b * sxx;
         chi2 += tail.max(0.0);
         ss += tail.max(0.0);
         let (one, x) = (m_cols, m_cols + 1);

@@ -506,8 +506,14 @@ fn every_status_and_flag_is_in_the_schema_and_the_readme() {
     let flags_doc = fit["properties"]["flags"]["description"].as_str().unwrap();
     for f in crate::fit::Flag::every_kind() {
         let code = format!("`{}`", f.name());
-        assert!(flags_doc.contains(&code), "{code} missing from the Fit schema's flags");
-        assert!(readme.contains(&format!("| {code} |")), "{code} missing from README's table");
+        assert!(
+            flags_doc.contains(&code),
+            "{code} missing from the Fit schema's flags"
+        );
+        assert!(
+            readme.contains(&format!("| {code} |")),
+            "{code} missing from README's table"
+        );
     }
     for s in crate::fit::Status::ALL {
         let code = format!("| `{}` |", s.code());
