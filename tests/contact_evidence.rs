@@ -279,7 +279,7 @@ fn issue17_real_curves_flagged_are_those_without_a_clear_contact() {
         let id = format!("{}#{}", row["file"], row["curve"]);
         let e = super::util::num(&row["E"]);
         if bad.contains(&id.as_str()) {
-            assert!(!(e >= 0.1), "{id}: nanite E {e} Pa");
+            assert!(e.is_nan() || e < 0.1, "{id}: nanite E {e} Pa");
         }
         if qi.contains(&id) {
             let cp = super::util::num(&row["contact_point"]);

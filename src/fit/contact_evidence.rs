@@ -59,7 +59,7 @@
 //!
 //! ```
 //! use afmfit::fit::contact_evidence::{ContactEvidence, Verdict};
-//! // 1,000 points; the line leaves 1.0e-20 N², the contact model 2.5e-22 N²
+//! // 1,000 points; the baseline alone leaves 1.0e-20 N², the contact model 2.5e-22 N²
 //! // with 4 free parameters, 2 of them (E, contact point) for the contact.
 //! let e = ContactEvidence::new(1000, 1.0e-20, 2.5e-22, 2, 4, 2.0e-9, None);
 //! assert!(e.f_statistic > 1e4);
@@ -75,8 +75,8 @@ use super::{EtaSource, FitOptions, FitResult, Flag, Optimum, Params, Status};
 use crate::models::{elastic_shape, kvm, ModelKind};
 use crate::preprocess::Indentation;
 
-/// Below this F the contact model is not significantly better than a
-/// tilted line: `no_contact`.
+/// Below this F the contact model is not significantly better than its
+/// baseline alone: `no_contact`.
 pub const F_NONE: f64 = 10.0;
 /// Below this F (and at or above [`F_NONE`]) the contact is weak.
 pub const F_CLEAR: f64 = 50.0;
@@ -101,22 +101,24 @@ pub enum Verdict {
 /// The two numbers of the test (module docs) and their inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactEvidence {
-    /// F of the contact model against a tilted line (dimensionless).
+    /// F of the contact model against its baseline alone (dimensionless).
     pub f_statistic: f64,
     /// Contact force at the deepest fitted point, baseline removed, N.
     pub contact_force_n: f64,
-    /// Noise standard deviation s = √(RSS₁/(n − p)), N.
+    /// Noise standard deviation, N: the rms about a line through the points
+    /// off the sample, else s = √(RSS₁/(n − p)).
     pub noise_n: f64,
 }
 
 impl ContactEvidence {
-    /// From `n` points, the line's residual sum of squares `rss_line` (N²),
+    /// From `n` points, the null model's (the baseline alone) residual sum
+    /// of squares `rss_null` (N²),
     /// the contact model's `rss_contact` (N²), its `contact_params` (q) and
     /// `free_params` (p), its `contact_force` (N) and the noise (N) of the
     /// points off the sample, if known (else √(RSS₁/(n − p))).
     pub fn new(
         n: usize,
-        rss_line: f64,
+        rss_null: f64,
         rss_contact: f64,
         contact_params: usize,
         free_params: usize,
@@ -127,8 +129,8 @@ impl ContactEvidence {
         let s2 = rss_contact.max(0.0) / dof;
         let q = contact_params.max(1) as f64;
         let f_statistic = if s2 > 0.0 {
-            (rss_line - rss_contact) / q / s2
-        } else if rss_line > 0.0 {
+            (rss_null - rss_contact) / q / s2
+        } else if rss_null > 0.0 {
             f64::INFINITY
         } else {
             0.0
@@ -154,7 +156,9 @@ impl ContactEvidence {
     /// The verdict by the bounds of the module docs (NaN counts as none).
     pub fn verdict(&self) -> Verdict {
         let (f, a) = (self.f_statistic, self.force_to_noise());
-        if !(f >= F_NONE && a >= FORCE_NONE) {
+        // NaN fails every comparison: no evidence.
+        let some = f >= F_NONE && a >= FORCE_NONE;
+        if !some {
             Verdict::None
         } else if f < F_CLEAR || a < FORCE_CLEAR {
             Verdict::Weak
@@ -167,7 +171,7 @@ impl ContactEvidence {
     /// column is `;`-separated).
     pub fn describe(&self) -> String {
         format!(
-            "F = {:.3} against a tilted baseline, contact force {:.2} × the noise {:.3e} N",
+            "F = {:.3} against the baseline alone, contact force {:.2} × the noise {:.3e} N",
             self.f_statistic,
             self.force_to_noise(),
             self.noise_n
