@@ -217,6 +217,13 @@ impl Problem {
         }
     }
 
+    /// Σ over all points of [1, x, x², y, x·y, y²] (m, N; y less the
+    /// fixed baseline parts): the line's residual sum of squares for the
+    /// contact evidence comes from these.
+    pub fn totals(&self) -> [f64; 6] {
+        self.totals
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.x.len()
@@ -663,7 +670,7 @@ impl Problem {
 }
 
 /// Σ [1, x, x², y, x·y, y²] over the points.
-fn range_sums(x: &[f64], y: &[f64]) -> [f64; 6] {
+pub(crate) fn range_sums(x: &[f64], y: &[f64]) -> [f64; 6] {
     let mut s = [0.0; 6];
     for (&a, &b) in x.iter().zip(y) {
         s[0] += 1.0;
