@@ -18,6 +18,7 @@
 //! - [`mcap_log`]: the MCAP log: writer thread, rotation, recovery, reading;
 //! - [`daemon`]: `afmfit serve`: zenoh in, assemble, fit, publish, log;
 //! - [`wire`]: the message types and their JSON/CBOR encodings;
+//! - [`watch`]: `afmfit watch`: instrument files, as they are written, → segments on zenoh;
 //! - [`view`]: `afmfit view`: the web page of live fits, maps and the fitter;
 //! - [`synth`]: seeded synthetic curves with known parameters;
 //! - [`synth_jpk`]: synthetic JPK force maps of such curves (reader tests, benchmarks);
@@ -82,6 +83,10 @@ pub mod daemon;
 pub mod mcap_log;
 #[cfg(feature = "stream")]
 pub mod wire;
+
+// The folder watcher (feature `watch`): instrument files → segments.
+#[cfg(feature = "watch")]
+pub mod watch;
 
 // Plots (feature `plots`) and the binaries' log set-up (feature `cli`).
 #[cfg(feature = "cli")]

@@ -1,5 +1,6 @@
 //! `afmfit`: command-line front end. One file per subcommand under
-//! `cmd/` (`fit`, `info`, `synth`, `profile`, `serve`, `demo`, `log`);
+//! `cmd/` (`fit`, `info`, `synth`, `profile`, `serve`, `demo`, `log`,
+//! `view`, `watch`);
 //! the shared arguments and their conversion to library options are in
 //! `cmd/args.rs`.
 
@@ -36,6 +37,9 @@ enum Command {
     /// Web page of a running fitter (live curves, fits, maps), of a
     /// recorded MCAP log, or of instrument files fitted on the spot.
     View(Box<cmd::view::ViewArgs>),
+    /// Watch the folders an instrument saves to and publish every curve of
+    /// every new file to the fitter over zenoh as it is written.
+    Watch(Box<cmd::watch::WatchArgs>),
     /// Print the analysis profile (TOML) the given options make, for
     /// `--profile FILE` (e.g. `afmfit profile -m kvm --radius 5um > lab.toml`).
     Profile(Box<PipelineArgs>),
@@ -92,6 +96,7 @@ fn run(cli: Cli, pipeline_given: bool) -> Result<()> {
         Command::Demo(args) => cmd::demo::run(args),
         Command::Log(args) => cmd::log::run(*args),
         Command::View(args) => cmd::view::run(*args),
+        Command::Watch(args) => cmd::watch::run(*args),
         Command::Fit(args) => cmd::fit::run(*args),
         Command::Info(args) => cmd::info::run(args),
         Command::Synth(args) => cmd::synth::run(args),

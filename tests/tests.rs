@@ -22,3 +22,4 @@ mod streaming;
 mod synth_recovery;
 mod util;
 mod view;
+mod watch;

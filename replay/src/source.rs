@@ -72,7 +72,7 @@ pub fn from_curves(
     curves
         .iter()
         .map(|c| {
-            let curve_id = format!("{}#{}", c.source, c.index);
+            let curve_id = afmfit::wire::curve_id(&c.source, c.index);
             let msgs = SegmentMsg::from_curve(c, enc.instrument, &curve_id, 0);
             let delays = (0..c.segments.len()).map(|i| duration_s(c, i)).collect();
             (

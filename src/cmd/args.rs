@@ -36,6 +36,67 @@ impl ReadArgs {
     }
 }
 
+/// How a client of the fitter reaches it over zenoh: `view`, `watch`
+/// (the same flags as `afmfit-replay`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ClientArgs {
+    /// Zenoh endpoint of the fitter (repeatable) [default:
+    /// tcp/127.0.0.1:7447, or the endpoints a --zenoh-config file names].
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Zenoh configuration file (JSON5: TLS, credentials, …), as for
+    /// afmfit-replay.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Any zenoh setting, KEY=JSON5 (repeatable), applied last.
+    #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
+    pub zenoh_set: Vec<String>,
+    /// Key prefix of the fitter.
+    #[arg(long, default_value = "afm")]
+    pub prefix: String,
+}
+
+impl ClientArgs {
+    /// The endpoints connected to: those given, else the fitter's default
+    /// when no configuration file names them.
+    pub fn endpoints(&self) -> Vec<String> {
+        if self.connect.is_empty() && self.zenoh_config.is_none() {
+            vec![afmfit::daemon::config::DEFAULT_LISTEN.to_string()]
+        } else {
+            self.connect.clone()
+        }
+    }
+
+    /// A zenoh session to the fitter.
+    pub async fn client(&self) -> Result<afmfit::daemon::client::Client> {
+        self.client_with(&[]).await
+    }
+
+    /// A zenoh session to the fitter with `defaults` (key, JSON5 value)
+    /// applied before the `--zenoh-set` settings (which win).
+    pub async fn client_with(
+        &self,
+        defaults: &[(&str, &str)],
+    ) -> Result<afmfit::daemon::client::Client> {
+        let mut set: Vec<(String, String)> = defaults
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        for kv in &self.zenoh_set {
+            set.push(afmfit::daemon::config::zenoh_setting(kv)?);
+        }
+        let endpoints = self.endpoints();
+        afmfit::daemon::client::Client::connect_configured(
+            &endpoints,
+            &self.prefix,
+            self.zenoh_config.as_deref(),
+            &set,
+        )
+        .await
+        .with_context(|| format!("connecting to the fitter at {endpoints:?}"))
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub(crate) enum EtaArg {
     Fit,

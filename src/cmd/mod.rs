@@ -1,7 +1,7 @@
 //! The binary's subcommands, one file each, and what they share: the
 //! arguments and their conversion (`args`), the pictures (`plots`), the
 //! tokio runtime and the shutdown signal of the streaming ones (`serve`,
-//! `demo`, `log`, `view`).
+//! `demo`, `log`, `view`, `watch`).
 
 pub mod args;
 pub mod demo;
@@ -13,6 +13,7 @@ pub mod profile;
 pub mod serve;
 pub mod synth;
 pub mod view;
+pub mod watch;
 
 /// A multi-thread tokio runtime (zenoh refuses the current-thread one).
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

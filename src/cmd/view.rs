@@ -21,20 +21,8 @@ pub struct ViewArgs {
     /// session (with a time slider). Instrument files or directories:
     /// fitted here with the pipeline options below, then shown.
     pub inputs: Vec<PathBuf>,
-    /// Zenoh endpoint of the fitter (repeatable) [default:
-    /// tcp/127.0.0.1:7447, or the endpoints a --zenoh-config file names].
-    #[arg(long)]
-    pub connect: Vec<String>,
-    /// Zenoh configuration file (JSON5: TLS, credentials, …), as for
-    /// afmfit-replay.
-    #[arg(long)]
-    pub zenoh_config: Option<PathBuf>,
-    /// Any zenoh setting, KEY=JSON5 (repeatable), applied last.
-    #[arg(long = "zenoh-set", value_name = "KEY=JSON5")]
-    pub zenoh_set: Vec<String>,
-    /// Key prefix of the fitter.
-    #[arg(long, default_value = "afm")]
-    pub prefix: String,
+    #[command(flatten)]
+    pub zenoh: crate::cmd::args::ClientArgs,
     /// Address of the web page. Loopback by default; any other address
     /// (e.g. 0.0.0.0:8080) serves the lab network and must be given here.
     #[arg(long, default_value = "127.0.0.1:8080")]
@@ -88,25 +76,14 @@ pub fn run(a: ViewArgs) -> Result<()> {
             let mut view = View::bind(
                 &opts,
                 Mode::Live {
-                    endpoints: a.connect.clone(),
+                    endpoints: a.zenoh.connect.clone(),
                 },
             )
             .await
             .with_context(|| format!("binding the web page to {}", a.http))?;
-            let mut set = Vec::new();
-            for kv in &a.zenoh_set {
-                set.push(afmfit::daemon::config::zenoh_setting(kv)?);
-            }
-            let endpoints = if a.connect.is_empty() && a.zenoh_config.is_none() {
-                vec![afmfit::daemon::config::DEFAULT_LISTEN.to_string()]
-            } else {
-                a.connect.clone()
-            };
-            let client =
-                Client::connect_configured(&endpoints, &a.prefix, a.zenoh_config.as_deref(), &set)
-                    .await
-                    .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?;
-            view.attach(client, &a.prefix).await?;
+            let endpoints = a.zenoh.endpoints();
+            let client = a.zenoh.client().await?;
+            view.attach(client, &a.zenoh.prefix).await?;
             announce(&view, &format!("live, fitter at {endpoints:?}"))?;
             view.run(super::shutdown_signal()).await?;
         } else if recording {

@@ -156,6 +156,21 @@ impl Client {
         })
     }
 
+    /// Publishes `event` on `<prefix>/<instrument>/events` (the
+    /// instrument of the event; without one, or with one that is not a
+    /// valid id, on the events key of fitter `event.fitter`), as JSON:
+    /// how a client such as `afmfit watch` reports a problem with its own
+    /// input where the fitter's events go.
+    pub async fn publish_event(&self, event: &EventMsg) -> Result<(), DaemonError> {
+        let key = Keys::new(&self.prefix, &event.fitter).events(event.instrument.as_deref());
+        let bytes = serde_json::to_vec(event).map_err(zerr)?;
+        self.session
+            .put(key, bytes)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(zerr)
+    }
+
     /// Subscribes to the fits of `instrument` (`*` for all).
     pub async fn fits(&self, instrument: &str) -> Result<FitStream, DaemonError> {
         let key = format!("{}/{instrument}/fits/*", self.prefix);

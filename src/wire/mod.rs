@@ -515,6 +515,31 @@ impl SegmentMsg {
     }
 }
 
+/// The curve id of curve `index` of the file `source`: `source#index`, as
+/// `afmfit-replay`, `afmfit demo` and `afmfit watch` send it, kept within
+/// the 256 bytes a curve id may have (a longer `source` keeps its end,
+/// after `…`).
+///
+/// ```
+/// assert_eq!(afmfit::wire::curve_id("map 1/ü.csv", 3), "map 1/ü.csv#3");
+/// let long = "d/".repeat(200) + "x.jpk-force";
+/// let id = afmfit::wire::curve_id(&long, 12);
+/// assert!(id.len() <= 256 && id.starts_with('…') && id.ends_with("x.jpk-force#12"));
+/// ```
+pub fn curve_id(source: &str, index: usize) -> String {
+    const MAX: usize = 256;
+    let suffix = format!("#{index}");
+    if source.len() + suffix.len() <= MAX {
+        return format!("{source}{suffix}");
+    }
+    let ellipsis = "…";
+    let mut start = source.len() - (MAX - suffix.len() - ellipsis.len());
+    while !source.is_char_boundary(start) {
+        start += 1;
+    }
+    format!("{ellipsis}{}{suffix}", &source[start..])
+}
+
 /// Instrument and fitter ids: 1-64 of `[A-Za-z0-9_.-]`, so they are one
 /// key-expression chunk.
 pub fn valid_id(s: &str) -> bool {
