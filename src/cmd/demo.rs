@@ -6,6 +6,7 @@ use afmfit::daemon::client::Client;
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::formats::{read_bytes, ReadOptions};
 use afmfit::synth::{read_truth, Truth};
+use afmfit::watch::{WatchOptions, Watcher};
 use afmfit::wire::{FitMsg, SegmentMsg, Stage, WireEncoding};
 use afmfit::FitRow;
 use anyhow::{Context, Result};
@@ -63,6 +64,11 @@ pub struct DemoArgs {
     /// Encoding the segments are sent in.
     #[arg(long, default_value = "cbor", value_parser = ["json", "cbor"])]
     pub encoding: String,
+    /// Play an instrument instead of replaying: write the example files
+    /// into a temporary folder one by one (a file every 5 × --pace-ms),
+    /// and let `afmfit watch`'s watcher publish them as they complete.
+    #[arg(long)]
+    pub watch: bool,
 }
 
 fn free_port() -> Result<u16> {
@@ -184,6 +190,85 @@ fn truth_line(w_id: usize, curve: &str, t: &Truth) -> String {
     )
 }
 
+/// Publishes `curves` as segments, `pace` apart, as an instrument would.
+async fn replay_feed(
+    publisher: &afmfit::daemon::client::SegmentPublisher,
+    curves: &[afmfit::Curve],
+    pace: Duration,
+) -> Result<()> {
+    let mut seq = 0;
+    for c in curves {
+        let id = afmfit::wire::curve_id(&c.source, c.index);
+        for m in SegmentMsg::from_curve(c, "demo", &id, seq) {
+            seq += 1;
+            publisher.send(&m).await?;
+            tokio::time::sleep(pace).await;
+        }
+    }
+    Ok(())
+}
+
+/// Plays an instrument writing the example files into a temporary
+/// folder, a file every 5 × `pace` (the JPK archive in two halves, so its
+/// central directory comes last; the CSV files under a temporary name,
+/// then renamed), while a watcher on the folder publishes them; until
+/// `stop` (every fit printed).
+async fn watch_feed(
+    client: &Client,
+    encoding: WireEncoding,
+    pace: Duration,
+    stop: tokio::sync::oneshot::Receiver<()>,
+    out: &mut impl Write,
+) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("afmfit-demo-watch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let folder = dir.join("instrument");
+    std::fs::create_dir_all(&folder)?;
+    let opts = WatchOptions {
+        dirs: vec![folder.clone()],
+        instrument: "demo".into(),
+        state: dir.join("watch-state.json"),
+        encoding,
+        ..WatchOptions::default()
+    };
+    let watcher = Watcher::start(opts, client).await?;
+    writeln!(
+        out,
+        "afmfit demo: an instrument writes the {} example files into {}, one every {} ms; \
+         a watcher publishes each as it completes on {}",
+        EXAMPLES.len(),
+        folder.display(),
+        5 * pace.as_millis(),
+        watcher.key()
+    )?;
+    let instrument = async {
+        for (name, bytes) in EXAMPLES {
+            let path = folder.join(name);
+            if name.ends_with(".csv") {
+                let tmp = folder.join(format!("{name}.part"));
+                std::fs::write(&tmp, bytes)?;
+                std::fs::rename(&tmp, &path)?;
+            } else {
+                let mut f = std::fs::File::create(&path)?;
+                f.write_all(&bytes[..bytes.len() / 2])?;
+                f.flush()?;
+                tokio::time::sleep(pace).await;
+                f.write_all(&bytes[bytes.len() / 2..])?;
+            }
+            tokio::time::sleep(5 * pace).await;
+        }
+        anyhow::Ok(())
+    };
+    let watching = watcher.run(async {
+        let _ = stop.await;
+    });
+    let (wrote, watched) = tokio::join!(instrument, watching);
+    let _ = std::fs::remove_dir_all(&dir);
+    wrote.context("the played instrument writing its files")?;
+    watched?;
+    Ok(())
+}
+
 /// Runs the demo.
 pub fn run(a: DemoArgs) -> Result<()> {
     let port = match a.port {
@@ -211,14 +296,14 @@ pub fn run(a: DemoArgs) -> Result<()> {
         if let Some(t) = read_truth(bytes) {
             truths.extend(
                 read.iter()
-                    .map(|c| (format!("{}#{}", c.source, c.index), t)),
+                    .map(|c| (afmfit::wire::curve_id(&c.source, c.index), t)),
             );
         }
         curves.extend(read);
     }
     let w_id = curves
         .iter()
-        .map(|c| format!("{}#{}", c.source, c.index).chars().count())
+        .map(|c| afmfit::wire::curve_id(&c.source, c.index).chars().count())
         .max()
         .unwrap_or(0)
         .max(5);
@@ -252,59 +337,62 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let client = Client::connect(std::slice::from_ref(&endpoint), "afm").await?;
         client.wait_for_fitter(Duration::from_secs(10)).await?;
         let fits = client.fits("*").await?;
-        let publisher = client.segment_publisher("demo", encoding).await?;
-        publisher.wait_matching(Duration::from_secs(10)).await?;
-        writeln!(out,
-            "afmfit demo: replaying {} shipped curves as {} segments on {}, {} ms apart",
-            curves.len(),
-            a.encoding,
-            publisher.key(),
-            a.pace_ms
-        )?;
-        writeln!(out,
-            "afmfit demo: stage approach = a preview fitted before the retract is in (η left out: it needs the \
-             retract's force jump), final = the result; true = a synthetic curve's generating values, from its file"
-        )?;
-        writeln!(out,
-            "afmfit demo: contact = the tip position at contact in the file's own height coordinate \
-             (absolute: about 0 on the synthetic curves, 18 µm on the JPK one)"
-        )?;
-        writeln!(out, "{}", header(w_id))?;
-        let expected = curves.len() * models;
         let pace = Duration::from_millis(a.pace_ms);
-        // Segments go out from their own task, paced like an instrument,
+        // The curves go out from their own future (replayed, or written as
+        // files by a played instrument and published by the watcher),
         // while this one prints fits as they arrive.
-        let sender = tokio::spawn(async move {
-            let mut seq = 0;
-            for c in &curves {
-                let id = format!("{}#{}", c.source, c.index);
-                for m in SegmentMsg::from_curve(c, "demo", &id, seq) {
-                    seq += 1;
-                    publisher.send(&m).await?;
-                    tokio::time::sleep(pace).await;
-                }
+        let (printed, all_printed) = tokio::sync::oneshot::channel::<()>();
+        let feed = async {
+            if a.watch {
+                watch_feed(&client, encoding, pace, all_printed, &mut std::io::stdout()).await
+            } else {
+                let publisher = client.segment_publisher("demo", encoding).await?;
+                publisher.wait_matching(Duration::from_secs(10)).await?;
+                writeln!(std::io::stdout(),
+                    "afmfit demo: replaying {} shipped curves as {} segments on {}, {} ms apart",
+                    curves.len(),
+                    a.encoding,
+                    publisher.key(),
+                    a.pace_ms
+                )?;
+                replay_feed(&publisher, &curves, pace).await
             }
-            anyhow::Ok(())
-        });
-        let mut finals = 0;
-        let mut finals_of: HashMap<String, usize> = HashMap::new();
-        while finals < expected {
-            let Some(f) = fits.next(Duration::from_secs(20)).await else {
-                anyhow::bail!("no fit within 20 s ({finals} of {expected} final results received)");
-            };
-            writeln!(out, "{}", fit_line(w_id, &f))?;
-            if f.stage == Stage::Final {
-                finals += 1;
-                let n = finals_of.entry(f.curve_id.clone()).or_default();
-                *n += 1;
-                if *n == models {
-                    if let Some(t) = truths.get(&f.curve_id) {
-                        writeln!(out, "{}", truth_line(w_id, &f.curve_id, t))?;
+        };
+        let print = async {
+            writeln!(out,
+                "afmfit demo: stage approach = a preview fitted before the retract is in (η left out: it needs the \
+                 retract's force jump), final = the result; true = a synthetic curve's generating values, from its file"
+            )?;
+            writeln!(out,
+                "afmfit demo: contact = the tip position at contact in the file's own height coordinate \
+                 (absolute: about 0 on the synthetic curves, 18 µm on the JPK one)"
+            )?;
+            writeln!(out, "{}", header(w_id))?;
+            let expected = curves.len() * models;
+            let mut finals = 0;
+            let mut finals_of: HashMap<String, usize> = HashMap::new();
+            while finals < expected {
+                let Some(f) = fits.next(Duration::from_secs(20)).await else {
+                    anyhow::bail!("no fit within 20 s ({finals} of {expected} final results received)");
+                };
+                writeln!(out, "{}", fit_line(w_id, &f))?;
+                if f.stage == Stage::Final {
+                    finals += 1;
+                    let n = finals_of.entry(f.curve_id.clone()).or_default();
+                    *n += 1;
+                    if *n == models {
+                        if let Some(t) = truths.get(&f.curve_id) {
+                            writeln!(out, "{}", truth_line(w_id, &f.curve_id, t))?;
+                        }
                     }
                 }
             }
-        }
-        sender.await??;
+            let _ = printed.send(());
+            anyhow::Ok(())
+        };
+        let (fed, printed) = tokio::join!(feed, print);
+        printed?;
+        fed?;
         let status = client.status("demo").await.map_err(anyhow::Error::msg)?;
         if !a.no_view && std::io::stdout().is_terminal() {
             writeln!(out, "afmfit demo: all fits in; the page stays open, Ctrl-C stops the fitter and finishes the log")?;
