@@ -113,7 +113,9 @@ pub struct EventMsg {
     /// Short code: `malformed`, `schema_version`, `invalid_segment`,
     /// `unknown_encoding`, `key_mismatch`, `seq_gap`, `seq_repeat`,
     /// `orphan_segment`, `incomplete_curve`, `fit_failed`, `config_changed`,
-    /// `config_rejected`, `log_error`, `overload`, `started`, `stopping`.
+    /// `config_rejected`, `log_error`, `overload`, `started`, `stopping`;
+    /// from `afmfit watch` (`fitter` = `afmfit-watch`): `unreadable_file`,
+    /// `unreadable_curve`.
     pub code: String,
     /// Instrument concerned, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
