@@ -433,3 +433,50 @@ fn from_start_sends_the_files_already_there() {
     b.await_finals(&want, Duration::from_secs(1));
     b.assert_exactly_once(&want);
 }
+
+/// `afmfit demo --watch`: the played instrument's files go through a
+/// watcher to the fitter; every example curve gets its final fits (two
+/// models) and each synthetic one its truth line.
+#[test]
+fn the_demo_plays_an_instrument_through_a_watcher() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = afmfit()
+        .args([
+            "demo",
+            "--watch",
+            "--no-view",
+            "--pace-ms",
+            "40",
+            "--log-dir",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("a watcher publishes each as it completes"),
+        "{text}"
+    );
+    let finals = |id: &str| {
+        text.lines()
+            .filter(|l| {
+                l.starts_with(&format!("{id} ")) && l.split_whitespace().nth(2) == Some("final")
+            })
+            .count()
+    };
+    for n in 1..=4 {
+        let id = format!("synth_{n:03}.csv#0");
+        assert_eq!(finals(&id), 2, "{id}:\n{text}");
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with(&id) && l.split_whitespace().nth(1) == Some("true")),
+            "{id}: no truth line:\n{text}"
+        );
+    }
+    assert_eq!(finals("fmt-jpk-fd_spot3-0192.jpk-force#0"), 2, "{text}");
+}
