@@ -217,9 +217,48 @@ impl Bench {
             .collect();
         let repeated: Vec<(&&str, &usize)> = count.iter().filter(|(_, n)| **n > 1).collect();
         let unexpected: Vec<&&str> = count.keys().filter(|k| !want.contains(**k)).collect();
-        assert!(
-            missing.is_empty() && repeated.is_empty() && unexpected.is_empty(),
-            "missing {missing:?}\nrepeated {repeated:?}\nunexpected {unexpected:?}\nwatcher stderr:\n{}",
+        if missing.is_empty() && repeated.is_empty() && unexpected.is_empty() {
+            return;
+        }
+        // What the state and the fitter's events say about them.
+        let names: Vec<String> = missing
+            .iter()
+            .map(|m| m.split('#').next().unwrap_or(m).to_string())
+            .collect();
+        let mut state = String::new();
+        for f in [
+            self.run.state.clone(),
+            afmfit::watch::state::journal_path(&self.run.state),
+        ] {
+            for l in std::fs::read_to_string(&f)
+                .unwrap_or_default()
+                .split(['\n', '}'])
+            {
+                if names.iter().any(|n| l.contains(n.as_str())) {
+                    state.push_str(l);
+                    state.push('\n');
+                }
+            }
+        }
+        let events: Vec<String> = self
+            .rt
+            .block_on(async {
+                let mut out = Vec::new();
+                while let Some(e) = self.events.next(Duration::from_millis(300)).await {
+                    out.push(e);
+                }
+                out
+            })
+            .into_iter()
+            .filter(|e| {
+                e.curve_id
+                    .as_ref()
+                    .is_some_and(|c| names.iter().any(|n| c.contains(n.as_str())))
+            })
+            .map(|e| format!("{} {}", e.code, e.message))
+            .collect();
+        panic!(
+            "missing {missing:?}\nrepeated {repeated:?}\nunexpected {unexpected:?}\nstate:\n{state}\nfitter events: {events:#?}\nwatcher stderr:\n{}",
             self.run.stderr()
         );
     }
@@ -479,4 +518,24 @@ fn the_demo_plays_an_instrument_through_a_watcher() {
         );
     }
     assert_eq!(finals("fmt-jpk-fd_spot3-0192.jpk-force#0"), 2, "{text}");
+}
+
+/// A `--glob` match that no reader claims is reported at once (one
+/// event naming it), without waiting for `--damaged-after`; files the
+/// glob does not match are not read at all.
+#[test]
+fn a_file_no_reader_claims_is_reported_once() {
+    let mut b = Bench::new(false);
+    let _watch = b.run.start(&["--glob", "*.dat", "--glob", "keep/*.csv"]);
+    std::fs::write(b.run.dir.join("notes.dat"), "not a curve").unwrap();
+    std::fs::write(b.run.dir.join("ignored.csv"), small_csv(2)).unwrap();
+    std::fs::create_dir_all(b.run.dir.join("keep")).unwrap();
+    std::fs::write(b.run.dir.join("keep/kept.csv"), small_csv(3)).unwrap();
+    let want = ids(&["keep/kept.csv#0"]);
+    b.await_finals(&want, Duration::from_secs(1));
+    b.assert_exactly_once(&want);
+    let events = b.watcher_events();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0].code, "unreadable_file");
+    assert!(events[0].message.contains("notes.dat"), "{:?}", events[0]);
 }

@@ -290,6 +290,17 @@ pub struct FitStream {
 }
 
 impl FitStream {
+    /// The next fit already received, without waiting (`None`: none is
+    /// waiting). Messages that do not decode are skipped.
+    pub fn try_next(&self) -> Option<FitMsg> {
+        while let Ok(Some(s)) = self.sub.try_recv() {
+            if let Ok(m) = serde_json::from_slice(&s.payload().to_bytes()) {
+                return Some(m);
+            }
+        }
+        None
+    }
+
     /// The next fit, or `None` after `timeout` without one. Messages that
     /// do not decode are skipped with a warning.
     pub async fn next(&self, timeout: Duration) -> Option<FitMsg> {

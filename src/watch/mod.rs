@@ -6,7 +6,8 @@
 //! ```text
 //! notify (or polling) ─▶ Change ─▶ settle: size and mtime stable for the settle time
 //!   ─▶ read (registry: the reader by suffix and content) ─▶ curves not sent yet
-//!   ─▶ state journal: curve in flight ─▶ segments on <prefix>/<instrument>/segments ─▶ journal: sent
+//!   ─▶ state journal: curve sent ─▶ segments on <prefix>/<instrument>/segments
+//! fits on <prefix>/<instrument>/fits/* ─▶ state journal: acknowledged up to the final fit's seq
 //! ```
 //!
 //! One module per concern: [`source`] (notifications, polling, walking

@@ -3,7 +3,7 @@
 //! own events about files it cannot read.
 
 use crate::curve::Curve;
-use crate::daemon::client::{Client, SegmentPublisher};
+use crate::daemon::client::{Client, FitStream, SegmentPublisher};
 use crate::daemon::DaemonError;
 use crate::wire::{EventLevel, EventMsg, SegmentMsg, WireEncoding, SCHEMA_VERSION};
 use std::time::{Duration, Instant};
@@ -14,10 +14,12 @@ pub const WATCHER_ID: &str = "afmfit-watch";
 /// How often the watcher says again that nobody subscribes.
 const NOBODY_NOTE: Duration = Duration::from_secs(10);
 
-/// One instrument's segments and events.
+/// One instrument's segments and events, and the fits that come back
+/// (the acknowledgements).
 pub struct Outlet<'a> {
     client: &'a Client,
     segments: SegmentPublisher,
+    fits: FitStream,
     instrument: String,
 }
 
@@ -35,8 +37,29 @@ impl<'a> Outlet<'a> {
         Ok(Outlet {
             client,
             segments: client.segment_publisher(instrument, encoding).await?,
+            fits: client.fits(instrument).await?,
             instrument: instrument.to_string(),
         })
+    }
+
+    /// The sequence number of the last segment of the newest curve whose
+    /// final fit has come back since the last call, without waiting.
+    pub fn acked(&self) -> Option<u64> {
+        let mut acked = None;
+        while let Some(f) = self.fits.try_next() {
+            if f.stage == crate::wire::Stage::Final {
+                acked = acked.max(Some(f.seq));
+            }
+        }
+        acked
+    }
+
+    /// Waits up to `timeout` for the next fit: `Some(Some(seq))` for a
+    /// final one (`seq`: its curve's completing segment), `Some(None)` for
+    /// an approach-stage one, `None` when none came.
+    pub async fn next_final(&self, timeout: Duration) -> Option<Option<u64>> {
+        let f = self.fits.next(timeout).await?;
+        Some((f.stage == crate::wire::Stage::Final).then_some(f.seq))
     }
 
     /// The key segments go to.

@@ -1,10 +1,18 @@
 //! Where changes come from: the operating system's notifications
 //! (`notify`'s recommended watcher: inotify, ReadDirectoryChangesW,
-//! FSEvents) or, with `--poll`, `notify`'s polling watcher (network
-//! shares, where notifications do not arrive), both recursive; and the
+//! FSEvents), recursive, or, with `--poll`, a scan of the folders every
+//! interval (network shares, where notifications do not arrive); and the
 //! walk of a folder (at start, for a folder that appears, after the
 //! notifications overflowed).
+//!
+//! The scan is this module's, not `notify`'s `PollWatcher`: that one
+//! compares modification times in whole seconds and never sizes, so a
+//! file rewritten within the second it was last seen (a map the
+//! instrument rewrites with more curves) went unnoticed (seen in
+//! `tests/watch.rs`). Here a file changed when its size or its
+//! modification time (to the nanosecond the file system keeps) did.
 
+use super::state::Stamp;
 use notify::event::{EventKind, ModifyKind, RenameMode};
 use notify::{RecursiveMode, Watcher};
 use std::path::{Path, PathBuf};
@@ -54,39 +62,83 @@ fn change_of(event: notify::Result<notify::Event>) -> Option<Change> {
     }
 }
 
-/// Watches `dirs` recursively, sending each change to `tx`; polls every
+/// What produces changes, for as long as it lives.
+pub enum Running {
+    /// The operating system's notifications.
+    Notify(Box<dyn Watcher + Send>),
+    /// The scanning thread (stopped when this is dropped).
+    Poll(std::sync::mpsc::Sender<()>),
+}
+
+/// Watches `dirs` recursively, sending each change to `tx`; scans every
 /// `poll` instead of using notifications when given. Changes go on as
-/// long as the returned watcher lives.
+/// long as the returned [`Running`] lives.
 ///
 /// # Errors
 ///
-/// `notify`'s, naming nothing: the caller names the folder.
+/// The folder (if any) and `notify`'s error.
 pub fn start(
     dirs: &[PathBuf],
     poll: Option<Duration>,
     tx: UnboundedSender<Change>,
-) -> Result<Box<dyn Watcher + Send>, (PathBuf, notify::Error)> {
+) -> Result<Running, (PathBuf, std::io::Error)> {
+    if let Some(interval) = poll {
+        let (stop, stopped) = std::sync::mpsc::channel();
+        let dirs = dirs.to_vec();
+        std::thread::Builder::new()
+            .name("afmfit-watch-poll".into())
+            .spawn(move || scan_loop(&dirs, interval, &tx, &stopped))
+            .map_err(|e| (PathBuf::new(), e))?;
+        return Ok(Running::Poll(stop));
+    }
+    let io = |e: notify::Error| std::io::Error::other(e.to_string());
     let handler = move |e: notify::Result<notify::Event>| {
         if let Some(c) = change_of(e) {
             let _ = tx.send(c);
         }
     };
-    let mut watcher: Box<dyn Watcher + Send> = match poll {
-        Some(interval) => Box::new(
-            notify::PollWatcher::new(
-                handler,
-                notify::Config::default().with_poll_interval(interval),
-            )
-            .map_err(|e| (PathBuf::new(), e))?,
-        ),
-        None => Box::new(notify::recommended_watcher(handler).map_err(|e| (PathBuf::new(), e))?),
-    };
+    let mut watcher = notify::recommended_watcher(handler).map_err(|e| (PathBuf::new(), io(e)))?;
     for d in dirs {
         watcher
             .watch(d, RecursiveMode::Recursive)
-            .map_err(|e| (d.clone(), e))?;
+            .map_err(|e| (d.clone(), io(e)))?;
     }
-    Ok(watcher)
+    Ok(Running::Notify(Box::new(watcher)))
+}
+
+/// Every `interval`, the files of `dirs` whose size or modification time
+/// changed since the last scan (new ones included) go to `tx`, until
+/// `stopped` says so (or its sender is gone).
+fn scan_loop(
+    dirs: &[PathBuf],
+    interval: Duration,
+    tx: &UnboundedSender<Change>,
+    stopped: &std::sync::mpsc::Receiver<()>,
+) {
+    use std::collections::HashMap;
+    let scan = || -> HashMap<PathBuf, Stamp> {
+        dirs.iter()
+            .flat_map(|d| walk(d))
+            .map(|(p, m)| (p, Stamp::of(&m)))
+            .collect()
+    };
+    let mut known = scan();
+    loop {
+        match stopped.recv_timeout(interval) {
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            _ => return,
+        }
+        let now = scan();
+        let changed: Vec<PathBuf> = now
+            .iter()
+            .filter(|(p, s)| known.get(*p) != Some(*s))
+            .map(|(p, _)| p.clone())
+            .collect();
+        if !changed.is_empty() && tx.send(Change::Paths(changed)).is_err() {
+            return;
+        }
+        known = now;
+    }
 }
 
 /// Every file under `dir` (recursively, symbolic links to folders not
@@ -107,8 +159,13 @@ pub fn walk(dir: &Path) -> Vec<(PathBuf, std::fs::Metadata)> {
             let Ok(kind) = e.file_type() else { continue };
             if kind.is_dir() {
                 stack.push(e.path());
-            } else if let Ok(meta) = std::fs::metadata(e.path()) {
-                // Files and links to files (a link's target's size and time).
+            } else if let Ok(meta) = if kind.is_symlink() {
+                // A link to a file: its target's size and time.
+                std::fs::metadata(e.path())
+            } else {
+                // From the listing itself where the platform has it (Windows).
+                e.metadata()
+            } {
                 if meta.is_file() {
                     out.push((e.path(), meta));
                 }

@@ -5,11 +5,14 @@
 //! the snapshot and replays the journal; [`State::compact`] folds the
 //! journal into a new snapshot.
 //!
-//! A curve is marked in flight (with its first sequence number) before its
-//! segments go out and marked sent after. A watcher killed in between
-//! finds the mark at its next start and sends that curve again with the
-//! same sequence numbers: the fitter refuses the segments it already has
-//! (`seq_repeat`) and takes the rest, so the curve is fitted once.
+//! Each curve is recorded as sent, with its first sequence number, before
+//! its segments go out, and stays unacknowledged until a final fit of it
+//! or of a later curve comes back (the fitter answers an instrument's
+//! curves in order). A watcher killed meanwhile (a put can be queued in
+//! zenoh, not yet on the wire) sends its unacknowledged curves again at
+//! its next start, first and with the same sequence numbers: the fitter
+//! refuses the segments it already has (`seq_repeat`) and takes the rest,
+//! so each curve is fitted once.
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -59,14 +62,29 @@ pub enum FileStatus {
     Bad,
 }
 
-/// A curve whose segments were being sent.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct InFlight {
+/// A curve sent and not yet acknowledged by a final fit.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SentCurve {
+    /// The file (the state's key).
+    pub path: String,
     /// Index of the curve in its file.
     pub index: u64,
     /// Sequence number of its first segment.
     pub seq0: u64,
+    /// Number of segments.
+    pub segments: u64,
 }
+
+impl SentCurve {
+    /// Sequence number of its last segment (the one its final fit names).
+    pub fn last_seq(&self) -> u64 {
+        self.seq0 + self.segments.saturating_sub(1)
+    }
+}
+
+/// At most this many unacknowledged curves are kept (the oldest are
+/// dropped beyond: no fitter has answered for that long).
+const MAX_UNACKED: usize = 65_536;
 
 /// One file's record.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -77,9 +95,6 @@ pub struct FileEntry {
     pub status: FileStatus,
     /// Curves sent, counted from the file's first (curves `0..curves`).
     pub curves: u64,
-    /// The curve being sent, if the watcher stopped while sending it.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub in_flight: Option<InFlight>,
 }
 
 /// The snapshot file's content.
@@ -90,14 +105,26 @@ struct Snapshot {
     next_seq: u64,
     /// By path (as the watcher saw it, absolute).
     files: BTreeMap<String, FileEntry>,
+    /// Sequence number of the last segment a final fit came back for.
+    #[serde(default)]
+    acked_seq: Option<u64>,
+    /// Curves sent since, in the order sent.
+    #[serde(default)]
+    unacked: Vec<SentCurve>,
 }
 
-/// One journal line: a file's new record (or its removal), and the next
-/// sequence number.
-#[derive(Debug, Serialize, Deserialize)]
+/// One journal line: a file's new record (or its removal), a curve sent,
+/// an acknowledgement, and the next sequence number.
+#[derive(Debug, Default, Serialize, Deserialize)]
 struct JournalLine {
-    path: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    path: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     entry: Option<FileEntry>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    sent: Option<SentCurve>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    acked_seq: Option<u64>,
     next_seq: u64,
 }
 
@@ -198,15 +225,29 @@ impl State {
     }
 
     fn apply(&mut self, j: JournalLine) {
-        match j.entry {
-            Some(e) => {
-                self.snapshot.files.insert(j.path, e);
-            }
-            None => {
-                self.snapshot.files.remove(&j.path);
+        let snap = &mut self.snapshot;
+        if let Some(path) = j.path {
+            match j.entry {
+                Some(e) => {
+                    snap.files.insert(path, e);
+                }
+                None => {
+                    snap.files.remove(&path);
+                }
             }
         }
-        self.snapshot.next_seq = self.snapshot.next_seq.max(j.next_seq);
+        if let Some(c) = j.sent {
+            snap.unacked.push(c);
+            if snap.unacked.len() > MAX_UNACKED {
+                snap.unacked.remove(0);
+            }
+        }
+        if let Some(a) = j.acked_seq {
+            let acked = snap.acked_seq.map_or(a, |b| b.max(a));
+            snap.acked_seq = Some(acked);
+            snap.unacked.retain(|c| c.last_seq() > acked);
+        }
+        snap.next_seq = snap.next_seq.max(j.next_seq);
     }
 
     /// True when a state was found on disk (a restart, not a first start).
@@ -224,14 +265,9 @@ impl State {
         self.snapshot.files.get(path)
     }
 
-    /// Every file with a curve in flight.
-    pub fn in_flight(&self) -> Vec<(String, FileEntry)> {
-        self.snapshot
-            .files
-            .iter()
-            .filter(|(_, e)| e.in_flight.is_some())
-            .map(|(p, e)| (p.clone(), e.clone()))
-            .collect()
+    /// The curves sent and not acknowledged, in the order sent.
+    pub fn unacked(&self) -> &[SentCurve] {
+        &self.snapshot.unacked
     }
 
     /// Every recorded path.
@@ -250,8 +286,8 @@ impl State {
     }
 
     /// Records `entry` for `path` (or forgets `path`) with `next_seq`, in
-    /// memory and, appended and flushed, in the journal: when this returns
-    /// the change survives the watcher being killed.
+    /// memory and, appended in one write, in the journal: when this
+    /// returns the change survives the watcher being killed.
     ///
     /// # Errors
     ///
@@ -262,11 +298,57 @@ impl State {
         entry: Option<FileEntry>,
         next_seq: u64,
     ) -> Result<(), StateError> {
-        let line = JournalLine {
-            path: path.to_string(),
+        self.append(JournalLine {
+            path: Some(path.to_string()),
             entry,
             next_seq,
-        };
+            ..JournalLine::default()
+        })
+    }
+
+    /// Records `entry` for `path` and `curve` as sent (not acknowledged),
+    /// with `next_seq`, in one journal line: call it before the curve's
+    /// segments go out.
+    ///
+    /// # Errors
+    ///
+    /// [`StateError::Io`] when the journal cannot be written.
+    pub fn sending(
+        &mut self,
+        path: &str,
+        entry: FileEntry,
+        curve: SentCurve,
+        next_seq: u64,
+    ) -> Result<(), StateError> {
+        self.append(JournalLine {
+            path: Some(path.to_string()),
+            entry: Some(entry),
+            sent: Some(curve),
+            next_seq,
+            ..JournalLine::default()
+        })
+    }
+
+    /// A final fit came back for the segment numbered `seq`: it and every
+    /// curve sent before it are acknowledged. Journaled only when it moves
+    /// the acknowledgement on.
+    ///
+    /// # Errors
+    ///
+    /// [`StateError::Io`] when the journal cannot be written.
+    pub fn ack(&mut self, seq: u64) -> Result<(), StateError> {
+        if self.snapshot.acked_seq.is_some_and(|a| a >= seq) {
+            return Ok(());
+        }
+        let next_seq = self.snapshot.next_seq;
+        self.append(JournalLine {
+            acked_seq: Some(seq),
+            next_seq,
+            ..JournalLine::default()
+        })
+    }
+
+    fn append(&mut self, line: JournalLine) -> Result<(), StateError> {
         let jpath = journal_path(&self.path);
         let io = |error| StateError::Io {
             path: jpath.display().to_string(),
@@ -365,7 +447,7 @@ pub fn journal_path(state: &Path) -> PathBuf {
 mod tests {
     use super::*;
 
-    fn entry(curves: u64, in_flight: Option<InFlight>) -> FileEntry {
+    fn entry(curves: u64) -> FileEntry {
         FileEntry {
             stamp: Stamp {
                 size: 10,
@@ -373,7 +455,15 @@ mod tests {
             },
             status: FileStatus::Sent,
             curves,
-            in_flight,
+        }
+    }
+
+    fn sent(path: &str, seq0: u64) -> SentCurve {
+        SentCurve {
+            path: path.into(),
+            index: 0,
+            seq0,
+            segments: 2,
         }
     }
 
@@ -383,18 +473,25 @@ mod tests {
         let path = dir.path().join("state.json");
         let mut s = State::load(&path, false).unwrap();
         assert!(!s.existed());
-        s.set("a", Some(entry(1, None)), 2).unwrap();
+        s.sending("a", entry(1), sent("a", 0), 2).unwrap();
         s.compact().unwrap();
-        s.set("b", Some(entry(0, Some(InFlight { index: 0, seq0: 2 }))), 4)
-            .unwrap();
-        // Killed here: the snapshot has a, the journal has b in flight.
+        s.sending("b", entry(1), sent("b", 2), 4).unwrap();
+        s.sending("c", entry(1), sent("c", 4), 6).unwrap();
+        // The final fit of a's last segment came back (not b's, not c's).
+        s.ack(1).unwrap();
+        s.ack(0).unwrap();
+        // Killed here: the snapshot has a, the journal b and c unanswered.
         drop(s);
         let s = State::load(&path, false).unwrap();
         assert!(s.existed());
-        assert_eq!(s.next_seq(), 4);
-        assert_eq!(s.get("a"), Some(&entry(1, None)));
-        assert_eq!(s.in_flight().len(), 1);
-        assert_eq!(s.in_flight()[0].0, "b");
+        assert_eq!(s.next_seq(), 6);
+        assert_eq!(s.get("a"), Some(&entry(1)));
+        let open: Vec<&str> = s.unacked().iter().map(|c| c.path.as_str()).collect();
+        assert_eq!(open, ["b", "c"]);
+        // A later curve's final fit answers for the earlier ones too.
+        let mut s = s;
+        s.ack(5).unwrap();
+        assert!(s.unacked().is_empty());
         // --from-start ignores all of it.
         let s = State::load(&path, true).unwrap();
         assert_eq!((s.next_seq(), s.len()), (0, 0));
@@ -405,7 +502,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("state.json");
         let mut s = State::load(&path, false).unwrap();
-        s.set("a", Some(entry(3, None)), 6).unwrap();
+        s.set("a", Some(entry(3)), 6).unwrap();
         drop(s);
         let mut j = std::fs::OpenOptions::new()
             .append(true)

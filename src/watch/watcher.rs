@@ -5,7 +5,7 @@ use super::filter::{relative, Filter};
 use super::publish::Outlet;
 use super::settle::{Look, Settle};
 use super::source::{self, Change};
-use super::state::{journal_path, FileEntry, FileStatus, InFlight, Stamp, State};
+use super::state::{journal_path, FileEntry, FileStatus, SentCurve, Stamp, State};
 use super::{WatchError, WatchOptions};
 use crate::daemon::client::Client;
 use crate::formats::{registry, CurveRead, FormatError, ReadOptions};
@@ -22,6 +22,13 @@ const JOURNAL_MAX_LINES: u64 = 10_000;
 /// ... and once nothing has been written to it for this long.
 const JOURNAL_IDLE: Duration = Duration::from_secs(1);
 
+/// A folder that appears is walked again this long after, and again
+/// after [`REWALK_LATER`].
+const REWALK_SOON: Duration = Duration::from_millis(100);
+
+/// See [`REWALK_SOON`].
+const REWALK_LATER: Duration = Duration::from_secs(1);
+
 /// What a watcher did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Summary {
@@ -31,8 +38,8 @@ pub struct Summary {
     pub curves_sent: u64,
     /// Segments published.
     pub segments_sent: u64,
-    /// Curves sent again after a restart (the one in flight when the
-    /// watcher stopped), with their sequence numbers of then.
+    /// Curves sent again after a restart (those no final fit had answered
+    /// for), with their sequence numbers of then.
     pub curves_resent: u64,
     /// Files reported unreadable.
     pub files_unreadable: u64,
@@ -90,10 +97,14 @@ pub struct Watcher<'a> {
     settle: Settle,
     outlet: Outlet<'a>,
     changes: UnboundedReceiver<Change>,
-    _source: Box<dyn notify::Watcher + Send>,
+    _source: source::Running,
     summary: Summary,
     existing: usize,
     last_journal: Instant,
+    /// Folders that appeared, walked again at these times: inotify watches
+    /// a new folder only after reporting it, so files made in it at once
+    /// may come before the watch does.
+    rewalks: Vec<(Instant, PathBuf)>,
 }
 
 impl<'a> Watcher<'a> {
@@ -156,6 +167,7 @@ impl<'a> Watcher<'a> {
             summary: Summary::default(),
             existing: 0,
             last_journal: Instant::now(),
+            rewalks: Vec::new(),
         };
         w.first_walk();
         w.state.compact()?;
@@ -210,6 +222,7 @@ impl<'a> Watcher<'a> {
                 let key = key_of(&path);
                 let stamp = Stamp::of(&meta);
                 if self.known(&path, stamp) {
+                    // Sent (or reported) as it is now: nothing to do.
                 } else if first {
                     self.state.record(
                         &key,
@@ -217,7 +230,6 @@ impl<'a> Watcher<'a> {
                             stamp,
                             status: FileStatus::Existing,
                             curves: 0,
-                            in_flight: None,
                         }),
                     );
                     self.existing += 1;
@@ -243,8 +255,11 @@ impl<'a> Watcher<'a> {
     /// the notifications stop.
     pub async fn run(mut self, shutdown: impl Future<Output = ()>) -> Result<Summary, WatchError> {
         tokio::pin!(shutdown);
+        self.resend_unacked().await?;
         loop {
             self.take_due().await?;
+            self.take_acks()?;
+            self.rewalk_due(Instant::now());
             self.compact_if_due()?;
             let wake = self.next_wake();
             tokio::select! {
@@ -265,6 +280,11 @@ impl<'a> Watcher<'a> {
                         })
                     }
                 },
+                f = self.outlet.next_final(Duration::from_secs(3600)) => {
+                    if let Some(Some(seq)) = f {
+                        self.state.ack(seq)?;
+                    }
+                }
                 () = sleep_until(wake) => {}
             }
         }
@@ -272,12 +292,92 @@ impl<'a> Watcher<'a> {
         Ok(self.summary)
     }
 
+    /// Sends again, first of all and in the order first sent, each curve
+    /// no final fit had answered for when the watcher stopped, with its
+    /// sequence numbers of then: the fitter refuses the segments it has
+    /// (`seq_repeat`) and takes the rest. Sent after a newer number, it
+    /// would refuse them all.
+    async fn resend_unacked(&mut self) -> Result<(), WatchError> {
+        let unacked = self.state.unacked().to_vec();
+        if unacked.is_empty() {
+            return Ok(());
+        }
+        self.outlet.wait_for_fitter().await;
+        let mut file: Option<(String, Vec<CurveRead>)> = None;
+        for c in unacked {
+            if file.as_ref().is_none_or(|(p, _)| *p != c.path) {
+                let path = PathBuf::from(&c.path);
+                let curves = match std::fs::metadata(&path).map(|m| Stamp::of(&m)) {
+                    Ok(stamp) => {
+                        let opts = self.opts.read.clone();
+                        let p = path.clone();
+                        match tokio::task::spawn_blocking(move || read_file(&p, stamp, &opts)).await
+                        {
+                            Ok(Read::Curves(curves)) => curves,
+                            _ => Vec::new(),
+                        }
+                    }
+                    Err(_) => Vec::new(),
+                };
+                file = Some((c.path.clone(), curves));
+            }
+            let curve = file
+                .as_ref()
+                .and_then(|(_, curves)| curves.get(c.index as usize))
+                .and_then(|r| r.as_ref().ok());
+            let Some(curve) = curve else {
+                tracing::warn!(
+                    "{}: curve {} was sent but not answered when the watcher stopped, and does not read now: not sent again",
+                    c.path,
+                    c.index
+                );
+                continue;
+            };
+            let rel = self
+                .relative(Path::new(&c.path))
+                .unwrap_or_else(|| c.path.clone());
+            let msgs = self.outlet.messages(
+                curve,
+                &crate::wire::curve_id(&rel, c.index as usize),
+                c.seq0,
+            );
+            self.outlet.send(&msgs).await?;
+            self.summary.curves_resent += 1;
+        }
+        Ok(())
+    }
+
+    /// Takes the acknowledgements that came back meanwhile.
+    fn take_acks(&mut self) -> Result<(), WatchError> {
+        if let Some(seq) = self.outlet.acked() {
+            self.state.ack(seq)?;
+            self.last_journal = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Walks again the folders due.
+    fn rewalk_due(&mut self, now: Instant) {
+        let (due, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.rewalks)
+            .into_iter()
+            .partition(|(t, _)| *t <= now);
+        self.rewalks = later;
+        for (_, dir) in due {
+            for (path, meta) in source::walk(&dir) {
+                if self.takes(&path) && !self.known(&path, Stamp::of(&meta)) {
+                    self.settle.touch(&path, now);
+                }
+            }
+        }
+    }
+
     /// When to wake without a change: the next file due, the journal's
     /// compaction, or in an hour.
     fn next_wake(&self) -> Instant {
         let far = Instant::now() + Duration::from_secs(3600);
         let compact = (self.state.journal_lines() > 0).then(|| self.last_journal + JOURNAL_IDLE);
-        [self.settle.next_check(), compact]
+        let rewalk = self.rewalks.iter().map(|(t, _)| *t).min();
+        [self.settle.next_check(), compact, rewalk]
             .into_iter()
             .flatten()
             .min()
@@ -308,11 +408,15 @@ impl<'a> Watcher<'a> {
                 for p in paths {
                     if std::fs::metadata(&p).is_ok_and(|m| m.is_dir()) {
                         // A folder made or moved in: its files may have
-                        // come before its notifications.
+                        // come before its notifications (now, and until
+                        // the watch on it is surely in place).
                         for (path, _) in source::walk(&p) {
                             if self.takes(&path) {
                                 self.settle.touch(&path, now);
                             }
+                        }
+                        for after in [REWALK_SOON, REWALK_LATER] {
+                            self.rewalks.push((now + after, p.clone()));
                         }
                     } else if self.takes(&p) {
                         self.settle.touch(&p, now);
@@ -438,7 +542,6 @@ impl<'a> Watcher<'a> {
             stamp,
             status: FileStatus::Bad,
             curves,
-            in_flight: None,
         };
         self.state.set(&key, Some(entry), self.state.next_seq())?;
         self.last_journal = Instant::now();
@@ -447,8 +550,8 @@ impl<'a> Watcher<'a> {
         Ok(())
     }
 
-    /// Sends the curves of `path` not sent yet, each marked in flight in
-    /// the journal before its segments go out and sent after.
+    /// Sends the curves of `path` not sent yet, each recorded as sent (and
+    /// not acknowledged) in the journal before its segments go out.
     async fn send_file(
         &mut self,
         path: &Path,
@@ -457,22 +560,18 @@ impl<'a> Watcher<'a> {
     ) -> Result<(), WatchError> {
         let key = key_of(path);
         let rel = self.relative(path).unwrap_or_else(|| key.clone());
-        let (start, in_flight) = self
-            .state
-            .get(&key)
-            .map_or((0, None), |e| (e.curves, e.in_flight));
+        let start = self.state.get(&key).map_or(0, |e| e.curves);
         let n = curves.len() as u64;
         self.summary.files_read += 1;
-        let record = |curves, status, in_flight| FileEntry {
+        let record = |curves, status| FileEntry {
             stamp,
             status,
             curves,
-            in_flight,
         };
         if start >= n {
             let seq = self.state.next_seq();
             self.state
-                .set(&key, Some(record(start, FileStatus::Sent, None)), seq)?;
+                .set(&key, Some(record(start, FileStatus::Sent)), seq)?;
             self.last_journal = Instant::now();
             return Ok(());
         }
@@ -488,34 +587,29 @@ impl<'a> Watcher<'a> {
             let curve_id = crate::wire::curve_id(&rel, i);
             match c {
                 Ok(curve) => {
-                    // The curve in flight when the watcher stopped goes
-                    // again with its numbers of then.
-                    let resend = in_flight.filter(|f| f.index == index);
-                    let seq0 = resend.map_or(seq, |f| f.seq0);
-                    let msgs = self.outlet.messages(&curve, &curve_id, seq0);
-                    if resend.is_none() {
-                        seq += msgs.len() as u64;
-                    }
-                    let mark = InFlight { index, seq0 };
-                    self.state.set(
-                        &key,
-                        Some(record(index, FileStatus::Sending, Some(mark))),
-                        seq,
-                    )?;
-                    self.outlet.send(&msgs).await?;
+                    let msgs = self.outlet.messages(&curve, &curve_id, seq);
+                    let sent = SentCurve {
+                        path: key.clone(),
+                        index,
+                        seq0: seq,
+                        segments: msgs.len() as u64,
+                    };
+                    seq += msgs.len() as u64;
+                    // Recorded before it goes out: a kill from here on
+                    // finds it unanswered and sends it again.
                     self.state
-                        .set(&key, Some(record(index + 1, status, None)), seq)?;
+                        .sending(&key, record(index + 1, status), sent, seq)?;
+                    self.outlet.send(&msgs).await?;
+                    self.take_acks()?;
                     self.summary.curves_sent += 1;
                     self.summary.segments_sent += msgs.len() as u64;
-                    self.summary.curves_resent += u64::from(resend.is_some());
                 }
                 Err(e) => {
                     tracing::warn!("{e}; curve {i} not published (event unreadable_curve)");
                     self.outlet
                         .warn("unreadable_curve", Some(&curve_id), e.to_string())
                         .await;
-                    self.state
-                        .set(&key, Some(record(index + 1, status, None)), seq)?;
+                    self.state.set(&key, Some(record(index + 1, status)), seq)?;
                     self.summary.curves_unreadable += 1;
                 }
             }
