@@ -8,7 +8,8 @@ the Python venv and picks the binary).
     a fixed rate into a watched folder, the watcher publishing to an
     `afmfit serve` on loopback (default models, so a curve's latency is
     that of its last final fit), with the operating system's notifications
-    and with `--poll`. p50, p99, max.
+    and with `--poll`. p50, p99, max, and the fitter's own share (its
+    `received_ns` to `fitted_ns`), so the watcher's is the rest.
 (b) The watcher's CPU while idle over a folder of many existing files
     (tiny files in 100 sub-folders, already there at its first start):
     CPU seconds from /proc/PID/stat over a quiet window after the ready
@@ -93,6 +94,7 @@ def latency(exe, port, session, files, rate, poll, work):
     folder = work / f"lat-{'poll' if poll else 'notify'}"
     folder.mkdir()
     done = {}
+    fitting = []  # the fitter's own share: segment received to fit published, ms
     lock = threading.Lock()
 
     def on_fit(sample):
@@ -101,6 +103,7 @@ def latency(exe, port, session, files, rate, poll, work):
             return
         now = time.monotonic()
         with lock:
+            fitting.append((fit["fitted_ns"] - fit["received_ns"]) * 1e-6)
             n, _ = done.get(fit["curve_id"], (0, now))
             done[fit["curve_id"]] = (n + 1, now)
 
@@ -134,6 +137,7 @@ def latency(exe, port, session, files, rate, poll, work):
         "files": files, "rate_per_s": rate, "received": len(lat),
         "p50_ms": round(pct(lat, 50), 1), "p99_ms": round(pct(lat, 99), 1),
         "max_ms": round(max(lat), 1) if lat else None,
+        "fitter_p50_ms": round(pct(fitting, 50), 1),
     }
 
 
@@ -192,7 +196,8 @@ def main():
         for poll in (None, args.poll):
             r = latency(args.afmfit, port, session, args.files, args.rate, poll, work)
             print(f"latency {r['mode']}: {r['received']}/{r['files']} files at {r['rate_per_s']}/s, "
-                  f"p50 {r['p50_ms']} ms, p99 {r['p99_ms']} ms, max {r['max_ms']} ms", flush=True)
+                  f"p50 {r['p50_ms']} ms, p99 {r['p99_ms']} ms, max {r['max_ms']} ms "
+                  f"(the fitter's own share, received to published: p50 {r['fitter_p50_ms']} ms)", flush=True)
             results["latency"].append(r)
         for poll in (None, args.poll):
             r = idle(args.afmfit, port, args.idle_files, args.idle_seconds, poll, work)

@@ -47,12 +47,15 @@ impl Settle {
     }
 
     /// Something happened to `path` at `now` (a notification, a scan):
-    /// a new file is looked at at once, a known one `settle` from now.
+    /// it is looked at at once, and is ready `settle` after `now` at the
+    /// earliest. (Not put off by `settle` itself: one rename comes as
+    /// several notifications, and a file not looked at yet would then wait
+    /// twice.)
     pub fn touch(&mut self, path: &Path, now: Instant) {
         match self.files.get_mut(path) {
             Some(t) => {
                 t.changed_at = now;
-                t.check_at = now + self.settle;
+                t.check_at = now;
                 t.retry = Duration::ZERO;
             }
             None => {
@@ -174,9 +177,13 @@ mod tests {
             s.look(p, stamp(20), t0 + 2 * S),
             Look::Ready(stamp(20).unwrap())
         );
-        // A notification while it is settling puts the reading off.
+        // A notification while it is settling puts the reading off, and
+        // a second one at once does not put it off further.
         s.touch(p, t0 + 2 * S);
+        s.touch(p, t0 + 2 * S);
+        assert_eq!(s.due(t0 + 2 * S), vec![p.to_path_buf()]);
         assert_eq!(s.look(p, stamp(20), t0 + 2 * S + S / 2), Look::Wait);
+        assert_eq!(s.next_check(), Some(t0 + 3 * S));
         assert!(matches!(s.look(p, stamp(20), t0 + 3 * S), Look::Ready(_)));
         s.done(p);
         assert!(s.is_empty());
