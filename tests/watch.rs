@@ -462,15 +462,28 @@ fn a_watcher_killed_and_restarted_sends_nothing_twice_and_misses_nothing_polling
     killed_and_restarted(true);
 }
 
-/// `--from-start` sends what was already there, ignoring the state.
+/// `--from-start` sends what was already there, ignoring the state; the
+/// final fit that comes back acknowledges the curve in the state.
 #[test]
 fn from_start_sends_the_files_already_there() {
     let mut b = Bench::new(false);
     std::fs::write(b.run.dir.join("old.csv"), small_csv(1)).unwrap();
-    let _watch = b.run.start(&["--from-start"]);
+    let watch = b.run.start(&["--from-start"]);
     let want = ids(&["old.csv#0"]);
     b.await_finals(&want, Duration::from_secs(1));
     b.assert_exactly_once(&want);
+    // Stopped, it leaves a state with the curve sent and answered: its
+    // final fit acknowledged it (the seq of its retract, the second
+    // segment of a run started at 0).
+    let exit = watch.term();
+    assert!(exit.status.success(), "{}", b.run.stderr());
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&b.run.state).unwrap()).unwrap();
+    assert_eq!(state["acked_seq"], 1, "{state}");
+    assert_eq!(state["unacked"], serde_json::json!([]), "{state}");
+    assert_eq!(state["next_seq"], 2, "{state}");
+    let old = b.run.dir.join("old.csv").to_string_lossy().into_owned();
+    assert_eq!(state["files"][&old]["status"], "sent", "{state}");
 }
 
 /// `afmfit demo --watch`: the played instrument's files go through a

@@ -98,6 +98,11 @@ impl Client {
         &self.session
     }
 
+    /// The key prefix (e.g. `afm`).
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
     /// Waits until a fitter's liveliness token is visible; returns the
     /// fitter ids seen. Errors after `timeout`.
     pub async fn wait_for_fitter(&self, timeout: Duration) -> Result<Vec<String>, DaemonError> {
@@ -290,17 +295,6 @@ pub struct FitStream {
 }
 
 impl FitStream {
-    /// The next fit already received, without waiting (`None`: none is
-    /// waiting). Messages that do not decode are skipped.
-    pub fn try_next(&self) -> Option<FitMsg> {
-        while let Ok(Some(s)) = self.sub.try_recv() {
-            if let Ok(m) = serde_json::from_slice(&s.payload().to_bytes()) {
-                return Some(m);
-            }
-        }
-        None
-    }
-
     /// The next fit, or `None` after `timeout` without one. Messages that
     /// do not decode are skipped with a warning.
     pub async fn next(&self, timeout: Duration) -> Option<FitMsg> {

@@ -3,9 +3,11 @@
 //! own events about files it cannot read.
 
 use crate::curve::Curve;
-use crate::daemon::client::{Client, FitStream, SegmentPublisher};
+use crate::daemon::client::{Client, SegmentPublisher};
 use crate::daemon::DaemonError;
 use crate::wire::{EventLevel, EventMsg, SegmentMsg, WireEncoding, SCHEMA_VERSION};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The id the watcher's events carry in their `fitter` field.
@@ -14,12 +16,17 @@ pub const WATCHER_ID: &str = "afmfit-watch";
 /// How often the watcher says again that nobody subscribes.
 const NOBODY_NOTE: Duration = Duration::from_secs(10);
 
-/// One instrument's segments and events, and the fits that come back
-/// (the acknowledgements).
+/// One instrument's segments and events, and the final fits that come
+/// back (the acknowledgements).
 pub struct Outlet<'a> {
     client: &'a Client,
     segments: SegmentPublisher,
-    fits: FitStream,
+    /// 1 + the highest `seq` of a final fit seen (0: none yet), set by the
+    /// subscriber's callback: it never holds zenoh's receiving thread, so
+    /// the fitter's publisher never waits for the watcher.
+    acked: Arc<AtomicU64>,
+    taken: u64,
+    _fits: zenoh::pubsub::Subscriber<()>,
     instrument: String,
 }
 
@@ -34,32 +41,40 @@ impl<'a> Outlet<'a> {
         instrument: &str,
         encoding: WireEncoding,
     ) -> Result<Outlet<'a>, DaemonError> {
+        let acked = Arc::new(AtomicU64::new(0));
+        let seen = acked.clone();
+        let fits = client
+            .session()
+            .declare_subscriber(format!("{}/{instrument}/fits/*", client.prefix()))
+            .callback(move |s| {
+                if let Ok(f) =
+                    serde_json::from_slice::<crate::wire::FitMsg>(&s.payload().to_bytes())
+                {
+                    if f.stage == crate::wire::Stage::Final {
+                        seen.fetch_max(f.seq.saturating_add(1), Ordering::Relaxed);
+                    }
+                }
+            })
+            .await
+            .map_err(|e| DaemonError::Zenoh(e.to_string()))?;
         Ok(Outlet {
             client,
             segments: client.segment_publisher(instrument, encoding).await?,
-            fits: client.fits(instrument).await?,
+            acked,
+            taken: 0,
+            _fits: fits,
             instrument: instrument.to_string(),
         })
     }
 
     /// The sequence number of the last segment of the newest curve whose
-    /// final fit has come back since the last call, without waiting.
-    pub fn acked(&self) -> Option<u64> {
-        let mut acked = None;
-        while let Some(f) = self.fits.try_next() {
-            if f.stage == crate::wire::Stage::Final {
-                acked = acked.max(Some(f.seq));
-            }
-        }
-        acked
-    }
-
-    /// Waits up to `timeout` for the next fit: `Some(Some(seq))` for a
-    /// final one (`seq`: its curve's completing segment), `Some(None)` for
-    /// an approach-stage one, `None` when none came.
-    pub async fn next_final(&self, timeout: Duration) -> Option<Option<u64>> {
-        let f = self.fits.next(timeout).await?;
-        Some((f.stage == crate::wire::Stage::Final).then_some(f.seq))
+    /// final fit has come back, if it is newer than at the last call.
+    pub fn acked(&mut self) -> Option<u64> {
+        let a = self.acked.load(Ordering::Relaxed);
+        (a > self.taken).then(|| {
+            self.taken = a;
+            a - 1
+        })
     }
 
     /// The key segments go to.

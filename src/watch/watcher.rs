@@ -29,6 +29,9 @@ const REWALK_SOON: Duration = Duration::from_millis(100);
 /// See [`REWALK_SOON`].
 const REWALK_LATER: Duration = Duration::from_secs(1);
 
+/// How often acknowledgements are journaled while curves await them.
+const ACK_LOOK: Duration = Duration::from_secs(1);
+
 /// What a watcher did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Summary {
@@ -280,11 +283,6 @@ impl<'a> Watcher<'a> {
                         })
                     }
                 },
-                f = self.outlet.next_final(Duration::from_secs(3600)) => {
-                    if let Some(Some(seq)) = f {
-                        self.state.ack(seq)?;
-                    }
-                }
                 () = sleep_until(wake) => {}
             }
         }
@@ -377,7 +375,10 @@ impl<'a> Watcher<'a> {
         let far = Instant::now() + Duration::from_secs(3600);
         let compact = (self.state.journal_lines() > 0).then(|| self.last_journal + JOURNAL_IDLE);
         let rewalk = self.rewalks.iter().map(|(t, _)| *t).min();
-        [self.settle.next_check(), compact, rewalk]
+        // While curves await their answer, a look every second journals
+        // what came back.
+        let acks = (!self.state.unacked().is_empty()).then(|| Instant::now() + ACK_LOOK);
+        [self.settle.next_check(), compact, rewalk, acks]
             .into_iter()
             .flatten()
             .min()
