@@ -24,3 +24,4 @@ mod streaming;
 mod synth_recovery;
 mod util;
 mod view;
+mod watch;

@@ -98,6 +98,11 @@ impl Client {
         &self.session
     }
 
+    /// The key prefix (e.g. `afm`).
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
     /// Waits until a fitter's liveliness token is visible; returns the
     /// fitter ids seen. Errors after `timeout`.
     pub async fn wait_for_fitter(&self, timeout: Duration) -> Result<Vec<String>, DaemonError> {
@@ -159,6 +164,21 @@ impl Client {
                 self.session.zid()
             ),
         })
+    }
+
+    /// Publishes `event` on `<prefix>/<instrument>/events` (the
+    /// instrument of the event; without one, or with one that is not a
+    /// valid id, on the events key of fitter `event.fitter`), as JSON:
+    /// how a client such as `afmfit watch` reports a problem with its own
+    /// input where the fitter's events go.
+    pub async fn publish_event(&self, event: &EventMsg) -> Result<(), DaemonError> {
+        let key = Keys::new(&self.prefix, &event.fitter).events(event.instrument.as_deref());
+        let bytes = serde_json::to_vec(event).map_err(zerr)?;
+        self.session
+            .put(key, bytes)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(zerr)
     }
 
     /// Subscribes to the fits of `instrument` (`*` for all).
