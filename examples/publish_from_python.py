@@ -43,7 +43,8 @@ def publish_curve(session, instrument, curve_id, index, seq, segments, k, radius
                "height_measured_m": list(height_m), "force_N": list(force_n),
                "spring_constant_N_per_m": k, "tip_radius_m": radius}
         session.put(f"{prefix}/{instrument}/segments", json.dumps(msg),
-                    encoding=zenoh.Encoding.APPLICATION_JSON)
+                    encoding=zenoh.Encoding.APPLICATION_JSON,
+                    attachment=f"zid={session.info.zid()}")  # optional: names the sender
     return seq + len(segments)
 
 
