@@ -52,6 +52,18 @@ impl std::str::FromStr for SegmentKind {
 pub struct Segment {
     /// Approach, retract or pause.
     pub kind: SegmentKind,
+    /// What the source calls the segment, where the kind alone does not
+    /// say what happened in it: `modulation` (JPK microrheology, NanoScope
+    /// ramp scripts), `oscillation` and `relaxation` (Optics11 DMA),
+    /// `hold` (NanoScope holds and script holds). `None` for plain
+    /// approach, retract and pause segments. The fits look only at the
+    /// kind: a named segment is held ([`SegmentKind::Pause`]) for them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The oscillation of a modulation or oscillation segment, as the
+    /// source states it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulation: Option<Modulation>,
     /// Sample time in s (from curve start unless the source says otherwise).
     pub time: Vec<f64>,
     /// Measured (closed-loop sensor) cantilever base height in m.
@@ -74,6 +86,8 @@ impl Segment {
     pub fn new(kind: SegmentKind) -> Self {
         Segment {
             kind,
+            name: None,
+            modulation: None,
             time: Vec::new(),
             height_measured: Vec::new(),
             height_piezo: Vec::new(),
@@ -104,6 +118,24 @@ impl Segment {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// The segment's name if it has one, else its kind (`modulation`,
+    /// `approach`).
+    pub fn label(&self) -> String {
+        self.name.clone().unwrap_or_else(|| self.kind.to_string())
+    }
+}
+
+/// The oscillation a modulation segment applies, SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Modulation {
+    /// Frequency in Hz.
+    pub frequency: f64,
+    /// Amplitude (zero to peak) in m, of the height or indentation the
+    /// instrument modulates; `None` when the source gives none, or gives it
+    /// in another unit (a NanoScope script's force or volt amplitudes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amplitude: Option<f64>,
 }
 
 /// Indenter geometry, with the parameters its force law needs.

@@ -16,6 +16,22 @@ pub struct InfoArgs {
     read: ReadArgs,
 }
 
+/// `approach 1200`; a named segment as `modulation 2000 (pause, 300 Hz,
+/// 15 nm)`.
+fn segment_summary(s: &afmfit::curve::Segment) -> String {
+    let Some(name) = &s.name else {
+        return format!("{} {}", s.kind, s.len());
+    };
+    let mut about = vec![s.kind.to_string()];
+    if let Some(m) = s.modulation {
+        about.push(afmfit::settings::human(m.frequency, "Hz"));
+        if let Some(a) = m.amplitude {
+            about.push(afmfit::settings::human(a, "m"));
+        }
+    }
+    format!("{name} {} ({})", s.len(), about.join(", "))
+}
+
 /// Runs `afmfit info`.
 pub fn run(a: InfoArgs) -> Result<()> {
     let read = a.read.options();
@@ -55,11 +71,7 @@ pub fn run(a: InfoArgs) -> Result<()> {
                     total
                 )?;
                 for c in curves.iter().take(3) {
-                    let segs: Vec<String> = c
-                        .segments
-                        .iter()
-                        .map(|s| format!("{} {}", s.kind, s.len()))
-                        .collect();
+                    let segs: Vec<String> = c.segments.iter().map(segment_summary).collect();
                     writeln!(out, "  curve {}: segments [{}]", c.index, segs.join(", "))?;
                     let m = &c.meta;
                     let show = |v: Option<f64>, unit: &str, scale: f64| {

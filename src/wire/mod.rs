@@ -41,7 +41,7 @@ pub use messages::{
     StatusMsg,
 };
 
-use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use crate::curve::{Curve, Metadata, Modulation, Segment, SegmentKind};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -161,6 +161,24 @@ pub struct SegmentMsg {
     pub segment_index: u32,
     /// Segment kind.
     pub kind: SegmentKind,
+    /// What the instrument calls the segment where the kind alone does
+    /// not say it (`modulation`, `oscillation`, `relaxation`, `hold`);
+    /// such a segment is usually a `pause`. Optional: added within
+    /// schema_version 1, so a fitter built before it refuses a message
+    /// that carries it (unknown field), and takes one without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Frequency of the oscillation a modulation segment applies, Hz.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
+    pub modulation_frequency_Hz: Option<f64>,
+    /// Amplitude (zero to peak) of that oscillation, m (height or
+    /// indentation); only with `modulation_frequency_Hz`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(with = "cbor::number")]
+    #[schemars(with = "Option<f64>")]
+    pub modulation_amplitude_m: Option<f64>,
     /// Sequence number, per instrument, +1 for each segment published; gaps
     /// and repeats are reported as events.
     pub seq: u64,
@@ -277,6 +295,9 @@ impl SegmentMsg {
             curve_index,
             segment_index: 0,
             kind,
+            name: None,
+            modulation_frequency_Hz: None,
+            modulation_amplitude_m: None,
             seq,
             last: None,
             timestamp_ns: None,
@@ -423,6 +444,11 @@ impl SegmentMsg {
         let take = |c: &Option<Vec<f64>>| c.clone().unwrap_or_default();
         Segment {
             kind: self.kind,
+            name: self.name.clone(),
+            modulation: self.modulation_frequency_Hz.map(|frequency| Modulation {
+                frequency,
+                amplitude: self.modulation_amplitude_m,
+            }),
             time: take(&self.time_s),
             height_measured: take(&self.height_measured_m),
             height_piezo: take(&self.height_piezo_m),
@@ -458,6 +484,9 @@ impl SegmentMsg {
                     seq.wrapping_add(i as u64),
                 );
                 m.segment_index = i as u32;
+                m.name.clone_from(&s.name);
+                m.modulation_frequency_Hz = s.modulation.map(|x| x.frequency);
+                m.modulation_amplitude_m = s.modulation.and_then(|x| x.amplitude);
                 let col = |v: &Vec<f64>| (!v.is_empty()).then(|| v.clone());
                 m.time_s = col(&s.time);
                 m.height_measured_m = col(&s.height_measured);

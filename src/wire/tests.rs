@@ -450,6 +450,48 @@ fn curves_become_segments_and_back() {
     assert_eq!(meta.speed_approach, curve.meta.speed_approach);
 }
 
+/// Named segments (issue 17): the name and the modulation travel in
+/// optional fields; a segment without them encodes as before, and
+/// messages written before the fields existed (the fuzz seeds) decode.
+#[test]
+fn named_segments_travel_in_optional_fields() {
+    let mut m = sample(50);
+    m.kind = SegmentKind::Pause;
+    m.name = Some("modulation".into());
+    m.modulation_frequency_Hz = Some(300.0);
+    m.modulation_amplitude_m = Some(1.5000000000000002e-8);
+    for enc in [WireEncoding::Json, WireEncoding::Cbor] {
+        let back = SegmentMsg::decode(&m.encode(enc), enc).unwrap();
+        assert_eq!(back, m, "{enc:?}");
+    }
+    let seg = m.to_segment();
+    assert_eq!(seg.name.as_deref(), Some("modulation"));
+    assert_eq!(
+        seg.modulation,
+        Some(crate::curve::Modulation {
+            frequency: 300.0,
+            amplitude: Some(1.5000000000000002e-8)
+        })
+    );
+    let json = String::from_utf8(sample(5).encode(WireEncoding::Json)).unwrap();
+    assert!(!json.contains("name") && !json.contains("modulation"), "{json}");
+    let s = schema::segment();
+    let v = jsonschema::validator_for(&serde_json::from_str(&s.json).unwrap()).unwrap();
+    let named: serde_json::Value =
+        serde_json::from_slice(&m.encode(WireEncoding::Json)).unwrap();
+    assert!(v.is_valid(&named), "{named}");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus");
+    for (file, enc) in [
+        ("segment_json/seed-approach.json", WireEncoding::Json),
+        ("segment_cbor/seed-approach-f64le.cbor", WireEncoding::Cbor),
+    ] {
+        let bytes = std::fs::read(dir.join(file)).unwrap();
+        let old = SegmentMsg::decode(&bytes, enc).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(old.name, None, "{file}");
+        assert_eq!(old.modulation_frequency_Hz, None, "{file}");
+    }
+}
+
 #[test]
 fn encodings_name_themselves() {
     for e in [WireEncoding::Json, WireEncoding::Cbor] {

@@ -32,8 +32,10 @@
 //! approach kept in it (NanoPrepare makes it a segment of its own); DMA
 //! files (`Measurement: DMA`) give the approach, then a relaxation and an
 //! oscillation segment per `DMA absolute start/end times` window (both
-//! [`SegmentKind::Pause`], as the data model has no oscillation kind),
-//! then the retract. Load control (`Control mode: … Load …`) and files
+//! [`SegmentKind::Pause`], named `relaxation` and `oscillation`; each
+//! oscillation gets the `Freq` (Hz) and `Amp` (nm) of its `Profile:` line
+//! `Time t Freq f Periods p Amp a Relaxation r`, in order), then the
+//! retract. Load control (`Control mode: … Load …`) and files
 //! without a usable protocol are split at the (first) maximum of the
 //! force: the approach ends with that sample, the retract holds the rest
 //! (omitted when empty).
@@ -56,7 +58,7 @@
 //! least two rows and a finite load.
 
 use super::{FormatError, ReadOptions};
-use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use crate::curve::{Curve, Metadata, Modulation, Segment, SegmentKind};
 use std::collections::HashMap;
 
 /// How far into the file [`detect`] looks.
@@ -152,10 +154,15 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
     // Header: (key, unit) -> value.
     let mut notes: HashMap<String, (String, String)> = HashMap::new();
     let mut columns: Option<Vec<(Col, f64)>> = None;
+    let mut dma_profile: Vec<DmaStep> = Vec::new();
     for (_, line) in lines.by_ref() {
         if line.starts_with("Time (") && line.contains("\tLoad") {
             columns = Some(parse_columns(name, line)?);
             break;
+        }
+        if let Some(step) = DmaStep::parse(line) {
+            dma_profile.push(step);
+            continue;
         }
         let fields: Vec<&str> = line.split('\t').map(str::trim).collect();
         let mut fields: &[&str] = &fields;
@@ -288,22 +295,22 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
             .ok()
             .filter(|v: &f64| v.is_finite())
     };
-    let bounds = protocol(&notes, &num_of)
+    let bounds = protocol(&notes, &num_of, &dma_profile)
         .map(|cuts| {
             cuts.into_iter()
-                .map(|(kind, t_end)| (kind, time.partition_point(|&t| t < t_end)))
+                .map(|c| (c.kind, time.partition_point(|&t| t < c.end), c.named))
                 .collect::<Vec<_>>()
         })
         .unwrap_or_else(|| {
             vec![
-                (SegmentKind::Approach, imax + 1),
-                (SegmentKind::Retract, time.len()),
+                (SegmentKind::Approach, imax + 1, None),
+                (SegmentKind::Retract, time.len(), None),
             ]
         });
 
     let mut segments = Vec::with_capacity(bounds.len());
     let mut start = 0;
-    for (i, &(kind, end)) in bounds.iter().enumerate() {
+    for (i, &(kind, end, named)) in bounds.iter().enumerate() {
         let end = if i + 1 == bounds.len() {
             time.len()
         } else {
@@ -323,6 +330,10 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
             continue;
         };
         let mut s = Segment::new(kind);
+        if let Some((label, modulation)) = named {
+            s.name = Some(label.to_string());
+            s.modulation = modulation;
+        }
         s.time = t.to_vec();
         s.force = f.iter().map(|f| f * force_scale).collect();
         s.deflection = c.to_vec();
@@ -381,8 +392,46 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
     })
 }
 
+/// One line of a DMA `Profile:`: `Time 5.100 Freq 0.500 Periods 5.000
+/// Amp 200.000 Relaxation 2.000` (frequency in Hz, amplitude in nm of the
+/// controlled quantity, indentation or displacement; load-controlled
+/// files are split at the load maximum and never get here).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DmaStep {
+    frequency: f64,
+    amplitude: f64,
+}
+
+impl DmaStep {
+    fn parse(line: &str) -> Option<Self> {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        if words.first() != Some(&"Time") {
+            return None;
+        }
+        let value = |key: &str| -> Option<f64> {
+            let i = words.iter().position(|w| *w == key)?;
+            words.get(i + 1)?.parse().ok().filter(|v: &f64| v.is_finite())
+        };
+        Some(DmaStep {
+            frequency: value("Freq")?,
+            amplitude: value("Amp").unwrap_or(f64::NAN),
+        })
+    }
+}
+
+/// A segment's name and oscillation, for the named ones.
+type Named = Option<(&'static str, Option<Modulation>)>;
+
+/// One cut of the protocol: the segment's kind, its end time in s from the
+/// start of the data, and its name where it has one.
+struct Cut {
+    kind: SegmentKind,
+    end: f64,
+    named: Named,
+}
+
 /// The segments the measurement protocol in the header implies, as
-/// (kind, end time in s from the start of the data); `None` when the
+/// [`Cut`]s; `None` when the
 /// header gives no usable protocol (load control: the caller splits at the
 /// load maximum).
 ///
@@ -395,11 +444,14 @@ fn parse_curve(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Curve, Fo
 /// * DMA (`Measurement: DMA`): the approach until `SMDuration` +
 ///   `Loading / unloading time`, then for each window of `DMA absolute
 ///   start/end times` a relaxation and an oscillation segment (both
-///   [`SegmentKind::Pause`]), then the retract.
+///   [`SegmentKind::Pause`], named; the oscillations take the frequency
+///   and amplitude of the `profile` steps in order, when there is one
+///   step per window), then the retract.
 fn protocol(
     notes: &HashMap<String, (String, String)>,
     num: &dyn Fn(&str) -> Option<f64>,
-) -> Option<Vec<(SegmentKind, f64)>> {
+    profile: &[DmaStep],
+) -> Option<Vec<Cut>> {
     let text = |key: &str| notes.get(key).map(|(_, v)| v.as_str());
     let list = |key: &str| -> Vec<f64> {
         text(key)
@@ -409,7 +461,12 @@ fn protocol(
             .filter(|v: &f64| v.is_finite())
             .collect()
     };
-    let increasing = |v: &[(SegmentKind, f64)]| v.windows(2).all(|w| w[1].1 > w[0].1);
+    let increasing = |v: &[Cut]| v.windows(2).all(|w| w[1].end > w[0].end);
+    let cut = |kind, end| Cut {
+        kind,
+        end,
+        named: None,
+    };
     let control = text("control mode").unwrap_or("").to_ascii_lowercase();
     if control.contains("load") {
         return None;
@@ -423,17 +480,31 @@ fn protocol(
         if starts.is_empty() || starts.len() != ends.len() {
             return None;
         }
-        let mut cuts = vec![(
+        let mut cuts = vec![cut(
             SegmentKind::Approach,
             sm + num("loading / unloading time").unwrap_or(0.0),
         )];
-        for (s, e) in starts.iter().zip(&ends) {
-            cuts.push((SegmentKind::Pause, *s));
-            cuts.push((SegmentKind::Pause, *e));
+        let steps = (profile.len() == starts.len()).then_some(profile);
+        for (i, (s, e)) in starts.iter().zip(&ends).enumerate() {
+            cuts.push(Cut {
+                kind: SegmentKind::Pause,
+                end: *s,
+                named: Some(("relaxation", None)),
+            });
+            let modulation = steps.and_then(|p| p.get(i)).map(|p| Modulation {
+                frequency: p.frequency,
+                amplitude: p.amplitude.is_finite().then(|| p.amplitude * 1e-9),
+            });
+            cuts.push(Cut {
+                kind: SegmentKind::Pause,
+                end: *e,
+                named: Some(("oscillation", modulation)),
+            });
         }
-        cuts.push((SegmentKind::Retract, f64::INFINITY));
+        cuts.push(cut(SegmentKind::Retract, f64::INFINITY));
         return increasing(&cuts).then_some(cuts);
     }
+
     let depths: Vec<f64> = (1..).map_while(|n| num(&format!("d[z{n}]"))).collect();
     if depths.is_empty() {
         return None;
@@ -478,15 +549,15 @@ fn protocol(
         kinds[last..].fill(SegmentKind::Retract);
     }
     // Merge neighbours of one kind (the merged baseline and tail).
-    let mut cuts: Vec<(SegmentKind, f64)> = Vec::new();
+    let mut cuts: Vec<Cut> = Vec::new();
     for (k, e) in kinds.into_iter().zip(ends) {
         match cuts.last_mut() {
-            Some((lk, le)) if *lk == k && k != SegmentKind::Pause => *le = e,
-            _ => cuts.push((k, e)),
+            Some(last) if last.kind == k && k != SegmentKind::Pause => last.end = e,
+            _ => cuts.push(cut(k, e)),
         }
     }
     if let Some(last) = cuts.last_mut() {
-        last.1 = f64::INFINITY;
+        last.end = f64::INFINITY;
     }
     increasing(&cuts).then_some(cuts)
 }

@@ -139,6 +139,41 @@ fn dma_oscillations_are_their_own_segments() {
             "segment {seg}"
         );
     }
+    // Named: a relaxation before each oscillation. Each oscillation has
+    // the Freq (Hz) and Amp (nm) of its `Profile:` line (`Time 5.100 Freq
+    // 0.500 Periods 5.000 Amp 200.000 Relaxation 2.000`, …; CellMechLab's
+    // dma reader parses the same four lines). Physical checks on the
+    // samples: each window lasts Periods / Freq (10.05 s = 5 / 0.5 Hz,
+    // 5.01 s = 5 / 1 Hz, …), and half the 1-99 % range of the
+    // indentation, piezo − cantilever, in the windows is 201.7, 202.0,
+    // 205.5 and 207.4 nm: the 200 nm Amp is the indentation amplitude.
+    let expected = [0.5, 1.0, 5.0, 10.0];
+    for (w, frequency) in expected.iter().enumerate() {
+        let relax = &c.segments[1 + 2 * w];
+        let osc = &c.segments[2 + 2 * w];
+        assert_eq!(relax.name.as_deref(), Some("relaxation"));
+        assert_eq!(relax.modulation, None);
+        assert_eq!(osc.name.as_deref(), Some("oscillation"));
+        let m = osc.modulation.expect("oscillation parameters");
+        assert_eq!(m.frequency, *frequency);
+        assert_eq!(m.amplitude, Some(200.0 * 1e-9));
+        let duration = osc.time[osc.len() - 1] - osc.time[0];
+        assert!((duration * frequency - 5.0).abs() < 0.06, "window {w}: {duration} s");
+        let mut ind: Vec<f64> = osc
+            .tip_position
+            .iter()
+            .map(|t| -t)
+            .collect();
+        ind.sort_by(f64::total_cmp);
+        let n = ind.len();
+        let half_range = (ind[n * 99 / 100] - ind[n / 100]) / 2.0;
+        assert!(
+            (half_range / 200e-9 - 1.0).abs() < 0.05,
+            "window {w}: amplitude {half_range} m"
+        );
+    }
+    assert_eq!(c.segments[0].name, None);
+    assert_eq!(c.segments[9].name, None);
     assert_eq!(c.meta.spring_constant, Some(3.6));
     assert_eq!(c.meta.modulus_reported, Some(1011699.784));
 }

@@ -5,7 +5,7 @@ use super::archive::Archive;
 use super::channels::{count, Conv, FORCE_CHANNEL};
 use super::layout::SegNode;
 use super::view::View;
-use crate::curve::{Segment, SegmentKind};
+use crate::curve::{Modulation, Segment, SegmentKind};
 use crate::formats::{FormatError, ReadOptions};
 
 /// Channels accepted for `height_measured` (slot `nominal`, m).
@@ -62,9 +62,8 @@ pub(super) fn read_segment(
         Some("pause") => SegmentKind::Pause,
         // Microrheology protocols oscillate the tip about a held position
         // between approach and retract: a held segment for the fitting
-        // (the approach and the retract are as in any curve). Its
-        // frequency and amplitude are not kept yet (the data model has no
-        // named segments).
+        // (the approach and the retract are as in any curve), named, with
+        // its frequency and amplitude (below).
         Some("modulation") => SegmentKind::Pause,
         Some(other) => return Err(bad(format!("unknown segment style {other:?}"))),
         None => return Err(bad("no force-segment-header.settings.style".into())),
@@ -95,6 +94,22 @@ pub(super) fn read_segment(
         opts,
     };
     let mut seg = Segment::new(kind);
+    if style == Some("modulation") {
+        // `sine-z-modulation-segment-settings`: `frequency` in Hz and
+        // `amplitude` in m of the z (height) sine, in the segment
+        // settings (from shared-data/header.properties in maps).
+        seg.name = Some("modulation".into());
+        let settings = "force-segment-header.settings.segment-settings";
+        seg.modulation = view
+            .get_f64(&format!("{settings}.frequency"))
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .map(|frequency| Modulation {
+                frequency,
+                amplitude: view
+                    .get_f64(&format!("{settings}.amplitude"))
+                    .filter(|a| a.is_finite()),
+            });
+    }
     match node.channels.get(FORCE_CHANNEL) {
         Some(&entry) => {
             if sensitivity.is_none() {

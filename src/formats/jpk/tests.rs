@@ -422,6 +422,34 @@ fn modulation_segments_are_held_segments() {
             .iter()
             .all(|k| *k == SegmentKind::Pause));
     }
+    // Segment 1 is a plain pause; 2-7 are the modulations, named, with
+    // the frequency (Hz) and amplitude (m) of
+    // `force-segment-header-info.<n>.settings.segment-settings.frequency`
+    // / `.amplitude` in shared-data/header.properties (the same values
+    // as `force-scan-map.settings.force-settings.segment.<n>.frequency`
+    // in the top header; pyfmreader files them as `modulation` segments
+    // but keeps neither number). Point counts as pyfmreader reports them
+    // (reference.json).
+    let expected: [(f64, usize); 6] = [
+        (300.0, 2000),
+        (3.0, 2000),
+        (100.0, 4000),
+        (30.0, 4000),
+        (1.0, 1000),
+        (10.0, 4000),
+    ];
+    for c in &curves {
+        assert_eq!(c.segments.len(), 9);
+        assert_eq!(c.segments[1].name, None);
+        assert_eq!(c.segments[1].modulation, None);
+        for (s, (frequency, points)) in c.segments[2..8].iter().zip(expected) {
+            assert_eq!(s.name.as_deref(), Some("modulation"));
+            assert_eq!(s.len(), points);
+            let m = s.modulation.expect("modulation parameters");
+            assert_eq!(m.frequency, frequency);
+            assert_eq!(m.amplitude, Some(1.5000000000000002e-8));
+        }
+    }
     let opts = crate::pipeline::PipelineOptions::default();
     let r = crate::pipeline::run_curve(&curves[0], &opts);
     assert!(r[0].is_ok(), "{}: {}", r[0].status, r[0].reason);

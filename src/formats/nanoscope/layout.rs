@@ -3,7 +3,7 @@
 
 use super::channel::count;
 use super::header::Section;
-use crate::curve::SegmentKind;
+use crate::curve::{Modulation, SegmentKind};
 
 /// One sample of the read plan: where it is stored and when it was taken.
 #[derive(Debug, Clone, Copy)]
@@ -20,6 +20,9 @@ pub(super) struct Sample {
 #[derive(Debug)]
 pub(super) struct SegPlan {
     pub(super) kind: SegmentKind,
+    /// `hold` or `modulation` for the segments that have a name.
+    pub(super) name: Option<&'static str>,
+    pub(super) modulation: Option<Modulation>,
     pub(super) samples: Vec<Sample>,
 }
 
@@ -38,6 +41,10 @@ pub(super) enum Layout {
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct ScriptSeg {
     pub(super) kind: SegmentKind,
+    /// `hold` (no Z ramp, no modulation) or `modulation` (no Z ramp, a
+    /// `Segment Modulation Frequency` above 0).
+    pub(super) name: Option<&'static str>,
+    pub(super) modulation: Option<Modulation>,
     /// Stored samples.
     pub(super) n: usize,
     /// Sample period (s), NaN when unknown.
@@ -81,6 +88,8 @@ pub(super) fn ramp_plan(layout: &Layout, t: &Timing) -> Vec<SegPlan> {
             let th = if hold > 0 { te + dh * hold as f64 } else { te };
             let seg = |kind, n: usize, f: &dyn Fn(usize) -> Sample| SegPlan {
                 kind,
+                name: (kind == SegmentKind::Pause).then_some("hold"),
+                modulation: None,
                 samples: (0..n).map(f).collect(),
             };
             plan.push(seg(SegmentKind::Approach, ext, &|i| {
@@ -108,6 +117,8 @@ pub(super) fn ramp_plan(layout: &Layout, t: &Timing) -> Vec<SegPlan> {
             let (mut pos, mut time, mut z) = (0usize, 0.0, f64::NAN);
             for &ScriptSeg {
                 kind,
+                name,
+                modulation,
                 n,
                 dt,
                 start,
@@ -137,7 +148,12 @@ pub(super) fn ramp_plan(layout: &Layout, t: &Timing) -> Vec<SegPlan> {
                 }
                 pos += n;
                 time += n as f64 * dt;
-                plan.push(SegPlan { kind, samples });
+                plan.push(SegPlan {
+                    kind,
+                    name,
+                    modulation,
+                    samples,
+                });
             }
         }
         Layout::PeakForce { .. } => {}
@@ -165,10 +181,14 @@ pub(super) fn peakforce_plan(n: usize, freq: f64, sync: f64, amp: f64) -> Vec<Se
     vec![
         SegPlan {
             kind: SegmentKind::Approach,
+            name: None,
+            modulation: None,
             samples: (0..n).map(sample).collect(),
         },
         SegPlan {
             kind: SegmentKind::Retract,
+            name: None,
+            modulation: None,
             samples: (n..period).map(sample).collect(),
         },
     ]
@@ -181,6 +201,11 @@ pub(super) fn script_layout(force: &Section) -> Option<Vec<ScriptSeg>> {
     let durations = force.list("Segment Duration");
     let starts = list_with_units(force.get("Segment Ramp Start").unwrap_or(""));
     let sizes = list_with_units(force.get("Segment Ramp Size").unwrap_or(""));
+    // Modulations (ScriptModulation.spm): frequencies as plain numbers
+    // (Hz), amplitudes with units (`200000 pN`, `0.2 V`); only a length
+    // unit gives an amplitude in m.
+    let frequencies = force.list("Segment Modulation Frequency");
+    let amplitudes = list_with_units(force.get("Segment Modulation Amplitude").unwrap_or(""));
     if samples.is_empty() {
         return None;
     }
@@ -209,8 +234,24 @@ pub(super) fn script_layout(force: &Section) -> Option<Vec<ScriptSeg>> {
             } else {
                 SegmentKind::Pause
             };
+            let modulation = frequencies
+                .get(i)
+                .copied()
+                .flatten()
+                .filter(|f| f.is_finite() && *f > 0.0)
+                .map(|frequency| Modulation {
+                    frequency,
+                    amplitude: amplitudes.get(i).copied().filter(|a| a.is_finite()),
+                });
+            let name = match (kind, modulation) {
+                (SegmentKind::Pause, Some(_)) => Some("modulation"),
+                (SegmentKind::Pause, None) => Some("hold"),
+                _ => None,
+            };
             Some(ScriptSeg {
                 kind,
+                name,
+                modulation: modulation.filter(|_| kind == SegmentKind::Pause),
                 n,
                 dt,
                 start: starts.get(i).copied().unwrap_or(f64::NAN),

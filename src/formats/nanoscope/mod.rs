@@ -47,8 +47,11 @@
 //! hold and retract run in time order. Ramp scripts (`Use Ramp Script:
 //! Yes`) store their `Segment Samples` in time order, each as its own
 //! segment: a Z ramp of positive `Segment Ramp Size` is an approach, a
-//! negative one a retract, and a segment without a ramp (holds,
-//! modulations) a [`SegmentKind::Pause`]. Samples equal to the fill value
+//! negative one a retract, and a segment without a ramp a
+//! [`SegmentKind::Pause`] named `modulation` when its `Segment Modulation
+//! Frequency` is above 0 (with that frequency in Hz, and the `Segment
+//! Modulation Amplitude` when it is a length: the file here gives pN and
+//! V, which are not kept), else `hold`. Ramp holds are named `hold` too. Samples equal to the fill value
 //! −32768 are dropped (the unrecorded far end of force-volume extends).
 //!
 //! Force volume and PeakForce capture maps hold their curves one after
@@ -415,6 +418,8 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
         let mut segments = Vec::with_capacity(plan.len());
         for sp in &plan {
             let mut seg = Segment::new(sp.kind);
+            seg.name = sp.name.map(str::to_string);
+            seg.modulation = sp.modulation;
             for s in &sp.samples {
                 let Some(d) = defl.raw(bytes, width, per_curve, c, s.pos) else {
                     continue;

@@ -241,6 +241,8 @@ fn hold_ramp_forcehold_spm() {
         ]
     );
     assert_eq!(c.meta.spring_constant, Some(0.01));
+    let names: Vec<_> = c.segments.iter().map(|s| s.name.as_deref()).collect();
+    assert_eq!(names, [None, Some("hold"), None]);
     let (a, h) = (&c.segments[0], &c.segments[1]);
     // Physics: the 1.585879 V relative trigger with plain counts (÷ 1).
     assert!(rel(approach_rise(c), 1.585879 * 63.05653e-9 * 0.01, 0.05));
@@ -312,6 +314,12 @@ fn ramp_script_segments_script_spm() {
             (Retract, 1041)
         ]
     );
+    // The script's holds (no Z ramp, no modulation frequency) are named.
+    for (i, s) in c.segments.iter().enumerate() {
+        let hold = s.kind == Pause;
+        assert_eq!(s.name.as_deref(), hold.then_some("hold"), "segment {i}");
+        assert_eq!(s.modulation, None);
+    }
     // Segments are stored in time order: each starts where the last ended
     // (within 100 LSB of deflection = 1.1 pN·…; observed 681 → 726).
     for w in c.segments.windows(2) {
@@ -346,6 +354,41 @@ fn ramp_script_with_modulations() {
     assert_eq!(kinds[0], SegmentKind::Approach);
     assert!(kinds[1..14].iter().all(|k| *k == SegmentKind::Pause));
     assert_eq!(kinds[14], SegmentKind::Retract);
+    // Named by the header: `Segment Modulation Frequency` 0, 0, 5, 0, 10,
+    // 0, 20, 0, 10, 0, 20, 0, 30, 0, 0 (Hz): a segment without a ramp is
+    // a modulation where it is above 0, else a hold. The amplitudes are
+    // given in pN and V (`200000 pN`, `0.2 V`, …), not a length: none kept.
+    let c = &cs[0];
+    let mut modulated = Vec::new();
+    for (i, s) in c.segments.iter().enumerate() {
+        match (i, s.name.as_deref()) {
+            (0 | 14, name) => assert_eq!(name, None),
+            (_, Some("modulation")) => {
+                let m = s.modulation.expect("frequency");
+                assert_eq!(m.amplitude, None);
+                modulated.push((i, m.frequency));
+            }
+            (_, name) => {
+                assert_eq!(name, Some("hold"), "segment {i}");
+                assert_eq!(s.modulation, None);
+            }
+        }
+    }
+    assert_eq!(
+        modulated,
+        [(2, 5.0), (4, 10.0), (6, 20.0), (8, 10.0), (10, 20.0), (12, 30.0)]
+    );
+    // Physics: the frequency is what the signal does. The deflection of
+    // segment 2 (1024 samples at 3904 µs = 4.0 s) crosses its mean
+    // 2 × 5 Hz × 4.0 s = 40 times.
+    let seg = &c.segments[2];
+    let mean = seg.deflection.iter().sum::<f64>() / seg.len() as f64;
+    let crossings = seg
+        .deflection
+        .windows(2)
+        .filter(|w| (w[0] - mean).signum() != (w[1] - mean).signum())
+        .count();
+    assert!((38..=42).contains(&crossings), "{crossings} crossings");
     assert_eq!(cs[0].meta.spring_constant, Some(2.82036));
     // `Segment Sample Period` 48 µs for the approach.
     assert!(rel(
