@@ -1,5 +1,5 @@
 //! `afmfit`: command-line front end. One file per subcommand under
-//! `cmd/` (`fit`, `info`, `synth`, `profile`, `serve`, `demo`, `log`);
+//! `cmd/` (`fit`, `info`, `export`, `synth`, `profile`, `serve`, `demo`, `log`);
 //! the shared arguments and their conversion to library options are in
 //! `cmd/args.rs`.
 
@@ -24,6 +24,9 @@ enum Command {
     Fit(Box<cmd::fit::FitArgs>),
     /// Show what files hold: curves, segments, points, metadata.
     Info(cmd::info::InfoArgs),
+    /// Write every curve of the files as the plain CSV `afmfit fit` reads
+    /// (one file per curve, SI columns, metadata as `# key: value` lines).
+    Export(cmd::export::ExportArgs),
     /// Write seeded synthetic KVM curves (known parameters) as CSV files.
     Synth(cmd::synth::SynthArgs),
     /// Run the streaming fitter: segments in over zenoh, fits out, MCAP log.
@@ -94,6 +97,7 @@ fn run(cli: Cli, pipeline_given: bool) -> Result<()> {
         Command::View(args) => cmd::view::run(*args),
         Command::Fit(args) => cmd::fit::run(*args),
         Command::Info(args) => cmd::info::run(args),
+        Command::Export(args) => cmd::export::run(args),
         Command::Synth(args) => cmd::synth::run(args),
     }
 }

@@ -8,6 +8,7 @@ mod bad_input;
 mod cli;
 mod config_patches;
 mod core_only;
+mod export;
 mod faults;
 mod fuzz_regressions;
 mod hardening;

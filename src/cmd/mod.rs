@@ -5,6 +5,7 @@
 
 pub mod args;
 pub mod demo;
+pub mod export;
 pub mod fit;
 pub mod info;
 pub mod log;

@@ -4,21 +4,32 @@
 //! Columns (SI units, names as in the header; others are ignored):
 //! `time_s`, `height_measured_m` (alias `height_m`), `height_piezo_m`,
 //! `deflection_m`, `deflection_V`, `force_N`, `tip_position_m`, `segment`
-//! (`0`/`approach`, `1`/`retract`, `2`/`pause`). `nan` or an empty field
-//! marks an unknown value. Without a `segment` column the curve is split at
-//! its turning point (minimum height).
+//! (`0`/`approach`, `1`/`retract`, `2`/`pause`), `segment_index` (an
+//! integer: with a `segment` column, a new segment starts where either
+//! changes, so two pauses in a row stay two segments). `nan` or an empty
+//! field marks an unknown value; a column whose fields are all unknown
+//! within a segment is left empty in that segment (as if it were not
+//! there). Without a `segment` column the curve is split at its turning
+//! point (minimum height).
 //!
-//! Metadata lines (`# spring_constant_N_per_m: 0.05`) accept the keys
-//! `spring_constant` (N/m), `sensitivity` (m/V), `tip_radius` (m),
-//! `speed_approach` or `velocity` (m/s), `speed_retract` (m/s),
-//! `sampling_rate` (Hz), with or without a unit suffix (`_N_per_m`,
-//! `_m_per_V`, `_m`, `_m_per_s`, `_Hz`).
+//! Metadata lines (`# spring_constant_N_per_m: 0.05`), before the header
+//! row, accept the keys `spring_constant` (N/m), `sensitivity` (m/V),
+//! `tip_radius` (m), `speed_approach` or `velocity` (m/s),
+//! `speed_retract` (m/s), `sampling_rate` (Hz), `setpoint` (N),
+//! `position_x`, `position_y` (m), `grid_column`, `grid_row`,
+//! `instrument`, `software`, `date`, `modulus_reported` (Pa), with or
+//! without a unit suffix (`_N_per_m`, `_m_per_V`, `_m`, `_m_per_s`, `_Hz`,
+//! `_N`, `_Pa`), and per segment (counted from 0 in file order)
+//! `segment_<i>_name`, `segment_<i>_modulation_frequency` (Hz) and
+//! `segment_<i>_modulation_amplitude` (m): what `afmfit export` writes
+//! ([`super::csv_export`]).
 //!
 //! The delimiter is a tab when the header has one, else a semicolon when it
 //! has one and no comma, else a comma.
 
 use super::{FormatError, ReadOptions};
-use crate::curve::{Curve, Metadata, Segment, SegmentKind};
+use crate::curve::{Curve, Metadata, Modulation, Segment, SegmentKind};
+use std::collections::BTreeMap;
 
 /// Which column a header name maps to.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -31,6 +42,7 @@ enum Column {
     Force,
     TipPosition,
     Segment,
+    SegmentIndex,
 }
 
 fn column_of(name: &str) -> Option<Column> {
@@ -43,6 +55,7 @@ fn column_of(name: &str) -> Option<Column> {
         "force_N" | "force_n" => Column::Force,
         "tip_position_m" => Column::TipPosition,
         "segment" => Column::Segment,
+        "segment_index" => Column::SegmentIndex,
         _ => return None,
     })
 }
@@ -58,11 +71,13 @@ fn parse_value(field: &str) -> Result<f64, String> {
 
 /// Parsed data rows, column by column: `cols[slot]` holds the values of a
 /// present column (see [`slot_of`]), `kinds` the segment of each row when
-/// the file has a `segment` column (else it stays empty).
+/// the file has a `segment` column (else it stays empty), `ids` its
+/// `segment_index` when it has that column.
 struct Table {
     cols: [Vec<f64>; 7],
     present: [bool; 7],
     kinds: Vec<SegmentKind>,
+    ids: Vec<u64>,
     rows: usize,
 }
 
@@ -70,8 +85,8 @@ impl Table {
     fn new(columns: &[Option<Column>], capacity: usize) -> Self {
         let mut present = [false; 7];
         for c in columns.iter().flatten() {
-            if *c != Column::Segment {
-                present[slot_of(*c)] = true;
+            if let Some(slot) = slot_of(*c) {
+                present[slot] = true;
             }
         }
         let cols = std::array::from_fn(|i| {
@@ -85,18 +100,20 @@ impl Table {
             cols,
             present,
             kinds: Vec::new(),
+            ids: Vec::new(),
             rows: 0,
         }
     }
 
     /// Appends one row given as a value per slot (NaN where unknown).
-    fn push_row(&mut self, kind: Option<SegmentKind>, values: [f64; 7]) {
+    fn push_row(&mut self, kind: Option<SegmentKind>, id: Option<u64>, values: [f64; 7]) {
         for (i, v) in values.into_iter().enumerate() {
             if self.present[i] {
                 self.cols[i].push(v);
             }
         }
         self.kinds.extend(kind);
+        self.ids.extend(id);
         self.rows += 1;
     }
 }
@@ -134,13 +151,14 @@ fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> 
             break;
         }
         let mut kind = None;
+        let mut id = None;
         for (j, col) in columns.iter().enumerate() {
             while i < n && blank(body[i]) {
                 i += 1;
             }
             let end_of_field = |k: usize| k >= n || body[k] == sep || body[k] == b'\n';
             match col {
-                Some(Column::Segment) | None => {
+                Some(Column::Segment | Column::SegmentIndex) | None => {
                     let start = i;
                     while !end_of_field(i) {
                         if !body[i].is_ascii() || body[i] == b'"' {
@@ -148,9 +166,11 @@ fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> 
                         }
                         i += 1;
                     }
-                    if *col == Some(Column::Segment) {
-                        let field = std::str::from_utf8(&body[start..i]).ok()?;
-                        kind = Some(parse_segment(field).ok()?);
+                    let field = || std::str::from_utf8(&body[start..i]).ok();
+                    match col {
+                        Some(Column::Segment) => kind = Some(parse_segment(field()?).ok()?),
+                        Some(Column::SegmentIndex) => id = Some(parse_index(field()?).ok()?),
+                        _ => {}
                     }
                 }
                 Some(c) => {
@@ -164,7 +184,7 @@ fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> 
                         }
                         v
                     };
-                    table.cols[slot_of(*c)].push(v);
+                    table.cols[slot_of(*c)?].push(v);
                 }
             }
             let last = j + 1 == columns.len();
@@ -180,6 +200,7 @@ fn fast_rows(body: &[u8], sep: u8, columns: &[Option<Column>]) -> Option<Table> 
             }
         }
         table.kinds.extend(kind);
+        table.ids.extend(id);
         table.rows += 1;
     }
     Some(table)
@@ -204,19 +225,25 @@ fn general_rows(
      -> Result<(), FormatError> {
         let mut values = [f64::NAN; 7];
         let mut kind = None;
+        let mut id = None;
         let mut count = 0usize;
         for (field, col) in fields.zip(columns) {
             count += 1;
             let Some(col) = col else { continue };
+            let in_row = |e: String| FormatError::malformed(name, format!("row {row}: {e}"));
             let slot = match col {
                 Column::Segment => {
-                    kind =
-                        Some(parse_segment(field).map_err(|e| {
-                            FormatError::malformed(name, format!("row {row}: {e}"))
-                        })?);
+                    kind = Some(parse_segment(field).map_err(in_row)?);
                     continue;
                 }
-                c => slot_of(*c),
+                Column::SegmentIndex => {
+                    id = Some(parse_index(field).map_err(in_row)?);
+                    continue;
+                }
+                c => match slot_of(*c) {
+                    Some(slot) => slot,
+                    None => continue,
+                },
             };
             values[slot] = parse_value(field).map_err(|e| {
                 FormatError::malformed(name, format!("row {row}, column {col:?}: {e}"))
@@ -228,7 +255,7 @@ fn general_rows(
                 format!("row {row}: found {count} fields, expected {n_fields} as in the header"),
             ));
         }
-        table.push_row(kind, values);
+        table.push_row(kind, id, values);
         Ok(())
     };
     if let Some(reader) = reader {
@@ -266,17 +293,25 @@ fn general_rows(
     Ok(table)
 }
 
-/// Slot of a numeric column in a parsed row.
-fn slot_of(c: Column) -> usize {
-    match c {
+/// Slot of a numeric column in a parsed row (`None` for the segment
+/// columns).
+fn slot_of(c: Column) -> Option<usize> {
+    Some(match c {
         Column::Time => 0,
         Column::HeightMeasured => 1,
         Column::HeightPiezo => 2,
         Column::Deflection => 3,
         Column::DeflectionVolts => 4,
         Column::Force => 5,
-        Column::TipPosition | Column::Segment => 6,
-    }
+        Column::TipPosition => 6,
+        Column::Segment | Column::SegmentIndex => return None,
+    })
+}
+
+fn parse_index(field: &str) -> Result<u64, String> {
+    let t = field.trim();
+    t.parse::<u64>()
+        .map_err(|_| format!("segment_index {t:?} is not a whole number"))
 }
 
 fn parse_segment(field: &str) -> Result<SegmentKind, String> {
@@ -290,15 +325,49 @@ fn parse_segment(field: &str) -> Result<SegmentKind, String> {
     }
 }
 
-/// Applies one `# key: value` line to the metadata.
-fn apply_meta(meta: &mut Metadata, key: &str, value: &str) {
+/// What the `# key: value` lines say: the curve's metadata, its grid
+/// cell, and the names and modulations of segments by index.
+#[derive(Default)]
+struct Notes {
+    meta: Metadata,
+    grid: (Option<u32>, Option<u32>),
+    segments: BTreeMap<usize, SegmentNote>,
+}
+
+#[derive(Default)]
+struct SegmentNote {
+    name: Option<String>,
+    frequency: Option<f64>,
+    amplitude: Option<f64>,
+}
+
+/// Applies one `# key: value` line to the notes.
+fn apply_meta(notes: &mut Notes, key: &str, value: &str) {
     let key = key.trim().to_ascii_lowercase().replace([' ', '-'], "_");
     let v = value.trim();
     let num = v.parse::<f64>().ok().filter(|x| x.is_finite());
-    let base = ["_n_per_m", "_m_per_v", "_m_per_s", "_hz", "_m", "_n", "_s"]
-        .iter()
-        .find_map(|suffix| key.strip_suffix(suffix))
-        .unwrap_or(&key);
+    let base = [
+        "_n_per_m", "_m_per_v", "_m_per_s", "_hz", "_pa", "_m", "_n", "_s",
+    ]
+    .iter()
+    .find_map(|suffix| key.strip_suffix(suffix))
+    .unwrap_or(&key);
+    if let Some((index, field)) = base
+        .strip_prefix("segment_")
+        .and_then(|rest| rest.split_once('_'))
+        .and_then(|(i, field)| Some((i.parse::<usize>().ok()?, field)))
+    {
+        let note = notes.segments.entry(index).or_default();
+        match field {
+            "name" => note.name = Some(v.to_string()).filter(|v| !v.is_empty()),
+            "modulation_frequency" => note.frequency = num,
+            "modulation_amplitude" => note.amplitude = num,
+            _ => {}
+        }
+        return;
+    }
+    let cell = v.parse::<u32>().ok();
+    let meta = &mut notes.meta;
     match base {
         "spring_constant" | "k" => meta.spring_constant = num,
         "sensitivity" => meta.sensitivity = num,
@@ -310,6 +379,11 @@ fn apply_meta(meta: &mut Metadata, key: &str, value: &str) {
         "instrument" => meta.instrument = Some(v.to_string()),
         "software" => meta.software = Some(v.to_string()),
         "date" => meta.date = Some(v.to_string()),
+        "position_x" => meta.position_x = num,
+        "position_y" => meta.position_y = num,
+        "grid_column" => notes.grid.0 = cell,
+        "grid_row" => notes.grid.1 = cell,
+        "modulus_reported" => meta.modulus_reported = num,
         _ => {}
     }
 }
@@ -331,10 +405,7 @@ fn read_scanning(
     // validates the whole file.
     let not_text =
         |e: std::str::Utf8Error| FormatError::malformed(name, format!("not UTF-8 text ({e})"));
-    let mut meta = Metadata {
-        format: Some("csv".into()),
-        ..Metadata::default()
-    };
+    let mut notes = Notes::default();
     let mut header_line = None;
     let mut line_start = 0;
     while line_start < bytes.len() {
@@ -346,7 +417,7 @@ fn read_scanning(
         let t = line.trim();
         if let Some(rest) = t.strip_prefix('#') {
             if let Some((k, v)) = rest.split_once(':') {
-                apply_meta(&mut meta, k, v);
+                apply_meta(&mut notes, k, v);
             }
         } else if !t.is_empty() {
             header_line = Some((t, line_end));
@@ -436,10 +507,13 @@ fn read_scanning(
     // height or tip position) and retract after it.
     let runs: Vec<(SegmentKind, usize)> = if has(Column::Segment) {
         let mut runs: Vec<(SegmentKind, usize)> = Vec::new();
+        let mut last_id = None;
         for (i, &k) in table.kinds.iter().enumerate() {
-            if runs.last().map(|r| r.0) != Some(k) {
+            let id = table.ids.get(i).copied();
+            if runs.last().map(|r| r.0) != Some(k) || id != last_id {
                 runs.push((k, i));
             }
+            last_id = id;
         }
         runs
     } else {
@@ -480,11 +554,27 @@ fn read_scanning(
             &mut seg.tip_position,
         ];
         for (slot, col) in cols.into_iter().enumerate() {
-            if table.present[slot] {
-                *col = table.cols[slot][start..end].to_vec();
+            if !table.present[slot] {
+                continue;
+            }
+            let values = &table.cols[slot][start..end];
+            if !values.iter().all(|v| v.is_nan()) {
+                *col = values.to_vec();
             }
         }
+        if let Some(note) = notes.segments.remove(&r) {
+            seg.name = note.name;
+            seg.modulation = note.frequency.map(|frequency| Modulation {
+                frequency,
+                amplitude: note.amplitude,
+            });
+        }
         segments.push(seg);
+    }
+    let mut meta = notes.meta;
+    meta.format = Some("csv".into());
+    if let (Some(column), Some(row)) = notes.grid {
+        meta.grid_index = Some((column, row));
     }
     if let Some(k) = opts.spring_constant {
         meta.spring_constant = Some(k);

@@ -24,6 +24,7 @@ pub mod afm_workshop;
 mod afmformats_export;
 pub mod chiaro;
 pub mod csv;
+pub mod csv_export;
 pub mod hdf5;
 pub mod igor;
 pub mod jpk;

@@ -474,11 +474,13 @@ fn named_segments_travel_in_optional_fields() {
         })
     );
     let json = String::from_utf8(sample(5).encode(WireEncoding::Json)).unwrap();
-    assert!(!json.contains("name") && !json.contains("modulation"), "{json}");
+    assert!(
+        !json.contains("name") && !json.contains("modulation"),
+        "{json}"
+    );
     let s = schema::segment();
     let v = jsonschema::validator_for(&serde_json::from_str(&s.json).unwrap()).unwrap();
-    let named: serde_json::Value =
-        serde_json::from_slice(&m.encode(WireEncoding::Json)).unwrap();
+    let named: serde_json::Value = serde_json::from_slice(&m.encode(WireEncoding::Json)).unwrap();
     assert!(v.is_valid(&named), "{named}");
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus");
     for (file, enc) in [

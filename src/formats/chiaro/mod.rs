@@ -410,7 +410,11 @@ impl DmaStep {
         }
         let value = |key: &str| -> Option<f64> {
             let i = words.iter().position(|w| *w == key)?;
-            words.get(i + 1)?.parse().ok().filter(|v: &f64| v.is_finite())
+            words
+                .get(i + 1)?
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite())
         };
         Some(DmaStep {
             frequency: value("Freq")?,

@@ -158,12 +158,11 @@ fn dma_oscillations_are_their_own_segments() {
         assert_eq!(m.frequency, *frequency);
         assert_eq!(m.amplitude, Some(200.0 * 1e-9));
         let duration = osc.time[osc.len() - 1] - osc.time[0];
-        assert!((duration * frequency - 5.0).abs() < 0.06, "window {w}: {duration} s");
-        let mut ind: Vec<f64> = osc
-            .tip_position
-            .iter()
-            .map(|t| -t)
-            .collect();
+        assert!(
+            (duration * frequency - 5.0).abs() < 0.06,
+            "window {w}: {duration} s"
+        );
+        let mut ind: Vec<f64> = osc.tip_position.iter().map(|t| -t).collect();
         ind.sort_by(f64::total_cmp);
         let n = ind.len();
         let half_range = (ind[n * 99 / 100] - ind[n / 100]) / 2.0;

@@ -376,7 +376,14 @@ fn ramp_script_with_modulations() {
     }
     assert_eq!(
         modulated,
-        [(2, 5.0), (4, 10.0), (6, 20.0), (8, 10.0), (10, 20.0), (12, 30.0)]
+        [
+            (2, 5.0),
+            (4, 10.0),
+            (6, 20.0),
+            (8, 10.0),
+            (10, 20.0),
+            (12, 30.0)
+        ]
     );
     // Physics: the frequency is what the signal does. The deflection of
     // segment 2 (1024 samples at 3904 µs = 4.0 s) crosses its mean
