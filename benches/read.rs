@@ -2,8 +2,13 @@
 //! memory (what `afmfit fit` does per file after reading it): afmfit's CSV
 //! (a seeded synthetic curve written by `afmfit::synth::write_csv`, ~1,000 +
 //! 1,000 samples), the shipped JPK curve and the shipped HDF5 export
-//! (`tests/data/`). Throughput in bytes, so the report reads as MB/s.
-//! Run one case with e.g. `cargo bench --bench read -- csv`.
+//! (`tests/data/`), and the NanoScope force volumes of the shared data
+//! (`../shared/data/formats/`: `nanoscopepy_FV.spm`, 32 × 32 curves of
+//! 1,024 + 1,024 int16 samples, NanoScope 8.x; `pyfmreader_..._Egel2.0_00023.spm`,
+//! 16 × 16 curves of int32 counts × 256, 9.20), left out with a printed
+//! note when that directory is absent. Throughput in bytes, so the report
+//! reads as MB/s. Run one case with e.g. `cargo bench --bench read -- csv`
+//! or `-- nanoscope`.
 
 use afmfit::formats::{read_bytes, ReadOptions};
 use afmfit::synth::{synthesize, write_csv, SynthParams};
@@ -22,7 +27,7 @@ fn bench_read(c: &mut Criterion) {
     p.sampling_rate *= 1000.0 / n0 as f64;
     let mut csv = Vec::new();
     write_csv(&mut csv, &p, &synthesize(&p, 3)).expect("in-memory write");
-    let files = [
+    let mut files = vec![
         ("csv", "synth.csv".to_string(), csv),
         (
             "jpk",
@@ -35,16 +40,31 @@ fn bench_read(c: &mut Criterion) {
             shipped("fmt-hdf5-fd_version_0.13.3.h5"),
         ),
     ];
+    let formats = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/formats");
+    for (label, file) in [
+        ("nanoscope_fv", "nanoscopepy_FV.spm"),
+        ("nanoscope_fv_9.20", "pyfmreader_20200903_Egel2.0_00023.spm"),
+    ] {
+        match std::fs::read(formats.join(file)) {
+            Ok(bytes) => files.push((label, file.to_string(), bytes)),
+            Err(e) => eprintln!(
+                "read bench: {label} left out: {}: {e}",
+                formats.join(file).display()
+            ),
+        }
+    }
     let opts = ReadOptions::default();
     let mut g = c.benchmark_group("read");
     for (label, name, bytes) in &files {
-        let samples: usize = read_bytes(name, bytes, &opts).expect("reads")[0]
-            .segments
-            .iter()
-            .map(|s| s.len())
-            .sum();
+        let curves = read_bytes(name, bytes, &opts).expect("reads");
+        let samples: usize = curves[0].segments.iter().map(|s| s.len()).sum();
+        let what = if curves.len() > 1 {
+            format!("{}curves_{samples}samples", curves.len())
+        } else {
+            format!("{samples}samples")
+        };
         g.throughput(Throughput::Bytes(bytes.len() as u64));
-        g.bench_function(format!("{label}_{samples}samples_{}B", bytes.len()), |b| {
+        g.bench_function(format!("{label}_{what}_{}B", bytes.len()), |b| {
             b.iter(|| read_bytes(name, bytes, &opts))
         });
     }

@@ -30,8 +30,11 @@
 use crate::curve::{Curve, Segment};
 use std::io::{self, Write};
 
+/// A column of a segment.
+type ColumnOf = fn(&Segment) -> &Vec<f64>;
+
 /// The SI columns in file order: header name and the column of a segment.
-const COLUMNS: [(&str, fn(&Segment) -> &Vec<f64>); 7] = [
+const COLUMNS: [(&str, ColumnOf); 7] = [
     ("time_s", |s| &s.time),
     ("height_measured_m", |s| &s.height_measured),
     ("height_piezo_m", |s| &s.height_piezo),
@@ -60,7 +63,7 @@ const COLUMNS: [(&str, fn(&Segment) -> &Vec<f64>); 7] = [
 pub fn write_curve<W: Write>(w: &mut W, curve: &Curve) -> io::Result<()> {
     let segments: Vec<&Segment> = curve.segments.iter().filter(|s| !s.is_empty()).collect();
     write_metadata(w, curve, &segments)?;
-    let columns: Vec<&(&str, fn(&Segment) -> &Vec<f64>)> = COLUMNS
+    let columns: Vec<&(&str, ColumnOf)> = COLUMNS
         .iter()
         .filter(|(_, col)| segments.iter().any(|s| !col(s).is_empty()))
         .collect();

@@ -134,9 +134,10 @@ pub fn read_path(path: &Path, opts: &ReadOptions) -> Result<Vec<Curve>, FormatEr
 /// alone), returning what `f` returns, in curve order: the `i`-th value
 /// belongs to curve `i` of the file.
 ///
-/// JPK archives are decoded in parallel and `f` runs as each curve is
-/// decoded (see [`jpk::read_each`]), so only the curves in flight are held
-/// in memory; other formats are read whole first and `f` then runs on the
+/// JPK archives and NanoScope maps are decoded in parallel and `f` runs
+/// as each curve is decoded (see [`jpk::read_each`],
+/// [`nanoscope::read_each`]), so only the curves in flight are held in
+/// memory; other formats are read whole first and `f` then runs on the
 /// curves in parallel (rayon).
 ///
 /// ```no_run
@@ -199,6 +200,7 @@ where
     let reader = registry::reader_for(&name, &bytes)?;
     match reader.name() {
         "jpk" => jpk::read_each(&name, &bytes, opts, f),
+        "nanoscope" => nanoscope::read_each(&name, &bytes, opts, f),
         // The HDF5 decoder keeps the bytes: handed over, not copied.
         "hdf5" => Ok(hdf5::read_owned(&name, bytes, opts)?
             .into_par_iter()

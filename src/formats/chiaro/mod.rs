@@ -497,7 +497,7 @@ fn protocol(
             });
             let modulation = steps.and_then(|p| p.get(i)).map(|p| Modulation {
                 frequency: p.frequency,
-                amplitude: p.amplitude.is_finite().then(|| p.amplitude * 1e-9),
+                amplitude: p.amplitude.is_finite().then_some(p.amplitude * 1e-9),
             });
             cuts.push(Cut {
                 kind: SegmentKind::Pause,

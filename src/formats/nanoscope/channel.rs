@@ -61,6 +61,32 @@ impl<'a> Channel<'a> {
     }
 
     /// The stored sample `i` of curve `curve` (no bounds beyond the file's).
+    /// Every stored sample of curve `curve` (`per_curve` samples of
+    /// `width` bytes) as integers, in storage order; `None` when the block
+    /// is not in `bytes`. One pass over the block: the decoding loop then
+    /// indexes words instead of checking and converting bytes per sample.
+    pub(super) fn words(
+        &self,
+        bytes: &[u8],
+        width: usize,
+        per_curve: usize,
+        curve: usize,
+    ) -> Option<Vec<i32>> {
+        let len = per_curve.checked_mul(width)?;
+        let start = self.offset.checked_add(curve.checked_mul(len)?)?;
+        let block = bytes.get(start..start.checked_add(len)?)?;
+        Some(match width {
+            2 => block
+                .chunks_exact(2)
+                .map(|b| i32::from(i16::from_le_bytes([b[0], b[1]])))
+                .collect(),
+            _ => block
+                .chunks_exact(4)
+                .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect(),
+        })
+    }
+
     pub(super) fn raw(
         &self,
         bytes: &[u8],

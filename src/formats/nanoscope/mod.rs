@@ -114,6 +114,9 @@ use grid::Grid;
 use header::{Header, Scaled, Section};
 use layout::{peakforce_plan, ramp_plan, script_layout, Layout, Timing};
 
+/// Maps with at least this many curves are decoded on all cores (rayon).
+const PARALLEL_MIN_CURVES: usize = 8;
+
 /// True when `bytes` starts like a NanoScope force file (`\*Force file
 /// list`).
 pub fn detect(bytes: &[u8]) -> bool {
@@ -140,6 +143,32 @@ pub fn has_suffix(name: &str) -> bool {
 /// when the spring constant or the deflection sensitivity is missing and
 /// not given in `opts`.
 pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, FormatError> {
+    read_each(name, bytes, opts, |c| c)?.into_iter().collect()
+}
+
+/// Reads every force curve like [`read`] and hands each to `f` as soon as
+/// it is decoded, returning what `f` returns, in curve order (curves whose
+/// samples are all the fill value are left out). Maps of eight curves or
+/// more are decoded on all cores (rayon), `f` running on the thread that
+/// decoded the curve: a force volume is decoded and, say, fitted in one
+/// pass, and only the curves in flight are held (decoded whole, the
+/// 4.2 MB `FV.spm` is 67 MB of samples, and first touching that memory
+/// was most of `afmfit info`'s time).
+///
+/// # Errors
+///
+/// As [`read`]; `f` only ever gets `Ok` curves (the file is checked
+/// whole before any curve is decoded).
+pub fn read_each<T, F>(
+    name: &str,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    f: F,
+) -> Result<Vec<T>, FormatError>
+where
+    T: Send,
+    F: Fn(Result<Curve, FormatError>) -> T + Sync + Send,
+{
     let bad = |why: String| FormatError::malformed(name, why);
     if !detect(bytes) {
         return Err(bad(if bytes.starts_with(b"\\*File list") {
@@ -413,23 +442,35 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
     };
     let grid = map.then(|| Grid::new(scan, nx, n_curves / nx));
 
-    let mut curves = Vec::with_capacity(n_curves);
-    for c in 0..n_curves {
+    // One curve from its stored samples; `None` when every sample is the
+    // fill value. Curves are independent: a map is decoded on all cores.
+    let measured = height.map(|c| c.signal) == Some(Signal::ZSensor);
+    let decode = |c: usize| -> Option<Curve> {
+        let defl_words = defl.words(bytes, width, per_curve, c)?;
+        let height_words = match (height, height_scale) {
+            (Some(hc), Some(scale)) => Some((hc, scale, hc.words(bytes, width, per_curve, c)?)),
+            _ => None,
+        };
         let mut segments = Vec::with_capacity(plan.len());
         for sp in &plan {
+            let n = sp.samples.len();
             let mut seg = Segment::new(sp.kind);
             seg.name = sp.name.map(str::to_string);
             seg.modulation = sp.modulation;
+            seg.deflection.reserve_exact(n);
+            seg.force.reserve_exact(n);
+            seg.time.reserve_exact(n);
+            let mut heights = Vec::with_capacity(n);
             for s in &sp.samples {
-                let Some(d) = defl.raw(bytes, width, per_curve, c, s.pos) else {
+                let Some(&d) = defl_words.get(s.pos) else {
                     continue;
                 };
                 if is_fill(d, defl, defl_div) {
                     continue;
                 }
-                let hv = match (height, height_scale) {
-                    (Some(hc), Some(scale)) => {
-                        let Some(r) = hc.raw(bytes, width, per_curve, c, s.pos) else {
+                let hv = match &height_words {
+                    Some((hc, scale, words)) => {
+                        let Some(&r) = words.get(s.pos) else {
                             continue;
                         };
                         if is_fill(r, hc, height_div) {
@@ -437,44 +478,53 @@ pub fn read(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<Vec<Curve>, 
                         }
                         f64::from(r) * scale * height_sign
                     }
-                    _ => s.ramp,
+                    None => s.ramp,
                 };
                 let defl_m = f64::from(d) * defl_scale;
                 seg.deflection.push(defl_m);
                 seg.force.push(defl_m * k);
-                match height.map(|c| c.signal) {
-                    Some(Signal::ZSensor) => seg.height_measured.push(hv),
-                    _ => seg.height_piezo.push(hv),
-                }
+                heights.push(hv);
                 if s.time.is_finite() {
                     seg.time.push(s.time);
                 }
             }
+            if measured {
+                seg.height_measured = heights;
+            } else {
+                seg.height_piezo = heights;
+            }
             if seg.time.len() != seg.deflection.len() {
-                seg.time.clear();
+                seg.time = Vec::new();
             }
             if !seg.is_empty() {
                 segments.push(seg);
             }
         }
         if segments.is_empty() {
-            continue;
+            return None;
         }
         let mut m = meta.clone();
         if let Some(g) = &grid {
             g.place(c, &mut m);
         }
-        curves.push(Curve {
+        Some(Curve {
             source: name.to_string(),
             index: c,
             segments,
             meta: m,
-        });
-    }
-    if curves.is_empty() {
+        })
+    };
+    let each = |c: usize| decode(c).map(|curve| f(Ok(curve)));
+    let out: Vec<T> = if n_curves >= PARALLEL_MIN_CURVES {
+        use rayon::prelude::*;
+        (0..n_curves).into_par_iter().filter_map(each).collect()
+    } else {
+        (0..n_curves).filter_map(each).collect()
+    };
+    if out.is_empty() {
         return Err(bad("every sample is the fill value −32768".into()));
     }
-    Ok(curves)
+    Ok(out)
 }
 
 /// `2 KHz`, `1 kHz`, `500 Hz` in Hz.
