@@ -457,36 +457,70 @@ where
             let mut seg = Segment::new(sp.kind);
             seg.name = sp.name.map(str::to_string);
             seg.modulation = sp.modulation;
-            seg.deflection.reserve_exact(n);
-            seg.force.reserve_exact(n);
-            seg.time.reserve_exact(n);
-            let mut heights = Vec::with_capacity(n);
-            for s in &sp.samples {
-                let Some(&d) = defl_words.get(s.pos) else {
-                    continue;
+            let kept = |s: &layout::Sample| {
+                defl_words
+                    .get(s.pos)
+                    .is_some_and(|&d| !is_fill(d, defl, defl_div))
+                    && height_words.as_ref().is_none_or(|(hc, _, words)| {
+                        words
+                            .get(s.pos)
+                            .is_some_and(|&r| !is_fill(r, hc, height_div))
+                    })
+            };
+            let heights: Vec<f64>;
+            if sp.samples.iter().all(kept) {
+                // Every sample kept (the usual case): each column in one
+                // pass of its own, no per-sample checks or pushes (half
+                // the time of the general loop below on FV.spm).
+                let word = |words: &[i32], s: &layout::Sample| {
+                    words.get(s.pos).map_or(f64::NAN, |&w| f64::from(w))
                 };
-                if is_fill(d, defl, defl_div) {
-                    continue;
+                seg.deflection = sp
+                    .samples
+                    .iter()
+                    .map(|s| word(&defl_words, s) * defl_scale)
+                    .collect();
+                seg.force = seg.deflection.iter().map(|d| d * k).collect();
+                heights = match &height_words {
+                    Some((_, scale, words)) => sp
+                        .samples
+                        .iter()
+                        .map(|s| word(words, s) * scale * height_sign)
+                        .collect(),
+                    None => sp.samples.iter().map(|s| s.ramp).collect(),
+                };
+                if sp.samples.iter().all(|s| s.time.is_finite()) {
+                    seg.time = sp.samples.iter().map(|s| s.time).collect();
                 }
-                let hv = match &height_words {
-                    Some((hc, scale, words)) => {
-                        let Some(&r) = words.get(s.pos) else {
-                            continue;
-                        };
-                        if is_fill(r, hc, height_div) {
-                            continue;
-                        }
-                        f64::from(r) * scale * height_sign
+            } else {
+                seg.deflection.reserve_exact(n);
+                seg.force.reserve_exact(n);
+                seg.time.reserve_exact(n);
+                let mut kept_heights = Vec::with_capacity(n);
+                for s in sp.samples.iter().filter(|s| kept(s)) {
+                    let (Some(&d), hv) = (
+                        defl_words.get(s.pos),
+                        match &height_words {
+                            Some((_, scale, words)) => words
+                                .get(s.pos)
+                                .map(|&r| f64::from(r) * scale * height_sign),
+                            None => Some(s.ramp),
+                        },
+                    ) else {
+                        continue;
+                    };
+                    let Some(hv) = hv else {
+                        continue;
+                    };
+                    let defl_m = f64::from(d) * defl_scale;
+                    seg.deflection.push(defl_m);
+                    seg.force.push(defl_m * k);
+                    kept_heights.push(hv);
+                    if s.time.is_finite() {
+                        seg.time.push(s.time);
                     }
-                    None => s.ramp,
-                };
-                let defl_m = f64::from(d) * defl_scale;
-                seg.deflection.push(defl_m);
-                seg.force.push(defl_m * k);
-                heights.push(hv);
-                if s.time.is_finite() {
-                    seg.time.push(s.time);
                 }
+                heights = kept_heights;
             }
             if measured {
                 seg.height_measured = heights;
