@@ -19,6 +19,9 @@
 //! by content; [`find_files`] walks directories for the suffixes the list
 //! claims (`.tiff` files are read as Park spectroscopy, which checks
 //! Park's tags). User calibration ([`ReadOptions`]) overrides what the file says.
+//!
+//! [`csv_export`] writes any curve back as the plain CSV of [`csv`]
+//! (`afmfit export`), which reads it back bit for bit.
 
 pub mod afm_workshop;
 mod afmformats_export;
