@@ -1,12 +1,14 @@
-//! Criterion benchmarks of the readers, single thread, bytes already in
-//! memory (what `afmfit fit` does per file after reading it): afmfit's CSV
-//! (a seeded synthetic curve written by `afmfit::synth::write_csv`, ~1,000 +
-//! 1,000 samples), the shipped JPK curve and the shipped HDF5 export
+//! Criterion benchmarks of the readers, bytes already in memory (what
+//! `afmfit fit` does per file after reading it): afmfit's CSV (a seeded
+//! synthetic curve written by `afmfit::synth::write_csv`, ~1,000 + 1,000
+//! samples), the shipped JPK curve and the shipped HDF5 export
 //! (`tests/data/`), and the NanoScope force volumes of the shared data
 //! (`../shared/data/formats/`: `nanoscopepy_FV.spm`, 32 × 32 curves of
-//! 1,024 + 1,024 int16 samples, NanoScope 8.x; `pyfmreader_..._Egel2.0_00023.spm`,
-//! 16 × 16 curves of int32 counts × 256, 9.20), left out with a printed
-//! note when that directory is absent. Throughput in bytes, so the report
+//! 1,024 + 1,024 int16 samples, NanoScope 8.x;
+//! `pyfmreader_..._Egel2.0_00023.spm`, 16 × 16 curves of int32 counts ×
+//! 256, 9.20), left out with a printed note when that directory is
+//! absent. Single curves decode on one thread, the NanoScope maps on all
+//! cores (rayon, as in `afmfit fit`). Throughput in bytes, so the report
 //! reads as MB/s. Run one case with e.g. `cargo bench --bench read -- csv`
 //! or `-- nanoscope`.
 
