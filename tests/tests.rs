@@ -9,6 +9,7 @@ mod cli;
 mod config_patches;
 mod contact_evidence;
 mod core_only;
+mod export;
 mod faults;
 mod foxglove;
 mod fuzz_regressions;
