@@ -22,5 +22,9 @@ pub fn init() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
+        // A stderr that cannot be written (a full disk holding the
+        // redirected log) must not stop a daemon: tracing-subscriber would
+        // report the failed write with `eprintln!`, which panics.
+        .log_internal_errors(false)
         .try_init();
 }

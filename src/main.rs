@@ -4,6 +4,16 @@
 //! the shared arguments and their conversion to library options are in
 //! `cmd/args.rs`.
 
+/// Writes a line to stderr, ignoring failure (unlike `eprintln!`, which
+/// panics when stderr cannot be written, e.g. redirected onto a full
+/// disk): for the long-running commands' own messages.
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod cmd;
 mod units;
 
@@ -86,7 +96,7 @@ fn main() -> std::process::ExitCode {
             {
                 return std::process::ExitCode::SUCCESS;
             }
-            eprintln!("afmfit: {e:#}");
+            note!("afmfit: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

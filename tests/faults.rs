@@ -440,3 +440,79 @@ fn sigterm_under_load_finishes_the_log() {
         "a segment logged twice: {seen:?}"
     );
 }
+
+/// `afmfit serve` with its standard error redirected into the log's own
+/// file system, which fills up: the warning it cannot write must not stop
+/// it (tracing-subscriber reported failed writes with `eprintln!`, which
+/// panics, and the fitter aborted), fitting and publishing go on, it stops
+/// cleanly, and no zero-byte `.mcap` is left from the retries.
+#[test]
+fn a_fitter_whose_stderr_is_on_the_full_disk_keeps_fitting() {
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let Some(_mount) = Tmpfs::mount(&logs, "4m") else {
+        return;
+    };
+    let port = free_port();
+    let stderr = std::fs::File::create(logs.join("serve.err")).unwrap();
+    let child = Serve::on(port)
+        .id("errfull")
+        .log_dir(&logs)
+        .command()
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let mut fitter = super::util::Proc(child);
+    let curve = afmfit::synth::synthesize(&afmfit::synth::SynthParams::default(), 6);
+    let rt = runtime();
+    rt.block_on(async {
+        let client = connected(port, T).await;
+        let fits = client.fits("*").await.unwrap();
+        let p = cbor_publisher(&client, "errdisk", T).await;
+        // Full from here to the end (the stop's finishing write fails too).
+        fill(&logs);
+        let mut seq = 0;
+        for round in 0..3 {
+            for i in 0..10 {
+                let id = format!("r{round}c{i}");
+                for m in SegmentMsg::from_curve(&curve, "errdisk", &id, seq) {
+                    seq += 1;
+                    p.send(&m).await.unwrap();
+                }
+            }
+            assert_eq!(
+                finals(&fits, &format!("r{round}"), 10).await,
+                10,
+                "round {round}: fitting goes on with stderr and the log on a full disk"
+            );
+            // Let the log writer fail, warn and retry (every second).
+            tokio::time::sleep(Duration::from_millis(1200)).await;
+        }
+        assert!(
+            fitter.0.try_wait().unwrap().is_none(),
+            "the fitter is still running"
+        );
+        let st = client.status("errfull").await.unwrap();
+        assert!(st.log.errors > 0, "the log failed: {:?}", st.log);
+        client.close().await;
+    });
+    let exit = fitter.wait_within_after_term(T);
+    // 0, or 1 when the last log file could not be finished; not a
+    // signal (abort) nor a panic (101).
+    assert!(
+        matches!(exit.status.code(), Some(0 | 1)),
+        "ended by itself, without a panic: {:?}",
+        exit.status
+    );
+    let empty: Vec<_> = std::fs::read_dir(&logs)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        .filter(|e| e.metadata().is_ok_and(|m| m.len() == 0))
+        .map(|e| e.path())
+        .collect();
+    assert!(empty.is_empty(), "zero-byte logs left: {empty:?}");
+}

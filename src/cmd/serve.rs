@@ -3,6 +3,7 @@
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::LogCompression;
 use anyhow::{Context, Result};
+use std::io::Write as _;
 use std::path::PathBuf;
 
 /// Settings of `afmfit serve` (flags override the config file).
@@ -140,7 +141,7 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
     let rt = super::runtime()?;
     rt.block_on(async move {
         let daemon = Daemon::start(c.clone()).await?;
-        eprintln!(
+        note!(
             "afmfit serve: fitter {} on {:?}, segments on {}/<instrument>/segments, log {}",
             c.fitter_id,
             c.listen,
@@ -160,19 +161,25 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
             )
             .await
             {
-                eprintln!("afmfit serve: live view not started: {e:#}");
+                note!("afmfit serve: live view not started: {e:#}");
             }
         }
         super::shutdown_signal().await;
-        eprintln!("afmfit serve: stopping");
+        note!("afmfit serve: stopping");
         let report = daemon.stop().await?;
         let s = &report.status.counters;
-        eprintln!(
+        note!(
             "afmfit serve: {} segments received ({} rejected), {} curves, {} fits published",
-            s.segments_received, s.segments_rejected, s.curves_completed, s.fits_published
+            s.segments_received,
+            s.segments_rejected,
+            s.curves_completed,
+            s.fits_published
         );
+        // The log files, one per line (not `println!`: a stdout that
+        // cannot be written must not turn a clean stop into a panic).
+        let mut out = std::io::stdout().lock();
         for f in &report.log_files {
-            println!("{}", f.display());
+            let _ = writeln!(out, "{}", f.display());
         }
         Ok(())
     })

@@ -121,6 +121,12 @@ impl Proc {
         self.exit()
     }
 
+    /// SIGTERM, then waits at most `t` for the process to end.
+    pub fn wait_within_after_term(self, t: Duration) -> Exit {
+        self.signal("-TERM");
+        self.wait_within(t)
+    }
+
     /// Waits at most `t` for the process to end (it was signalled).
     pub fn wait_within(mut self, t: Duration) -> Exit {
         let t0 = Instant::now();

@@ -530,6 +530,11 @@ impl State {
             }
             Ok(file) => sync_and_record(&self.shared, job, file),
             Err(err) => {
+                // A file that could not be finished and holds nothing (a
+                // full disk from its start) is not left behind.
+                if empty_on_disk(&job.path) {
+                    let _ = fs::remove_file(&job.path);
+                }
                 job.record(&self.shared, Err(&err));
                 Err(err)
             }
@@ -561,9 +566,11 @@ impl State {
             s.current_file = None;
             s.current_file_bytes = 0;
             s.bytes_written = self.closed_bytes;
-            if f.messages == 0 {
-                // Nothing of value (metadata is repeated in every file): do
-                // not leave one junk file per retry while the disk is full.
+            if f.messages == 0 || empty_on_disk(&f.path) {
+                // Nothing of value (metadata is repeated in every file; a
+                // file still empty on disk holds none of the messages
+                // counted into it): do not leave one junk file per retry
+                // while the disk is full.
                 let _ = fs::remove_file(&f.path);
             } else {
                 s.files_failed.push(f.path.clone());
@@ -588,4 +595,9 @@ impl State {
         s.last_error = Some(err.to_string());
         s.error_count += 1;
     }
+}
+
+/// True when `path` exists and is zero bytes long.
+fn empty_on_disk(path: &std::path::Path) -> bool {
+    fs::metadata(path).is_ok_and(|m| m.len() == 0)
 }

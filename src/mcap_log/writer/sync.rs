@@ -30,7 +30,10 @@ impl SyncJob {
                 s.files_finished.push(self.path);
             }
             Err(_) => {
-                s.files_failed.push(self.path);
+                // (A failed file that held nothing was removed: not listed.)
+                if self.path.exists() {
+                    s.files_failed.push(self.path);
+                }
                 s.messages_written -= self.unflushed.min(s.messages_written);
                 s.messages_dropped += self.unflushed;
             }
