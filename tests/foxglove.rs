@@ -112,6 +112,27 @@ impl FoxClient {
             .await
             .unwrap();
     }
+
+    /// Sends `subscribe` and waits until the server has applied it: the
+    /// protocol has no acknowledgement, so a second subscription to a
+    /// channel that does not exist follows, and the server's `status`
+    /// refusing it (ops are applied in order) says the first is in force.
+    /// Data frames read meanwhile are returned.
+    async fn subscribe_applied(&mut self, subscribe: Value) -> Vec<Got> {
+        self.send(subscribe).await;
+        self.send(json!({"op": "subscribe", "subscriptions": [
+            {"id": 424_242, "channelId": 987_654_321u32}
+        ]}))
+        .await;
+        let mut frames = Vec::new();
+        loop {
+            match self.next().await {
+                Got::Op(v) if v["op"] == json!("status") => return frames,
+                g @ Got::Data(..) => frames.push(g),
+                Got::Op(_) => {}
+            }
+        }
+    }
 }
 
 /// Streams `curves` as instrument `inst` through publisher `p`, sequence
@@ -171,11 +192,16 @@ fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
         assert!(schema["properties"]["Eapp_Pa"].is_object(), "{schema}");
         let status = fox.channel("/afm/fitter/fx/status").await;
         assert_eq!(status["schemaName"], json!("afmfit.Status"));
-        fox.send(json!({"op": "subscribe", "subscriptions": [
-            {"id": 7, "channelId": ch["id"]},
-            {"id": 8, "channelId": status["id"]},
-        ]}))
-        .await;
+        let early = fox
+            .subscribe_applied(json!({"op": "subscribe", "subscriptions": [
+                {"id": 7, "channelId": ch["id"]},
+                {"id": 8, "channelId": status["id"]},
+            ]}))
+            .await;
+        assert!(
+            early.iter().all(|g| matches!(g, Got::Data(8, ..))),
+            "only statuses before the next curves: {early:?}"
+        );
         // Then the others, while subscribed.
         send_curves(&p, "fx1", &curves[1..], &mut seq).await;
         let zenoh = finals_per_curve(&fits, curves.len() * 2, Wait::quiet(T)).await;
@@ -287,8 +313,15 @@ fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
         let all: Vec<Value> = reader.channels.values().map(|c| c["id"].clone()).collect();
         let subscribe = json!({"op": "subscribe", "subscriptions":
             all.iter().enumerate().map(|(i, id)| json!({"id": i, "channelId": id})).collect::<Vec<_>>()});
-        reader.send(subscribe.clone()).await;
-        let fit_sub = all.iter().position(|id| *id == fit_ch["id"]).unwrap() as u32;
+        // The reader takes the KVM fits only (its queue of 64 must not
+        // overflow while a release build fits a chunk of curves at once);
+        // the stalled client takes every channel.
+        let fit_sub = 0u32;
+        reader
+            .subscribe_applied(json!({"op": "subscribe", "subscriptions": [
+                {"id": fit_sub, "channelId": fit_ch["id"]}
+            ]}))
+            .await;
         // The stalled one: a tiny receive buffer; it subscribes to the
         // same channels and never reads.
         let sock = tokio::net::TcpSocket::new_v4().unwrap();
