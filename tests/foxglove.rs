@@ -198,10 +198,17 @@ fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
                 {"id": 8, "channelId": status["id"]},
             ]}))
             .await;
-        assert!(
-            early.iter().all(|g| matches!(g, Got::Data(8, ..))),
-            "only statuses before the next curves: {early:?}"
-        );
+        // Before the next curves: statuses, or a late fit of the first
+        // curve (still in flight when the subscription took effect).
+        let first = curves[0].1.clone();
+        for g in &early {
+            if let Got::Data(7, _, payload) = g {
+                let f: FitMsg = serde_json::from_slice(payload).unwrap();
+                assert_eq!(f.curve_id, first, "only the first curve's fits yet");
+            } else {
+                assert!(matches!(g, Got::Data(8, ..)), "{g:?}");
+            }
+        }
         // Then the others, while subscribed.
         send_curves(&p, "fx1", &curves[1..], &mut seq).await;
         let zenoh = finals_per_curve(&fits, curves.len() * 2, Wait::quiet(T)).await;
@@ -215,7 +222,7 @@ fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
                     let f: FitMsg = serde_json::from_slice(&payload).unwrap();
                     assert_eq!(f.result.model, "kvm");
                     assert!(t_ns >= f.received_ns, "receive time {t_ns} before the fit");
-                    if f.stage == Stage::Final {
+                    if f.stage == Stage::Final && f.curve_id != first {
                         got.insert(f.curve_id.clone(), f);
                     }
                 }
