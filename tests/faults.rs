@@ -87,6 +87,15 @@ impl Drop for Tmpfs {
     }
 }
 
+/// A log directory on a tmpfs of 4 MB of its own (kept while the three
+/// are), or `None` (the skip printed) where no tmpfs can be mounted.
+fn small_log_dir() -> Option<(tempfile::TempDir, PathBuf, Tmpfs)> {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let mount = Tmpfs::mount(&logs, "4m")?;
+    Some((dir, logs, mount))
+}
+
 /// Fills the file system holding `dir` with one file; returns its path.
 fn fill(dir: &Path) -> PathBuf {
     use std::io::Write;
@@ -113,9 +122,7 @@ fn fill(dir: &Path) -> PathBuf {
 /// new file once space is back, with the curves that came after.
 #[test]
 fn disk_full_then_space_returns() {
-    let dir = tempfile::tempdir().unwrap();
-    let logs = dir.path().join("logs");
-    let Some(_mount) = Tmpfs::mount(&logs, "4m") else {
+    let Some((_dir, logs, _mount)) = small_log_dir() else {
         return;
     };
     let port = free_port();
@@ -199,9 +206,7 @@ fn disk_full_then_space_returns() {
 /// the unfinished file and logs again.
 #[test]
 fn restart_on_a_full_disk_then_recovery_when_space_returns() {
-    let dir = tempfile::tempdir().unwrap();
-    let logs = dir.path().join("logs");
-    let Some(_mount) = Tmpfs::mount(&logs, "4m") else {
+    let Some((_dir, logs, _mount)) = small_log_dir() else {
         return;
     };
     // The crashed run's file: a finished log cut in half.
@@ -449,9 +454,7 @@ fn sigterm_under_load_finishes_the_log() {
 #[test]
 fn a_fitter_whose_stderr_is_on_the_full_disk_keeps_fitting() {
     use std::process::Stdio;
-    let dir = tempfile::tempdir().unwrap();
-    let logs = dir.path().join("logs");
-    let Some(_mount) = Tmpfs::mount(&logs, "4m") else {
+    let Some((_dir, logs, _mount)) = small_log_dir() else {
         return;
     };
     let port = free_port();
