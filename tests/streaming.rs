@@ -460,34 +460,25 @@ fn bad_samples_and_a_vanishing_log_directory() {
         };
         let approach = |id: &str| SegmentMsg::from_curve(&good, "lab", id, 0).remove(0);
         let mut cases = Vec::new();
+        // Every sample column of a segment message.
+        let columns = |m: &mut SegmentMsg, f: &dyn Fn(&mut Vec<f64>)| {
+            [
+                &mut m.time_s,
+                &mut m.height_measured_m,
+                &mut m.force_N,
+                &mut m.tip_position_m,
+                &mut m.deflection_m,
+            ]
+            .into_iter()
+            .flatten()
+            .for_each(f)
+        };
         let mut m = approach("empty");
-        for c in [
-            &mut m.time_s,
-            &mut m.height_measured_m,
-            &mut m.force_N,
-            &mut m.tip_position_m,
-            &mut m.deflection_m,
-        ]
-        .into_iter()
-        .flatten()
-        {
-            c.clear();
-        }
+        columns(&mut m, &|c| c.clear());
         m.last = Some(true);
         cases.push((m, "empty"));
         let mut m = approach("one-point");
-        for c in [
-            &mut m.time_s,
-            &mut m.height_measured_m,
-            &mut m.force_N,
-            &mut m.tip_position_m,
-            &mut m.deflection_m,
-        ]
-        .into_iter()
-        .flatten()
-        {
-            c.truncate(1);
-        }
+        columns(&mut m, &|c| c.truncate(1));
         m.last = Some(true);
         cases.push((m, "too_few_points"));
         let mut m = approach("nan");

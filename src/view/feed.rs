@@ -103,10 +103,7 @@ pub async fn start(
             .history(true)
             .callback(move |s| {
                 let key = s.key_expr().as_str();
-                if let Some(id) = key
-                    .strip_suffix("/alive")
-                    .and_then(|k| k.rsplit('/').next())
-                {
+                if let Some(id) = super::fitter_of_alive_key(key) {
                     let up = s.kind() == SampleKind::Put;
                     push(&tx, &dropped, Input::Alive(id.to_string(), up));
                 }

@@ -346,10 +346,7 @@ impl Foxglove {
                 .history(true)
                 .callback(move |s| {
                     let key = s.key_expr().as_str();
-                    if let Some(id) = key
-                        .strip_suffix("/alive")
-                        .and_then(|k| k.rsplit('/').next())
-                    {
+                    if let Some(id) = super::fitter_of_alive_key(key) {
                         let mut a = lock(&alive);
                         if s.kind() == SampleKind::Put {
                             a.insert(id.to_string());

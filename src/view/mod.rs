@@ -79,6 +79,12 @@ impl Default for ViewOptions {
     }
 }
 
+/// The fitter id of a liveliness key `<prefix>/fitter/<id>/alive`.
+pub(crate) fn fitter_of_alive_key(key: &str) -> Option<&str> {
+    key.strip_suffix("/alive")
+        .and_then(|k| k.rsplit('/').next())
+}
+
 /// 128 random bits from the OS, as 32 hex digits.
 pub fn new_token() -> Result<String, ViewError> {
     let mut b = [0u8; 16];
