@@ -96,6 +96,17 @@ fn small_log_dir() -> Option<(tempfile::TempDir, PathBuf, Tmpfs)> {
     Some((dir, logs, mount))
 }
 
+/// The `.mcap` files of `dir` that are zero bytes long.
+fn zero_byte_logs(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        .filter(|e| e.metadata().is_ok_and(|m| m.len() == 0))
+        .map(|e| e.path())
+        .collect()
+}
+
 /// Fills the file system holding `dir` with one file; returns its path.
 fn fill(dir: &Path) -> PathBuf {
     use std::io::Write;
@@ -239,13 +250,7 @@ fn restart_on_a_full_disk_then_recovery_when_space_returns() {
         assert_eq!(finals(&fits, "full", 3).await, 3, "fits with the disk full");
         let st = client.status("full2").await.unwrap();
         assert!(st.log.errors > 0, "{:?}", st.log);
-        let zero: Vec<_> = std::fs::read_dir(&logs)
-            .unwrap()
-            .flatten()
-            .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
-            .filter(|e| e.metadata().is_ok_and(|m| m.len() == 0))
-            .map(|e| e.path())
-            .collect();
+        let zero = zero_byte_logs(&logs);
         assert!(zero.is_empty(), "zero-byte logs left: {zero:?}");
         std::fs::remove_file(&filler).unwrap();
         tokio::time::sleep(Duration::from_millis(2500)).await; // a retry
@@ -510,12 +515,6 @@ fn a_fitter_whose_stderr_is_on_the_full_disk_keeps_fitting() {
         "ended by itself, without a panic: {:?}",
         exit.status
     );
-    let empty: Vec<_> = std::fs::read_dir(&logs)
-        .unwrap()
-        .flatten()
-        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
-        .filter(|e| e.metadata().is_ok_and(|m| m.len() == 0))
-        .map(|e| e.path())
-        .collect();
+    let empty = zero_byte_logs(&logs);
     assert!(empty.is_empty(), "zero-byte logs left: {empty:?}");
 }
