@@ -34,6 +34,10 @@ import subprocess
 import sys
 import time
 
+# The timing and afmfit-info helpers of the other read benchmark.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from bench_read import afmfit_read as afmfit_info, timed  # noqa: E402
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_FILES = ("nanoscopepy_FV.spm", "pyfmreader_20200903_Egel2.0_00023.spm")
 
@@ -52,26 +56,6 @@ for i in range(n):
 t2 = time.perf_counter()
 print(json.dumps({"curves": n, "points": points, "import_s": t1 - t0, "load_s": t2 - t1}))
 """
-
-
-def timed(cmd):
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return time.perf_counter() - t0, proc
-
-
-def afmfit_info(afmfit, path, repeat):
-    best, curves = None, None
-    for _ in range(repeat):
-        wall, proc = timed([afmfit, "info", str(path)])
-        if proc.returncode != 0:
-            raise RuntimeError(f"afmfit info {path}: {proc.stderr}")
-        m = re.search(r"\((\d+) bytes\): (\d+) curve", proc.stdout)
-        if not m:
-            raise RuntimeError(f"afmfit info {path}: {proc.stdout[:300]}")
-        curves = int(m.group(2))
-        best = wall if best is None else min(best, wall)
-    return best, curves
 
 
 def pyfmreader_load(python, path, repeat):
