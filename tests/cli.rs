@@ -684,17 +684,11 @@ fn messages_are_for_people() {
 #[test]
 fn demo_prints_the_truth_and_marks_approach_previews() {
     let dir = tempfile::tempdir().unwrap();
-    let out = afmfit()
-        .args(["demo", "--no-view", "--log-dir"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = super::util::stdout_ok(
+        afmfit()
+            .args(["demo", "--no-view", "--log-dir"])
+            .arg(dir.path()),
     );
-    let text = String::from_utf8(out.stdout).unwrap();
     let cells = |l: &str| l.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
     let header = text
         .lines()

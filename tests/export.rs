@@ -8,13 +8,7 @@ use std::path::{Path, PathBuf};
 
 /// Runs `afmfit ARGS`, asserts success, returns stdout.
 fn run_ok(args: &[&std::ffi::OsStr]) -> String {
-    let out = afmfit().args(args).output().expect("runs");
-    assert!(
-        out.status.success(),
-        "afmfit {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).expect("utf8")
+    super::util::stdout_ok(afmfit().args(args))
 }
 
 /// `afmfit fit PATH -m hertz_para -q` as rows keyed by (file name of the

@@ -529,17 +529,11 @@ fn the_foxglove_layout_names_what_a_real_log_holds() {
     let script = "import sys\nfrom mcap.reader import make_reader\n\
         r = make_reader(open(sys.argv[1], 'rb'))\n\
         for ch in r.get_summary().channels.values(): print(ch.topic, ch.message_encoding)\n";
-    let out = std::process::Command::new(venv.join("bin/python"))
-        .args(["-c", script])
-        .arg(&log)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let listed = super::util::stdout_ok(
+        std::process::Command::new(venv.join("bin/python"))
+            .args(["-c", script])
+            .arg(&log),
     );
-    let listed = String::from_utf8(out.stdout).unwrap();
     for t in &topics {
         assert!(
             listed.lines().any(|l| l == format!("{t} json")),

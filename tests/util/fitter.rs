@@ -13,6 +13,18 @@ pub fn afmfit() -> Command {
     Command::new(env!("CARGO_BIN_EXE_afmfit"))
 }
 
+/// Runs `cmd` to the end, asserts it succeeded (showing its stderr if
+/// not), returns its stdout.
+pub fn stdout_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf8")
+}
+
 /// The options of an `afmfit serve` on loopback, in the order given.
 #[derive(Clone, Debug)]
 pub struct Serve {

@@ -18,5 +18,5 @@ pub use data::{median, num, read_table, shared, shipped};
 pub use fits::{
     collect_finals, collect_finals_by, collect_finals_where, finals_per_curve, Fits, Wait,
 };
-pub use fitter::{afmfit, fitter_config, Proc, Serve};
+pub use fitter::{afmfit, fitter_config, stdout_ok, Proc, Serve};
 pub use session::{cbor_publisher, connected, free_port, python_venv, runtime};
