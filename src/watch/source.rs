@@ -85,9 +85,15 @@ pub fn start(
     if let Some(interval) = poll {
         let (stop, stopped) = std::sync::mpsc::channel();
         let dirs = dirs.to_vec();
+        // The first scan before returning, as notifications are set up
+        // before the watcher's first walk: a file written just after the
+        // start is then a change. (Taken in the thread, it raced the
+        // caller: files written before the thread's first scan were never
+        // seen.)
+        let known = scan(&dirs);
         std::thread::Builder::new()
             .name("afmfit-watch-poll".into())
-            .spawn(move || scan_loop(&dirs, interval, &tx, &stopped))
+            .spawn(move || scan_loop(&dirs, interval, known, &tx, &stopped))
             .map_err(|e| (PathBuf::new(), e))?;
         return Ok(Running::Poll(stop));
     }
@@ -106,29 +112,30 @@ pub fn start(
     Ok(Running::Notify(Box::new(watcher)))
 }
 
+/// Every file under `dirs` with its stamp.
+fn scan(dirs: &[PathBuf]) -> std::collections::HashMap<PathBuf, Stamp> {
+    dirs.iter()
+        .flat_map(|d| walk(d))
+        .map(|(p, m)| (p, Stamp::of(&m)))
+        .collect()
+}
+
 /// Every `interval`, the files of `dirs` whose size or modification time
-/// changed since the last scan (new ones included) go to `tx`, until
-/// `stopped` says so (or its sender is gone).
+/// changed since the last scan (`known` at first; new files included) go
+/// to `tx`, until `stopped` says so (or its sender is gone).
 fn scan_loop(
     dirs: &[PathBuf],
     interval: Duration,
+    mut known: std::collections::HashMap<PathBuf, Stamp>,
     tx: &UnboundedSender<Change>,
     stopped: &std::sync::mpsc::Receiver<()>,
 ) {
-    use std::collections::HashMap;
-    let scan = || -> HashMap<PathBuf, Stamp> {
-        dirs.iter()
-            .flat_map(|d| walk(d))
-            .map(|(p, m)| (p, Stamp::of(&m)))
-            .collect()
-    };
-    let mut known = scan();
     loop {
         match stopped.recv_timeout(interval) {
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
             _ => return,
         }
-        let now = scan();
+        let now = scan(dirs);
         let changed: Vec<PathBuf> = now
             .iter()
             .filter(|(p, s)| known.get(*p) != Some(*s))
