@@ -142,9 +142,25 @@ pub(super) fn choose_deflection<'c, 'a>(
     }
 }
 
-/// True for a fill sample of channel `c` read with divisor `div`.
-pub(super) fn is_fill(raw: i32, c: &Channel, div: f64) -> bool {
-    raw == i32::MIN || (c.bytes_per_pixel == 2 && f64::from(raw) == f64::from(FILL) * div)
+/// The one stored word besides `i32::MIN` that is a fill value of channel
+/// `c` read with divisor `div`: −32768 (× `div`) for 16-bit counts, none
+/// (`i32::MIN` again) otherwise; see [`is_fill`].
+pub(super) fn fill_word(c: &Channel, div: f64) -> i32 {
+    if c.bytes_per_pixel == 2 {
+        // −32768 × 1 or × 256: exact in i32 (any other product is not a
+        // whole number, which no stored word equals).
+        let w = f64::from(FILL) * div;
+        if w.fract() == 0.0 && w >= f64::from(i32::MIN) && w <= f64::from(i32::MAX) {
+            return w as i32;
+        }
+    }
+    i32::MIN
+}
+
+/// True for a fill sample: `i32::MIN`, or the channel's [`fill_word`].
+/// Two integer compares, for the decoding loop.
+pub(super) fn is_fill(raw: i32, fill: i32) -> bool {
+    raw == i32::MIN || raw == fill
 }
 
 /// The divisor of a channel's counts: 256 for 16-bit counts stored × 256
@@ -223,11 +239,12 @@ pub(super) fn approach_sign(
     let Some(approach) = plan.iter().find(|s| s.kind == SegmentKind::Approach) else {
         return 1.0;
     };
+    let fill = fill_word(c, div);
     let v: Vec<i32> = approach
         .samples
         .iter()
         .filter_map(|s| c.raw(bytes, width, per_curve, 0, s.pos))
-        .filter(|&r| !is_fill(r, c, div))
+        .filter(|&r| !is_fill(r, fill))
         .collect();
     match (v.first(), v.last()) {
         (Some(&a), Some(&b)) if (f64::from(b) - f64::from(a)) * scale > 0.0 => -1.0,

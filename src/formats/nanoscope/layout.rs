@@ -26,6 +26,104 @@ pub(super) struct SegPlan {
     pub(super) samples: Vec<Sample>,
 }
 
+/// A segment's plan as columns, computed once per file so that decoding a
+/// curve whose samples are all valid is a few straight passes over slices
+/// (the per-sample plan walk was most of the read time of a force volume).
+#[derive(Debug)]
+pub(super) struct PlanColumns {
+    /// The stored positions as one consecutive run: the lowest position and
+    /// whether the segment runs through them downwards (an extend block is
+    /// stored from the turnaround backwards); `None` for any other order
+    /// (a PeakForce period wraps round its block).
+    pub(super) run: Option<(usize, bool)>,
+    /// Number of samples.
+    pub(super) n: usize,
+    /// Sample times (s) when the header gives every one, else `None`.
+    pub(super) time: Option<Vec<f64>>,
+    /// Synthesised piezo height (m) per sample (NaN when there is none).
+    pub(super) ramp: Vec<f64>,
+}
+
+impl PlanColumns {
+    pub(super) fn of(sp: &SegPlan) -> PlanColumns {
+        let s = &sp.samples;
+        let steps = |d: isize| {
+            s.windows(2)
+                .all(|w| w[1].pos as isize - w[0].pos as isize == d)
+        };
+        let run = match (s.first(), s.last()) {
+            (Some(a), Some(_)) if s.len() == 1 => Some((a.pos, false)),
+            (Some(a), Some(_)) if steps(1) => Some((a.pos, false)),
+            (Some(_), Some(b)) if steps(-1) => Some((b.pos, true)),
+            _ => None,
+        };
+        PlanColumns {
+            run,
+            n: s.len(),
+            time: s
+                .iter()
+                .all(|x| x.time.is_finite())
+                .then(|| s.iter().map(|x| x.time).collect()),
+            ramp: s.iter().map(|x| x.ramp).collect(),
+        }
+    }
+
+    /// The kept samples (`mask` by stored position) as one range `from..to`
+    /// in time order, when they are one range (fill values sit where a ramp
+    /// stopped early: at its ends); `None` when none is kept or they are not
+    /// consecutive.
+    pub(super) fn kept_range(&self, samples: &[Sample], mask: &[bool]) -> Option<(usize, usize)> {
+        if let Some((lo, down)) = self.run {
+            let m = mask.get(lo..lo.checked_add(self.n)?)?;
+            let count = m.iter().filter(|&&k| k).count();
+            let (a, b) = (m.iter().position(|&k| k)?, m.iter().rposition(|&k| k)?);
+            if count != b + 1 - a {
+                return None;
+            }
+            return Some(if down {
+                (self.n - 1 - b, self.n - a)
+            } else {
+                (a, b + 1)
+            });
+        }
+        let kept = |s: &Sample| mask.get(s.pos) == Some(&true);
+        let a = samples.iter().position(kept)?;
+        let b = samples.iter().rposition(kept)?;
+        samples[a..=b].iter().all(kept).then_some((a, b + 1))
+    }
+
+    /// One column of a curve from its stored words: the segment's samples
+    /// `from..to` (in time order), each word times `scale`. A slice pass
+    /// where the segment is one stored run; by position otherwise, NaN for
+    /// a position not in `words`.
+    pub(super) fn column(
+        &self,
+        samples: &[Sample],
+        words: &[i32],
+        scale: f64,
+        (from, to): (usize, usize),
+    ) -> Vec<f64> {
+        let value = |w: &i32| f64::from(*w) * scale;
+        let run = self.run.and_then(|(lo, down)| {
+            // Time index i is stored at lo + i upwards, lo + n − 1 − i downwards.
+            let (a, b) = if down {
+                (lo + self.n - to, lo + self.n - from)
+            } else {
+                (lo + from, lo + to)
+            };
+            Some((words.get(a..b)?, down))
+        });
+        match run {
+            Some((block, true)) => block.iter().rev().map(value).collect(),
+            Some((block, false)) => block.iter().map(value).collect(),
+            None => samples[from..to]
+                .iter()
+                .map(|s| words.get(s.pos).map_or(f64::NAN, value))
+                .collect(),
+        }
+    }
+}
+
 /// The stored layout of one curve.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) enum Layout {

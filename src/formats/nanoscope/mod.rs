@@ -109,10 +109,12 @@ mod tests;
 
 use super::{FormatError, ReadOptions};
 use crate::curve::{Curve, Metadata, Segment, SegmentKind};
-use channel::{approach_sign, choose_deflection, count, divisor, is_fill, Channel, Signal};
+use channel::{
+    approach_sign, choose_deflection, count, divisor, fill_word, is_fill, Channel, Signal,
+};
 use grid::Grid;
 use header::{Header, Scaled, Section};
-use layout::{peakforce_plan, ramp_plan, script_layout, Layout, Timing};
+use layout::{peakforce_plan, ramp_plan, script_layout, Layout, PlanColumns, Timing};
 
 /// Maps with at least this many curves are decoded on all cores (rayon).
 const PARALLEL_MIN_CURVES: usize = 8;
@@ -445,52 +447,70 @@ where
     // One curve from its stored samples; `None` when every sample is the
     // fill value. Curves are independent: a map is decoded on all cores.
     let measured = height.map(|c| c.signal) == Some(Signal::ZSensor);
+    let columns: Vec<PlanColumns> = plan.iter().map(PlanColumns::of).collect();
+    let (defl_fill, height_fill) = (
+        fill_word(defl, defl_div),
+        height.map_or(i32::MIN, |c| fill_word(c, height_div)),
+    );
     let decode = |c: usize| -> Option<Curve> {
         let defl_words = defl.words(bytes, width, per_curve, c)?;
         let height_words = match (height, height_scale) {
             (Some(hc), Some(scale)) => Some((hc, scale, hc.words(bytes, width, per_curve, c)?)),
             _ => None,
         };
+        // Which stored samples are kept: not the fill value in either
+        // channel. Checked once per block, in integer compares; a block
+        // without any fill value (the usual case) needs no mask at all.
+        let clean = |words: &[i32], f: i32| !words.iter().fold(false, |a, &w| a | is_fill(w, f));
+        let hw = height_words.as_ref().map(|(_, _, w)| w.as_slice());
+        let mask: Option<Vec<bool>> = (!(clean(&defl_words, defl_fill)
+            && hw.is_none_or(|w| clean(w, height_fill))))
+        .then(|| {
+            let mut m: Vec<bool> = defl_words.iter().map(|&d| !is_fill(d, defl_fill)).collect();
+            if let Some(w) = hw {
+                for (k, &r) in m.iter_mut().zip(w) {
+                    *k &= !is_fill(r, height_fill);
+                }
+                if let Some(rest) = m.get_mut(w.len()..) {
+                    rest.fill(false);
+                }
+            }
+            m
+        });
+        let kept = |s: &layout::Sample| mask.as_ref().is_none_or(|m| m.get(s.pos) == Some(&true));
         let mut segments = Vec::with_capacity(plan.len());
-        for sp in &plan {
+        for (sp, cols) in plan.iter().zip(&columns) {
             let n = sp.samples.len();
             let mut seg = Segment::new(sp.kind);
             seg.name = sp.name.map(str::to_string);
             seg.modulation = sp.modulation;
-            let kept = |s: &layout::Sample| {
-                defl_words
-                    .get(s.pos)
-                    .is_some_and(|&d| !is_fill(d, defl, defl_div))
-                    && height_words.as_ref().is_none_or(|(hc, _, words)| {
-                        words
-                            .get(s.pos)
-                            .is_some_and(|&r| !is_fill(r, hc, height_div))
-                    })
-            };
             let heights: Vec<f64>;
-            if sp.samples.iter().all(kept) {
-                // Every sample kept (the usual case): each column in one
-                // pass of its own, no per-sample checks or pushes (half
-                // the time of the general loop below on FV.spm).
-                let word = |words: &[i32], s: &layout::Sample| {
-                    words.get(s.pos).map_or(f64::NAN, |&w| f64::from(w))
-                };
-                seg.deflection = sp
-                    .samples
-                    .iter()
-                    .map(|s| word(&defl_words, s) * defl_scale)
-                    .collect();
+            // The kept samples as one range in time order, when they are
+            // (fill values sit where a ramp stopped early: at its ends).
+            let range = match &mask {
+                None => Some((0, n)),
+                Some(m) => cols.kept_range(&sp.samples, m),
+            };
+            if let Some(range) = range {
+                // Each column in one pass of its own over a slice where the
+                // segment is one stored run (ramps), by position otherwise
+                // (PeakForce); no per-sample checks or pushes.
+                let (a, b) = range;
+                seg.deflection = cols.column(&sp.samples, &defl_words, defl_scale, range);
                 seg.force = seg.deflection.iter().map(|d| d * k).collect();
                 heights = match &height_words {
-                    Some((_, scale, words)) => sp
-                        .samples
-                        .iter()
-                        .map(|s| word(words, s) * scale * height_sign)
-                        .collect(),
-                    None => sp.samples.iter().map(|s| s.ramp).collect(),
+                    Some((_, scale, words)) => {
+                        let mut h = cols.column(&sp.samples, words, *scale, range);
+                        // × 1 is exact, so only a −1 needs the pass.
+                        if height_sign != 1.0 {
+                            h.iter_mut().for_each(|x| *x *= height_sign);
+                        }
+                        h
+                    }
+                    None => cols.ramp[a..b].to_vec(),
                 };
-                if sp.samples.iter().all(|s| s.time.is_finite()) {
-                    seg.time = sp.samples.iter().map(|s| s.time).collect();
+                if let Some(t) = &cols.time {
+                    seg.time = t[a..b].to_vec();
                 }
             } else {
                 seg.deflection.reserve_exact(n);

@@ -464,3 +464,61 @@ fn absurd_header_counts_are_errors_not_overflows() {
         other => panic!("expected Malformed, got {other:?}"),
     }
 }
+
+/// The decoder's fast path (kept samples as one range, columns as slice
+/// passes) and its general path (a fill value in the middle) give the
+/// same samples: a fill word written into the middle of the extend block
+/// drops exactly that sample, and the ends' fill values only shorten it.
+#[test]
+fn a_fill_value_inside_a_segment_drops_that_sample_only() {
+    let b = copied("nanoscopepy_Force.spm");
+    let before = read_ok("Force.spm", &b);
+    let h = Header::parse(&b);
+    let channels: Vec<Channel> = h
+        .sections_named("Ciao force image list")
+        .filter_map(Channel::parse)
+        .collect();
+    let defl = choose_deflection(&h, &channels).expect("deflection channel");
+    assert_eq!(defl.bytes_per_pixel, 2, "Force.spm stores 2-byte counts");
+    let stored: usize = defl
+        .section
+        .list("Samps/line")
+        .iter()
+        .flatten()
+        .map(|&v| v as usize)
+        .sum();
+    let width = defl.length / stored;
+    assert!(width == 2 || width == 4, "{width} bytes per word");
+    // Stored position 100 of the extend block, which runs backwards:
+    // approach sample (n_ext − 1 − 100) in time order.
+    let approach = &before[0].segments[0];
+    let n = approach.len();
+    let at = defl.offset + 100 * width;
+    let mut patched = b.clone();
+    let word: &[u8] = if width == 2 {
+        &[0x00, 0x80]
+    } else {
+        &[0, 0x80, 0xff, 0xff]
+    };
+    patched[at..at + word.len()].copy_from_slice(word);
+    let after = read_ok("Force.spm", &patched);
+    let a2 = &after[0].segments[0];
+    assert_eq!(a2.len(), n - 1, "one sample dropped");
+    let gone = n - 1 - 100;
+    let mut expect = approach.force.clone();
+    expect.remove(gone);
+    assert_eq!(a2.force, expect);
+    let height = |s: &Segment| [s.height_measured.clone(), s.height_piezo.clone()];
+    let mut expect_h = height(approach);
+    expect_h.iter_mut().filter(|h| !h.is_empty()).for_each(|h| {
+        h.remove(gone);
+    });
+    assert_eq!(height(a2), expect_h);
+    let mut expect_t = approach.time.clone();
+    if !expect_t.is_empty() {
+        expect_t.remove(gone);
+    }
+    assert_eq!(a2.time, expect_t);
+    // The other segments are untouched.
+    assert_eq!(after[0].segments[1..], before[0].segments[1..]);
+}
