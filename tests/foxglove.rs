@@ -440,6 +440,24 @@ fn layout_paths(layout: &Value) -> Vec<String> {
             }
         }
     }
+    // A user script's output (`/studio_script/...`) is made in the app; what
+    // it reads, its `inputs` and the `m.<field>`s of the message, must be in
+    // the log.
+    for node in layout["userNodes"].as_object().into_iter().flatten() {
+        let src = node.1["sourceCode"].as_str().unwrap();
+        let inputs = src.split("export const inputs = [").nth(1).unwrap();
+        let inputs = inputs.split(']').next().unwrap();
+        for topic in inputs.split(',').map(|t| t.trim().trim_matches('"')) {
+            for rest in src.split("m.").skip(1) {
+                let field = rest
+                    .split(|c: char| !(c.is_alphanumeric() || c == '_'))
+                    .next()
+                    .unwrap();
+                out.push(format!("{topic}.{field}"));
+            }
+        }
+    }
+    out.retain(|p| !p.starts_with("/studio_script/"));
     out
 }
 

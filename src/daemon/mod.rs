@@ -343,13 +343,14 @@ impl Daemon {
         let keys = Keys::new(&config.key_prefix, &config.fitter_id);
         let status = Arc::new(Status::default());
         let mut schemas = HashMap::new();
+        // The log's schemas are read by Foxglove: its subset of JSON Schema.
         for s in crate::wire::schema::all() {
             schemas.insert(
                 s.name,
                 Arc::new(SchemaSpec {
                     name: s.name.to_string(),
                     encoding: "jsonschema".into(),
-                    data: s.json.into_bytes(),
+                    data: s.for_foxglove().into_bytes(),
                 }),
             );
         }

@@ -608,3 +608,79 @@ fn messages_validate_against_their_schemas() {
     let back: FitMsg = serde_json::from_value(v).unwrap();
     assert_eq!(back, fit);
 }
+
+/// What Foxglove's `parseJsonSchema` accepts (Foxglove Studio 1.48 and
+/// Lichtblick, `packages/mcap-support/src/parseJsonSchema.ts`): `Err` names
+/// the first field that would make it refuse the whole channel.
+fn foxglove_accepts(schema: &serde_json::Value, path: &str) -> Result<(), String> {
+    if schema["type"] != "object" {
+        return Err(format!("{path}: type {} is not \"object\"", schema["type"]));
+    }
+    let props = schema["properties"]
+        .as_object()
+        .ok_or(format!("{path}: an object without properties"))?;
+    for (name, field) in props {
+        let at = format!("{path}.{name}");
+        if let Some(alts) = field["oneOf"].as_array() {
+            if alts.iter().all(|a| a["const"].is_number()) {
+                continue;
+            }
+            return Err(format!("{at}: oneOf alternatives must have number values"));
+        }
+        match field["type"].as_str() {
+            Some("boolean" | "string" | "number" | "integer") => {}
+            Some("object") => foxglove_accepts(field, &at)?,
+            Some("array") => match field["items"]["type"].as_str() {
+                Some("boolean" | "string" | "number" | "integer") => {}
+                Some("object") => foxglove_accepts(&field["items"], &at)?,
+                _ => {
+                    return Err(format!(
+                        "{at}: array items of type {}",
+                        field["items"]["type"]
+                    ))
+                }
+            },
+            _ => return Err(format!("{at}: unsupported type {}", field["type"])),
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn foxglove_reads_every_schema_in_its_foxglove_form() {
+    for s in schema::all() {
+        let plain: serde_json::Value = serde_json::from_str(&s.json).unwrap();
+        let fox: serde_json::Value = serde_json::from_str(&s.for_foxglove()).unwrap();
+        if let Err(e) = foxglove_accepts(&fox, s.name) {
+            panic!("Foxglove would refuse {}: {e}", s.name);
+        }
+        // Only `type` and `enum` change: same fields, same descriptions.
+        assert_eq!(
+            plain["properties"]
+                .as_object()
+                .unwrap()
+                .keys()
+                .collect::<Vec<_>>(),
+            fox["properties"]
+                .as_object()
+                .unwrap()
+                .keys()
+                .collect::<Vec<_>>(),
+            "{}",
+            s.name
+        );
+    }
+    // The plain schemas are what Foxglove refused (checked in the app, see
+    // examples/foxglove/README.md): the check above is not vacuous.
+    let fit: serde_json::Value =
+        serde_json::from_str(&schema::by_name("afmfit.Fit").unwrap().json).unwrap();
+    let refused = foxglove_accepts(&fit, "afmfit.Fit").unwrap_err();
+    assert!(refused.contains("afmfit.Fit.source"), "{refused}");
+    let fox: serde_json::Value =
+        serde_json::from_str(&schema::by_name("afmfit.Fit").unwrap().for_foxglove()).unwrap();
+    assert_eq!(
+        fox["properties"]["stage"]["enum"],
+        serde_json::json!(["approach", "final"])
+    );
+    assert_eq!(fox["properties"]["E_Pa"]["type"], "number");
+}

@@ -85,6 +85,28 @@ def load_schema(title: str) -> dict:
     return schema
 
 
+def foxglove_form(schema):
+    """The schema in the subset Foxglove reads, as schemas/README.md says the
+    MCAP log embeds it: a nullable field's ["T", "null"] written as T, a
+    oneOf of string constants as {"type": "string", "enum": [...]}."""
+    if isinstance(schema, list):
+        return [foxglove_form(x) for x in schema]
+    if not isinstance(schema, dict):
+        return schema
+    out = {k: foxglove_form(v) for k, v in schema.items()}
+    t = out.get("type")
+    if isinstance(t, list):
+        kept = [x for x in t if x != "null"]
+        if len(kept) == 1:
+            out["type"] = kept[0]
+    alts = out.get("oneOf")
+    if isinstance(alts, list) and alts and all(isinstance(a, dict) and isinstance(a.get("const"), str) for a in alts):
+        del out["oneOf"]
+        out["type"] = "string"
+        out["enum"] = [a["const"] for a in alts]
+    return out
+
+
 def schema_errors(instance, schema: dict) -> list[str]:
     v = jsonschema.Draft202012Validator(schema)
     return [f"{'/'.join(map(str, e.absolute_path)) or '<root>'}: {e.message}" for e in v.iter_errors(instance)]
@@ -488,6 +510,7 @@ def check_mcap(paths: list[Path], sent: list[bytes], sent_bad: bytes, c: Checks)
     json_bad: list[str] = []
     n_messages = 0
     metadata_names: list[str] = []
+    exact_schemas: dict = {}
     for path in paths:
         with open(path, "rb") as f:
             reader = make_reader(f)
@@ -507,7 +530,14 @@ def check_mcap(paths: list[Path], sent: list[bytes], sent_bad: bytes, c: Checks)
                         json_bad.append(f"{channel.topic}: not JSON ({e})")
                         continue
                     if schema is not None and schema.encoding == "jsonschema":
-                        errs = schema_errors(obj, json.loads(schema.data))
+                        # The log embeds the Foxglove form of the contract's
+                        # schema; messages are checked against the contract.
+                        if schema.name not in exact_schemas:
+                            exact_schemas[schema.name] = load_schema(schema.name)
+                            if json.loads(schema.data) != foxglove_form(exact_schemas[schema.name]):
+                                json_bad.append(f"{channel.topic}: embedded schema {schema.name} is not the Foxglove form of schemas/{schema.name}.json")
+                        exact = exact_schemas[schema.name]
+                        errs = schema_errors(obj, exact)
                         # The deliberately bad segment is logged as received: it
                         # must be the only message that fails its schema.
                         if errs and bytes(message.data) != sent_bad:
