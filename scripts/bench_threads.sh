@@ -15,14 +15,15 @@ logs=$(mktemp -d)
 target/release/afmfit serve --listen "tcp/127.0.0.1:$port" --log-dir "$logs" ${EXTRA:-} >/dev/null 2>"$logs/serve.err" &
 pid=$!
 sleep 1
-snap() { for t in /proc/$pid/task/*; do n=$(cat $t/comm); set -- $(cut -d')' -f2 $t/stat); echo "$n ${12} ${13}"; done | awk '{a[$1]+=$2+$3} END {for (k in a) print k, a[k]}' | sort; }
+source scripts/cpu_seconds.sh  # threads_cpu, proc_cpu
+snap() { threads_cpu "$pid"; }
 snap > /tmp/t0
 target/release/afmfit-replay --connect "tcp/127.0.0.1:$port" synth:200:1000 --duration 15 --speed max --wait -q --timeout 120 > /tmp/replay.json &
 rp=$!
-sleep 2; snap > /tmp/t1; r1=$(cut -d')' -f2 /proc/$rp/stat | awk '{print $12+$13}'); s1=$(date +%s.%N)
-sleep 10; snap > /tmp/t2; r2=$(cut -d')' -f2 /proc/$rp/stat | awk '{print $12+$13}'); s2=$(date +%s.%N)
+sleep 2; snap > /tmp/t1; r1=$(proc_cpu $rp); s1=$(date +%s.%N)
+sleep 10; snap > /tmp/t2; r2=$(proc_cpu $rp); s2=$(date +%s.%N)
 wait $rp
-echo "window $(python3 -c "print(round($s2-$s1,2))") s; replay process CPU $(python3 -c "print(round(($r2-$r1)/100,2))") s"
-join /tmp/t1 /tmp/t2 | awk '{printf "%-22s %6.2f s\n", $1, ($3-$2)/100}' | sort -k2 -nr
+echo "window $(python3 -c "print(round($s2-$s1,2))") s; replay process CPU $(python3 -c "print(round($r2-$r1,2))") s"
+join /tmp/t1 /tmp/t2 | awk '{printf "%-22s %6.2f s\n", $1, $3-$2}' | sort -k2 -nr
 tail -1 /tmp/replay.json | python3 -c "import json,sys; d=json.loads(sys.stdin.read()); print('curves/s', round(d['curves_per_s']), 'shed', d.get('fitter_curves_shed'), 'missing', d['curves_missing'])"
 kill -INT $pid; wait $pid; rm -rf "$logs"

@@ -16,9 +16,18 @@
 # server's own counts (page: viewers dropped, feed messages dropped;
 # foxglove: messages skipped, clients dropped).
 #
+# Each run also records the fitter process's CPU seconds over the replay
+# (utime + stime from /proc, in all and by thread name: afmfit-tokio is
+# where the page's and the Foxglove clients' sockets are served) and the
+# viewer processes' own CPU seconds, so that the serving's cost is
+# measured apart from the viewers'.
+#
 # BIN=DIR uses the binaries in DIR (e.g. target/debug for a quick try)
 # instead of building the release ones; RATES="500 2000" and
-# VIEWERS="0 20" change the runs.
+# VIEWERS="0 20" change the runs. SCHED=idle runs the viewers under
+# SCHED_IDLE (`chrt --idle 0`): they then get only the CPU the fitter and
+# the replay leave, as viewers on another machine would; the default runs
+# them at the fitter's own priority on the same two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs="${1:-60}"
@@ -29,6 +38,17 @@ if [[ -z "${BIN:-}" ]]; then
     cargo build --release --workspace --quiet
     BIN="${CARGO_TARGET_DIR:-target}/release"
 fi
+# threads_cpu, proc_cpu: CPU seconds from /proc.
+source scripts/cpu_seconds.sh
+# Thread CPU growth between two threads_cpu outputs, as JSON.
+cpu_json() {
+    python3 -c 'import json, sys
+def load(p):
+    return {l.split()[0]: float(l.split()[1]) for l in open(p) if l.strip()}
+a, b = load(sys.argv[1]), load(sys.argv[2])
+d = {k: round(v - a.get(k, 0.0), 2) for k, v in b.items()}
+print(json.dumps({"total_s": round(sum(d.values()), 2), "by_thread_s": dict(sorted(d.items(), key=lambda kv: -kv[1]))}))' "$1" "$2"
+}
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 get() { python3 -c 'import sys, urllib.request; print(urllib.request.urlopen(sys.argv[1], timeout=5).read().decode())' "$1"; }
 work=$(mktemp -d)
@@ -49,15 +69,21 @@ for rate in $rates; do
         if [[ "$kind" == foxglove ]]; then url="ws://127.0.0.1:$fport/"; else url="http://127.0.0.1:$hport/"; fi
         vpid=""
         if (( n > 0 )); then
-            node --experimental-websocket --no-warnings tests/browser/viewers.js "$kind" "$url" "$n" \
+            sched=()
+            [[ "${SCHED:-}" == idle ]] && sched=(chrt --idle 0)
+            "${sched[@]}" node --experimental-websocket --no-warnings tests/browser/viewers.js "$kind" "$url" "$n" \
                 >"$work/viewers.json" &
             vpid=$!; pids+=("$vpid")
             sleep 2
         fi
-        echo "== $rate curves/s, $n $kind viewers"
+        echo "== $rate curves/s, $n $kind viewers${SCHED:+ (viewers $SCHED)}"
+        threads_cpu "$spid" >"$work/cpu0"; v0=$(proc_cpu "$vpid")
         report=$("$BIN/afmfit-replay" --connect "tcp/127.0.0.1:$port" synth:200:1000 \
             --duration "$secs" --wait -q --timeout 120 --rate "$rate" | tail -1 || true)
+        threads_cpu "$spid" >"$work/cpu1"; v1=$(proc_cpu "$vpid")
+        cpu=$(cpu_json "$work/cpu0" "$work/cpu1" | python3 -c 'import json, sys; d = json.load(sys.stdin); d["viewers_s"] = round(float(sys.argv[2]) - float(sys.argv[1]), 2); print(json.dumps(d))' "$v0" "$v1")
         echo "$report"
+        echo "fitter CPU: $cpu"
         viewers='{}'
         if [[ -n "$vpid" ]]; then
             kill -INT "$vpid"; wait "$vpid" || true
@@ -69,17 +95,17 @@ for rate in $rates; do
             server=$(get "http://127.0.0.1:$hport/api/stats")
         fi
         kill -INT "$spid"; wait "$spid" || true
-        python3 -c 'import json, sys; print(json.dumps({"rate": int(sys.argv[1]), "n": int(sys.argv[2]), "replay": json.loads(sys.argv[3] or "{}"), "viewers": json.loads(sys.argv[4]), "server": json.loads(sys.argv[5])}))' \
-            "$rate" "$n" "$report" "$viewers" "$server" >>"$results"
+        python3 -c 'import json, sys; print(json.dumps({"rate": int(sys.argv[1]), "n": int(sys.argv[2]), "replay": json.loads(sys.argv[3] or "{}"), "viewers": json.loads(sys.argv[4]), "server": json.loads(sys.argv[5]), "cpu": json.loads(sys.argv[6])}))' \
+            "$rate" "$n" "$report" "$viewers" "$server" "$cpu" >>"$results"
     done
 done
 echo
-echo "== side by side ($kind viewers, ${secs} s per run, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1-3 /proc/loadavg))"
+echo "== side by side ($kind viewers${SCHED:+ under SCHED_$SCHED}, ${secs} s per run, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1-3 /proc/loadavg))"
 python3 - "$results" "$kind" <<'EOF'
 import json, sys
 kind = sys.argv[2]
 rows = [json.loads(l) for l in open(sys.argv[1])]
-head = ["rate/s", "viewers", "sent/s", "fitted/s", "p50 ms", "p99 ms", "shed", "frames", "min/viewer", "closed", "server"]
+head = ["rate/s", "viewers", "sent/s", "fitted/s", "p50 ms", "p99 ms", "shed", "fitter CPU s", "afmfit-tokio s", "viewers' CPU s", "frames", "min/viewer", "closed", "server"]
 print(" | ".join(head))
 for r in rows:
     rep, v, s = r["replay"], r["viewers"], r["server"]
@@ -95,5 +121,6 @@ for r in rows:
     print(" | ".join(str(x) for x in [
         r["rate"], r["n"], f"{rep.get('curves_per_s', float('nan')):.0f}", f"{(sent - shed) / send_s:.0f}",
         f"{lat.get('p50_ms', float('nan')):.2f}", f"{lat.get('p99_ms', float('nan')):.2f}", shed,
+        r["cpu"]["total_s"], r["cpu"]["by_thread_s"].get("afmfit-tokio", 0.0), r["cpu"].get("viewers_s", 0.0),
         v.get("frames_total", "-"), v.get("frames_min", "-"), v.get("closed_early", "-"), srv]))
 EOF

@@ -54,8 +54,9 @@ const S = {
   events: [], models: new Set(),
   timeMax: null,            // recording: show rows with t_ms <= timeMax
   staged: new Set(),        // map names with curves that carry a stage position
-  history: { xs: [], ys: [], ids: [] }, // the points of the last history drawn
-  dirty: { map: true, history: true, curve: true, fitter: true },
+  // latest: a new latest curve, drawn at most 10 times a second; curve:
+  // anything else that changes the curve panel (a click), drawn at once.
+  dirty: { map: true, history: true, curve: true, latest: false, fitter: true },
   token: new URLSearchParams(location.search).get("token") || sessionStorage.getItem("afmfit-token") || "",
 };
 if (S.token) sessionStorage.setItem("afmfit-token", S.token);
@@ -73,7 +74,8 @@ function trimRows() {
   for (const r of S.order.slice(0, cut)) S.rows.delete(r.uid);
   S.order = S.order.slice(cut);
   S.rowIndex = new Map(S.order.map((r, i) => [r.uid, i]));
-  mapCache.clear();
+  liveCells.clear();
+  hist.id = null;
 }
 function applyFrame(f) {
   if (f.session && f.session !== S.session) {
@@ -96,10 +98,9 @@ function applyFrame(f) {
       r.mapName = mapNameOf(S.session, r.map);
       const pos = S.rowIndex.get(uid);
       if (pos === undefined) { S.rowIndex.set(uid, S.order.length); S.order.push(r); }
-      else S.order[pos] = r;
+      else { S.order[pos] = r; historyChanged(pos); }
       S.rows.set(uid, r);
-      const cached = mapCache.get(r.mapName);
-      if (cached && cached.complete) cacheRow(r);
+      cellsAddRow(r);
       if (r.pos_m && !S.staged.has(r.mapName)) { S.staged.add(r.mapName); refreshAxesSelect(); }
       for (const m of Object.keys(r.fits)) {
         if (!S.models.has(m)) { S.models.add(m); refreshParamSelect(); }
@@ -107,14 +108,14 @@ function applyFrame(f) {
     }
     S.dirty.map = S.dirty.history = true;
     if (S.order.length > MAX_ROWS * 1.25) trimRows();
-    $("counts").textContent = S.rows.size + " curves";
+    setText($("counts"), S.rows.size + " curves");
     $("counts").dataset.count = S.rows.size;
     if (S.mode && S.mode.kind === "recording") updateSlider();
   }
   if (f.latest) {
     f.latest.session = S.session;
     S.latest = f.latest;
-    if (!S.pinned && !(S.mode && S.mode.kind === "recording")) S.dirty.curve = true;
+    if (!S.pinned && !(S.mode && S.mode.kind === "recording")) S.dirty.latest = true;
   }
   if (f.events) {
     for (const e of f.events) S.events.unshift(e);
@@ -220,9 +221,23 @@ function valueOf(row, model, p) {
 function visible(row) { return S.timeMax === null || row.t_ms <= S.timeMax; }
 
 // ---------------------------------------------------------------- plotting
+// Canvas sizes in CSS px, kept by a ResizeObserver (called after layout):
+// reading clientWidth while drawing would force a layout of the page after
+// each change of its text, several times a frame.
+const canvasSizes = new Map();
+const resizes = new ResizeObserver((entries) => {
+  for (const e of entries) canvasSizes.set(e.target, { w: e.target.clientWidth, h: e.target.clientHeight });
+  S.dirty.map = S.dirty.history = S.dirty.curve = true;
+});
+for (const id of ["curve-plot", "map-canvas", "history-plot", "histogram-plot"]) resizes.observe($(id));
+function canvasSize(c) {
+  let s = canvasSizes.get(c);
+  if (!s) { s = { w: c.clientWidth, h: c.clientHeight }; canvasSizes.set(c, s); }
+  return s;
+}
 function setupCanvas(c) {
   const dpr = window.devicePixelRatio || 1;
-  const w = c.clientWidth, h = c.clientHeight;
+  const { w, h } = canvasSize(c);
   if (c.width !== Math.round(w * dpr) || c.height !== Math.round(h * dpr)) {
     c.width = Math.round(w * dpr); c.height = Math.round(h * dpr);
   }
@@ -273,7 +288,7 @@ function axes(ctx, box, xr, yr, xlabel, ylabel, opts = {}) {
     ctx.save(); ctx.translate(box.x - 48, box.y + box.h / 2); ctx.rotate(-Math.PI / 2);
     ctx.textBaseline = "top"; ctx.fillText(ylabel, 0, -8); ctx.restore();
   }
-  return { X, Y };
+  return { X, Y, xr, yr };
 }
 // Viridis, 9 stops.
 const VIRIDIS = [[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141], [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37]];
@@ -308,7 +323,7 @@ function drawCurve() {
   const c = $("curve-plot");
   const { ctx, w, h } = setupCanvas(c);
   $("follow").hidden = !S.pinned;
-  $("curve-title").textContent = S.pinned ? "Selected curve" : "Latest curve";
+  setText($("curve-title"), S.pinned ? "Selected curve" : "Latest curve");
   if (!d) { ctx.fillStyle = "#666"; ctx.fillText("no curve yet", 80, 60); drawParams(null); return; }
   const idEl = $("curve-id");
   idEl.dataset.curveId = d.curve_id; idEl.dataset.n = d.n;
@@ -365,10 +380,16 @@ function drawCurve() {
   });
   drawParams(d);
 }
+// The parameter tables of the curve shown. When only the numbers differ
+// from the tables shown (the usual case: the next curve, same models,
+// stages and statuses), they are written into the cells in place:
+// rebuilding the panel for every frame cost more than the map and history.
+let paramsShape = null;
 function drawParams(d) {
   const box = $("params");
-  if (!d) { box.innerHTML = ""; return; }
+  if (!d) { box.innerHTML = ""; paramsShape = null; return; }
   const models = [...S.models];
+  const values = []; // [text, data-value or null] of each td.v, in order
   let html = "";
   for (const fit of d.fits) {
     const r = fit; // FitMsg is flattened: result fields at top level
@@ -386,60 +407,211 @@ function drawParams(d) {
       if (v === null || v === undefined) continue;
       const se = r[key + "_stderr"];
       const txt = fmt(v * scale) + (se !== null && se !== undefined ? " ± " + fmt(se * scale, 2) : "");
+      values.push([txt, String(v)]);
       html += '<tr><td>' + label + '</td><td class="v" data-model="' + esc(r.model) + '" data-param="' + key +
         '" data-value="' + v + '">' + txt + '</td><td class="u">' + unit + "</td></tr>";
     }
+    values.push([String(r.n_points), null]);
     html += "<tr><td>points fitted</td><td class=\"v\">" + r.n_points + "</td><td class=\"u\"></td></tr>";
     html += "</tbody></table></div>";
   }
+  // The tables without their numbers.
+  const shape = html.replace(/<td class="v"([^>]*?)(?: data-value="[^"]*")?>[^<]*<\/td>/g, '<td class="v"$1></td>');
+  const tds = shape === paramsShape ? box.querySelectorAll("td.v") : null;
+  if (tds && tds.length === values.length) {
+    values.forEach(([t, v], i) => {
+      const td = tds[i];
+      if (td.textContent !== t) td.textContent = t;
+      if (v !== null && td.dataset.value !== v) td.dataset.value = v;
+    });
+    return;
+  }
+  paramsShape = shape;
   box.innerHTML = html;
 }
+// Sets an element's text only when it differs (each write is a change the
+// page lays out and paints again).
+function setText(el, t) { if (el.textContent !== t) el.textContent = t; }
 function esc(s) { return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]); }
 
 // ---------------------------------------------------------------- map
-let mapGeom = null; // {box, W, H, pixels: Map(key -> row)}
-// Live maps are kept up to date row by row (a full rebuild per redraw was
-// too slow at 65,536 curves); a recording's slider rebuilds them.
-const mapCache = new Map(); // map name -> {pixels, W, H, gridded, count}
-function cacheRow(r) {
-  if (!r.grid || S.timeMax !== null) { mapCache.delete(r.mapName); return; }
-  let c = mapCache.get(r.mapName);
-  if (!c) { c = { pixels: new Map(), W: 1, H: 1, gridded: true, complete: false }; mapCache.set(r.mapName, c); }
-  const g = r.grid, k = g[0] + "," + g[1], old = c.pixels.get(k);
-  if (!old || old.row.uid === r.uid || old.row.t_ms <= r.t_ms) c.pixels.set(k, { g, row: r });
-  c.W = Math.max(c.W, g[0] + 1); c.H = Math.max(c.H, g[1] + 1);
+// A map's pixels are "cells": the latest row of each pixel and the selected
+// parameter's value of each, kept in arrays indexed by cell number
+// (y * cw + x; cw, ch: capacities, powers of two that grow with the map),
+// with the image painted from them. A live map's cells are kept up to date
+// row by row as frames arrive and a redraw repaints only the cells that
+// changed (all of them when the colour range or the parameter changes: a
+// loop over a Float64Array with a colour table), so a redraw of a 256 × 256
+// map filling at 2,000 curves/s reads typed arrays, not 65,536 objects.
+// A recording's time slider and the stage-position axes lay the cells out
+// afresh on each redraw.
+let mapGeom = null; // {box, W, H, cells, cellX, cellY, A, stage}: the map drawn last
+const liveCells = new Map(); // map name -> cells, for maps drawn at least once
+const EMPTY_RGBA = rgba32([235, 236, 240]);
+const STATUS_CODES = ["ok", "flagged", "failed"]; // a status as a number: its index here
+const STATUS_CODE_RGBA = Uint32Array.from(STATUS_CODES, (k) => STATUS_RGBA[k]);
+function pow2(n) { let p = 1; while (p < n) p *= 2; return p; }
+function newCells(gridded, uniform) {
+  return {
+    gridded, uniform,                // by grid index (else arrival order); all rows alike
+    W: 1, H: 1, cw: 0, ch: 0,        // size in pixels; capacity
+    rows: [],                        // cell -> latest row (or undefined)
+    vals: new Float64Array(0),       // cell -> value of the parameter valId (NaN: none)
+    valId: null, gen: 0,             // parameter of vals; bumped when vals are all recomputed
+    filled: 0,                       // cells with a value
+    dirty: [],                       // cells whose row changed since vals were brought up to date
+    side: 1, count: 0, kOf: null,    // arrival-order layout: row width, rows placed, uid -> k
+    stage: null,                     // over stage position: origin and steps, µm
+    image: null, range: null,        // the painted image; the colour range and when it was taken
+  };
 }
-function mapPixels(name) {
-  if ($("map-axes").value === "stage" && S.staged.has(name)) return mapPixelsStage(name);
-  const cached = mapCache.get(name);
-  if (cached && cached.complete && S.timeMax === null) return cached;
-  const built = mapPixelsBuild(name);
-  if (built.gridded && S.timeMax === null) { built.complete = true; mapCache.set(name, built); }
-  return built;
+// Room for W × H pixels; a wider map moves the cells, and their values are
+// then all recomputed at the next redraw.
+function reserve(c, W, H) {
+  if (W <= c.cw && H <= c.ch) return;
+  const cw = Math.max(c.cw, pow2(W)), ch = Math.max(c.ch, pow2(H));
+  const rows = new Array(cw * ch);
+  for (let y = 0; y < c.ch; y++) for (let x = 0; x < c.cw; x++) rows[y * cw + x] = c.rows[y * c.cw + x];
+  c.rows = rows; c.vals = new Float64Array(cw * ch).fill(NaN); c.cw = cw; c.ch = ch;
+  c.valId = null; c.dirty = [];
 }
-function mapPixelsBuild(name) {
-  // The latest visible row per pixel; grid index when curves carry one,
-  // else the curve index laid out row by row in a square.
-  // The map keeps the size of all its curves while a recording's slider
-  // shows only some of them.
+// Row r at pixel (x, y), unless the pixel already holds a later curve.
+function cellsPut(c, x, y, r) {
+  if (x >= c.W || y >= c.H) { c.W = Math.max(c.W, x + 1); c.H = Math.max(c.H, y + 1); reserve(c, c.W, c.H); }
+  const i = y * c.cw + x, old = c.rows[i];
+  if (old && old.uid !== r.uid && old.t_ms > r.t_ms) return;
+  c.rows[i] = r;
+  // A map not shown for long: recompute all its values when it is.
+  if (c.dirty.length > c.rows.length / 4) { c.valId = null; c.dirty = []; }
+  else if (c.valId !== null) c.dirty.push(i);
+}
+// The cells of map `name` from every row held (only the visible ones when
+// onlyVisible): the latest row per pixel, by grid index when curves carry
+// one, else the curve index laid out row by row in a square. The map keeps
+// the size of all its curves while a recording's slider shows only some.
+function buildCells(name, onlyVisible) {
   const rows = [];
   for (const r of S.rows.values()) if (r.mapName === name) rows.push(r);
-  let W = 1, H = 1;
   const gridded = rows.some((r) => r.grid);
-  let side = 1;
-  if (!gridded) side = Math.max(1, Math.ceil(Math.sqrt(rows.length)));
-  const pixels = new Map();
-  let k0 = -1;
-  for (const r of rows) {
-    k0++;
-    const g = r.grid || [k0 % side, Math.floor(k0 / side)];
-    W = Math.max(W, g[0] + 1); H = Math.max(H, g[1] + 1);
-    if (!visible(r)) continue;
-    const k = g[0] + "," + g[1];
-    const old = pixels.get(k);
-    if (!old || old.row.t_ms <= r.t_ms) pixels.set(k, { g, row: r });
+  const c = newCells(gridded, rows.every((r) => !r.grid === !gridded));
+  c.side = gridded ? 1 : Math.max(1, Math.ceil(Math.sqrt(rows.length)));
+  if (!gridded) c.kOf = new Map();
+  const at = (r, k) => r.grid || [k % c.side, Math.floor(k / c.side)];
+  let W = 1, H = 1;
+  rows.forEach((r, k) => { const g = at(r, k); W = Math.max(W, g[0] + 1); H = Math.max(H, g[1] + 1); });
+  c.W = W; c.H = H; reserve(c, W, H);
+  rows.forEach((r, k) => {
+    if (c.kOf) c.kOf.set(r.uid, k);
+    if (onlyVisible && !visible(r)) return;
+    const g = at(r, k);
+    cellsPut(c, g[0], g[1], r);
+  });
+  c.count = rows.length;
+  return c;
+}
+// A new or changed row into its live map's cells (called for every row a
+// frame brings). A map whose layout changes (a wider square of curves in
+// arrival order, a curve with a grid index among ones without) is dropped
+// and built again at its next redraw.
+function cellsAddRow(r) {
+  const c = liveCells.get(r.mapName);
+  if (!c) return;
+  if (!c.uniform || !r.grid !== !c.gridded) { liveCells.delete(r.mapName); return; }
+  if (c.gridded) { cellsPut(c, r.grid[0], r.grid[1], r); return; }
+  let k = c.kOf.get(r.uid);
+  if (k === undefined) {
+    k = c.count++;
+    if (Math.ceil(Math.sqrt(c.count)) !== c.side) { liveCells.delete(r.mapName); return; }
+    c.kOf.set(r.uid, k);
   }
-  return { pixels, W, H, gridded };
+  cellsPut(c, k % c.side, Math.floor(k / c.side), r);
+}
+// A row's value as a cell holds it: a number, a status's code, NaN for none.
+function cellValue(r, model, p) {
+  if (!r) return NaN;
+  const v = valueOf(r, model, p);
+  if (v === null) return NaN;
+  return p.categorical ? STATUS_CODES.indexOf(v) : v;
+}
+// Brings the values up to date for the selected parameter; returns the
+// cells whose value may have changed (null: all of them).
+function cellsValues(c, model, p) {
+  const id = model + "|" + p.key;
+  if (c.valId !== id) {
+    let filled = 0;
+    for (let y = 0; y < c.H; y++) for (let x = 0, i = y * c.cw; x < c.W; x++, i++) {
+      const v = cellValue(c.rows[i], model, p);
+      c.vals[i] = v;
+      if (v === v) filled++;
+    }
+    c.valId = id; c.gen++; c.filled = filled; c.dirty = [];
+    return null;
+  }
+  const changed = c.dirty;
+  for (const i of changed) {
+    const was = c.vals[i], v = cellValue(c.rows[i], model, p);
+    c.vals[i] = v;
+    c.filled += (v === v) - (was === was);
+  }
+  c.dirty = [];
+  return changed;
+}
+// The robust colour range: the 2nd and 98th percentiles of the values
+// (of an even sample of 16,384 of them on a bigger map), in row order.
+let rangeScratch = new Float64Array(0);
+function cellsRange(c) {
+  if (rangeScratch.length < c.W * c.H) rangeScratch = new Float64Array(pow2(c.W * c.H));
+  let n = 0;
+  for (let y = 0; y < c.H; y++) for (let x = 0, i = y * c.cw; x < c.W; x++, i++) { const v = c.vals[i]; if (isFinite(v)) rangeScratch[n++] = v; }
+  const sorted = sortedSample(rangeScratch.subarray(0, n));
+  let lo = percentile(sorted, 0.02), hi = percentile(sorted, 0.98);
+  if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
+  return [lo, hi];
+}
+// Paints the cells into their W × H image (row 0 at the bottom, as a
+// stage's y axis), one 32-bit write per pixel (RGBA bytes, little endian):
+// every pixel when the size, the values or the colour range changed since
+// the last paint, else only the cells in `changed`.
+function cellsPaint(c, changed, lo, hi, categorical) {
+  let im = c.image;
+  if (!im || im.W !== c.W || im.H !== c.H) {
+    const off = im ? im.off : document.createElement("canvas");
+    off.width = c.W; off.height = c.H;
+    const img = new ImageData(c.W, c.H);
+    im = c.image = { W: c.W, H: c.H, img, buf: new Uint32Array(img.data.buffer), off, ctx: off.getContext("2d"), gen: -1 };
+  }
+  const { W, H, buf } = im, vals = c.vals, cw = c.cw, span = hi - lo;
+  const rgba = (v) => v !== v ? EMPTY_RGBA : categorical ? STATUS_CODE_RGBA[v]
+    : LUT[Math.max(0, Math.min(255, Math.round(((v - lo) / span) * 255)))];
+  if (changed === null || im.gen !== c.gen || im.lo !== lo || im.hi !== hi) {
+    for (let y = 0; y < H; y++) {
+      const out = (H - 1 - y) * W, at = y * cw;
+      for (let x = 0; x < W; x++) buf[out + x] = rgba(vals[at + x]);
+    }
+    im.gen = c.gen; im.lo = lo; im.hi = hi;
+  } else {
+    if (!changed.length) return;
+    for (const i of changed) { const x = i % cw, y = (i - x) / cw; buf[(H - 1 - y) * W + x] = rgba(vals[i]); }
+  }
+  im.ctx.putImageData(im.img, 0, 0);
+}
+// The row shown at pixel (x, y), if any.
+function cellRow(c, x, y) {
+  return x >= 0 && y >= 0 && x < c.W && y < c.H ? c.rows[y * c.cw + x] : undefined;
+}
+// The cells of map `name` as drawn now.
+function mapCells(name) {
+  if ($("map-axes").value === "stage" && S.staged.has(name)) return stageCells(name);
+  if (S.timeMax !== null) return buildCells(name, true);
+  let c = liveCells.get(name);
+  if (!c) { c = buildCells(name, false); if (c.uniform) liveCells.set(name, c); }
+  return c;
+}
+// For tests and tools: the map's pixels, "x,y" -> {g: [x, y], row}, and its size.
+function mapPixels(name) {
+  const c = mapCells(name), pixels = new Map();
+  for (let y = 0; y < c.H; y++) for (let x = 0; x < c.W; x++) { const row = cellRow(c, x, y); if (row) pixels.set(x + "," + y, { g: [x, y], row }); }
+  return { pixels, W: c.W, H: c.H, gridded: c.gridded, stage: c.stage };
 }
 // Cells over stage position: each axis's pitch is the median step between
 // neighbouring distinct positions (steps under 1/1000 of the range, a
@@ -453,33 +625,39 @@ function stageAxis(vals) {
   const p = steps.length ? steps[Math.floor(steps.length / 2)] : 1;
   return { lo, p, n: Math.min(1024, Math.round((hi - lo) / p) + 1) };
 }
-function mapPixelsStage(name) {
+function stageCells(name) {
   const rows = [];
   for (const r of S.rows.values()) if (r.mapName === name && r.pos_m) rows.push(r);
   const ax = stageAxis(rows.map((r) => r.pos_m[0] * 1e6)), ay = stageAxis(rows.map((r) => r.pos_m[1] * 1e6));
   const cellOf = (a, v) => Math.max(0, Math.min(a.n - 1, Math.round((v - a.lo) / a.p)));
-  const pixels = new Map();
-  for (const r of rows) {
-    if (!visible(r)) continue;
-    const g = [cellOf(ax, r.pos_m[0] * 1e6), cellOf(ay, r.pos_m[1] * 1e6)], k = g[0] + "," + g[1];
-    const old = pixels.get(k);
-    if (!old || old.row.t_ms <= r.t_ms) pixels.set(k, { g, row: r });
-  }
-  return { pixels, W: ax.n, H: ay.n, gridded: true, stage: { x0: ax.lo, y0: ay.lo, px: ax.p, py: ay.p } };
+  const c = newCells(true, false);
+  c.W = ax.n; c.H = ay.n; reserve(c, ax.n, ay.n);
+  for (const r of rows) if (visible(r)) cellsPut(c, cellOf(ax, r.pos_m[0] * 1e6), cellOf(ay, r.pos_m[1] * 1e6), r);
+  c.stage = { x0: ax.lo, y0: ay.lo, px: ax.p, py: ay.p };
+  return c;
 }
+// The colour range is taken again at most this often while values change
+// (sorting the sample is the costly part of a redraw), and once more after
+// they stopped changing.
+const RANGE_EVERY_MS = 500;
 function drawMap() {
   const c = $("map-canvas");
-  const { ctx, w, h } = setupCanvas(c);
+  const { w, h } = canvasSize(c);
   const name = $("map-select").value;
   const { model, p } = selectedParam();
   const info = $("map-info");
-  if (!name || !S.models.size) { info.textContent = "no curve yet"; info.dataset.filled = 0; mapGeom = null; return; }
-  const { pixels, W, H, gridded, stage } = mapPixels(name);
-  const vals = [];
-  for (const px of pixels.values()) { const v = valueOf(px.row, model, p); if (!p.categorical && v !== null && isFinite(v)) vals.push(v); }
-  const sortedVals = sortedSample(vals);
-  let lo = percentile(sortedVals, 0.02), hi = percentile(sortedVals, 0.98);
-  if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
+  if (!name || !S.models.size) { setupCanvas(c); info.textContent = "no curve yet"; info.dataset.filled = 0; mapGeom = null; return; }
+  const cells = mapCells(name), { W, H, gridded, stage } = cells;
+  const changed = cellsValues(cells, model, p);
+  if (!p.categorical) {
+    const now = performance.now(), r = cells.range;
+    if (!r || r.gen !== cells.gen || ((r.stale || changed === null || changed.length) && now - r.t >= RANGE_EVERY_MS)) {
+      cells.range = { gen: cells.gen, lohi: cellsRange(cells), t: now, stale: false };
+    } else if (changed.length) r.stale = true;
+    if (cells.range.stale) S.dirty.map = true; // taken at a later redraw
+  }
+  const [lo, hi] = p.categorical ? [0, 1] : cells.range.lohi;
+  cellsPaint(cells, changed, lo, hi, p.categorical);
   // Pixel box, square cells.
   const cb = p.categorical ? 110 : 120;
   const avail = { w: w - 70 - cb, h: h - 60 };
@@ -488,24 +666,22 @@ function drawMap() {
   const unit = Math.max(1e-6, Math.min(avail.w / (W * sx), avail.h / (H * sy)));
   const cellX = unit * sx, cellY = unit * sy;
   const box = { x: 58, y: 10, w: cellX * W, h: cellY * H };
-  const img = ctx.createImageData(W, H);
-  // One 32-bit write per pixel (RGBA bytes, little endian), colours from tables.
-  const buf = new Uint32Array(img.data.buffer);
-  buf.fill(rgba32([235, 236, 240]));
-  let filled = 0;
-  const span = hi - lo;
-  for (const px of pixels.values()) {
-    const v = valueOf(px.row, model, p);
-    if (v === null) continue;
-    filled++;
-    // Row 0 at the bottom, as a stage's y axis.
-    const i = (H - 1 - px.g[1]) * W + px.g[0];
-    buf[i] = p.categorical ? STATUS_RGBA[v] : LUT[Math.max(0, Math.min(255, Math.round(((v - lo) / span) * 255)))];
+  // Only pixels changed since the last redraw of the same map, size,
+  // parameter and colour range: the image again over its own place (and
+  // its frame), the axes and the colour bar are already there.
+  const key = [w, h, window.devicePixelRatio, W, H, lo, hi, cells.valId, $("map-axes").value].join("|");
+  if (mapGeom && mapGeom.cells === cells && mapGeom.key === key) {
+    const ctx = c.getContext("2d");
+    ctx.clearRect(Math.floor(box.x) - 2, Math.floor(box.y) - 2, Math.ceil(box.w) + 5, Math.ceil(box.h) + 5);
+    ctx.imageSmoothingEnabled = false;
+    ctx.drawImage(cells.image.off, box.x, box.y, box.w, box.h);
+    ctx.strokeStyle = "#555"; ctx.lineWidth = 1; ctx.strokeRect(box.x, box.y, box.w, box.h);
+    mapInfo(cells, lo, hi, p);
+    return;
   }
-  const off = document.createElement("canvas"); off.width = W; off.height = H;
-  off.getContext("2d").putImageData(img, 0, 0);
+  const { ctx } = setupCanvas(c);
   ctx.imageSmoothingEnabled = false;
-  ctx.drawImage(off, box.x, box.y, box.w, box.h);
+  ctx.drawImage(cells.image.off, box.x, box.y, box.w, box.h);
   // Integer ticks at pixel centres; over stage position, µm.
   const A = stage
     ? axes(ctx, box, [stage.x0 - stage.px / 2, stage.x0 + (W - 0.5) * stage.px], [stage.y0 - stage.py / 2, stage.y0 + (H - 0.5) * stage.py],
@@ -525,12 +701,17 @@ function drawMap() {
     ctx.save(); ctx.translate(bar.x + bar.w + 58, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
     ctx.fillText(p.label + (p.unit ? " (" + p.unit + ")" : ""), 0, 0); ctx.restore();
   }
-  mapGeom = { box, W, H, pixels, cellX, cellY, A, stage };
+  mapGeom = { box, W, H, cells, cellX, cellY, A, stage, key };
+  mapInfo(cells, lo, hi, p);
+}
+// The line under the map: pixels filled, size, colour range.
+function mapInfo(cells, lo, hi, p) {
+  const info = $("map-info"), { W, H, stage, filled } = cells;
   info.dataset.filled = filled; info.dataset.width = W; info.dataset.height = H;
   info.dataset.axes = stage ? "stage" : "grid";
-  info.textContent = filled + " of " + W * H + " pixels filled (" + W + " × " + H + ")" +
+  setText(info, filled + " of " + W * H + " pixels filled (" + W + " × " + H + ")" +
     (stage ? " · stage steps " + fmt(stage.px, 3) + " × " + fmt(stage.py, 3) + " µm" : "") +
-    (p.categorical ? "" : " · colour range " + fmt(lo, 3) + "–" + fmt(hi, 3) + " " + p.unit + " (2nd–98th percentile)") + " · click a pixel for its curve";
+    (p.categorical ? "" : " · colour range " + fmt(lo, 3) + "–" + fmt(hi, 3) + " " + p.unit + " (2nd–98th percentile)") + " · click a pixel for its curve");
 }
 // Page coordinates of the centre of grid pixel (gx, gy), for tests and tools.
 function pixelToClient(gx, gy) {
@@ -548,8 +729,8 @@ $("map-canvas").addEventListener("click", (ev) => {
   if (!mapGeom) return;
   const r = ev.currentTarget.getBoundingClientRect(), g = mapGeom;
   const gx = Math.floor((ev.clientX - r.left - g.box.x) / g.cellX), gy = g.H - 1 - Math.floor((ev.clientY - r.top - g.box.y) / g.cellY);
-  const px = g.pixels.get(gx + "," + gy);
-  if (px) pin(px.row);
+  const row = cellRow(g.cells, gx, gy);
+  if (row) pin(row);
 });
 async function pin(row) {
   if (row.session !== S.session) { S.pinned = rowAsDetail(row); S.dirty.curve = true; return; }
@@ -575,85 +756,163 @@ $("history-x").addEventListener("change", () => { S.dirty.history = true; });
 $("param-select").addEventListener("change", () => { S.dirty.map = S.dirty.history = true; });
 
 // ---------------------------------------------------------------- history
+// The history's points, one slot per row of S.order (the same index): the
+// selected parameter's value (NaN: none; a status as its code), the fit's
+// status code and the row's time. New rows are appended and changed rows
+// (a final fit after the approach-stage one) recomputed, so a redraw reads
+// typed arrays instead of building arrays of 65,536 points.
+const hist = {
+  id: null, model: null, key: null, n: 0,    // parameter of the slots; slots filled
+  gen: 0,                                    // bumped when all slots are filled again
+  sample: null,                              // sorted sample of the values for the percentiles
+  ys: new Float64Array(0), st: new Uint8Array(0), ts: new Float64Array(0),
+  xs: new Float64Array(0),                   // x as plotted last (NaN: not plotted)
+  changed: [],                               // slots whose row changed since they were filled
+  t0: 0,
+};
+const NO_STATUS = 255;
+// A slot's row was replaced (called by applyFrame).
+function historyChanged(pos) {
+  if (pos >= hist.n) return;
+  if (hist.changed.length > hist.n / 2) hist.id = null; // recompute them all
+  else hist.changed.push(pos);
+}
+function historySlot(i, model, p) {
+  const r = S.order[i], f = r.fits[model], v = valueOf(r, model, p);
+  hist.ts[i] = r.t_ms;
+  hist.st[i] = f ? STATUS_CODES.indexOf(statusClass(f)) : NO_STATUS;
+  hist.ys[i] = v === null ? NaN : p.categorical ? STATUS_CODES.indexOf(v) : v;
+}
+// Brings the slots up to date with S.order for the selected parameter;
+// returns how many were filled.
+function historySync(model, p) {
+  const id = model + "|" + p.key, n = S.order.length;
+  if (hist.id !== id) { hist.id = id; hist.model = model; hist.key = p.key; hist.n = 0; hist.changed = []; hist.gen++; }
+  const updated = hist.changed.length + n - hist.n;
+  if (hist.ys.length < n) {
+    const cap = pow2(n), grow = (a, T) => { const b = new T(cap); b.set(a.subarray(0, hist.n)); return b; };
+    hist.ys = grow(hist.ys, Float64Array); hist.st = grow(hist.st, Uint8Array);
+    hist.ts = grow(hist.ts, Float64Array); hist.xs = grow(hist.xs, Float64Array);
+  }
+  for (const i of hist.changed) if (i < hist.n) historySlot(i, model, p);
+  hist.changed = [];
+  for (let i = hist.n; i < n; i++) historySlot(i, model, p);
+  hist.n = n;
+  return updated;
+}
+let scatterCanvas = null, scatterImg = null;
 const OK_RGBA = rgba32([31, 119, 180]);
-let scatterCanvas = null;
-function scatterImage(c, n, xOf, yOf, colourOf) {
+const HISTORY_RGBA = Uint32Array.from(STATUS_CODES, (k) => k === "ok" ? OK_RGBA : STATUS_RGBA[k]);
+// The plotted points (hist.xs not NaN) written into a transparent layer
+// drawn over the axes (a canvas call per point is too slow for a
+// 65,536-curve map; reading the canvas back is slow too), 2 × 2 device
+// pixels each, coloured by status.
+function scatterImage(c, A, box) {
   const dpr = window.devicePixelRatio || 1;
   const W = c.ctx.canvas.width, H = c.ctx.canvas.height;
-  // A transparent layer drawn over the axes (reading the canvas back is slow).
-  const img = new ImageData(W, H);
-  const buf = new Uint32Array(img.data.buffer);
+  if (!scatterImg || scatterImg.width !== W || scatterImg.height !== H) {
+    scatterImg = new ImageData(W, H);
+    if (!scatterCanvas) scatterCanvas = document.createElement("canvas");
+    scatterCanvas.width = W; scatterCanvas.height = H;
+  }
+  const buf = new Uint32Array(scatterImg.data.buffer);
+  buf.fill(0);
+  const { xs, ys, st, n } = hist, ylo = box.y, yhi = box.y + box.h;
+  // A.X and A.Y written out (the same arithmetic, so the same pixels).
+  const [x0, x1] = A.xr, [y0, y1] = A.yr;
   for (let i = 0; i < n; i++) {
-    const x = Math.round(xOf(i) * dpr) - 1, y = Math.round(yOf(i) * dpr) - 1, col = colourOf(i);
+    const xv = xs[i];
+    if (xv !== xv) continue;
+    const px = box.x + ((xv - x0) / (x1 - x0)) * box.w, py = box.y + box.h - ((ys[i] - y0) / (y1 - y0)) * box.h;
+    const x = Math.round(px * dpr) - 1, y = Math.round(Math.min(yhi, Math.max(ylo, py)) * dpr) - 1;
     if (x < 0 || y < 0 || x + 1 >= W || y + 1 >= H) continue;
-    const k = y * W + x;
+    const k = y * W + x, col = HISTORY_RGBA[st[i]];
     buf[k] = buf[k + 1] = buf[k + W] = buf[k + W + 1] = col;
   }
-  if (!scatterCanvas) scatterCanvas = document.createElement("canvas");
-  scatterCanvas.width = W; scatterCanvas.height = H;
-  scatterCanvas.getContext("2d").putImageData(img, 0, 0);
+  scatterCanvas.getContext("2d").putImageData(scatterImg, 0, 0);
   c.ctx.save(); c.ctx.setTransform(1, 0, 0, 1, 0, 0); c.ctx.drawImage(scatterCanvas, 0, 0); c.ctx.restore();
 }
+let histScratch = new Float64Array(0);
 function drawHistory() {
   const { model, p } = selectedParam();
-  $("history-param").textContent = S.models.size ? "— " + model + " · " + p.label + (p.unit ? " (" + p.unit + ")" : "") : "";
-  // Against curve number (arrival order, from 1) or time since the first
-  // curve shown (s, the fitter's arrival times).
+  setText($("history-param"), S.models.size ? "— " + model + " · " + p.label + (p.unit ? " (" + p.unit + ")" : "") : "");
+  const updated = historySync(model, p);
+  // Against curve number (arrival order of the curves shown, from 1) or
+  // time since the first curve shown (s, the fitter's arrival times).
   const byTime = $("history-x").value === "time";
   const xlabel = byTime ? "time since the first curve (s)" : "curve number (arrival order)";
+  const { n, ys, ts, xs } = hist, tMax = S.timeMax;
   let t0 = Infinity;
-  if (byTime) for (const r of S.order) if (visible(r) && r.t_ms < t0) t0 = r.t_ms;
-  const xs = [], ys = [], cls = [], ids = [];
-  let k = 0;
-  for (const r of S.order) {
-    if (!visible(r)) continue;
+  if (byTime) for (let i = 0; i < n; i++) if ((tMax === null || ts[i] <= tMax) && ts[i] < t0) t0 = ts[i];
+  hist.t0 = t0;
+  // The points: their x, their x extent, and their values in order (for
+  // the percentiles and the histogram).
+  if (histScratch.length < n) histScratch = new Float64Array(pow2(n));
+  let k = 0, points = 0, xlo = Infinity, xhi = -Infinity;
+  for (let i = 0; i < n; i++) {
+    if (tMax !== null && ts[i] > tMax) { xs[i] = NaN; continue; }
     k++;
-    const v = valueOf(r, model, p);
-    if (v === null) continue;
-    xs.push(byTime ? (r.t_ms - t0) / 1000 : k); ys.push(v); cls.push(statusClass(r.fits[model])); ids.push(r.id);
+    const y = ys[i];
+    if (y !== y) { xs[i] = NaN; continue; }
+    const x = byTime ? (ts[i] - t0) / 1000 : k;
+    xs[i] = x; histScratch[points++] = y;
+    if (x < xlo) xlo = x;
+    if (x > xhi) xhi = x;
   }
-  S.history = { xs, ys, ids, model, key: p.key };
+  const vals = histScratch.subarray(0, points);
+  const xr = extent(points ? [xlo, xhi] : [0, 1], 0.02);
   $("history-plot").dataset.x = byTime ? "time" : "number";
-  $("history-plot").dataset.points = xs.length;
+  $("history-plot").dataset.points = points;
   const c1 = setupCanvas($("history-plot"));
   const box = { x: 74, y: 10, w: c1.w - 90, h: c1.h - 60 };
   if (p.categorical) {
-    const code = { ok: 0, flagged: 1, failed: 2 };
-    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), [-0.5, 2.5], xlabel, "status", { yticks: 1 });
+    const A = axes(c1.ctx, box, xr, [-0.5, 2.5], xlabel, "status", { yticks: 1 });
     c1.ctx.textAlign = "left";
-    for (const [k, col] of Object.entries(STATUS_COLOURS)) {
-      c1.ctx.fillStyle = col; c1.ctx.beginPath();
-      for (let i = 0; i < xs.length; i++) if (ys[i] === k) c1.ctx.rect(A.X(xs[i]) - 1.5, A.Y(code[k]) - 1.5, 3, 3);
+    STATUS_CODES.forEach((name, code) => {
+      c1.ctx.fillStyle = STATUS_COLOURS[name]; c1.ctx.beginPath();
+      for (let i = 0; i < n; i++) if (ys[i] === code && xs[i] === xs[i]) c1.ctx.rect(A.X(xs[i]) - 1.5, A.Y(code) - 1.5, 3, 3);
       c1.ctx.fill();
-    }
-  } else {
-    const sorted = sortedSample(ys);
-    let lo = percentile(sorted, 0.005), hi = percentile(sorted, 0.995);
-    const yr = extent([lo, hi], 0.08);
-    const A = axes(c1.ctx, box, extent(xs.length ? xs : [0, 1], 0.02), yr, xlabel, p.label + (p.unit ? " (" + p.unit + ")" : ""));
-    // Points written into an image (a canvas call per point is too slow
-    // for a 65,536-curve map), 2 × 2 device pixels each.
-    scatterImage(c1, xs.length, (i) => A.X(xs[i]), (i) => Math.min(box.y + box.h, Math.max(box.y, A.Y(ys[i]))),
-      (i) => cls[i] === "ok" ? OK_RGBA : STATUS_RGBA[cls[i]]);
-    // Histogram over the robust range.
+    });
     const c2 = setupCanvas($("histogram-plot"));
+    const counts = [0, 0, 0];
+    for (const v of vals) counts[v]++;
     const hb = { x: 74, y: 10, w: c2.w - 90, h: c2.h - 60 };
-    lo = percentile(sorted, 0.02); hi = percentile(sorted, 0.98);
-    if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
-    const n = 30, bins = new Array(n).fill(0);
-    let outside = 0;
-    for (const v of ys) { const b = Math.floor(((v - lo) / (hi - lo)) * n); if (b >= 0 && b < n) bins[b]++; else if (v === hi) bins[n - 1]++; else outside++; }
-    const B = axes(c2.ctx, hb, [lo, hi], [0, Math.max(1, ...bins) * 1.1], p.label + (p.unit ? " (" + p.unit + ")" : "") + " — 2nd to 98th percentile" + (outside ? ", " + outside + " outside" : ""), "curves");
-    c2.ctx.fillStyle = "rgba(31,119,180,0.75)";
-    bins.forEach((cnt, i) => { const x0 = B.X(lo + ((hi - lo) * i) / n), x1 = B.X(lo + ((hi - lo) * (i + 1)) / n); c2.ctx.fillRect(x0 + 0.5, B.Y(cnt), x1 - x0 - 1, B.Y(0) - B.Y(cnt)); });
+    const B = axes(c2.ctx, hb, [-0.5, 2.5], [0, Math.max(1, ...counts) * 1.1], "status (ok · flagged · failed)", "curves", { xticks: 1 });
+    counts.forEach((cnt, i) => { c2.ctx.fillStyle = STATUS_COLOURS[STATUS_CODES[i]]; c2.ctx.fillRect(B.X(i - 0.3), B.Y(cnt), B.X(i + 0.3) - B.X(i - 0.3), B.Y(0) - B.Y(cnt)); });
     return;
   }
+  // The sorted sample for the percentiles, taken again as the map's colour
+  // range is (at most every RANGE_EVERY_MS while values change).
+  const now = performance.now(), q = hist.sample;
+  if (!q || q.gen !== hist.gen || q.tMax !== tMax || ((q.stale || updated) && now - q.t >= RANGE_EVERY_MS)) {
+    hist.sample = { sorted: sortedSample(vals), gen: hist.gen, tMax, t: now, stale: false };
+  } else if (updated) q.stale = true;
+  if (hist.sample.stale) S.dirty.history = true; // taken at a later redraw
+  const sorted = hist.sample.sorted;
+  let lo = percentile(sorted, 0.005), hi = percentile(sorted, 0.995);
+  const yr = extent([lo, hi], 0.08);
+  const A = axes(c1.ctx, box, xr, yr, xlabel, p.label + (p.unit ? " (" + p.unit + ")" : ""));
+  scatterImage(c1, A, box);
+  // Histogram over the robust range.
   const c2 = setupCanvas($("histogram-plot"));
-  const counts = { ok: 0, flagged: 0, failed: 0 };
-  for (const v of ys) counts[v]++;
   const hb = { x: 74, y: 10, w: c2.w - 90, h: c2.h - 60 };
-  const B = axes(c2.ctx, hb, [-0.5, 2.5], [0, Math.max(1, ...Object.values(counts)) * 1.1], "status (ok · flagged · failed)", "curves", { xticks: 1 });
-  Object.entries(counts).forEach(([k, cnt], i) => { c2.ctx.fillStyle = STATUS_COLOURS[k]; c2.ctx.fillRect(B.X(i - 0.3), B.Y(cnt), B.X(i + 0.3) - B.X(i - 0.3), B.Y(0) - B.Y(cnt)); });
+  lo = percentile(sorted, 0.02); hi = percentile(sorted, 0.98);
+  if (!(hi > lo)) { const d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
+  const bins = 30, counts = new Array(bins).fill(0);
+  let outside = 0;
+  for (let i = 0; i < points; i++) { const v = vals[i], b = Math.floor(((v - lo) / (hi - lo)) * bins); if (b >= 0 && b < bins) counts[b]++; else if (v === hi) counts[bins - 1]++; else outside++; }
+  const B = axes(c2.ctx, hb, [lo, hi], [0, Math.max(1, ...counts) * 1.1], p.label + (p.unit ? " (" + p.unit + ")" : "") + " — 2nd to 98th percentile" + (outside ? ", " + outside + " outside" : ""), "curves");
+  c2.ctx.fillStyle = "rgba(31,119,180,0.75)";
+  counts.forEach((cnt, i) => { const x0 = B.X(lo + ((hi - lo) * i) / bins), x1 = B.X(lo + ((hi - lo) * (i + 1)) / bins); c2.ctx.fillRect(x0 + 0.5, B.Y(cnt), x1 - x0 - 1, B.Y(0) - B.Y(cnt)); });
+}
+// The history's point of curve `id` as plotted last, {x, y}, for tests and tools.
+function historyPoint(id) {
+  for (let i = hist.n - 1; i >= 0; i--) {
+    if (S.order[i].id !== id || hist.xs[i] !== hist.xs[i]) continue;
+    const y = hist.ys[i];
+    return { x: hist.xs[i], y: hist.key === "status" ? STATUS_CODES[y] : y, model: hist.model, key: hist.key };
+  }
+  return null;
 }
 
 // ---------------------------------------------------------------- fitter, events, settings
@@ -758,10 +1017,16 @@ $("time-end").addEventListener("click", () => { $("time").value = 1000; sliderMo
 // Draws what changed, the map and history at most 10 times a second.
 const frameTimes = [];
 const drawTimes = { map: [], history: [] };
-let lastHeavy = 0, lastWasMap = false;
+let lastHeavy = 0, lastWasMap = false, lastCurve = 0;
 function loop(now) {
   const t0 = performance.now();
-  if (S.dirty.curve) { S.dirty.curve = false; drawCurve(); }
+  // At 2,000 curves/s a new latest curve comes with every frame; drawing
+  // it 10 times a second instead of 20 halves the panel's cost (on a box
+  // shared with the fitter that was most of the page's CPU), and a curve
+  // shown for 100 ms is still read as live.
+  if (S.dirty.curve || (S.dirty.latest && now - lastCurve >= 100)) {
+    S.dirty.curve = S.dirty.latest = false; lastCurve = now; drawCurve();
+  }
   if (S.dirty.fitter) { S.dirty.fitter = false; drawFitter(); }
   if (now - lastHeavy > 100 && (S.dirty.map || S.dirty.history)) {
     lastHeavy = now;
@@ -776,11 +1041,6 @@ function loop(now) {
   requestAnimationFrame(loop);
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
-// The history's point of curve `id`, {x, y} as plotted, for tests and tools.
-function historyPoint(id) {
-  const i = S.history.ids.lastIndexOf(id);
-  return i < 0 ? null : { x: S.history.xs[i], y: S.history.ys[i], model: S.history.model, key: S.history.key };
-}
 window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
 connect();
 requestAnimationFrame(loop);

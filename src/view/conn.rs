@@ -29,7 +29,12 @@ pub const QUEUE_FRAMES: usize = 2;
 /// Frames sent but not yet acknowledged by the page, at most.
 pub const MAX_UNACKED: u32 = 8;
 /// Curve rows in one frame at most; more follow in the next frames.
-pub const MAX_ROWS_PER_FRAME: usize = 8192;
+/// 2,048 × 20 frames/s is ten times the fastest curve rate measured, and
+/// bounds one frame's work in the page (~40 ms): with 8,192 a page that
+/// fell behind got ever bigger frames, each a long task of its own, and
+/// fell further behind (a 256 × 256 map at 2,000 curves/s: frame p95
+/// 83 ms).
+pub const MAX_ROWS_PER_FRAME: usize = 2048;
 /// Fitter status sent at most this often.
 const STATUS_INTERVAL: Duration = Duration::from_millis(1000);
 
@@ -60,7 +65,7 @@ impl ConnState {
 
     /// The next frame, or `None` when nothing changed since the last one.
     /// `elapsed` is the time since the previous call.
-    pub fn frame(&mut self, m: &Model, elapsed: Duration) -> Option<Value> {
+    pub fn frame(&mut self, m: &Model, elapsed: Duration) -> Option<Frame> {
         self.since_status += elapsed;
         let mut frame = serde_json::Map::new();
         if !self.hello_sent {
@@ -78,7 +83,7 @@ impl ConnState {
             let version_then = m.version();
             while rows.len() < MAX_ROWS_PER_FRAME {
                 let Some(rec) = m.curve(no) else { break };
-                rows.push(m.row(rec));
+                rows.push(m.row_json(rec));
                 no += 1;
             }
             if m.curve(no).is_none() {
@@ -93,7 +98,11 @@ impl ConnState {
         } else {
             match m.changed_since(self.cursor, MAX_ROWS_PER_FRAME) {
                 Some((nos, reached)) => {
-                    rows.extend(nos.iter().filter_map(|&n| m.curve(n)).map(|r| m.row(r)));
+                    rows.extend(
+                        nos.iter()
+                            .filter_map(|&n| m.curve(n))
+                            .map(|r| m.row_json(r)),
+                    );
                     self.cursor = reached;
                 }
                 None => {
@@ -107,15 +116,12 @@ impl ConnState {
             self.maps_sent = m.maps().len();
             frame.insert("maps".into(), json!(m.maps()));
         }
-        if !rows.is_empty() {
-            frame.insert("rows".into(), Value::Array(rows));
-        }
-        let (latest, lv) = m.latest();
+
+        let (_, lv) = m.latest();
+        let mut latest = None;
         if lv != self.latest_version {
             self.latest_version = lv;
-            if let Some(d) = latest.and_then(|n| m.detail(n)) {
-                frame.insert("latest".into(), d);
-            }
+            latest = m.latest_json().map(|(text, _)| text);
         }
         if m.event_version() != self.event_version {
             let evs: Vec<&crate::wire::EventMsg> =
@@ -133,11 +139,55 @@ impl ConnState {
             frame.insert("progress".into(), json!(m.progress));
             frame.insert("pipeline".into(), json!(m.pipeline));
         }
-        if frame.is_empty() {
+        if frame.is_empty() && latest.is_none() && rows.is_empty() {
             return None;
         }
         frame.insert("version".into(), json!(m.version()));
-        Some(Value::Object(frame))
+        Some(Frame {
+            body: Value::Object(frame),
+            rows,
+            latest,
+        })
+    }
+}
+
+/// One frame for one browser: its own part, and the rows and the latest
+/// curve's detail as JSON text shared by every connection (built once per
+/// change in the [`Model`], not per connection).
+#[derive(Debug)]
+pub struct Frame {
+    body: Value,
+    rows: Vec<std::sync::Arc<str>>,
+    latest: Option<std::sync::Arc<str>>,
+}
+
+impl Frame {
+    /// The frame as the JSON text sent: `body` with `"rows"` and
+    /// `"latest"` added.
+    pub fn to_json(&self) -> String {
+        let mut s = self.body.to_string();
+        // `body` is an object with at least `version`: its closing brace is
+        // replaced by more members.
+        s.pop();
+        if !self.rows.is_empty() {
+            let len: usize = self.rows.iter().map(|r| r.len() + 1).sum();
+            s.reserve(len + 10);
+            s.push_str(",\"rows\":[");
+            for (i, r) in self.rows.iter().enumerate() {
+                if i > 0 {
+                    s.push(',');
+                }
+                s.push_str(r);
+            }
+            s.push(']');
+        }
+        if let Some(l) = &self.latest {
+            s.reserve(l.len() + 12);
+            s.push_str(",\"latest\":");
+            s.push_str(l);
+        }
+        s.push('}');
+        s
     }
 }
 
@@ -175,6 +225,12 @@ mod tests {
         f.get("rows").and_then(Value::as_array).map_or(0, Vec::len)
     }
 
+    /// The frame as the page parses it.
+    fn frame(c: &mut ConnState, m: &Model) -> Option<Value> {
+        c.frame(m, FRAME_INTERVAL)
+            .map(|f| serde_json::from_str(&f.to_json()).unwrap())
+    }
+
     #[test]
     fn snapshot_then_coalesced_changes_then_nothing() {
         let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
@@ -182,7 +238,7 @@ mod tests {
             add(&mut m, &format!("c{i}"));
         }
         let mut c = ConnState::new();
-        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        let f = frame(&mut c, &m).unwrap();
         assert_eq!(rows(&f), 10);
         assert!(f.get("latest").is_some() && f.get("session").is_some());
         // The same curve changed three times: one row.
@@ -190,13 +246,83 @@ mod tests {
             add(&mut m, "c3");
         }
         add(&mut m, "new");
-        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        let f = frame(&mut c, &m).unwrap();
         assert_eq!(rows(&f), 2, "{f}");
-        let f = c.frame(&m, FRAME_INTERVAL);
+        let f = frame(&mut c, &m);
         assert!(f.is_none() || rows(f.as_ref().unwrap()) == 0);
         add(&mut m, "c3");
         add(&mut m, "c3");
-        let f = c.frame(&m, FRAME_INTERVAL).unwrap();
+        let f = frame(&mut c, &m).unwrap();
         assert_eq!(rows(&f), 1);
+    }
+
+    #[test]
+    fn every_connection_gets_the_latest_detail_built_once() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        add(&mut m, "a");
+        add(&mut m, "b");
+        let (mut c1, mut c2) = (ConnState::new(), ConnState::new());
+        let (f1, f2) = (frame(&mut c1, &m).unwrap(), frame(&mut c2, &m).unwrap());
+        let (latest, _) = m.latest();
+        let detail = m.detail(latest.unwrap()).unwrap();
+        assert_eq!(f1["latest"], detail);
+        assert_eq!(f2["latest"], detail);
+        assert_eq!(f1["latest"]["curve_id"], "b");
+        // Shared: the second connection got the same text, not a new one.
+        let (t1, _) = m.latest_json().unwrap();
+        let (t2, _) = m.latest_json().unwrap();
+        assert!(std::sync::Arc::ptr_eq(&t1, &t2));
+        // A new latest curve: rebuilt, and sent once more to each.
+        add(&mut m, "c");
+        let f1 = frame(&mut c1, &m).unwrap();
+        assert_eq!(f1["latest"]["curve_id"], "c");
+        assert!(!std::sync::Arc::ptr_eq(&t1, &m.latest_json().unwrap().0));
+        let f1 = frame(&mut c1, &m);
+        assert!(f1.is_none_or(|f| f.get("latest").is_none()));
+    }
+
+    #[test]
+    fn a_row_is_built_once_per_change_and_rebuilt_after_one() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        add(&mut m, "a");
+        let (mut c1, mut c2) = (ConnState::new(), ConnState::new());
+        let (f1, f2) = (
+            c1.frame(&m, FRAME_INTERVAL).unwrap(),
+            c2.frame(&m, FRAME_INTERVAL).unwrap(),
+        );
+        assert!(
+            std::sync::Arc::ptr_eq(&f1.rows[0], &f2.rows[0]),
+            "shared, not rebuilt"
+        );
+        let rec = m.curve(0).unwrap();
+        assert_eq!(*f1.rows[0], m.row(rec).to_string());
+        // A new fit of the same curve: the next frame's row is the new one.
+        let mut fit = FitMsg {
+            schema_version: 1,
+            fitter: "f".into(),
+            instrument: "i".into(),
+            curve_id: "a".into(),
+            curve_index: 0,
+            source: None,
+            grid_index: Some([3, 4]),
+            position_m: None,
+            stage: Stage::Final,
+            seq: 1,
+            received_ns: 0,
+            fitted_ns: 0,
+            result: FitRow {
+                model: "hertz_para".into(),
+                status: "ok".into(),
+                ..FitRow::default()
+            },
+        };
+        fit.result.E_Pa = Some(1234.5);
+        m.add_fit(fit);
+        let f1b = c1.frame(&m, FRAME_INTERVAL).unwrap();
+        assert!(!std::sync::Arc::ptr_eq(&f1.rows[0], &f1b.rows[0]));
+        let v: Value = serde_json::from_str(&f1b.to_json()).unwrap();
+        assert_eq!(v["rows"][0]["fits"]["hertz_para"]["E_Pa"], 1234.5);
+        assert_eq!(v["rows"][0]["grid"], serde_json::json!([3, 4]));
+        assert_eq!(*f1b.rows[0], m.row(m.curve(0).unwrap()).to_string());
     }
 }

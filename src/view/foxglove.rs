@@ -207,11 +207,23 @@ impl Hub {
         self.counters.messages_received.fetch_add(1, Relaxed);
         let ch = self.channel_for(&m.topic, m.schema_name);
         let clients: Vec<Arc<Slot>> = lock(&self.clients).clone();
+        // One frame per subscription id, shared by the clients that chose
+        // the same id (the app numbers its subscriptions alike each time),
+        // instead of a copy of the payload per client.
+        let mut built: Vec<(u32, Bytes)> = Vec::new();
         for c in clients {
             let Some(sub) = lock(&c.subs).get(&ch).copied() else {
                 continue;
             };
-            match c.tx.try_send(message_data(sub, m.time_ns, &m.payload)) {
+            let frame = match built.iter().find(|(id, _)| *id == sub) {
+                Some((_, f)) => f.clone(),
+                None => {
+                    let f = message_data(sub, m.time_ns, &m.payload);
+                    built.push((sub, f.clone()));
+                    f
+                }
+            };
+            match c.tx.try_send(frame) {
                 Ok(()) => {
                     *lock(&c.full_since) = None;
                     self.counters.messages_sent.fetch_add(1, Relaxed);
@@ -293,7 +305,7 @@ impl Foxglove {
         let addr = listener.local_addr().map_err(ViewError::Http)?;
         let schemas = crate::wire::schema::all()
             .into_iter()
-            .map(|s| (s.name, s.json))
+            .map(|s| (s.name, s.for_foxglove()))
             .collect();
         let hub = Arc::new(Hub {
             channels: Mutex::new(Vec::new()),
@@ -524,7 +536,7 @@ async fn connection(hub: Arc<Hub>, socket: WebSocket) {
             _ = slot.kill.notified() => break,
             r = adv.changed() => ok = r.is_ok(),
             frame = rx.recv() => match frame {
-                Some(f) => ok = send(&mut sink, &slot, Message::Binary(f)).await,
+                Some(f) => ok = send_batch(&mut sink, &slot, f, &mut rx).await,
                 None => break,
             },
             msg = stream.next() => match msg {
@@ -552,6 +564,33 @@ async fn send(
 ) -> bool {
     tokio::select! {
         r = sink.send(m) => r.is_ok(),
+        _ = slot.kill.notified() => false,
+    }
+}
+
+/// Frames written per flush at most: what is queued goes out in one write
+/// instead of a write (and a syscall) per message, which at 20 clients
+/// subscribed to every channel was most of the serving's cost.
+const BATCH_FRAMES: usize = 64;
+
+/// Sends `first` and whatever else is queued for the client (up to
+/// [`BATCH_FRAMES`]), then flushes once; false when the client is gone.
+async fn send_batch(
+    sink: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+    slot: &Slot,
+    first: Bytes,
+    rx: &mut tokio::sync::mpsc::Receiver<Bytes>,
+) -> bool {
+    let write = async {
+        sink.feed(Message::Binary(first)).await?;
+        for _ in 1..BATCH_FRAMES {
+            let Ok(f) = rx.try_recv() else { break };
+            sink.feed(Message::Binary(f)).await?;
+        }
+        sink.flush().await
+    };
+    tokio::select! {
+        r = write => r.is_ok(),
         _ = slot.kill.notified() => false,
     }
 }

@@ -90,6 +90,9 @@ pub struct CurveRecord {
     pub fits: Vec<FitMsg>,
     /// The latest fitted curve per model (empty once forgotten).
     pub fitted: Vec<FittedCurveMsg>,
+    /// [`Model::row`] of this record as JSON text, built once per change
+    /// and shared by every browser (cleared whenever the record changes).
+    row_json: std::cell::RefCell<Option<std::sync::Arc<str>>>,
 }
 
 /// A fitter seen on zenoh.
@@ -145,6 +148,10 @@ pub struct Model {
     changes: VecDeque<(u64, u64)>,
     latest: Option<u64>,
     latest_version: u64,
+    /// The latest curve's detail as JSON text, built once per
+    /// `latest_version` however many browsers are sent it (building it per
+    /// connection and frame was most of the serving's cost).
+    latest_json: std::cell::RefCell<Option<(u64, std::sync::Arc<str>)>>,
     fitted_held: VecDeque<u64>,
     events: VecDeque<(u64, EventMsg)>,
     event_version: u64,
@@ -176,6 +183,7 @@ impl Model {
             changes: VecDeque::new(),
             latest: None,
             latest_version: 0,
+            latest_json: std::cell::RefCell::new(None),
             fitted_held: VecDeque::new(),
             events: VecDeque::new(),
             event_version: 0,
@@ -220,10 +228,44 @@ impl Model {
         (self.latest, self.latest_version)
     }
 
+    /// [`Model::detail`] of the latest curve as JSON text, and the version
+    /// of that change; built once per version and shared.
+    pub fn latest_json(&self) -> Option<(std::sync::Arc<str>, u64)> {
+        let (no, v) = (self.latest?, self.latest_version);
+        let mut cache = self.latest_json.borrow_mut();
+        if let Some((cv, text)) = cache.as_ref() {
+            if *cv == v {
+                return Some((std::sync::Arc::clone(text), v));
+            }
+        }
+        let text: std::sync::Arc<str> = self.detail(no)?.to_string().into();
+        *cache = Some((v, std::sync::Arc::clone(&text)));
+        Some((text, v))
+    }
+
+    /// The record to change; its cached row is dropped (every change goes
+    /// through here).
     fn record_mut(&mut self, no: u64) -> Option<&mut CurveRecord> {
         let first = self.curves.front()?.no;
         let i = usize::try_from(no.checked_sub(first)?).ok()?;
-        self.curves.get_mut(i)
+        let rec = self.curves.get_mut(i)?;
+        rec.row_json.get_mut().take();
+        Some(rec)
+    }
+
+    /// [`Model::row`] as JSON text, built once per change of the record and
+    /// shared: at 2,000 curves/s and 20 browsers, building each row per
+    /// connection was most of the serving's CPU.
+    pub fn row_json(&self, rec: &CurveRecord) -> std::sync::Arc<str> {
+        let mut cache = rec.row_json.borrow_mut();
+        match cache.as_ref() {
+            Some(text) => std::sync::Arc::clone(text),
+            None => {
+                let text: std::sync::Arc<str> = self.row(rec).to_string().into();
+                *cache = Some(std::sync::Arc::clone(&text));
+                text
+            }
+        }
     }
 
     fn map_of(&mut self, instrument: &str, source: Option<&str>) -> usize {
@@ -266,6 +308,7 @@ impl Model {
             time_ns: 0,
             fits: Vec::new(),
             fitted: Vec::new(),
+            row_json: std::cell::RefCell::new(None),
         });
         self.by_key.insert(key, no);
         while self.curves.len() > self.limits.max_curves.max(1) {

@@ -337,7 +337,7 @@ async fn connection(st: AppState, socket: WebSocket) {
                         last = Instant::now();
                         let frame = conn.frame(&lock(&st.model), elapsed);
                         if let Some(f) = frame {
-                            permit.send(f.to_string());
+                            permit.send(f.to_json());
                             unacked += 1;
                             lock(&st.model).stats.frames_sent += 1;
                         }

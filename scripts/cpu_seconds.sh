@@ -1,0 +1,17 @@
+# CPU seconds (utime + stime) from /proc, for the benchmark scripts
+# (sourced by scripts/bench_threads.sh and scripts/bench_view.sh).
+
+# CPU seconds of process $1 by thread name, one "name seconds" per line.
+threads_cpu() {
+    local hz; hz=$(getconf CLK_TCK)
+    for t in /proc/"$1"/task/*; do
+        n=$(tr ' ' '_' <"$t/comm" 2>/dev/null) || continue
+        set -- $(cut -d')' -f2 "$t/stat" 2>/dev/null) || continue
+        echo "$n ${12} ${13}"
+    done | awk -v hz="$hz" '{a[$1]+=($2+$3)/hz} END {for (k in a) printf "%s %.2f\n", k, a[k]}' | sort
+}
+# CPU seconds of process $1 (all its threads), 0 when there is none.
+proc_cpu() {
+    [[ -n "$1" && -r /proc/$1/stat ]] || { echo 0; return; }
+    cut -d')' -f2 "/proc/$1/stat" | awk -v hz="$(getconf CLK_TCK)" '{printf "%.2f\n", ($12+$13)/hz}'
+}
