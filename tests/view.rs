@@ -831,6 +831,84 @@ fn serve_http_serves_the_page_beside_the_fitter() {
     let _ = fitter.term();
 }
 
+/// Beside a fitter, the page's and the Foxglove server's threads (their
+/// runtime, the feed, the fan-out) run at `--view-priority` (SCHED_IDLE by
+/// default, or a nice value) and every other thread of the process
+/// (fitting, intake, publish, zenoh's) keeps the fitter's priority:
+/// viewers never take a core a fit wants.
+#[cfg(target_os = "linux")]
+#[test]
+fn the_view_beside_a_fitter_runs_at_a_lower_priority() {
+    // (nice, policy) of a thread: fields 19 and 41 of /proc/PID/task/TID/stat.
+    const SCHED_OTHER: i64 = 0;
+    const SCHED_IDLE: i64 = 5;
+    for (flag, want_view) in [(None, (0, SCHED_IDLE)), (Some("12"), (12, SCHED_OTHER))] {
+        let port = free_port();
+        let mut args = vec![
+            "--no-log",
+            "--http",
+            "127.0.0.1:0",
+            "--foxglove",
+            "127.0.0.1:0",
+        ];
+        if let Some(p) = flag {
+            args.extend(["--view-priority", p]);
+        }
+        let cmd = Serve::on(port).id("v6").args(&args).command();
+        let (fitter, url) = with_page(cmd);
+        // The feed and zenoh's threads are up once the view has seen its fitter.
+        let t0 = Instant::now();
+        while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v6"]) {
+            assert!(t0.elapsed() < T, "the view never saw its fitter");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let pid = fitter.0.id();
+        let threads_now = || -> Vec<(String, (i64, i64))> {
+            let mut threads = Vec::new();
+            for t in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+                let Ok(stat) = std::fs::read_to_string(t.unwrap().path().join("stat")) else {
+                    continue; // a thread that just ended
+                };
+                let (open, close) = (stat.find('(').unwrap(), stat.rfind(')').unwrap());
+                let name = stat[open + 1..close].to_string();
+                // After "pid (comm) " comes field 3 (the state).
+                let f: Vec<&str> = stat[close + 2..].split(' ').collect();
+                threads.push((
+                    name,
+                    (f[19 - 3].parse().unwrap(), f[41 - 3].parse().unwrap()),
+                ));
+            }
+            threads
+        };
+        // The Foxglove server starts after the page's URL is printed.
+        let mut threads = threads_now();
+        while !threads.iter().any(|(n, _)| n == "afmfit-foxglove") {
+            assert!(t0.elapsed() < T, "no Foxglove fan-out thread: {threads:?}");
+            std::thread::sleep(Duration::from_millis(100));
+            threads = threads_now();
+        }
+        let view = |n: &str| n.starts_with("afmfit-view") || n.starts_with("afmfit-foxglo");
+        assert!(
+            threads
+                .iter()
+                .any(|(n, _)| n.starts_with("afmfit-view-fee")),
+            "the feed thread: {threads:?}"
+        );
+        assert!(
+            threads.iter().any(|(n, _)| n.starts_with("afmfit-fit-")),
+            "{threads:?}"
+        );
+        for (n, got) in &threads {
+            let want = if view(n) { want_view } else { (0, SCHED_OTHER) };
+            assert_eq!(
+                *got, want,
+                "{flag:?}: thread {n} (nice, policy): {threads:?}"
+            );
+        }
+        let _ = fitter.term();
+    }
+}
+
 /// The page stays responsive with a 256 × 256 map: 60,000 curves arrive
 /// at once (as a reconnect's snapshot would bring them), then 2,000
 /// curves/s for 3 s (100 per frame at 20 frames/s). Frames are fed into
@@ -988,7 +1066,7 @@ fn the_tls_viewer_role_sees_the_fits() {
 /// fitter's map fills. `afmfit serve --http` (its log on, a worker per
 /// core) gets a SIDE × SIDE map of synthetic curves at RATE curves/s
 /// (`AFMFIT_BENCH_MAP_SIDE`, default 256, and `AFMFIT_BENCH_MAP_RATE`,
-/// default 2,000), generated as they are sent; the page is open in
+/// default 2,000), 512 distinct ones in turn; the page is open in
 /// headless Chromium throughout. Printed, from the Performance API: the
 /// intervals between animation frames (p50, p95, max: what a person sees
 /// as responsiveness), the page's own work per frame, the map's and the
@@ -1030,8 +1108,29 @@ fn map_frame_times_with_a_real_fitter() {
          try { new PerformanceObserver((l) => { for (const e of l.getEntries()) B.long.push(e.duration); }) \
            .observe({ type: 'longtask' }); } catch (e) {} \
          afmView.frameTimes.length = 0; afmView.drawTimes.map.length = 0; afmView.drawTimes.history.length = 0; \
+         B.msg = []; B.bytes = []; B.rows = []; \
+         const ws = socket, on = ws.onmessage; \
+         ws.onmessage = (ev) => { const t = performance.now(); on(ev); B.msg.push(performance.now() - t); \
+           B.bytes.push(ev.data.length); }; \
          return true; })()",
     );
+    // 512 distinct curves made before the run and sent in turn under the
+    // map's 65,536 grid positions, as the replay's synth:N does:
+    // synthesising each curve as it was sent competed with the fitter and
+    // the page for the same two cores.
+    let distinct: Vec<_> = (0..512u64)
+        .map(|i| {
+            let seed = 50_000 + i;
+            afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed)
+        })
+        .collect();
+    // AFMFIT_BENCH_TRACE=trace or =profile: the page's main thread traced
+    // (long tasks and their parts) or profiled (self time per function)
+    // over the run, printed after it.
+    let trace = std::env::var("AFMFIT_BENCH_TRACE").ok();
+    if let Some(kind) = &trace {
+        b.cmd(json!({ kind.as_str(): "start" })).unwrap();
+    }
     let rt = runtime();
     let (sent_s, status) = rt.block_on(async {
         let client = connected(port, T).await;
@@ -1040,8 +1139,7 @@ fn map_frame_times_with_a_real_fitter() {
         let mut seq = 0;
         for k in 0..side * side {
             let (x, y) = (k % side, k / side);
-            let seed = 50_000 + u64::from(k);
-            let mut c = afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed);
+            let mut c = distinct[k as usize % distinct.len()].clone();
             c.source = "bench-map".into();
             c.index = k as usize;
             c.meta.grid_index = Some((x, y));
@@ -1061,6 +1159,10 @@ fn map_frame_times_with_a_real_fitter() {
         client.close().await;
         (sent_s, status)
     });
+    if let Some(kind) = &trace {
+        let t = b.cmd(json!({ kind.as_str(): "stop" })).unwrap();
+        eprintln!("view::map_frame_times {kind}: {t:#}");
+    }
     let r = b.eval(
         "(() => { const B = window.__bench; B.stop = true; \
          const q = (v, p) => { const s = v.slice().sort((a, b) => a - b); return s.length ? Math.round(10 * s[Math.min(s.length - 1, Math.floor(p * s.length))]) / 10 : null; }; \
@@ -1070,6 +1172,8 @@ fn map_frame_times_with_a_real_fitter() {
            map_draws: afmView.drawTimes.map.length, map_p95_ms: q(afmView.drawTimes.map, 0.95), \
            history_draws: afmView.drawTimes.history.length, history_p95_ms: q(afmView.drawTimes.history, 0.95), \
            long_tasks: B.long.length, long_task_ms: Math.round(B.long.reduce((a, b) => a + b, 0)), \
+           messages: B.msg.length, message_p50_ms: q(B.msg, 0.5), message_p95_ms: q(B.msg, 0.95), message_max_ms: q(B.msg, 1), \
+           message_ms: Math.round(B.msg.reduce((a, b) => a + b, 0)), message_kb_p50: q(B.bytes, 0.5) / 1000, message_kb_p95: q(B.bytes, 0.95) / 1000, \
            filled: Number(i.filled), width: Number(i.width), height: Number(i.height) }; })()",
     );
     eprintln!(

@@ -64,6 +64,14 @@ pub struct ServeArgs {
     /// prints (implies --allow-config-changes).
     #[arg(long, requires = "http")]
     pub allow_config: bool,
+    /// The scheduling priority of the threads serving --http and
+    /// --foxglove, so that browsers never take a core a fitting thread
+    /// wants (the fitter's own threads keep theirs): idle (Linux
+    /// SCHED_IDLE: only CPU time nothing else wants; at the fitter's
+    /// capacity the page falls behind) or a nice value 0–19 (0 = the
+    /// fitter's priority).
+    #[arg(long, default_value = "idle", value_name = "idle|0-19")]
+    pub view_priority: afmfit::view::Priority,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -158,6 +166,7 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 a.http,
                 a.foxglove,
                 a.allow_config,
+                a.view_priority,
             )
             .await
             {

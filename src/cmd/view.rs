@@ -43,6 +43,12 @@ pub struct ViewArgs {
     /// (s) is disconnected and counted.
     #[arg(long, default_value_t = 5.0)]
     pub stall_timeout_s: f64,
+    /// Live only: the scheduling priority this process runs at, so that
+    /// a view on the fitter's machine yields the cores to the fitter:
+    /// idle (Linux SCHED_IDLE: only CPU time nothing else wants) or a nice
+    /// value 0–19 (0 keeps the priority it was started with).
+    #[arg(long, default_value = "idle", value_name = "idle|0-19")]
+    pub priority: afmfit::view::Priority,
     #[command(flatten)]
     pub pipeline: crate::cmd::args::PipelineArgs,
 }
@@ -59,10 +65,17 @@ fn options(http: SocketAddr, allow_config: bool, stall_timeout_s: f64) -> ViewOp
 /// Prints the URL (first line of stdout) and, with config changes
 /// allowed, what the token is for.
 fn announce(view: &View, what: &str) -> Result<()> {
-    let mut out = std::io::stdout();
-    writeln!(out, "afmfit view: {} ({what})", view.url()?)?;
-    out.flush()?;
+    print_line(&format!("afmfit view: {} ({what})", view.url()?));
     Ok(())
+}
+
+/// Prints a URL line on stdout. A stdout that cannot be written (a reader
+/// that went away) is logged, not an error: the server goes on serving.
+fn print_line(line: &str) {
+    let mut out = std::io::stdout();
+    if let Err(e) = writeln!(out, "{line}").and_then(|()| out.flush()) {
+        tracing::warn!("could not print {line:?}: {e}");
+    }
 }
 
 /// Runs `afmfit view` until SIGINT/SIGTERM.
@@ -78,6 +91,12 @@ pub fn run(a: ViewArgs) -> Result<()> {
         && a.inputs[0]
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if a.inputs.is_empty() {
+        // Before the runtime: its threads (and zenoh's) inherit it.
+        if let Err(e) = afmfit::view::lower_thread_priority(a.priority) {
+            tracing::warn!("the view's priority could not be lowered: {e}");
+        }
+    }
     let rt = super::runtime()?;
     rt.block_on(async move {
         if a.inputs.is_empty() {
@@ -163,34 +182,90 @@ async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result
     let fox = Foxglove::start(client, prefix, opts)
         .await
         .with_context(|| format!("serving Foxglove on {addr}"))?;
-    let mut out = std::io::stdout();
-    writeln!(
-        out,
+    print_line(&format!(
         "afmfit foxglove: {} (Foxglove WebSocket, live topics under /{prefix})",
         fox.url()
-    )?;
-    out.flush()?;
+    ));
     Ok(fox)
 }
 
 /// The page (`http`) and the Foxglove server (`foxglove`) beside a fitter
 /// in the same process (`serve --http/--foxglove`, `demo`): one zenoh
 /// client of the fitter's own loopback `listen` endpoint. Binds, prints
-/// the URLs first (the page's first), and serves until the runtime ends.
+/// the URLs first (the page's first), and serves until the process ends.
+///
+/// All of it runs on its own runtime in its own thread at `priority`
+/// ([`afmfit::view::lower_thread_priority`]): its workers, the
+/// feed thread and the Foxglove fan-out inherit it, so that serving
+/// browsers never takes a core a fitting thread wants (the fitter's
+/// threads keep their priority; zenoh's runtime was started by the
+/// fitter's session before this and keeps its own).
 pub async fn beside_fitter(
     listen: &[String],
     prefix: &str,
     http: Option<SocketAddr>,
     foxglove_addr: Option<SocketAddr>,
     allow_config: bool,
+    priority: afmfit::view::Priority,
 ) -> Result<()> {
     // A fitter listening on every interface is reached on loopback here.
     let endpoints: Vec<String> = listen
         .iter()
         .map(|e| e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
         .collect();
+    let prefix = prefix.to_string();
+    let (ready, started) = tokio::sync::oneshot::channel::<Result<()>>();
+    std::thread::Builder::new()
+        .name("afmfit-view".into())
+        .spawn(move || {
+            if let Err(e) = afmfit::view::lower_thread_priority(priority) {
+                tracing::warn!("live view: its priority could not be lowered: {e}");
+            }
+            let rt = match tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .thread_name("afmfit-view")
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = ready.send(Err(e.into()));
+                    return;
+                }
+            };
+            rt.block_on(async move {
+                match serve_beside(&endpoints, &prefix, http, foxglove_addr, allow_config).await {
+                    Ok(servers) => {
+                        let _ = ready.send(Ok(()));
+                        // Serves as long as the process runs.
+                        let _servers = servers;
+                        std::future::pending::<()>().await;
+                    }
+                    Err(e) => {
+                        let _ = ready.send(Err(e));
+                    }
+                }
+            });
+        })?;
+    started
+        .await
+        .context("the live view's thread ended before it served")?
+}
+
+/// What [`beside_fitter`] serves, kept alive by its thread.
+struct Beside {
+    _foxglove: Option<Foxglove>,
+}
+
+async fn serve_beside(
+    endpoints: &[String],
+    prefix: &str,
+    http: Option<SocketAddr>,
+    foxglove_addr: Option<SocketAddr>,
+    allow_config: bool,
+) -> Result<Beside> {
     let client = Arc::new(
-        Client::connect(&endpoints, prefix)
+        Client::connect(endpoints, prefix)
             .await
             .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?,
     );
@@ -198,7 +273,7 @@ pub async fn beside_fitter(
         let mut view = View::bind(
             &options(http, allow_config, 5.0),
             Mode::Live {
-                endpoints: endpoints.clone(),
+                endpoints: endpoints.to_vec(),
             },
         )
         .await
@@ -211,13 +286,11 @@ pub async fn beside_fitter(
             }
         });
     }
-    if let Some(addr) = foxglove_addr {
-        let fox = foxglove(client, prefix, addr).await?;
-        // Serves as long as the process (the runtime) runs.
-        tokio::spawn(async move {
-            let _fox = fox;
-            std::future::pending::<()>().await;
-        });
-    }
-    Ok(())
+    let foxglove = match foxglove_addr {
+        Some(addr) => Some(foxglove(client, prefix, addr).await?),
+        None => None,
+    };
+    Ok(Beside {
+        _foxglove: foxglove,
+    })
 }

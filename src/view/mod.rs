@@ -19,7 +19,10 @@
 //!
 //! The fitter is never made to wait: zenoh's callbacks only enqueue (and
 //! drop, counted, when the queue is full), and browsers read from the
-//! model at their own pace; one that stops reading is dropped.
+//! model at their own pace; one that stops reading is dropped. Beside a
+//! fitter, the view's threads run at a lower [`Priority`] than the
+//! fitter's (SCHED_IDLE by default), so that serving never takes a core a
+//! fit wants.
 
 pub mod conn;
 pub mod feed;
@@ -83,6 +86,116 @@ impl Default for ViewOptions {
 pub(crate) fn fitter_of_alive_key(key: &str) -> Option<&str> {
     key.strip_suffix("/alive")
         .and_then(|k| k.rsplit('/').next())
+}
+
+/// The scheduling priority of the view's threads beside a fitter
+/// (`serve --view-priority`, `afmfit view --priority`), below the
+/// fitter's so that serving browsers never takes a core a fit wants.
+///
+/// - [`Priority::Idle`] (the default, `idle`): Linux's `SCHED_IDLE`. The
+///   view runs only on CPU time no ordinary thread wants, and a fitting
+///   thread that wakes preempts it at once, so viewers add no latency to
+///   fits. At the fitter's capacity the page gets next to nothing and
+///   falls behind (it says so, and catches up when the load falls).
+/// - [`Priority::Nice`] (`0`–`19`): an ordinary nice value. At nice 10 a
+///   thread gets about a ninth of a nice-0 one's share when both want a
+///   core, so the page goes on at capacity, slower; but a fit that wakes
+///   can wait up to a scheduler slice (a few ms) behind it, which showed
+///   in the fits' p99 (BENCHMARKS §15). `0` serves at the fitter's own
+///   priority.
+///
+/// ```
+/// use afmfit::view::Priority;
+/// assert_eq!("idle".parse::<Priority>(), Ok(Priority::Idle));
+/// assert_eq!("10".parse::<Priority>(), Ok(Priority::Nice(10)));
+/// assert!("20".parse::<Priority>().is_err());
+/// assert_eq!(Priority::default().to_string(), "idle");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Priority {
+    /// `SCHED_IDLE`: only the CPU time nothing else wants.
+    #[default]
+    Idle,
+    /// A nice value, 0–19.
+    Nice(i32),
+}
+
+impl std::str::FromStr for Priority {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Priority, String> {
+        if s.eq_ignore_ascii_case("idle") {
+            return Ok(Priority::Idle);
+        }
+        match s.parse::<i32>() {
+            Ok(n) if (0..=19).contains(&n) => Ok(Priority::Nice(n)),
+            _ => Err(format!(
+                "{s:?}: expected idle or a nice value 0-19 (0 = the fitter's own priority)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Priority {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Priority::Idle => f.write_str("idle"),
+            Priority::Nice(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+/// Lowers the calling thread's scheduling priority to `p` (a nice value
+/// is never raised: a thread already at a higher one keeps it). Threads
+/// the caller starts afterwards inherit it (Linux); that is how the view's
+/// runtime, its feed and the Foxglove fan-out yield to the fitter in the
+/// same process. Elsewhere than Linux it does nothing.
+///
+/// ```
+/// afmfit::view::lower_thread_priority(afmfit::view::Priority::Nice(5)).unwrap();
+/// ```
+pub fn lower_thread_priority(p: Priority) -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        // On Linux, PRIO_PROCESS and sched_setscheduler with a thread id
+        // act on that one thread (setpriority(2), "BUGS").
+        // SAFETY: gettid has no arguments and cannot fail.
+        let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::pid_t;
+        match p {
+            Priority::Idle => {
+                let param = libc::sched_param { sched_priority: 0 };
+                // SAFETY: a valid sched_param for the calling thread's id.
+                if unsafe { libc::sched_setscheduler(tid, libc::SCHED_IDLE, &param) } != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Priority::Nice(nice) => {
+                // getpriority returns the nice value, and -1 is a valid
+                // one: errno tells an error from it.
+                // SAFETY: plain system calls on the calling thread's id.
+                let now = unsafe {
+                    *libc::__errno_location() = 0;
+                    libc::getpriority(libc::PRIO_PROCESS, tid as libc::id_t)
+                };
+                if now == -1 && std::io::Error::last_os_error().raw_os_error() != Some(0) {
+                    return Err(std::io::Error::last_os_error());
+                }
+                let target = nice.clamp(0, 19).max(now);
+                // SAFETY: as above.
+                if target != now
+                    && unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, target) }
+                        != 0
+                {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+        }
+        Ok(())
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = p;
+        Ok(())
+    }
 }
 
 /// 128 random bits from the OS, as 32 hex digits.
