@@ -17,10 +17,14 @@
 # foxglove: messages skipped, clients dropped).
 #
 # Each run also records the fitter process's CPU seconds over the replay
-# (utime + stime from /proc, in all and by thread name: afmfit-tokio is
-# where the page's and the Foxglove clients' sockets are served) and the
-# viewer processes' own CPU seconds, so that the serving's cost is
-# measured apart from the viewers'.
+# (utime + stime from /proc, in all and by thread name: the afmfit-view*
+# and afmfit-foxglove threads serve the page and the Foxglove clients, at
+# `serve --view-priority`), the viewer processes' own CPU seconds, so that the
+# serving's cost is measured apart from the viewers', and the machine's
+# busy and steal time (the hypervisor's, which no process here sees).
+# With VIEWERS="0 20 0 20 ..." the runs are paired in order and the
+# ratios with/without viewers of fitted/s and p99 printed per pair, with
+# their medians.
 #
 # BIN=DIR uses the binaries in DIR (e.g. target/debug for a quick try)
 # instead of building the release ones; RATES="500 2000" and
@@ -77,11 +81,18 @@ for rate in $rates; do
             sleep 2
         fi
         echo "== $rate curves/s, $n $kind viewers${SCHED:+ (viewers $SCHED)}"
-        threads_cpu "$spid" >"$work/cpu0"; v0=$(proc_cpu "$vpid")
+        threads_cpu "$spid" >"$work/cpu0"; v0=$(proc_cpu "$vpid"); m0=$(machine_ticks)
         report=$("$BIN/afmfit-replay" --connect "tcp/127.0.0.1:$port" synth:200:1000 \
             --duration "$secs" --wait -q --timeout 120 --rate "$rate" | tail -1 || true)
-        threads_cpu "$spid" >"$work/cpu1"; v1=$(proc_cpu "$vpid")
-        cpu=$(cpu_json "$work/cpu0" "$work/cpu1" | python3 -c 'import json, sys; d = json.load(sys.stdin); d["viewers_s"] = round(float(sys.argv[2]) - float(sys.argv[1]), 2); print(json.dumps(d))' "$v0" "$v1")
+        threads_cpu "$spid" >"$work/cpu1"; v1=$(proc_cpu "$vpid"); m1=$(machine_ticks)
+        cpu=$(cpu_json "$work/cpu0" "$work/cpu1" | python3 -c 'import json, sys
+d = json.load(sys.stdin)
+d["viewers_s"] = round(float(sys.argv[2]) - float(sys.argv[1]), 2)
+a, b = [list(map(float, x.split())) for x in sys.argv[3:5]]
+total = b[2] - a[2]
+d["machine_busy_pct"] = round(100 * (b[0] - a[0]) / total, 1) if total else None
+d["steal_pct"] = round(100 * (b[1] - a[1]) / total, 1) if total else None
+print(json.dumps(d))' "$v0" "$v1" "$m0" "$m1")
         echo "$report"
         echo "fitter CPU: $cpu"
         viewers='{}'
@@ -105,7 +116,11 @@ python3 - "$results" "$kind" <<'EOF'
 import json, sys
 kind = sys.argv[2]
 rows = [json.loads(l) for l in open(sys.argv[1])]
-head = ["rate/s", "viewers", "sent/s", "fitted/s", "p50 ms", "p99 ms", "shed", "fitter CPU s", "afmfit-tokio s", "viewers' CPU s", "frames", "min/viewer", "closed", "server"]
+head = ["rate/s", "viewers", "sent/s", "fitted/s", "p50 ms", "p99 ms", "shed", "fitter CPU s", "serving s", "viewers' CPU s", "busy %", "steal %", "frames", "min/viewer", "closed", "server"]
+# Threads that serve viewers: the page's and the Foxglove server's runtime
+# beside the fitter (afmfit-view, at --view-priority), their feed and fan-out.
+def serving_s(by):
+    return round(sum(v for k, v in by.items() if k.startswith(("afmfit-view", "afmfit-foxglo"))), 2)
 print(" | ".join(head))
 for r in rows:
     rep, v, s = r["replay"], r["viewers"], r["server"]
@@ -121,6 +136,34 @@ for r in rows:
     print(" | ".join(str(x) for x in [
         r["rate"], r["n"], f"{rep.get('curves_per_s', float('nan')):.0f}", f"{(sent - shed) / send_s:.0f}",
         f"{lat.get('p50_ms', float('nan')):.2f}", f"{lat.get('p99_ms', float('nan')):.2f}", shed,
-        r["cpu"]["total_s"], r["cpu"]["by_thread_s"].get("afmfit-tokio", 0.0), r["cpu"].get("viewers_s", 0.0),
+        r["cpu"]["total_s"], serving_s(r["cpu"]["by_thread_s"]), r["cpu"].get("viewers_s", 0.0),
+        r["cpu"].get("machine_busy_pct"), r["cpu"].get("steal_pct"),
         v.get("frames_total", "-"), v.get("frames_min", "-"), v.get("closed_early", "-"), srv]))
+# Runs with and without viewers at the same rate, taken in turn (VIEWERS="0
+# 20 0 20 ..."), paired in order: the ratio with/without of fitted/s and
+# p99 per pair, and their medians (pairs taken minutes apart differ more
+# than a pair's two runs).
+import statistics
+for rate in sorted({r["rate"] for r in rows}):
+    at = [r for r in rows if r["rate"] == rate]
+    pairs = list(zip([r for r in at if r["n"] == 0], [r for r in at if r["n"] > 0]))
+    if not pairs:
+        continue
+    def fitted(r):
+        rep = r["replay"]
+        return (rep.get("curves_sent", 0) - rep.get("fitter_curves_shed", 0)) / (rep.get("send_s") or float("nan"))
+    def p99(r):
+        return (r["replay"].get("latency_final") or {}).get("p99_ms", float("nan"))
+    def inner_p99(r):
+        return (r["replay"].get("fitter_latency") or {}).get("p99_ms", float("nan"))
+    def show(name, ratios):
+        return (f"{name} with/without " + ", ".join(f"{x:.3f}" for x in ratios)
+                + f" (median {statistics.median(ratios):.3f})")
+    print(f"{rate}/s, {len(pairs)} pairs: "
+          + "; ".join([show("fitted/s", [fitted(b) / fitted(a) for a, b in pairs]),
+                       show("p99", [p99(b) / p99(a) for a, b in pairs]),
+                       show("p99 inside the fitter", [inner_p99(b) / inner_p99(a) for a, b in pairs])]))
+    # The spread of the runs without viewers alone: what a ratio can tell.
+    base = [p99(a) for a, _ in pairs]
+    print(f"{rate}/s without viewers: p99 {min(base):.2f}-{max(base):.2f} ms over {len(base)} runs")
 EOF

@@ -15,3 +15,9 @@ proc_cpu() {
     [[ -n "$1" && -r /proc/$1/stat ]] || { echo 0; return; }
     cut -d')' -f2 "/proc/$1/stat" | awk -v hz="$(getconf CLK_TCK)" '{printf "%.2f\n", ($12+$13)/hz}'
 }
+# The machine's CPU time so far, "busy steal total" in clock ticks (from
+# /proc/stat): steal is time the hypervisor gave this machine's vCPUs to
+# others, a cause of run-to-run spread that no process here can see.
+machine_ticks() {
+    awk '/^cpu / {busy = $2 + $3 + $4 + $7 + $8; steal = $9; total = 0; for (i = 2; i <= 9; i++) total += $i; print busy, steal, total}' /proc/stat
+}

@@ -41,6 +41,15 @@ function fmt(v, digits = 4) {
 }
 
 // ---------------------------------------------------------------- state
+// An animation frame is asked for when something is to be drawn (loop,
+// in the frame loop section), at most one at a time; wakeIn asks later.
+let framePending = false, wakeTimer = 0;
+function wake() {
+  if (!framePending) { framePending = true; requestAnimationFrame(loop); }
+}
+function wakeIn(ms) {
+  if (!wakeTimer) wakeTimer = setTimeout(() => { wakeTimer = 0; wake(); }, ms);
+}
 const S = {
   session: null, mode: null,
   rows: new Map(),          // uid -> row (uid = session:n)
@@ -56,7 +65,11 @@ const S = {
   staged: new Set(),        // map names with curves that carry a stage position
   // latest: a new latest curve, drawn at most 10 times a second; curve:
   // anything else that changes the curve panel (a click), drawn at once.
-  dirty: { map: true, history: true, curve: true, latest: false, fitter: true },
+  // What is to be drawn; setting a flag asks for an animation frame
+  // (wake, below), and none is asked for while nothing changed.
+  dirty: new Proxy({ map: true, history: true, curve: true, latest: false, fitter: true, counts: false }, {
+    set(o, k, v) { o[k] = v; if (v) wake(); return true; },
+  }),
   token: new URLSearchParams(location.search).get("token") || sessionStorage.getItem("afmfit-token") || "",
 };
 if (S.token) sessionStorage.setItem("afmfit-token", S.token);
@@ -108,8 +121,7 @@ function applyFrame(f) {
     }
     S.dirty.map = S.dirty.history = true;
     if (S.order.length > MAX_ROWS * 1.25) trimRows();
-    setText($("counts"), S.rows.size + " curves");
-    $("counts").dataset.count = S.rows.size;
+    S.dirty.counts = true;
     if (S.mode && S.mode.kind === "recording") updateSlider();
   }
   if (f.latest) {
@@ -1014,33 +1026,61 @@ $("time").addEventListener("input", sliderMoved);
 $("time-end").addEventListener("click", () => { $("time").value = 1000; sliderMoved(); });
 
 // ---------------------------------------------------------------- frame loop
-// Draws what changed, the map and history at most 10 times a second.
+// Draws what changed, in animation frames asked for only when something
+// did, and all of it in one frame per tick: each change of the page's
+// text or canvases costs Chromium a whole frame of style, layout, paint
+// and compositing (a text changed 60 times a second took 15 % of a core
+// in headless Chromium here), so the latest curve, the fitter's numbers,
+// the curve count and one of the map and the history (taking turns) are
+// drawn together, at most every max(100 ms, 8 × what a tick took). Drawing
+// then takes at most about an eighth of the page's time on any machine:
+// on a box whose cores a fitter at capacity keeps busy a tick takes
+// several times longer (the page waits for a core) and the page draws
+// less often instead of falling behind. A click (a curve chosen) is drawn
+// at the next frame.
 const frameTimes = [];
 const drawTimes = { map: [], history: [] };
-let lastHeavy = 0, lastWasMap = false, lastCurve = 0;
+const SHARE = 8, TICK_MS = 100;
+// Moving average of a tick's wall-clock time, ms.
+let tickCost = 0, lastTick = -1e9, lastWasMap = false;
 function loop(now) {
-  const t0 = performance.now();
-  // At 2,000 curves/s a new latest curve comes with every frame; drawing
-  // it 10 times a second instead of 20 halves the panel's cost (on a box
-  // shared with the fitter that was most of the page's CPU), and a curve
-  // shown for 100 ms is still read as live.
-  if (S.dirty.curve || (S.dirty.latest && now - lastCurve >= 100)) {
-    S.dirty.curve = S.dirty.latest = false; lastCurve = now; drawCurve();
+  framePending = false;
+  const d = S.dirty;
+  const every = Math.max(TICK_MS, SHARE * tickCost);
+  const due = now - lastTick >= every;
+  if (!d.curve && !due) {
+    if (d.latest || d.fitter || d.counts || d.map || d.history) wakeIn(lastTick + every - now);
+    return;
   }
-  if (S.dirty.fitter) { S.dirty.fitter = false; drawFitter(); }
-  if (now - lastHeavy > 100 && (S.dirty.map || S.dirty.history)) {
-    lastHeavy = now;
-    // Never both in one frame (each is the heavy part of a big map's
-    // frame); when both wait, they take turns.
-    const mapFirst = S.dirty.map && (!S.dirty.history || !lastWasMap);
-    if (mapFirst) { S.dirty.map = false; lastWasMap = true; const t = performance.now(); drawMap(); drawTimes.map.push(performance.now() - t); }
-    else if (S.dirty.history) { S.dirty.history = false; lastWasMap = false; const t = performance.now(); drawHistory(); drawTimes.history.push(performance.now() - t); }
+  const t0 = performance.now();
+  if (d.curve || d.latest) { d.curve = d.latest = false; drawCurve(); }
+  if (due) {
+    lastTick = now;
+    if (d.fitter) { d.fitter = false; drawFitter(); }
+    if (d.counts) {
+      d.counts = false;
+      setText($("counts"), S.rows.size + " curves");
+      $("counts").dataset.count = S.rows.size;
+    }
+    if (d.map || d.history) {
+      // Never both in one tick (each is the heavy part of a big map's
+      // frame); when both wait, they take turns.
+      const mapFirst = d.map && (!d.history || !lastWasMap);
+      const t = performance.now();
+      if (mapFirst) { d.map = false; lastWasMap = true; drawMap(); drawTimes.map.push(performance.now() - t); }
+      else { d.history = false; lastWasMap = false; drawHistory(); drawTimes.history.push(performance.now() - t); }
+      if (drawTimes.map.length > 2000) drawTimes.map.shift();
+      if (drawTimes.history.length > 2000) drawTimes.history.shift();
+    }
   }
   const dt = performance.now() - t0;
+  if (due) tickCost = tickCost === 0 ? dt : 0.8 * tickCost + 0.2 * dt;
   if (dt > 0.01) { frameTimes.push(dt); if (frameTimes.length > 2000) frameTimes.shift(); }
-  requestAnimationFrame(loop);
+  // What is left (drawn meanwhile, or the other of map and history) waits
+  // for the next tick: a timer, not a frame per vsync.
+  if (d.latest || d.fitter || d.counts || d.map || d.history) wakeIn(Math.max(0, lastTick + Math.max(TICK_MS, SHARE * tickCost) - now));
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
 window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
 connect();
-requestAnimationFrame(loop);
+wake();

@@ -10,10 +10,13 @@
 //   {"clickSel": "#config-apply"}
 //   {"fill": ["#config-token", "abc"]}
 //   {"shot": "/path/file.png", "full": true}
+//   {"trace": "start"} … {"trace": "stop"}      the main thread's long tasks and time per kind of work
+//   {"profile": "start"} … {"profile": "stop"}  the page's JavaScript self time per function
 //   {"quit": true}
 "use strict";
 const { chromium } = require("playwright-core");
 const readline = require("readline");
+const { startTrace, startProfile } = require("./cdp_trace");
 
 (async () => {
   const userDataDir = process.argv[2];
@@ -29,6 +32,7 @@ const readline = require("readline");
   const page = ctx.pages()[0] || (await ctx.newPage());
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
+  const stops = {};
   const say = (o) => process.stdout.write(JSON.stringify(o) + "\n");
   say({ ok: true, value: "ready" });
   const rl = readline.createInterface({ input: process.stdin });
@@ -47,6 +51,12 @@ const readline = require("readline");
       else if (c.clickSel) await page.click(c.clickSel);
       else if (c.fill) await page.fill(c.fill[0], c.fill[1]);
       else if (c.shot) await page.screenshot({ path: c.shot, fullPage: !!c.full });
+      else if (c.trace || c.profile) {
+        const kind = c.trace ? "trace" : "profile", what = c[kind];
+        if (what === "start") stops[kind] = await (kind === "trace" ? startTrace : startProfile)(await ctx.newCDPSession(page));
+        else if (stops[kind]) { value = await stops[kind](); delete stops[kind]; }
+        else throw new Error(kind + " stop without start");
+      }
       else if (c.quit) { say({ ok: true, value: errors }); break; }
       say({ ok: true, value, errors });
     } catch (e) {

@@ -32,6 +32,7 @@ const fs = require("fs");
 const os = require("os");
 const path = require("path");
 const { chromium } = require("playwright-core");
+const { startTrace, startProfile } = require("./cdp_trace");
 
 const args = process.argv.slice(2);
 const opt = (name, d) => { const i = args.indexOf(name); if (i < 0) return d; const v = args[i + 1]; args.splice(i, 2); return v; };
@@ -253,58 +254,19 @@ const REPORT = `(() => { const B = window.__bench; B.stop = true;
     await page.waitForFunction(() => window.afmView && document.querySelector("#conn").dataset.state === "connected");
     const cdp = await ctx.newCDPSession(page);
     if (THROTTLE > 1) await cdp.send("Emulation.setCPUThrottlingRate", { rate: THROTTLE });
-    if (PROFILE) { await cdp.send("Profiler.enable"); await cdp.send("Profiler.setSamplingInterval", { interval: 1000 }); await cdp.send("Profiler.start"); }
-    const events = [];
-    if (TRACE) {
-      cdp.on("Tracing.dataCollected", (d) => events.push(...d.value));
-      await cdp.send("Tracing.start", { traceConfig: { includedCategories: ["devtools.timeline", "disabled-by-default-devtools.timeline"] }, transferMode: "ReportEvents" });
-    }
+    const stopProfile = PROFILE ? await startProfile(cdp) : null;
+    const stopTrace = TRACE ? await startTrace(cdp) : null;
     await page.evaluate(OBSERVE);
     const cpu0 = chromiumCpuS();
     const ms = await finished;
     const cpu1 = chromiumCpuS(), cpuS = {};
     for (const k in cpu1) cpuS[k] = Math.round(10 * (cpu1[k] - (cpu0[k] || 0))) / 10;
-    if (TRACE) {
-      const ended = new Promise((r) => cdp.once("Tracing.tracingComplete", r));
-      await cdp.send("Tracing.end");
-      await ended;
-      // The renderer's main thread: the thread of the most FunctionCall events.
-      const threads = new Map();
-      for (const e of events) if (e.name === "FunctionCall") threads.set(e.pid + ":" + e.tid, (threads.get(e.pid + ":" + e.tid) || 0) + 1);
-      const main = [...threads].sort((a, b) => b[1] - a[1])[0][0];
-      const total = new Map();
-      for (const e of events) {
-        if (e.pid + ":" + e.tid !== main || e.ph !== "X" || !e.dur) continue;
-        const d = e.args && e.args.data, k = e.name === "FunctionCall" && d ? "FunctionCall " + (d.functionName || "?") + ":" + (d.lineNumber || 0) : e.name;
-        total.set(k, (total.get(k) || 0) + e.dur / 1000);
-      }
-      // What the long tasks (over 50 ms) were made of.
-      const mine = events.filter((e) => e.pid + ":" + e.tid === main && e.ph === "X" && e.dur).sort((a, b) => a.ts - b.ts);
-      const long = [];
-      for (const t of mine) {
-        if (t.name !== "RunTask" || t.dur < 50000) continue;
-        const parts = new Map();
-        for (const e of mine) {
-          if (e.ts < t.ts || e.ts >= t.ts + t.dur || e === t || e.name === "RunTask" || e.name.startsWith("V8.GC_")) continue;
-          const d = e.args && e.args.data, k = e.name === "FunctionCall" && d ? d.functionName : e.name;
-          parts.set(k, (parts.get(k) || 0) + e.dur / 1000);
-        }
-        long.push(Math.round(t.dur / 1000) + " ms: " + [...parts].sort((a, b) => b[1] - a[1]).slice(0, 4).map(([k, v]) => k + " " + Math.round(v)).join(", "));
-      }
-      console.log(JSON.stringify({ label: s.label, long_tasks: long.slice(0, 40) }));
-      console.log(JSON.stringify({ label: s.label, trace_ms: [...total].sort((a, b) => b[1] - a[1]).slice(0, 30).map(([k, v]) => k + " " + Math.round(v)) }));
+    if (stopTrace) {
+      const t = await stopTrace();
+      console.log(JSON.stringify({ label: s.label, long_tasks: t.long_tasks }));
+      console.log(JSON.stringify({ label: s.label, trace_ms: t.trace_ms }));
     }
-    if (PROFILE) {
-      const { profile } = await cdp.send("Profiler.stop");
-      const self = new Map(), dt = new Map();
-      profile.samples.forEach((id, i) => dt.set(id, (dt.get(id) || 0) + (profile.timeDeltas[i] || 0)));
-      for (const n of profile.nodes) {
-        const k = (n.callFrame.functionName || "(anonymous)") + " " + path.basename(n.callFrame.url || "") + ":" + n.callFrame.lineNumber;
-        self.set(k, (self.get(k) || 0) + (dt.get(n.id) || 0) / 1000);
-      }
-      const top = [...self].sort((a, b) => b[1] - a[1]).slice(0, 25).map(([k, v]) => k + " " + Math.round(v) + " ms");
-      console.log(JSON.stringify({ label: s.label, profile_self_ms: top }));
-    }
+    if (stopProfile) console.log(JSON.stringify({ label: s.label, profile_self_ms: await stopProfile() }));
     await page.waitForTimeout(1500); // the last frames drawn
     const r = await page.evaluate(REPORT);
     console.log(JSON.stringify(Object.assign({ label: s.label, side: SIDE, rate: RATE, burn: BURN, throttle: THROTTLE, streamed_s: ms / 1000, chromium_cpu_s: cpuS }, r, { errors: errors.splice(0) })));
