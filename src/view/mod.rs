@@ -96,7 +96,12 @@ pub(crate) fn fitter_of_alive_key(key: &str) -> Option<&str> {
 ///   view runs only on CPU time no ordinary thread wants, and a fitting
 ///   thread that wakes preempts it at once, so viewers add no latency to
 ///   fits. At the fitter's capacity the page gets next to nothing and
-///   falls behind (it says so, and catches up when the load falls).
+///   falls behind (it says so, and catches up when the load falls). The
+///   price of an idle class: a view thread that held a lock a fitter's
+///   thread then needed would keep it waiting until the view ran again.
+///   The view shares no lock with the fitting path; what it does share is
+///   zenoh's runtime (its queues, held for instants) and stderr (when it
+///   logs). A nice value avoids even that.
 /// - [`Priority::Nice`] (`0`–`19`): an ordinary nice value. At nice 10 a
 ///   thread gets about a ninth of a nice-0 one's share when both want a
 ///   core, so the page goes on at capacity, slower; but a fit that wakes
