@@ -235,10 +235,10 @@ pub async fn beside_fitter(
             };
             rt.block_on(async move {
                 match serve_beside(&endpoints, &prefix, http, foxglove_addr, allow_config).await {
-                    Ok(servers) => {
+                    Ok(foxglove) => {
                         let _ = ready.send(Ok(()));
                         // Serves as long as the process runs.
-                        let _servers = servers;
+                        let _foxglove = foxglove;
                         std::future::pending::<()>().await;
                     }
                     Err(e) => {
@@ -252,18 +252,15 @@ pub async fn beside_fitter(
         .context("the live view's thread ended before it served")?
 }
 
-/// What [`beside_fitter`] serves, kept alive by its thread.
-struct Beside {
-    _foxglove: Option<Foxglove>,
-}
-
+/// Starts what [`beside_fitter`] serves; the Foxglove server it returns
+/// serves as long as it is kept (the page serves on its own task).
 async fn serve_beside(
     endpoints: &[String],
     prefix: &str,
     http: Option<SocketAddr>,
     foxglove_addr: Option<SocketAddr>,
     allow_config: bool,
-) -> Result<Beside> {
+) -> Result<Option<Foxglove>> {
     let client = Arc::new(
         Client::connect(endpoints, prefix)
             .await
@@ -286,11 +283,8 @@ async fn serve_beside(
             }
         });
     }
-    let foxglove = match foxglove_addr {
+    Ok(match foxglove_addr {
         Some(addr) => Some(foxglove(client, prefix, addr).await?),
         None => None,
-    };
-    Ok(Beside {
-        _foxglove: foxglove,
     })
 }
