@@ -121,7 +121,7 @@ impl ConnState {
         let mut latest = None;
         if lv != self.latest_version {
             self.latest_version = lv;
-            latest = m.latest_json().map(|(text, _)| text);
+            latest = m.latest_json();
         }
         if m.event_version() != self.event_version {
             let evs: Vec<&crate::wire::EventMsg> =
@@ -269,14 +269,14 @@ mod tests {
         assert_eq!(f2["latest"], detail);
         assert_eq!(f1["latest"]["curve_id"], "b");
         // Shared: the second connection got the same text, not a new one.
-        let (t1, _) = m.latest_json().unwrap();
-        let (t2, _) = m.latest_json().unwrap();
+        let t1 = m.latest_json().unwrap();
+        let t2 = m.latest_json().unwrap();
         assert!(std::sync::Arc::ptr_eq(&t1, &t2));
         // A new latest curve: rebuilt, and sent once more to each.
         add(&mut m, "c");
         let f1 = frame(&mut c1, &m).unwrap();
         assert_eq!(f1["latest"]["curve_id"], "c");
-        assert!(!std::sync::Arc::ptr_eq(&t1, &m.latest_json().unwrap().0));
+        assert!(!std::sync::Arc::ptr_eq(&t1, &m.latest_json().unwrap()));
         let f1 = frame(&mut c1, &m);
         assert!(f1.is_none_or(|f| f.get("latest").is_none()));
     }

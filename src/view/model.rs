@@ -228,19 +228,19 @@ impl Model {
         (self.latest, self.latest_version)
     }
 
-    /// [`Model::detail`] of the latest curve as JSON text, and the version
-    /// of that change; built once per version and shared.
-    pub fn latest_json(&self) -> Option<(std::sync::Arc<str>, u64)> {
+    /// [`Model::detail`] of the latest curve as JSON text, built once per
+    /// change of the latest curve ([`Model::latest`]'s version) and shared.
+    pub fn latest_json(&self) -> Option<std::sync::Arc<str>> {
         let (no, v) = (self.latest?, self.latest_version);
         let mut cache = self.latest_json.borrow_mut();
         if let Some((cv, text)) = cache.as_ref() {
             if *cv == v {
-                return Some((std::sync::Arc::clone(text), v));
+                return Some(std::sync::Arc::clone(text));
             }
         }
         let text: std::sync::Arc<str> = self.detail(no)?.to_string().into();
         *cache = Some((v, std::sync::Arc::clone(&text)));
-        Some((text, v))
+        Some(text)
     }
 
     /// The record to change; its cached row is dropped (every change goes
