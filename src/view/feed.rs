@@ -4,16 +4,17 @@
 //!
 //! The fitter publishes with congestion control "block", so a subscriber
 //! that makes zenoh wait would slow the fitter down. The callbacks here
-//! only copy the payload into a bounded queue ([`FEED_QUEUE`] messages)
-//! and never wait: when it is full the message is dropped and counted
-//! (`messages_dropped`). One std thread decodes and writes the model,
-//! taking its lock once per batch.
+//! only copy the payload into a bounded lock-free queue ([`FEED_QUEUE`]
+//! messages, [`super::handoff`]) and never wait, lock or wake: when it is
+//! full the message is dropped and counted (`messages_dropped`). One std
+//! thread takes them from it, decodes them and writes the model, taking
+//! its lock once per batch.
 
+use super::handoff;
 use super::model::Model;
 use super::ViewError;
 use crate::daemon::client::Client;
 use crate::wire::{EventMsg, FitMsg, FittedCurveMsg};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::sample::SampleKind;
@@ -63,13 +64,12 @@ pub async fn start(
     prefix: &str,
     model: Arc<Mutex<Model>>,
 ) -> Result<Feed, ViewError> {
-    let (tx, rx) = sync_channel::<Input>(FEED_QUEUE);
-    let dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let (tx, rx) = handoff::queue::<Input>(FEED_QUEUE);
     {
-        let (model, dropped) = (Arc::clone(&model), Arc::clone(&dropped));
+        let model = Arc::clone(&model);
         std::thread::Builder::new()
             .name("afmfit-view-feed".into())
-            .spawn(move || feed_loop(rx, &model, &dropped))
+            .spawn(move || feed_loop(&rx, &model))
             .map_err(ViewError::Thread)?;
     }
     let session = client.session();
@@ -79,7 +79,7 @@ pub async fn start(
         (format!("{prefix}/*/fitted/*"), 1),
         (format!("{prefix}/**/events"), 2),
     ] {
-        let (tx, dropped) = (tx.clone(), Arc::clone(&dropped));
+        let tx = tx.clone();
         let sub = session
             .declare_subscriber(key)
             .callback(move |s| {
@@ -89,14 +89,14 @@ pub async fn start(
                     1 => Input::Fitted(bytes),
                     _ => Input::Event(bytes),
                 };
-                push(&tx, &dropped, input);
+                tx.push(input);
             })
             .await
             .map_err(zerr)?;
         subs.push(sub);
     }
     let alive = {
-        let (tx, dropped) = (tx.clone(), Arc::clone(&dropped));
+        let tx = tx.clone();
         session
             .liveliness()
             .declare_subscriber(format!("{prefix}/fitter/*/alive"))
@@ -105,7 +105,7 @@ pub async fn start(
                 let key = s.key_expr().as_str();
                 if let Some(id) = super::fitter_of_alive_key(key) {
                     let up = s.kind() == SampleKind::Put;
-                    push(&tx, &dropped, Input::Alive(id.to_string(), up));
+                    tx.push(Input::Alive(id.to_string(), up));
                 }
             })
             .await
@@ -119,20 +119,10 @@ pub async fn start(
     })
 }
 
-fn push(tx: &SyncSender<Input>, dropped: &std::sync::atomic::AtomicU64, input: Input) {
-    match tx.try_send(input) {
-        Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-        Err(TrySendError::Full(_)) => {
-            dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        }
-    }
-}
-
-/// Decodes what arrives and writes it into the model, a batch per lock.
-fn feed_loop(rx: Receiver<Input>, model: &Mutex<Model>, dropped: &std::sync::atomic::AtomicU64) {
-    while let Ok(first) = rx.recv() {
-        let mut batch = vec![first];
-        batch.extend(rx.try_iter().take(BATCH - 1));
+/// Decodes what arrives and writes it into the model, a batch per lock,
+/// until the subscribers are gone.
+fn feed_loop(rx: &handoff::Receiver<Input>, model: &Mutex<Model>) {
+    while let Some(batch) = rx.next_batch(BATCH) {
         // Decode outside the lock.
         enum Decoded {
             Fit(Box<FitMsg>),
@@ -157,7 +147,7 @@ fn feed_loop(rx: Receiver<Input>, model: &Mutex<Model>, dropped: &std::sync::ato
             })
             .collect();
         let mut m = lock(model);
-        m.stats.messages_dropped = dropped.load(std::sync::atomic::Ordering::Relaxed);
+        m.stats.messages_dropped = rx.dropped();
         for d in decoded {
             m.stats.messages_received += 1;
             match d {

@@ -32,6 +32,7 @@
 //! (`clients_dropped`). `GET /stats` on the same address returns the
 //! counters as JSON.
 
+use super::handoff;
 use super::server::loopback_host;
 use super::ViewError;
 use crate::daemon::client::Client;
@@ -48,7 +49,6 @@ use serde_json::{json, Value};
 use std::collections::{BTreeSet, HashMap};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::sample::SampleKind;
@@ -317,7 +317,7 @@ impl Foxglove {
             loopback: addr.ip().is_loopback(),
             opts,
         });
-        let (tx, rx) = sync_channel::<Input>(FEED_QUEUE);
+        let (tx, rx) = handoff::queue::<Input>(FEED_QUEUE);
         {
             let hub = Arc::clone(&hub);
             std::thread::Builder::new()
@@ -411,15 +411,17 @@ impl Foxglove {
     }
 }
 
-fn push(tx: &SyncSender<Input>, hub: &Hub, input: Input) {
-    if let Err(TrySendError::Full(_)) = tx.try_send(input) {
+fn push(tx: &handoff::Sender<Input>, hub: &Hub, input: Input) {
+    if !tx.push(input) {
         hub.counters.messages_dropped.fetch_add(1, Relaxed);
     }
 }
 
-fn fan_out_loop(rx: &Receiver<Input>, hub: &Hub) {
-    while let Ok(m) = rx.recv() {
-        hub.fan_out(m);
+fn fan_out_loop(rx: &handoff::Receiver<Input>, hub: &Hub) {
+    while let Some(batch) = rx.next_batch(512) {
+        for m in batch {
+            hub.fan_out(m);
+        }
     }
 }
 
@@ -429,7 +431,7 @@ async fn poll_status(
     client: Arc<Client>,
     prefix: String,
     alive: Arc<Mutex<BTreeSet<String>>>,
-    tx: SyncSender<Input>,
+    tx: handoff::Sender<Input>,
     hub: Arc<Hub>,
 ) {
     let mut tick = tokio::time::interval(Duration::from_secs(1));

@@ -15,7 +15,8 @@
 //! - [`conn`]: one browser connection's frames and their coalescing;
 //! - [`server`]: the routes, the embedded page and the security checks;
 //! - [`foxglove`]: the same live topics over the Foxglove WebSocket
-//!   protocol, for the Foxglove app.
+//!   protocol, for the Foxglove app;
+//! - [`handoff`]: the lock-free queue from zenoh's threads to the view's.
 //!
 //! The fitter is never made to wait: zenoh's callbacks only enqueue (and
 //! drop, counted, when the queue is full), and browsers read from the
@@ -27,6 +28,7 @@
 pub mod conn;
 pub mod feed;
 pub mod foxglove;
+pub mod handoff;
 pub mod model;
 pub mod offline;
 pub mod server;
@@ -99,9 +101,12 @@ pub(crate) fn fitter_of_alive_key(key: &str) -> Option<&str> {
 ///   falls behind (it says so, and catches up when the load falls). The
 ///   price of an idle class: a view thread that held a lock a fitter's
 ///   thread then needed would keep it waiting until the view ran again.
-///   The view shares no lock with the fitting path; what it does share is
-///   zenoh's runtime (its queues, held for instants) and stderr (when it
-///   logs). A nice value avoids even that.
+///   So nothing crosses from zenoh's threads to the view's through a lock:
+///   messages go through a lock-free queue the view polls ([`handoff`]).
+///   What is still shared is
+///   zenoh's runtime (its queues, held for instants, when the view asks a
+///   fitter its status once a second) and stderr (when it logs). A nice
+///   value avoids even that.
 /// - [`Priority::Nice`] (`0`–`19`): an ordinary nice value. At nice 10 a
 ///   thread gets about a ninth of a nice-0 one's share when both want a
 ///   core, so the page goes on at capacity, slower; but a fit that wakes
