@@ -40,7 +40,8 @@
 # Slow drifts of a shared machine (steal, the host's other guests) then
 # fall on both phases alike. Use VIEWERS=20 and MS under the view's stall
 # timeout (5 s), e.g. INTERLEAVE=3000 VIEWERS=20 scripts/bench_view.sh 240;
-# KEEP=DIR keeps the fits and the phases there.
+# KEEP=DIR keeps the fits and the phases there. LOG=none runs the fitter
+# without its MCAP log (to tell the log's share of the tail).
 #
 # BIN=DIR uses the binaries in DIR (e.g. target/debug for a quick try)
 # instead of building the release ones; RATES="500 2000" and
@@ -83,7 +84,9 @@ for rate in $rates; do
         logs="$work/logs-$rate-$n"
         extra=(--http "127.0.0.1:$hport")
         [[ "$kind" == foxglove ]] && extra+=(--foxglove "127.0.0.1:$fport")
-        "$BIN/afmfit" serve --listen "tcp/127.0.0.1:$port" --log-dir "$logs" "${extra[@]}" \
+        logging=(--log-dir "$logs")
+        [[ "${LOG:-}" == none ]] && logging=(--no-log)
+        "$BIN/afmfit" serve --listen "tcp/127.0.0.1:$port" "${logging[@]}" "${extra[@]}" \
             >"$work/serve.out" 2>"$work/serve.err" &
         spid=$!; pids+=("$spid")
         for _ in $(seq 100); do get "http://127.0.0.1:$hport/api/stats" >/dev/null 2>&1 && break; sleep 0.1; done
