@@ -3,11 +3,15 @@
 //!
 //! Coalescing: a connection is never sent one message per fit. Every
 //! [`FRAME_INTERVAL`] its ticker looks at the [`Model`] once and, if
-//! anything changed, builds one frame with the latest curve in full, the
-//! rows of every curve changed since the last frame (each once, however
-//! often it changed), new events and, at most once a second, the fitters'
-//! status. So a browser gets at most 20 frames a second whatever the curve
-//! rate.
+//! anything changed, builds one frame with the rows of every curve changed
+//! since the last frame (each once, however often it changed), new events,
+//! the latest curve in full when it changed (at most every
+//! [`LATEST_INTERVAL`]) and, at most once a second, the fitters' status.
+//! So a browser gets at most 20 frames a second whatever the curve rate,
+//! and the latest curve's plot at most 5 times a second: it was half of
+//! every frame's bytes at 500 curves/s, and nobody reads a curve plot
+//! that changes 20 times a second (the map and the history take every
+//! curve's row in every frame).
 //!
 //! Back pressure: frames go to the socket writer through a queue of
 //! [`QUEUE_FRAMES`], and the page acknowledges each frame it has applied
@@ -37,6 +41,8 @@ pub const MAX_UNACKED: u32 = 8;
 pub const MAX_ROWS_PER_FRAME: usize = 2048;
 /// Fitter status sent at most this often.
 const STATUS_INTERVAL: Duration = Duration::from_millis(1000);
+/// The latest curve's detail sent at most this often: 5 times a second.
+pub const LATEST_INTERVAL: Duration = Duration::from_millis(200);
 
 /// What one connection has been sent.
 #[derive(Debug, Default)]
@@ -50,6 +56,7 @@ pub struct ConnState {
     event_version: u64,
     maps_sent: usize,
     since_status: Duration,
+    since_latest: Duration,
     hello_sent: bool,
 }
 
@@ -59,6 +66,7 @@ impl ConnState {
     pub fn new() -> Self {
         ConnState {
             since_status: STATUS_INTERVAL,
+            since_latest: LATEST_INTERVAL,
             ..ConnState::default()
         }
     }
@@ -67,6 +75,7 @@ impl ConnState {
     /// `elapsed` is the time since the previous call.
     pub fn frame(&mut self, m: &Model, elapsed: Duration) -> Option<Frame> {
         self.since_status += elapsed;
+        self.since_latest += elapsed;
         let mut frame = serde_json::Map::new();
         if !self.hello_sent {
             self.hello_sent = true;
@@ -119,8 +128,9 @@ impl ConnState {
 
         let (_, lv) = m.latest();
         let mut latest = None;
-        if lv != self.latest_version {
+        if lv != self.latest_version && self.since_latest >= LATEST_INTERVAL {
             self.latest_version = lv;
+            self.since_latest = Duration::ZERO;
             latest = m.latest_json();
         }
         if m.event_version() != self.event_version {
@@ -226,9 +236,45 @@ mod tests {
     }
 
     /// The frame as the page parses it.
+    /// (Each call as if the latest curve's interval had passed.)
     fn frame(c: &mut ConnState, m: &Model) -> Option<Value> {
-        c.frame(m, FRAME_INTERVAL)
+        c.frame(m, LATEST_INTERVAL)
             .map(|f| serde_json::from_str(&f.to_json()).unwrap())
+    }
+
+    #[test]
+    fn the_latest_curve_goes_at_most_every_latest_interval_and_its_last_change_always() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        add(&mut m, "a");
+        let mut c = ConnState::new();
+        let mut sent = Vec::new();
+        // A new curve before every frame (20 frames a second): the rows go
+        // in every frame, the latest curve in every fourth.
+        for i in 0..12 {
+            add(&mut m, &format!("c{i}"));
+            let f: Value =
+                serde_json::from_str(&c.frame(&m, FRAME_INTERVAL).unwrap().to_json()).unwrap();
+            assert!(rows(&f) >= 1, "frame {i} without its row");
+            if let Some(l) = f.get("latest") {
+                sent.push(l["curve_id"].as_str().unwrap().to_string());
+            }
+        }
+        assert_eq!(
+            sent,
+            ["c0", "c4", "c8"],
+            "the first frame's, then every 200 ms"
+        );
+        // Nothing new: the last change still arrives, within the interval.
+        let mut last = None;
+        for _ in 0..4 {
+            if let Some(f) = c.frame(&m, FRAME_INTERVAL) {
+                let f: Value = serde_json::from_str(&f.to_json()).unwrap();
+                if let Some(l) = f.get("latest") {
+                    last = Some(l["curve_id"].as_str().unwrap().to_string());
+                }
+            }
+        }
+        assert_eq!(last.as_deref(), Some("c11"));
     }
 
     #[test]
