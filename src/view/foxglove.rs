@@ -22,7 +22,7 @@
 //! the same loopback rules and the same bounded queues:
 //!
 //! ```text
-//! zenoh callbacks ──try_send──▶ [FEED_QUEUE] ──▶ fan-out thread ──try_send──▶ [client_queue] per client ──▶ WebSocket
+//! zenoh callbacks ──push (lock-free)──▶ [FEED_QUEUE] ──▶ fan-out thread ──try_send──▶ [client_queue] per client ──▶ WebSocket
 //! ```
 //!
 //! Nothing waits for a client: the callbacks only enqueue (a full queue
@@ -349,9 +349,11 @@ impl Foxglove {
                 .map_err(zerr)?;
             subs.push(sub);
         }
-        let alive = Arc::new(Mutex::new(BTreeSet::<String>::new()));
+        // Fitters coming and going, for the status poll, which keeps the
+        // set: through the handoff, so that zenoh's thread locks nothing
+        // the view's holds.
+        let (alive_tx, alive) = handoff::queue::<(String, bool)>(1024);
         {
-            let alive = Arc::clone(&alive);
             let sub = session
                 .liveliness()
                 .declare_subscriber(format!("{prefix}/fitter/*/alive"))
@@ -359,12 +361,7 @@ impl Foxglove {
                 .callback(move |s| {
                     let key = s.key_expr().as_str();
                     if let Some(id) = super::fitter_of_alive_key(key) {
-                        let mut a = lock(&alive);
-                        if s.kind() == SampleKind::Put {
-                            a.insert(id.to_string());
-                        } else {
-                            a.remove(id);
-                        }
+                        alive_tx.push((id.to_string(), s.kind() == SampleKind::Put));
                     }
                 })
                 .await
@@ -430,16 +427,23 @@ fn fan_out_loop(rx: &handoff::Receiver<Input>, hub: &Hub) {
 async fn poll_status(
     client: Arc<Client>,
     prefix: String,
-    alive: Arc<Mutex<BTreeSet<String>>>,
+    alive: handoff::Receiver<(String, bool)>,
     tx: handoff::Sender<Input>,
     hub: Arc<Hub>,
 ) {
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut live = BTreeSet::<String>::new();
     loop {
         tick.tick().await;
-        let ids: Vec<String> = lock(&alive).iter().cloned().collect();
-        for id in ids {
+        for (id, up) in alive.try_batch(usize::MAX) {
+            if up {
+                live.insert(id);
+            } else {
+                live.remove(&id);
+            }
+        }
+        for id in live.clone() {
             match tokio::time::timeout(Duration::from_secs(3), client.status(&id)).await {
                 Ok(Ok(s)) => {
                     let Ok(payload) = serde_json::to_vec(&s) else {

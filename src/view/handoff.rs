@@ -25,6 +25,7 @@
 //! assert!(!tx.push(3), "full: dropped");
 //! assert_eq!(tx.dropped(), 1);
 //! assert_eq!(rx.next_batch(10), Some(vec![1, 2]));
+//! assert!(rx.try_batch(10).is_empty(), "nothing waiting: no wait either");
 //! drop(tx);
 //! assert_eq!(rx.next_batch(10), None, "every sender gone, nothing left");
 //! ```
@@ -98,31 +99,27 @@ impl<T> Sender<T> {
 }
 
 impl<T> Receiver<T> {
+    /// Up to `max` messages waiting now, in order; empty when none is.
+    pub fn try_batch(&self, max: usize) -> Vec<T> {
+        std::iter::from_fn(|| self.shared.queue.pop())
+            .take(max.max(1))
+            .collect()
+    }
+
     /// Up to `max` messages, in order, waiting (polling every [`POLL`]) for
     /// at least one; `None` once every [`Sender`] is gone and the queue is
     /// empty.
     pub fn next_batch(&self, max: usize) -> Option<Vec<T>> {
         loop {
-            let mut batch = Vec::new();
-            while batch.len() < max.max(1) {
-                match self.shared.queue.pop() {
-                    Some(v) => batch.push(v),
-                    None => break,
-                }
-            }
+            // Counted before the queue is read: no sender left then means
+            // nothing can be pushed after, so an empty queue is the end.
+            let senders_gone = Arc::strong_count(&self.shared) == 1;
+            let batch = self.try_batch(max);
             if !batch.is_empty() {
                 return Some(batch);
             }
-            // No sender left: what one pushed before it went is taken
-            // first (nothing can be pushed after this count is seen).
-            if Arc::strong_count(&self.shared) == 1 {
-                return self.shared.queue.pop().map(|v| {
-                    let mut batch = vec![v];
-                    batch.extend(
-                        std::iter::from_fn(|| self.shared.queue.pop()).take(max.max(1) - 1),
-                    );
-                    batch
-                });
+            if senders_gone {
+                return None;
             }
             std::thread::sleep(POLL);
         }
