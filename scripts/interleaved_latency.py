@@ -21,6 +21,7 @@ resampled, so slow drifts of the machine are carried along).
 
     interleaved_latency.py FITS.jsonl VIEWERS.json [SETTLE_MS]
 """
+import bisect
 import json
 import random
 import sys
@@ -48,8 +49,8 @@ def main():
         if f.get("stage") != "final" or not f.get("replay_sent_ns") or f.get("status") == "shed":
             continue
         sent = f["replay_sent_ns"]
-        i = max((k for k, t in enumerate(starts) if t <= sent), default=None)
-        if i is None:
+        i = bisect.bisect_right(starts, sent) - 1
+        if i < 0:
             continue
         last_sent = max(last_sent, sent)
         first_sent = sent if first_sent is None else min(first_sent, sent)
@@ -87,16 +88,21 @@ def main():
             "inside_p99_ms": round(pct(inside, 0.99), 3),
         }
     r, p = out["reading"], out["paused"]
-    out["p99_ratio"] = round(r["p99_ms"] / p["p99_ms"], 3)
-    out["inside_p99_ratio"] = round(r["inside_p99_ms"] / p["inside_p99_ms"], 3)
-    out["p50_ratio"] = round(r["p50_ms"] / p["p50_ms"], 3)
-    out["fitted_per_s_ratio"] = round(r["curves_fitted_per_s"] / p["curves_fitted_per_s"], 3)
+
+    def ratio(key):
+        a, b = r[key], p[key]
+        return round(a / b, 3) if b and b == b and a == a else None
+
+    out["p99_ratio"] = ratio("p99_ms")
+    out["inside_p99_ratio"] = ratio("inside_p99_ms")
+    out["p50_ratio"] = ratio("p50_ms")
+    out["fitted_per_s_ratio"] = ratio("curves_fitted_per_s")
     # Bootstrap over windows: resample each phase's windows with
     # replacement, recompute the pooled p99 ratio.
     rng = random.Random(1)
     wr = [w for w in windows if w[0]]
     wp = [w for w in windows if not w[0]]
-    if wr and wp:
+    if any(w[1] for w in wr) and any(w[1] for w in wp):
         for k, key in ((1, "p99_ratio_95"), (2, "inside_p99_ratio_95")):
             ratios = []
             for _ in range(300):
