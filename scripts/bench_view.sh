@@ -182,7 +182,7 @@ for r in rows:
         srv = f"skipped {s.get('messages_skipped')}, dropped clients {s.get('clients_dropped')}, feed dropped {s.get('messages_dropped')}"
     else:
         st = s.get("stats", {})
-        srv = f"viewers dropped {st.get('viewers_dropped')}, feed dropped {st.get('messages_dropped')}, frames sent {st.get('frames_sent')}"
+        srv = f"viewers dropped {st.get('viewers_dropped')}, feed dropped {st.get('messages_dropped')}, frames sent {st.get('frames_sent')} (shared {st.get('frames_shared')})"
     print(" | ".join(str(x) for x in [
         r["rate"], r["n"], f"{rep.get('curves_per_s', float('nan')):.0f}", f"{(sent - shed) / send_s:.0f}",
         f"{lat.get('p50_ms', float('nan')):.2f}", f"{lat.get('p99_ms', float('nan')):.2f}", shed,

@@ -13,6 +13,14 @@
 //! that changes 20 times a second (the map and the history take every
 //! curve's row in every frame).
 //!
+//! Lockstep: every connection's ticks fall on the same instants (multiples
+//! of [`FRAME_INTERVAL`] from the server's start, numbered), and what goes
+//! in a frame depends only on the tick's number, the model and what the
+//! connection was sent. So connections that are up to date get the same
+//! frame, built and serialised once per tick ([`SharedFrames`]) and sent
+//! to each as the same bytes; and the view's thread wakes once per tick
+//! for all of them, not once per connection at scattered instants.
+//!
 //! Back pressure: frames go to the socket writer through a queue of
 //! [`QUEUE_FRAMES`], and the page acknowledges each frame it has applied
 //! (a text message `ack`). When the queue is full, or [`MAX_UNACKED`]
@@ -23,6 +31,7 @@
 //! waits for a browser: the feed only writes the model.
 
 use super::model::Model;
+use axum::extract::ws::Utf8Bytes;
 use serde_json::{json, Value};
 use std::time::Duration;
 
@@ -39,13 +48,18 @@ pub const MAX_UNACKED: u32 = 8;
 /// fell further behind (a 256 × 256 map at 2,000 curves/s: frame p95
 /// 83 ms).
 pub const MAX_ROWS_PER_FRAME: usize = 2048;
-/// Fitter status sent at most this often.
-const STATUS_INTERVAL: Duration = Duration::from_millis(1000);
-/// The latest curve's detail sent at most this often: 5 times a second.
+/// Fitter status sent at most this often: once a second, in ticks of
+/// [`FRAME_INTERVAL`].
+pub const STATUS_TICKS: u64 = 20;
+/// The latest curve's detail sent at most every this many ticks of
+/// [`FRAME_INTERVAL`]: 5 times a second.
+pub const LATEST_TICKS: u64 = 4;
+/// [`LATEST_TICKS`] as a time.
 pub const LATEST_INTERVAL: Duration = Duration::from_millis(200);
+const _: () = assert!(LATEST_INTERVAL.as_millis() == FRAME_INTERVAL.as_millis() * 4);
 
 /// What one connection has been sent.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct ConnState {
     /// Change-log version its rows reach.
     cursor: u64,
@@ -55,27 +69,91 @@ pub struct ConnState {
     latest_version: u64,
     event_version: u64,
     maps_sent: usize,
-    since_status: Duration,
-    since_latest: Duration,
+    /// First tick at which the status, and the latest curve, may go again.
+    status_tick: u64,
+    latest_tick: u64,
     hello_sent: bool,
+}
+
+/// The first multiple of `every` after `tick`: the next tick on which
+/// every connection's status (or latest curve) falls due together.
+fn next_multiple(tick: u64, every: u64) -> u64 {
+    (tick / every + 1) * every
+}
+
+/// What the model was when a frame was built: with the tick and the
+/// connection's state before, it decides the frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Stamp {
+    tick: u64,
+    version: u64,
+    latest_version: u64,
+    event_version: u64,
+    maps: usize,
+}
+
+/// The frames built in the current tick, with the connection state each
+/// was built from and left behind: a connection in the same state gets the
+/// same frame's text (shared bytes) instead of building its own.
+#[derive(Debug, Default)]
+pub struct SharedFrames {
+    built: Vec<(Stamp, ConnState, ConnState, Option<Utf8Bytes>)>,
+    /// Frames taken from `built` rather than built (the view's
+    /// `frames_shared` counter).
+    pub reused: u64,
 }
 
 impl ConnState {
     /// A new connection: its first frame starts a snapshot of everything
     /// held.
     pub fn new() -> Self {
-        ConnState {
-            since_status: STATUS_INTERVAL,
-            since_latest: LATEST_INTERVAL,
-            ..ConnState::default()
-        }
+        ConnState::default()
     }
 
-    /// The next frame, or `None` when nothing changed since the last one.
-    /// `elapsed` is the time since the previous call.
-    pub fn frame(&mut self, m: &Model, elapsed: Duration) -> Option<Frame> {
-        self.since_status += elapsed;
-        self.since_latest += elapsed;
+    /// The frame for tick number `tick` (ticks are [`FRAME_INTERVAL`]
+    /// apart, numbered alike for every connection) as the text sent, or
+    /// `None` when nothing changed since the last one. A connection in
+    /// the state another was in this tick gets that one's frame from
+    /// `shared` (the same bytes) and is left in the same state.
+    pub fn next_frame(
+        &mut self,
+        m: &Model,
+        tick: u64,
+        shared: &mut SharedFrames,
+    ) -> Option<Utf8Bytes> {
+        let stamp = Stamp {
+            tick,
+            version: m.version(),
+            latest_version: m.latest().1,
+            event_version: m.event_version(),
+            maps: m.maps().len(),
+        };
+        // Only this tick's frames are kept; a snapshot's frames are the
+        // connection's own (the first frame says hello, and a snapshot's
+        // rows start where that connection's last frame stopped).
+        shared.built.retain(|(s, ..)| s.tick == tick);
+        if let Some((_, _, after, text)) = shared
+            .built
+            .iter()
+            .find(|(s, before, ..)| *s == stamp && before == self)
+        {
+            *self = after.clone();
+            shared.reused += u64::from(text.is_some());
+            return text.clone();
+        }
+        let before = self.clone();
+        let text = self.frame(m, tick).map(|f| Utf8Bytes::from(f.to_json()));
+        if before.hello_sent && before.snapshot.is_none() && self.snapshot.is_none() {
+            shared
+                .built
+                .push((stamp, before, self.clone(), text.clone()));
+        }
+        text
+    }
+
+    /// The next frame, or `None` when nothing changed since the last one,
+    /// at tick number `tick`.
+    pub fn frame(&mut self, m: &Model, tick: u64) -> Option<Frame> {
         let mut frame = serde_json::Map::new();
         if !self.hello_sent {
             self.hello_sent = true;
@@ -128,9 +206,9 @@ impl ConnState {
 
         let (_, lv) = m.latest();
         let mut latest = None;
-        if lv != self.latest_version && self.since_latest >= LATEST_INTERVAL {
+        if lv != self.latest_version && tick >= self.latest_tick {
             self.latest_version = lv;
-            self.since_latest = Duration::ZERO;
+            self.latest_tick = next_multiple(tick, LATEST_TICKS);
             latest = m.latest_json();
         }
         if m.event_version() != self.event_version {
@@ -141,8 +219,8 @@ impl ConnState {
         }
         // Fitters, counters and progress: once a second (small; it also
         // tells the page the view is alive when nothing else moves).
-        if self.since_status >= STATUS_INTERVAL {
-            self.since_status = Duration::ZERO;
+        if tick >= self.status_tick {
+            self.status_tick = next_multiple(tick, STATUS_TICKS);
             frame.insert("fitters".into(), json!(m.fitters()));
             frame.insert("stats".into(), json!(m.stats));
             frame.insert("feed_error".into(), json!(m.feed_error));
@@ -236,9 +314,10 @@ mod tests {
     }
 
     /// The frame as the page parses it.
-    /// (Each call as if the latest curve's interval had passed.)
+    /// (Each call at the tick the latest curve is due again.)
     fn frame(c: &mut ConnState, m: &Model) -> Option<Value> {
-        c.frame(m, LATEST_INTERVAL)
+        let tick = c.latest_tick;
+        c.frame(m, tick)
             .map(|f| serde_json::from_str(&f.to_json()).unwrap())
     }
 
@@ -252,8 +331,7 @@ mod tests {
         // in every frame, the latest curve in every fourth.
         for i in 0..12 {
             add(&mut m, &format!("c{i}"));
-            let f: Value =
-                serde_json::from_str(&c.frame(&m, FRAME_INTERVAL).unwrap().to_json()).unwrap();
+            let f: Value = serde_json::from_str(&c.frame(&m, i).unwrap().to_json()).unwrap();
             assert!(rows(&f) >= 1, "frame {i} without its row");
             if let Some(l) = f.get("latest") {
                 sent.push(l["curve_id"].as_str().unwrap().to_string());
@@ -266,8 +344,8 @@ mod tests {
         );
         // Nothing new: the last change still arrives, within the interval.
         let mut last = None;
-        for _ in 0..4 {
-            if let Some(f) = c.frame(&m, FRAME_INTERVAL) {
+        for tick in 12..16 {
+            if let Some(f) = c.frame(&m, tick) {
                 let f: Value = serde_json::from_str(&f.to_json()).unwrap();
                 if let Some(l) = f.get("latest") {
                     last = Some(l["curve_id"].as_str().unwrap().to_string());
@@ -332,10 +410,7 @@ mod tests {
         let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
         add(&mut m, "a");
         let (mut c1, mut c2) = (ConnState::new(), ConnState::new());
-        let (f1, f2) = (
-            c1.frame(&m, FRAME_INTERVAL).unwrap(),
-            c2.frame(&m, FRAME_INTERVAL).unwrap(),
-        );
+        let (f1, f2) = (c1.frame(&m, 0).unwrap(), c2.frame(&m, 0).unwrap());
         assert!(
             std::sync::Arc::ptr_eq(&f1.rows[0], &f2.rows[0]),
             "shared, not rebuilt"
@@ -364,11 +439,79 @@ mod tests {
         };
         fit.result.E_Pa = Some(1234.5);
         m.add_fit(fit);
-        let f1b = c1.frame(&m, FRAME_INTERVAL).unwrap();
+        let f1b = c1.frame(&m, 1).unwrap();
         assert!(!std::sync::Arc::ptr_eq(&f1.rows[0], &f1b.rows[0]));
         let v: Value = serde_json::from_str(&f1b.to_json()).unwrap();
         assert_eq!(v["rows"][0]["fits"]["hertz_para"]["E_Pa"], 1234.5);
         assert_eq!(v["rows"][0]["grid"], serde_json::json!([3, 4]));
         assert_eq!(*f1b.rows[0], m.row(m.curve(0).unwrap()).to_string());
+    }
+
+    #[test]
+    fn connections_in_step_share_one_frame_and_one_behind_catches_up() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        add(&mut m, "a");
+        let mut shared = SharedFrames::default();
+        let mut conns: Vec<ConnState> = (0..3).map(|_| ConnState::new()).collect();
+        // Tick 0: each connection's first frame (its snapshot) is its own.
+        for c in &mut conns {
+            assert!(c.next_frame(&m, 0, &mut shared).is_some());
+        }
+        assert_eq!(shared.reused, 0);
+        // Tick 1: one new curve; the three get the same bytes, built once.
+        add(&mut m, "b");
+        let texts: Vec<Utf8Bytes> = conns
+            .iter_mut()
+            .map(|c| c.next_frame(&m, 1, &mut shared).unwrap())
+            .collect();
+        assert_eq!(shared.reused, 2);
+        assert!(texts.iter().all(|t| t.as_ptr() == texts[0].as_ptr()));
+        let v: Value = serde_json::from_str(&texts[0]).unwrap();
+        assert_eq!(rows(&v), 1);
+        assert!(
+            v.get("latest").is_none(),
+            "the latest curve is due at tick 4"
+        );
+        // Tick 2: connection 2 is stalled (skips the tick) while "c" arrives.
+        add(&mut m, "c");
+        for c in &mut conns[..2] {
+            let t = c.next_frame(&m, 2, &mut shared).unwrap();
+            assert_eq!(rows(&serde_json::from_str(&t).unwrap()), 1);
+        }
+        // Tick 3: "d"; the two in step share a frame with one row, the one
+        // behind builds its own with both rows it missed; then all three
+        // are in step again.
+        add(&mut m, "d");
+        let reused = shared.reused;
+        let a = conns[0].next_frame(&m, 3, &mut shared).unwrap();
+        let b = conns[1].next_frame(&m, 3, &mut shared).unwrap();
+        let behind = conns[2].next_frame(&m, 3, &mut shared).unwrap();
+        assert_eq!(shared.reused, reused + 1);
+        assert_eq!(a.as_ptr(), b.as_ptr());
+        assert_ne!(a.as_ptr(), behind.as_ptr());
+        assert_eq!(rows(&serde_json::from_str(&a).unwrap()), 1);
+        assert_eq!(rows(&serde_json::from_str(&behind).unwrap()), 2);
+        assert_eq!(conns[0], conns[2], "in step again");
+        // Tick 4: the latest curve falls due for all three at once.
+        let texts: Vec<Utf8Bytes> = conns
+            .iter_mut()
+            .map(|c| c.next_frame(&m, 4, &mut shared).unwrap())
+            .collect();
+        assert!(texts.iter().all(|t| t.as_ptr() == texts[0].as_ptr()));
+        let v: Value = serde_json::from_str(&texts[0]).unwrap();
+        assert_eq!((v["latest"]["curve_id"].as_str(), rows(&v)), (Some("d"), 0));
+        // Nothing changes until the status falls due, at tick 20 for all.
+        for tick in 5..20 {
+            for c in &mut conns {
+                assert!(c.next_frame(&m, tick, &mut shared).is_none());
+            }
+        }
+        let texts: Vec<Value> = conns
+            .iter_mut()
+            .map(|c| serde_json::from_str(&c.next_frame(&m, 20, &mut shared).unwrap()).unwrap())
+            .collect();
+        assert!(texts
+            .iter()
+            .all(|t| t.get("stats").is_some() && rows(t) == 0));
     }
 }

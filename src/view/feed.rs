@@ -46,9 +46,9 @@ impl Drop for Feed {
     }
 }
 
-/// Locks the model; a poisoned lock (a panic elsewhere) still holds a
-/// usable model.
-pub(crate) fn lock(model: &Mutex<Model>) -> std::sync::MutexGuard<'_, Model> {
+/// Locks the model (or the view's other shared state); a poisoned lock (a
+/// panic elsewhere) still holds a usable value.
+pub(crate) fn lock<T>(model: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     model.lock().unwrap_or_else(|e| e.into_inner())
 }
 

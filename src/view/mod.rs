@@ -242,6 +242,8 @@ impl View {
                 token,
                 stall_timeout: opts.stall_timeout,
                 loopback: opts.http.ip().is_loopback(),
+                epoch: std::time::Instant::now(),
+                frames: Arc::default(),
             },
             _feed: None,
         })

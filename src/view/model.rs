@@ -126,6 +126,9 @@ pub struct ViewStats {
     pub viewers_dropped: u64,
     /// Frames sent to browsers.
     pub frames_sent: u64,
+    /// Of them, frames built for another connection in the same tick and
+    /// state and sent as the same bytes.
+    pub frames_shared: u64,
     /// Curves forgotten to stay within the memory bound.
     pub curves_forgotten: u64,
 }

@@ -18,12 +18,12 @@
 //! pipeline needs both the `--allow-config` start flag and the token the
 //! view printed at start; anything else is refused with the reason.
 
-use super::conn::{ConnState, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
+use super::conn::{ConnState, SharedFrames, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
 use super::feed::lock;
 use super::model::Model;
 use super::ViewError;
 use crate::daemon::client::Client;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::middleware::Next;
@@ -56,6 +56,11 @@ pub struct AppState {
     pub stall_timeout: Duration,
     /// The server listens on a loopback address.
     pub loopback: bool,
+    /// Tick 0 of every connection's frame ticker: ticks fall on the same
+    /// instants for all of them ([`super::conn`], "Lockstep").
+    pub epoch: Instant,
+    /// This tick's frames, shared by connections in step.
+    pub frames: Arc<Mutex<SharedFrames>>,
 }
 
 /// The routes.
@@ -297,13 +302,29 @@ async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUp
     upgrade.on_upgrade(move |socket| connection(st, socket))
 }
 
+/// A ticker for one connection whose ticks fall on the multiples of
+/// [`FRAME_INTERVAL`] after `epoch`, as every other connection's do, and
+/// the number of a tick at instant `at`.
+fn frame_ticker(epoch: Instant) -> (tokio::time::Interval, impl Fn(tokio::time::Instant) -> u64) {
+    let period = FRAME_INTERVAL.as_nanos().max(1);
+    let next = epoch.elapsed().as_nanos() / period + 1;
+    let start = epoch + FRAME_INTERVAL * u32::try_from(next).unwrap_or(u32::MAX);
+    let mut tick = tokio::time::interval_at(start.into(), FRAME_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let number = move |at: tokio::time::Instant| {
+        let since = at.into_std().saturating_duration_since(epoch).as_nanos();
+        u64::try_from((since + period / 2) / period).unwrap_or(u64::MAX)
+    };
+    (tick, number)
+}
+
 /// One browser: a ticker builds frames into a queue of [`QUEUE_FRAMES`],
 /// a writer task sends them, the page acknowledges each; a full queue or
 /// [`MAX_UNACKED`] frames unacknowledged for `stall_timeout` closes the
 /// connection (counted), so a stalled browser costs a few frames.
 async fn connection(st: AppState, socket: WebSocket) {
     let (mut sink, mut stream) = socket.split();
-    let (tx, mut rx) = tokio::sync::mpsc::channel::<String>(QUEUE_FRAMES);
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Utf8Bytes>(QUEUE_FRAMES);
     {
         let mut m = lock(&st.model);
         m.stats.viewers_connected += 1;
@@ -311,21 +332,19 @@ async fn connection(st: AppState, socket: WebSocket) {
     }
     let writer = tokio::spawn(async move {
         while let Some(frame) = rx.recv().await {
-            if sink.send(Message::Text(frame.into())).await.is_err() {
+            if sink.send(Message::Text(frame)).await.is_err() {
                 break;
             }
         }
         let _ = sink.close().await;
     });
     let mut conn = ConnState::new();
-    let mut tick = tokio::time::interval(FRAME_INTERVAL);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let (mut tick, tick_number) = frame_ticker(st.epoch);
     let mut stalled_since: Option<Instant> = None;
-    let mut last = Instant::now();
     let mut unacked: u32 = 0;
     loop {
         tokio::select! {
-            _ = tick.tick() => {
+            at = tick.tick() => {
                 if writer.is_finished() {
                     break;
                 }
@@ -333,13 +352,16 @@ async fn connection(st: AppState, socket: WebSocket) {
                 match room {
                     Some(permit) => {
                         stalled_since = None;
-                        let elapsed = last.elapsed();
-                        last = Instant::now();
-                        let frame = conn.frame(&lock(&st.model), elapsed);
+                        let mut m = lock(&st.model);
+                        let mut shared = lock(&st.frames);
+                        let frame = conn.next_frame(&m, tick_number(at), &mut shared);
+                        m.stats.frames_shared = shared.reused;
+                        drop(shared);
                         if let Some(f) = frame {
-                            permit.send(f.to_json());
+                            m.stats.frames_sent += 1;
+                            drop(m);
+                            permit.send(f);
                             unacked += 1;
-                            lock(&st.model).stats.frames_sent += 1;
                         }
                     }
                     None => {

@@ -98,7 +98,7 @@ function statusOf(done) {
   const counters = { segments_received: 2 * done, bytes_received: 20000 * done, segments_rejected: 0, segments_dropped: 0, curves_completed: done, curves_shed: 0, fits_published: 4 * done, fits_failed: 0, approach_fits_coalesced: 0, seq_gaps: 0, events: 1, intake_backpressure: 0, publish_dropped: 0 };
   return {
     fitters: { bench: { alive: true, status_ns: Date.now() * 1e6, log_bytes: 1000 * done, status: { schema_version: 1, fitter: "bench", version: "0.1.0", uptime_s: (Date.now() - T0) / 1000, counters, queue_intake: 0, queue_fit: 3, queue_publish: 0, segments_per_s: 2 * RATE, fits_per_s: 4 * RATE, latency: { p50_ms: 1.2, p99_ms: 4.7, max_ms: 9, count: done }, log: { file: "/tmp/afmfit-bench.mcap", messages_written: 6 * done, messages_dropped: 0, errors: 0, last_error: null }, last_errors: [] } } },
-    stats: { messages_received: 6 * done, messages_dropped: 0, messages_undecodable: 0, viewers_connected: 1, viewers_total: 1, viewers_dropped: 0, frames_sent: 0, curves_forgotten: 0 },
+    stats: { messages_received: 6 * done, messages_dropped: 0, messages_undecodable: 0, viewers_connected: 1, viewers_total: 1, viewers_dropped: 0, frames_sent: 0, frames_shared: 0, curves_forgotten: 0 },
     feed_error: null, progress: null, pipeline: null,
   };
 }
