@@ -950,7 +950,7 @@ function drawFitter() {
     const rows = [
       ["segments in", fmt(s.segments_per_s, 3) + " /s", c.segments_received + " total, " + c.segments_rejected + " rejected"],
       ["fits out", fmt(s.fits_per_s, 3) + " /s", c.fits_published + " total, " + c.fits_failed + " not ok"],
-      ["queues", "intake " + s.queue_intake + " · fit " + s.queue_fit, "segments · curves waiting"],
+      ["queues", "intake " + s.queue_intake + " · fit " + s.queue_fit + (s.log.file ? " · log " + (s.log.queue_depth || 0) : ""), "segments · curves" + (s.log.file ? " · messages" : "") + " waiting" + (s.log.queue_waits ? "; " + s.log.queue_waits + " waited for the log's disk" : "")],
       ["latency", "p50 " + fmt(L.p50_ms, 3) + " ms · p99 " + fmt(L.p99_ms, 3) + " ms", "max " + fmt(L.max_ms, 3) + " ms, " + L.count + " fits"],
       ["shed / dropped", c.curves_shed + " curves shed · " + c.segments_dropped + " segments dropped", c.approach_fits_coalesced + " approach fits coalesced, " + c.seq_gaps + " sequence gaps"],
       ["MCAP log", s.log.file ? esc(s.log.file) : "off", (f.log_bytes !== undefined && f.log_bytes !== null ? bytes(f.log_bytes) + " · " : "") + s.log.messages_written + " written, " + s.log.messages_dropped + " dropped, " + s.log.errors + " errors"],

@@ -450,6 +450,7 @@ async fn run(a: Args) -> Result<bool> {
             report["fitter_curves_shed"] = st.counters.curves_shed.into();
             report["fitter_log_messages_dropped"] = st.log.messages_dropped.into();
             report["fitter_log_errors"] = st.log.errors.into();
+            report["fitter_log_queue_waits"] = st.log.queue_waits.into();
             // Inside the fitter: from the completing segment's arrival to
             // its fit being handed to zenoh, over the fitter's most recent
             // fits (the rest of latency_final is zenoh both ways and the

@@ -718,6 +718,8 @@ fn status_message(shared: &Shared) -> crate::wire::StatusMsg {
                 messages_dropped: s.messages_dropped,
                 errors: s.error_count,
                 last_error: s.last_error,
+                queue_depth: u64::try_from(s.queue_depth).unwrap_or(u64::MAX),
+                queue_waits: s.waits,
             }
         })
         .unwrap_or_default();

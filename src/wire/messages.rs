@@ -207,6 +207,15 @@ pub struct LogState {
     pub errors: u64,
     /// Last write error.
     pub last_error: Option<String>,
+    /// Messages waiting in the log's queue for the writer (approximate).
+    #[serde(default)]
+    pub queue_depth: u64,
+    /// Messages that found the log's queue full since start: the thread
+    /// that logged them (intake or publisher) waited for the writer, so the
+    /// fits behind them waited too. Non-zero means the disk under the log
+    /// is too slow for the curve rate at times.
+    #[serde(default)]
+    pub queue_waits: u64,
 }
 
 /// Reply of the status queryable `<prefix>/fitter/<id>/status`.

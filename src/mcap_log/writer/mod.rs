@@ -68,7 +68,7 @@
 
 use std::fs;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, SyncSender};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -165,6 +165,10 @@ pub struct LogStatus {
     pub bytes_written: u64,
     /// Records waiting in the queue (approximate).
     pub queue_depth: usize,
+    /// Records whose [`LogSender::send`] found the queue full and waited
+    /// for room (the writer was behind, e.g. on a slow disk): each such
+    /// wait held up the thread that logged.
+    pub waits: u64,
     /// The most recent error, as text.
     pub last_error: Option<String>,
     /// Number of errors so far.
@@ -210,6 +214,8 @@ struct Shared {
     /// Records queued and not yet taken by the thread. Incremented before a
     /// send, so the thread's decrement never underflows.
     queued: AtomicUsize,
+    /// [`LogStatus::waits`].
+    waits: AtomicU64,
 }
 
 impl Shared {
@@ -232,17 +238,27 @@ impl LogSender {
     pub fn status(&self) -> LogStatus {
         let mut status = self.shared.lock().clone();
         status.queue_depth = self.shared.queued.load(Ordering::Relaxed);
+        status.waits = self.shared.waits.load(Ordering::Relaxed);
         status
     }
 
-    /// Queues `rec`, blocking while the queue is full.
+    /// Queues `rec`, blocking while the queue is full (counted in
+    /// [`LogStatus::waits`]).
     /// Fails with [`LogError::Closed`] if the writer thread has stopped.
     pub fn send(&self, rec: LogRecord) -> Result<(), LogError> {
         self.shared.queued.fetch_add(1, Ordering::Relaxed);
-        self.tx.send(Command::Record(rec)).map_err(|_| {
+        let closed = || {
             self.shared.queued.fetch_sub(1, Ordering::Relaxed);
             LogError::Closed
-        })
+        };
+        match self.tx.try_send(Command::Record(rec)) {
+            Ok(()) => Ok(()),
+            Err(mpsc::TrySendError::Full(cmd)) => {
+                self.shared.waits.fetch_add(1, Ordering::Relaxed);
+                self.tx.send(cmd).map_err(|_| closed())
+            }
+            Err(mpsc::TrySendError::Disconnected(_)) => Err(closed()),
+        }
     }
 
     /// Queues `rec` without blocking; returns it in the error if the queue is
@@ -286,6 +302,7 @@ impl LogWriter {
         let shared = Arc::new(Shared {
             status: Mutex::new(LogStatus::default()),
             queued: AtomicUsize::new(0),
+            waits: AtomicU64::new(0),
         });
         let (tx, rx) = mpsc::sync_channel(opts.queue_capacity.max(1));
         let mut state = State::new(opts.clone(), Arc::clone(&shared));

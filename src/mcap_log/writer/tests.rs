@@ -491,6 +491,30 @@ fn try_send_returns_the_record_when_full_and_close_stops_senders() {
 }
 
 #[test]
+fn a_send_that_waits_for_room_is_counted_and_nothing_is_lost() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = LogOptions {
+        queue_capacity: 1,
+        ..opts(tmp.path())
+    };
+    let (log, _) = LogWriter::start(o).unwrap();
+    let schema = json_schema();
+    let sender = log.sender();
+    assert_eq!(log.status().waits, 0);
+    for i in 0..2000 {
+        sender.send(message(i, &schema)).unwrap();
+    }
+    let waits = log.status().waits;
+    assert!(
+        waits > 0 && waits <= 2000,
+        "a queue of 1 should fill up: {waits}"
+    );
+    let files = log.close().unwrap();
+    let (got, _, _) = read_messages(&files[0]).unwrap();
+    assert_eq!(got.len(), 2000, "every record that waited was written");
+}
+
+#[test]
 fn extreme_options_do_not_panic() {
     let tmp = tempfile::tempdir().unwrap();
     let o = LogOptions {
