@@ -3,7 +3,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{self, File};
-use std::io::{self, BufWriter};
+use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
@@ -404,12 +404,7 @@ impl State {
 
     fn init_file(&mut self, path: &Path, file: File) -> Result<OpenFile, LogError> {
         let bytes = Arc::new(AtomicU64::new(0));
-        let sink = CountingFile {
-            inner: BufWriter::with_capacity(FILE_BUFFER_BYTES, file),
-            pos: 0,
-            len: 0,
-            shared_len: Arc::clone(&bytes),
-        };
+        let sink = CountingFile::new(file, FILE_BUFFER_BYTES, Arc::clone(&bytes));
         let mcap_err = |err| LogError::mcap("cannot write MCAP data to", path, err);
         let compression = self.opts.compression;
         let level = match compression {
