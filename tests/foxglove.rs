@@ -301,7 +301,15 @@ fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
             "afm",
             FoxgloveOptions {
                 addr: "127.0.0.1:0".parse().unwrap(),
-                client_queue: 64,
+                // Four times what the test had (64), which a CI run's
+                // reader overflowed: it was skipped while the loaded
+                // machine kept it from reading and then waited for fits it
+                // was never sent. 256 lets it fall 128 curves (0.6 s)
+                // behind; the stalled client, subscribed to everything
+                // (fitted curves among it: ~1,800 messages, of which the
+                // kernel's buffers hold a few hundred), still overflows
+                // it. (With 1,024 it no longer did.)
+                client_queue: 256,
                 stall_timeout: Duration::from_millis(500),
             },
         )
@@ -320,8 +328,7 @@ fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
         let all: Vec<Value> = reader.channels.values().map(|c| c["id"].clone()).collect();
         let subscribe = json!({"op": "subscribe", "subscriptions":
             all.iter().enumerate().map(|(i, id)| json!({"id": i, "channelId": id})).collect::<Vec<_>>()});
-        // The reader takes the KVM fits only (its queue of 64 must not
-        // overflow while a release build fits a chunk of curves at once);
+        // The reader takes the KVM fits only (they fit in its queue);
         // the stalled client takes every channel.
         let fit_sub = 0u32;
         reader
