@@ -153,7 +153,7 @@ impl ConnState {
 
     /// The next frame, or `None` when nothing changed since the last one,
     /// at tick number `tick`.
-    pub fn frame(&mut self, m: &Model, tick: u64) -> Option<Frame> {
+    fn frame(&mut self, m: &Model, tick: u64) -> Option<Frame> {
         let mut frame = serde_json::Map::new();
         if !self.hello_sent {
             self.hello_sent = true;

@@ -455,16 +455,23 @@ fn survives_removed_directory() {
     }
 }
 
-#[test]
-fn try_send_returns_the_record_when_full_and_close_stops_senders() {
+/// A log whose queue holds one record, in a fresh directory (kept alive by
+/// the first value), and a sender of it.
+fn queue_of_one() -> (tempfile::TempDir, LogWriter, LogSender) {
     let tmp = tempfile::tempdir().unwrap();
     let o = LogOptions {
         queue_capacity: 1,
         ..opts(tmp.path())
     };
     let (log, _) = LogWriter::start(o).unwrap();
-    let schema = json_schema();
     let sender = log.sender();
+    (tmp, log, sender)
+}
+
+#[test]
+fn try_send_returns_the_record_when_full_and_close_stops_senders() {
+    let (_tmp, log, sender) = queue_of_one();
+    let schema = json_schema();
     let mut full = 0;
     for i in 0..2000 {
         match sender.try_send(message(i, &schema)) {
@@ -492,14 +499,8 @@ fn try_send_returns_the_record_when_full_and_close_stops_senders() {
 
 #[test]
 fn a_send_that_waits_for_room_is_counted_and_nothing_is_lost() {
-    let tmp = tempfile::tempdir().unwrap();
-    let o = LogOptions {
-        queue_capacity: 1,
-        ..opts(tmp.path())
-    };
-    let (log, _) = LogWriter::start(o).unwrap();
+    let (_tmp, log, sender) = queue_of_one();
     let schema = json_schema();
-    let sender = log.sender();
     assert_eq!(log.status().waits, 0);
     for i in 0..2000 {
         sender.send(message(i, &schema)).unwrap();
