@@ -55,8 +55,7 @@ pub const STATUS_TICKS: u64 = 20;
 /// [`FRAME_INTERVAL`]: 5 times a second.
 pub const LATEST_TICKS: u64 = 4;
 /// [`LATEST_TICKS`] as a time.
-pub const LATEST_INTERVAL: Duration = Duration::from_millis(200);
-const _: () = assert!(LATEST_INTERVAL.as_millis() == FRAME_INTERVAL.as_millis() * 4);
+pub const LATEST_INTERVAL: Duration = FRAME_INTERVAL.saturating_mul(LATEST_TICKS as u32);
 
 /// What one connection has been sent.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
@@ -98,9 +97,16 @@ struct Stamp {
 #[derive(Debug, Default)]
 pub struct SharedFrames {
     built: Vec<(Stamp, ConnState, ConnState, Option<Utf8Bytes>)>,
-    /// Frames taken from `built` rather than built (the view's
-    /// `frames_shared` counter).
-    pub reused: u64,
+}
+
+/// A frame to send: its text, and whether another connection's frame of
+/// the same tick was reused for it (the view's `frames_shared` counter).
+#[derive(Debug)]
+pub struct Outgoing {
+    /// The frame as sent.
+    pub text: Utf8Bytes,
+    /// Built for another connection in the same tick and state.
+    pub shared: bool,
 }
 
 impl ConnState {
@@ -111,16 +117,16 @@ impl ConnState {
     }
 
     /// The frame for tick number `tick` (ticks are [`FRAME_INTERVAL`]
-    /// apart, numbered alike for every connection) as the text sent, or
-    /// `None` when nothing changed since the last one. A connection in
-    /// the state another was in this tick gets that one's frame from
-    /// `shared` (the same bytes) and is left in the same state.
+    /// apart, numbered alike for every connection), or `None` when nothing
+    /// changed since the last one. A connection in the state another was
+    /// in this tick gets that one's frame from `shared` (the same bytes)
+    /// and is left in the same state.
     pub fn next_frame(
         &mut self,
         m: &Model,
         tick: u64,
         shared: &mut SharedFrames,
-    ) -> Option<Utf8Bytes> {
+    ) -> Option<Outgoing> {
         let stamp = Stamp {
             tick,
             version: m.version(),
@@ -138,8 +144,7 @@ impl ConnState {
             .find(|(s, before, ..)| *s == stamp && before == self)
         {
             *self = after.clone();
-            shared.reused += u64::from(text.is_some());
-            return text.clone();
+            return text.clone().map(|text| Outgoing { text, shared: true });
         }
         let before = self.clone();
         let text = self.frame(m, tick).map(|f| Utf8Bytes::from(f.to_json()));
@@ -148,7 +153,10 @@ impl ConnState {
                 .built
                 .push((stamp, before, self.clone(), text.clone()));
         }
-        text
+        text.map(|text| Outgoing {
+            text,
+            shared: false,
+        })
     }
 
     /// The next frame, or `None` when nothing changed since the last one,
@@ -455,16 +463,16 @@ mod tests {
         let mut conns: Vec<ConnState> = (0..3).map(|_| ConnState::new()).collect();
         // Tick 0: each connection's first frame (its snapshot) is its own.
         for c in &mut conns {
-            assert!(c.next_frame(&m, 0, &mut shared).is_some());
+            assert!(!c.next_frame(&m, 0, &mut shared).unwrap().shared);
         }
-        assert_eq!(shared.reused, 0);
         // Tick 1: one new curve; the three get the same bytes, built once.
         add(&mut m, "b");
-        let texts: Vec<Utf8Bytes> = conns
+        let out: Vec<Outgoing> = conns
             .iter_mut()
             .map(|c| c.next_frame(&m, 1, &mut shared).unwrap())
             .collect();
-        assert_eq!(shared.reused, 2);
+        assert_eq!(out.iter().filter(|o| o.shared).count(), 2);
+        let texts: Vec<Utf8Bytes> = out.into_iter().map(|o| o.text).collect();
         assert!(texts.iter().all(|t| t.as_ptr() == texts[0].as_ptr()));
         let v: Value = serde_json::from_str(&texts[0]).unwrap();
         assert_eq!(rows(&v), 1);
@@ -475,18 +483,18 @@ mod tests {
         // Tick 2: connection 2 is stalled (skips the tick) while "c" arrives.
         add(&mut m, "c");
         for c in &mut conns[..2] {
-            let t = c.next_frame(&m, 2, &mut shared).unwrap();
+            let t = c.next_frame(&m, 2, &mut shared).unwrap().text;
             assert_eq!(rows(&serde_json::from_str(&t).unwrap()), 1);
         }
         // Tick 3: "d"; the two in step share a frame with one row, the one
         // behind builds its own with both rows it missed; then all three
         // are in step again.
         add(&mut m, "d");
-        let reused = shared.reused;
         let a = conns[0].next_frame(&m, 3, &mut shared).unwrap();
         let b = conns[1].next_frame(&m, 3, &mut shared).unwrap();
         let behind = conns[2].next_frame(&m, 3, &mut shared).unwrap();
-        assert_eq!(shared.reused, reused + 1);
+        assert_eq!((a.shared, b.shared, behind.shared), (false, true, false));
+        let (a, b, behind) = (a.text, b.text, behind.text);
         assert_eq!(a.as_ptr(), b.as_ptr());
         assert_ne!(a.as_ptr(), behind.as_ptr());
         assert_eq!(rows(&serde_json::from_str(&a).unwrap()), 1);
@@ -495,7 +503,7 @@ mod tests {
         // Tick 4: the latest curve falls due for all three at once.
         let texts: Vec<Utf8Bytes> = conns
             .iter_mut()
-            .map(|c| c.next_frame(&m, 4, &mut shared).unwrap())
+            .map(|c| c.next_frame(&m, 4, &mut shared).unwrap().text)
             .collect();
         assert!(texts.iter().all(|t| t.as_ptr() == texts[0].as_ptr()));
         let v: Value = serde_json::from_str(&texts[0]).unwrap();
@@ -508,7 +516,9 @@ mod tests {
         }
         let texts: Vec<Value> = conns
             .iter_mut()
-            .map(|c| serde_json::from_str(&c.next_frame(&m, 20, &mut shared).unwrap()).unwrap())
+            .map(|c| {
+                serde_json::from_str(&c.next_frame(&m, 20, &mut shared).unwrap().text).unwrap()
+            })
             .collect();
         assert!(texts
             .iter()

@@ -353,14 +353,12 @@ async fn connection(st: AppState, socket: WebSocket) {
                     Some(permit) => {
                         stalled_since = None;
                         let mut m = lock(&st.model);
-                        let mut shared = lock(&st.frames);
-                        let frame = conn.next_frame(&m, tick_number(at), &mut shared);
-                        m.stats.frames_shared = shared.reused;
-                        drop(shared);
+                        let frame = conn.next_frame(&m, tick_number(at), &mut lock(&st.frames));
                         if let Some(f) = frame {
                             m.stats.frames_sent += 1;
+                            m.stats.frames_shared += u64::from(f.shared);
                             drop(m);
-                            permit.send(f);
+                            permit.send(f.text);
                             unacked += 1;
                         }
                     }
