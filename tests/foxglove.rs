@@ -311,6 +311,7 @@ fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
                 // it. (With 1,024 it no longer did.)
                 client_queue: 256,
                 stall_timeout: Duration::from_millis(500),
+                ..FoxgloveOptions::default()
             },
         )
         .await
@@ -395,6 +396,85 @@ fn a_stalled_foxglove_client_is_dropped_and_the_fits_keep_flowing() {
         drop(stalled);
         drop(fox);
         daemon.stop().await.unwrap();
+    });
+}
+
+/// At most `--max-viewers` Foxglove clients at a time: the next is
+/// refused with HTTP 503 and the reason, counted in `/stats`, and a client
+/// that sends a message larger than any subscription is disconnected.
+#[test]
+fn the_foxglove_server_takes_at_most_max_viewers_clients() {
+    use tokio_tungstenite::tungstenite::Error as WsError;
+    let port = free_port();
+    let mut fitter = Serve::on(port)
+        .id("fm")
+        .args(&["--no-log", "--workers", "1", "-m", "hertz_para"])
+        .args(&["--foxglove", "127.0.0.1:0", "--max-viewers", "1"])
+        .spawn();
+    let mut line = String::new();
+    BufReader::new(fitter.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .strip_prefix("afmfit foxglove: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
+        .to_string();
+    let addr: std::net::SocketAddr = url
+        .trim_start_matches("ws://")
+        .trim_end_matches('/')
+        .parse()
+        .unwrap();
+    let rt = runtime();
+    rt.block_on(async {
+        let mut first = FoxClient::connect(&url).await;
+        let mut req = url.as_str().into_client_request().unwrap();
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+        match tokio_tungstenite::connect_async(req).await {
+            Err(WsError::Http(resp)) => {
+                assert_eq!(resp.status().as_u16(), 503);
+                let body =
+                    String::from_utf8_lossy(resp.body().as_deref().unwrap_or_default()).to_string();
+                assert!(
+                    body.contains(
+                        "refused: the most Foxglove clients this server takes at a time (1)"
+                    ),
+                    "{body}"
+                );
+            }
+            other => panic!(
+                "a second client was not refused: {:?}",
+                other.map(|(_, r)| r.status())
+            ),
+        }
+        let s = get_stats(addr).await;
+        assert_eq!((s.clients_connected, s.clients_refused), (1, 1), "{s:?}");
+        // 100 KiB in one message: disconnected, and its seat is free again.
+        first
+            .ws
+            .send(Message::Text("x".repeat(100 * 1024).into()))
+            .await
+            .unwrap();
+        let closed = tokio::time::timeout(T, async {
+            loop {
+                match first.ws.next().await {
+                    None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                    Some(Ok(_)) => {}
+                }
+            }
+        })
+        .await;
+        assert!(
+            closed.is_ok(),
+            "a client that sent 100 KiB was not disconnected"
+        );
+        let t0 = Instant::now();
+        while get_stats(addr).await.clients_connected != 0 {
+            assert!(t0.elapsed() < T, "the oversized client kept its seat");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let _again = FoxClient::connect(&url).await;
     });
 }
 

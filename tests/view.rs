@@ -756,6 +756,180 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
     });
 }
 
+/// Clients cannot grow the fitter's process without bound through its
+/// page (`serve --http`): at most `--max-viewers` browsers at a time, the
+/// next refused with HTTP 503 and the reason (counted), a flood of them
+/// refused without locking out the page's other routes, and a client that
+/// sends a message larger than the page ever does is disconnected. Before
+/// these limits, 1,000 WebSockets that never read took such a process
+/// from 0.1 to 3.7 GB in 20 s.
+#[test]
+fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_fitter() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::{Error as WsError, Message};
+    let port = free_port();
+    let cmd = Serve::on(port)
+        .id("v9")
+        .args(&["--no-log", "--workers", "2", "-m", "hertz_para"])
+        .args(&["--http", "127.0.0.1:0", "--max-viewers", "3"])
+        .command();
+    let (fitter, url) = with_page(cmd);
+    let pid = fitter.0.id();
+    let rss_mb = || -> f64 {
+        let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+        s.lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+            .map_or(0.0, |kb| kb / 1024.0)
+    };
+    // Rows enough that a new browser's catch-up frames are large (2,048
+    // rows each).
+    let curves = map_curves(50, 50, 3000);
+    stream(port, "afm9", &curves, 1);
+    let ws_url = url
+        .replace("http://", "ws://")
+        .trim_end_matches('/')
+        .to_string()
+        + "/ws";
+    let host = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let rss_before = rss_mb();
+    let rt = runtime();
+    rt.block_on(async {
+        // Three that never read (tiny receive buffers), in every seat.
+        let mut seated = Vec::new();
+        for _ in 0..3 {
+            let sock = tokio::net::TcpSocket::new_v4().unwrap();
+            sock.set_recv_buffer_size(4096).unwrap();
+            let tcp = sock.connect(host.parse().unwrap()).await.unwrap();
+            let (ws, _) = tokio_tungstenite::client_async(ws_url.as_str(), tcp).await.unwrap();
+            seated.push(ws);
+        }
+        // The fourth is refused, with the reason.
+        match tokio_tungstenite::connect_async(ws_url.as_str()).await {
+            Err(WsError::Http(resp)) => {
+                assert_eq!(resp.status().as_u16(), 503);
+                let body = String::from_utf8_lossy(resp.body().as_deref().unwrap_or_default()).to_string();
+                assert!(
+                    body.contains("refused: the most browsers this server takes at a time (3)") && body.contains("--max-viewers"),
+                    "{body}"
+                );
+            }
+            other => panic!("a fourth browser was not refused: {:?}", other.map(|(_, r)| r.status())),
+        }
+        // A flood of 300 more: all refused, and the page's other routes
+        // still answer while it lasts (refused connections are closed).
+        let flood: Vec<_> = (0..300)
+            .map(|_| tokio::spawn(tokio_tungstenite::connect_async(ws_url.clone())))
+            .collect();
+        let mut refused = 0;
+        for f in flood {
+            if let Err(WsError::Http(r)) = f.await.unwrap() {
+                refused += usize::from(r.status().as_u16() == 503);
+            }
+        }
+        assert_eq!(refused, 300, "every browser of the flood was refused");
+        let stats = tokio::task::spawn_blocking({
+            let url = url.clone();
+            move || get_json(&url, "/api/stats")
+        })
+        .await
+        .unwrap();
+        assert_eq!(stats["max_viewers"], json!(3), "{stats}");
+        assert_eq!(stats["viewers_refused"], json!(301), "{stats}");
+        assert_eq!(stats["stats"]["viewers_connected"], json!(3), "{stats}");
+        let rss_after = rss_mb();
+        eprintln!("view::flood: the fitter's RSS {rss_before:.0} MB before the clients, {rss_after:.0} MB with 3 stalled and 301 refused");
+        assert!(
+            rss_after - rss_before < 300.0,
+            "the fitter grew from {rss_before:.0} to {rss_after:.0} MB"
+        );
+        // A seat freed is taken again; a client sending 100 KiB in one
+        // message (the page sends only "ack") is disconnected.
+        drop(seated.pop());
+        let t0 = Instant::now();
+        let mut big = loop {
+            match tokio_tungstenite::connect_async(ws_url.as_str()).await {
+                Ok((ws, _)) => break ws,
+                Err(_) => {
+                    assert!(t0.elapsed() < T, "the freed seat was never taken again");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            }
+        };
+        big.send(Message::Text("a".repeat(100 * 1024).into())).await.unwrap();
+        let closed = tokio::time::timeout(T, async {
+            loop {
+                match big.next().await {
+                    None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                    Some(Ok(_)) => {}
+                }
+            }
+        })
+        .await;
+        assert!(closed.is_ok(), "a client that sent 100 KiB was not disconnected");
+        let t0 = Instant::now();
+        loop {
+            let s = tokio::task::spawn_blocking({
+                let url = url.clone();
+                move || get_json(&url, "/api/stats")
+            })
+            .await
+            .unwrap();
+            if s["stats"]["viewers_connected"] == json!(2) {
+                break;
+            }
+            assert!(t0.elapsed() < T, "the oversized client kept its seat: {s}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        drop(seated);
+    });
+}
+
+/// A page opened while every seat is taken says it was refused and why,
+/// and connects by itself when a seat frees.
+#[test]
+fn a_page_past_max_viewers_says_it_was_refused_and_connects_when_a_seat_frees() {
+    let Some(mut b) = Browser::start("a_page_past_max_viewers_says_it_was_refused") else {
+        return;
+    };
+    let port = free_port();
+    let cmd = Serve::on(port)
+        .id("v10")
+        .args(&["--no-log", "--http", "127.0.0.1:0", "--max-viewers", "1"])
+        .command();
+    let (_fitter, url) = with_page(cmd);
+    let ws_url = url
+        .replace("http://", "ws://")
+        .trim_end_matches('/')
+        .to_string()
+        + "/ws";
+    let rt = runtime();
+    let seat = rt.block_on(async {
+        let (ws, _) = tokio_tungstenite::connect_async(ws_url.as_str())
+            .await
+            .unwrap();
+        ws
+    });
+    b.cmd(json!({ "goto": url })).unwrap();
+    let shown = b.wait(
+        "document.querySelector('#conn').dataset.state === 'refused' && document.querySelector('#conn').textContent",
+        "the page says it was refused",
+    );
+    let shown = shown.as_str().unwrap_or_default().to_string();
+    assert!(
+        shown.contains("serves 1 browser at a time") && shown.contains("--max-viewers"),
+        "{shown}"
+    );
+    drop(seat);
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected'",
+        "the page connects once the seat is free",
+    );
+}
+
 /// `afmfit view FILE...` fits the files through the pipeline and serves
 /// them: every curve's fits equal the batch pipeline's (checked over the
 /// JSON routes, no browser needed).

@@ -156,8 +156,22 @@ function connect() {
     try { applyFrame(JSON.parse(ev.data)); } catch (e) { console.error(e); }
     if (ws.readyState === WebSocket.OPEN) ws.send("ack");
   };
+  let opened = false;
+  ws.addEventListener("open", () => { opened = true; });
   ws.onclose = () => {
     setConn("disconnected");
+    // A socket that never opened may have been refused because the view
+    // serves as many browsers as it takes: say so (the browser does not
+    // show a WebSocket's HTTP answer).
+    if (!opened) {
+      fetch("/api/stats").then((r) => r.json()).then((st) => {
+        if (st.max_viewers && st.stats && st.stats.viewers_connected >= st.max_viewers && $("conn").dataset.state === "disconnected") {
+          $("conn").dataset.state = "refused";
+          $("conn").textContent = "refused: this view serves " + st.max_viewers + (st.max_viewers === 1 ? " browser" : " browsers") + " at a time, all connected (--max-viewers) — retrying…";
+          $("fitter-state").textContent = "view full";
+        }
+      }).catch(() => {});
+    }
     setTimeout(connect, backoff);
     backoff = Math.min(backoff * 2, 4000);
   };

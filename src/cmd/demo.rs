@@ -324,7 +324,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                 Err(_) => std::net::SocketAddr::new(a.http.ip(), 0),
             };
             if let Err(e) =
-                super::view::beside_fitter(std::slice::from_ref(&endpoint), "afm", Some(http), None, false, afmfit::view::Priority::Idle)
+                super::view::beside_fitter(std::slice::from_ref(&endpoint), "afm", super::view::Beside { http: Some(http), foxglove: None, allow_config: false, priority: afmfit::view::Priority::Idle, max_viewers: 32 })
                     .await
             {
                 writeln!(out, "afmfit demo: live view not started: {e:#}")?;

@@ -72,6 +72,10 @@ pub struct ServeArgs {
     /// fitter's priority).
     #[arg(long, default_value = "idle", value_name = "idle|0-19")]
     pub view_priority: afmfit::view::Priority,
+    /// Browsers served at a time on --http, and Foxglove clients on
+    /// --foxglove; the next one is refused with the reason (HTTP 503).
+    #[arg(long, default_value_t = 32, value_name = "N")]
+    pub max_viewers: usize,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -160,16 +164,14 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
         );
         if a.http.is_some() || a.foxglove.is_some() {
             // The fitter goes on without its page rather than stop unclean.
-            if let Err(e) = super::view::beside_fitter(
-                &c.listen,
-                &c.key_prefix,
-                a.http,
-                a.foxglove,
-                a.allow_config,
-                a.view_priority,
-            )
-            .await
-            {
+            let beside = super::view::Beside {
+                http: a.http,
+                foxglove: a.foxglove,
+                allow_config: a.allow_config,
+                priority: a.view_priority,
+                max_viewers: a.max_viewers,
+            };
+            if let Err(e) = super::view::beside_fitter(&c.listen, &c.key_prefix, beside).await {
                 note!("afmfit serve: live view not started: {e:#}");
             }
         }

@@ -43,6 +43,10 @@ pub struct ViewArgs {
     /// (s) is disconnected and counted.
     #[arg(long, default_value_t = 5.0)]
     pub stall_timeout_s: f64,
+    /// Browsers served at a time (and, with --foxglove, Foxglove clients
+    /// at a time); the next one is refused with the reason.
+    #[arg(long, default_value_t = 32, value_name = "N")]
+    pub max_viewers: usize,
     /// Live only: the scheduling priority this process runs at, so that
     /// a view on the fitter's machine yields the cores to the fitter:
     /// idle (Linux SCHED_IDLE: only CPU time nothing else wants) or a nice
@@ -53,11 +57,17 @@ pub struct ViewArgs {
     pub pipeline: crate::cmd::args::PipelineArgs,
 }
 
-fn options(http: SocketAddr, allow_config: bool, stall_timeout_s: f64) -> ViewOptions {
+fn options(
+    http: SocketAddr,
+    allow_config: bool,
+    stall_timeout_s: f64,
+    max_viewers: usize,
+) -> ViewOptions {
     ViewOptions {
         http,
         allow_config,
         stall_timeout: Duration::from_secs_f64(stall_timeout_s.clamp(0.1, 3600.0)),
+        max_viewers,
         ..ViewOptions::default()
     }
 }
@@ -80,7 +90,7 @@ fn print_line(line: &str) {
 
 /// Runs `afmfit view` until SIGINT/SIGTERM.
 pub fn run(a: ViewArgs) -> Result<()> {
-    let opts = options(a.http, a.allow_config, a.stall_timeout_s);
+    let opts = options(a.http, a.allow_config, a.stall_timeout_s, a.max_viewers);
     if !a.http.ip().is_loopback() {
         tracing::warn!(
             "serving the view on {} (not loopback): anyone on that network can see it",
@@ -118,7 +128,9 @@ pub fn run(a: ViewArgs) -> Result<()> {
             view.attach(Arc::clone(&client), &a.zenoh.prefix).await?;
             announce(&view, &format!("live, fitter at {endpoints:?}"))?;
             let _foxglove = match a.foxglove {
-                Some(addr) => Some(foxglove(client, &a.zenoh.prefix, addr).await?),
+                Some(addr) => {
+                    Some(foxglove(client, &a.zenoh.prefix, addr, a.max_viewers).await?)
+                }
                 None => None,
             };
             view.run(super::shutdown_signal()).await?;
@@ -167,9 +179,15 @@ pub fn run(a: ViewArgs) -> Result<()> {
     })
 }
 
-/// Starts a Foxglove WebSocket server on `addr` over `client` and prints
-/// its URL (`afmfit foxglove: ws://…`).
-async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result<Foxglove> {
+/// Starts a Foxglove WebSocket server on `addr` over `client`, for at
+/// most `max_clients` clients at a time, and prints its URL (`afmfit
+/// foxglove: ws://…`).
+async fn foxglove(
+    client: Arc<Client>,
+    prefix: &str,
+    addr: SocketAddr,
+    max_clients: usize,
+) -> Result<Foxglove> {
     if !addr.ip().is_loopback() {
         tracing::warn!(
             "serving Foxglove on {addr} (not loopback): anyone on that network can see the fits"
@@ -177,6 +195,7 @@ async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result
     }
     let opts = FoxgloveOptions {
         addr,
+        max_clients,
         ..FoxgloveOptions::default()
     };
     let fox = Foxglove::start(client, prefix, opts)
@@ -189,7 +208,22 @@ async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result
     Ok(fox)
 }
 
-/// The page (`http`) and the Foxglove server (`foxglove`) beside a fitter
+/// What [`beside_fitter`] serves, and how.
+#[derive(Debug, Clone, Copy)]
+pub struct Beside {
+    /// The page's address, if any.
+    pub http: Option<SocketAddr>,
+    /// The Foxglove server's address, if any.
+    pub foxglove: Option<SocketAddr>,
+    /// Whether the page may change the pipeline (with the token).
+    pub allow_config: bool,
+    /// The view threads' scheduling priority.
+    pub priority: afmfit::view::Priority,
+    /// Browsers (and Foxglove clients) served at a time.
+    pub max_viewers: usize,
+}
+
+/// The page (`b.http`) and the Foxglove server (`b.foxglove`) beside a fitter
 /// in the same process (`serve --http/--foxglove`, `demo`): one zenoh
 /// client of the fitter's own loopback `listen` endpoint. Binds, prints
 /// the URLs first (the page's first), and serves until the process ends.
@@ -200,14 +234,8 @@ async fn foxglove(client: Arc<Client>, prefix: &str, addr: SocketAddr) -> Result
 /// browsers never takes a core a fitting thread wants (the fitter's
 /// threads keep their priority; zenoh's runtime was started by the
 /// fitter's session before this and keeps its own).
-pub async fn beside_fitter(
-    listen: &[String],
-    prefix: &str,
-    http: Option<SocketAddr>,
-    foxglove_addr: Option<SocketAddr>,
-    allow_config: bool,
-    priority: afmfit::view::Priority,
-) -> Result<()> {
+pub async fn beside_fitter(listen: &[String], prefix: &str, b: Beside) -> Result<()> {
+    let priority = b.priority;
     // A fitter listening on every interface is reached on loopback here.
     let endpoints: Vec<String> = listen
         .iter()
@@ -234,7 +262,7 @@ pub async fn beside_fitter(
                 }
             };
             rt.block_on(async move {
-                match serve_beside(&endpoints, &prefix, http, foxglove_addr, allow_config).await {
+                match serve_beside(&endpoints, &prefix, b).await {
                     Ok(foxglove) => {
                         let _ = ready.send(Ok(()));
                         // Serves as long as the process runs.
@@ -254,21 +282,15 @@ pub async fn beside_fitter(
 
 /// Starts what [`beside_fitter`] serves; the Foxglove server it returns
 /// serves as long as it is kept (the page serves on its own task).
-async fn serve_beside(
-    endpoints: &[String],
-    prefix: &str,
-    http: Option<SocketAddr>,
-    foxglove_addr: Option<SocketAddr>,
-    allow_config: bool,
-) -> Result<Option<Foxglove>> {
+async fn serve_beside(endpoints: &[String], prefix: &str, b: Beside) -> Result<Option<Foxglove>> {
     let client = Arc::new(
         Client::connect(endpoints, prefix)
             .await
             .with_context(|| format!("connecting to the fitter at {endpoints:?}"))?,
     );
-    if let Some(http) = http {
+    if let Some(http) = b.http {
         let mut view = View::bind(
-            &options(http, allow_config, 5.0),
+            &options(http, b.allow_config, 5.0, b.max_viewers),
             Mode::Live {
                 endpoints: endpoints.to_vec(),
             },
@@ -283,8 +305,8 @@ async fn serve_beside(
             }
         });
     }
-    Ok(match foxglove_addr {
-        Some(addr) => Some(foxglove(client, prefix, addr).await?),
+    Ok(match b.foxglove {
+        Some(addr) => Some(foxglove(client, prefix, addr, b.max_viewers).await?),
         None => None,
     })
 }

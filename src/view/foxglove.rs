@@ -32,6 +32,7 @@
 //! (`clients_dropped`). `GET /stats` on the same address returns the
 //! counters as JSON.
 
+use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
 use super::handoff;
 use super::server::loopback_host;
 use super::ViewError;
@@ -70,6 +71,9 @@ pub struct FoxgloveOptions {
     pub client_queue: usize,
     /// A client whose queue stays full this long is disconnected; default 5 s.
     pub stall_timeout: Duration,
+    /// Clients served at a time; the next is refused (HTTP 503, with the
+    /// reason; counted in `/stats`); default 32.
+    pub max_clients: usize,
 }
 
 impl Default for FoxgloveOptions {
@@ -78,6 +82,7 @@ impl Default for FoxgloveOptions {
             addr: SocketAddr::from(([127, 0, 0, 1], 8765)),
             client_queue: 1024,
             stall_timeout: Duration::from_secs(5),
+            max_clients: 32,
         }
     }
 }
@@ -112,6 +117,9 @@ pub struct FoxgloveStats {
     pub clients_total: u64,
     /// Clients disconnected because their queue stayed full.
     pub clients_dropped: u64,
+    /// Clients refused because [`FoxgloveOptions::max_clients`] were
+    /// connected.
+    pub clients_refused: u64,
     /// Channels advertised.
     pub channels: u64,
 }
@@ -143,6 +151,7 @@ struct Hub {
     opts: FoxgloveOptions,
     session_id: String,
     loopback: bool,
+    seats: Seats,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -160,6 +169,7 @@ impl Hub {
             clients_connected: c.clients_connected.load(Relaxed),
             clients_total: c.clients_total.load(Relaxed),
             clients_dropped: c.clients_dropped.load(Relaxed),
+            clients_refused: self.seats.refused(),
             channels: lock(&self.channels).len() as u64,
         }
     }
@@ -315,6 +325,7 @@ impl Foxglove {
             schemas,
             session_id: super::new_token()?[..12].to_string(),
             loopback: addr.ip().is_loopback(),
+            seats: Seats::new(opts.max_clients, "Foxglove clients", "--max-viewers"),
             opts,
         });
         let (tx, rx) = handoff::queue::<Input>(FEED_QUEUE);
@@ -379,7 +390,9 @@ impl Foxglove {
             .route("/", get(ws))
             .route("/stats", get(stats))
             .with_state(Arc::clone(&hub));
+        let hub_max = hub.seats.max();
         let server = tokio::spawn(async move {
+            let listener = CappedListener::new(listener, connections_for(hub_max));
             if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("Foxglove server: {e}");
             }
@@ -486,9 +499,25 @@ async fn ws(
         )
             .into_response();
     }
+    let seat = match hub.seats.take() {
+        Ok(seat) => seat,
+        Err(reason) => {
+            return (
+                StatusCode::SERVICE_UNAVAILABLE,
+                [(header::CONNECTION, "close")],
+                reason,
+            )
+                .into_response();
+        }
+    };
     upgrade
         .protocols([SUBPROTOCOL])
-        .on_upgrade(move |socket| connection(hub, socket))
+        .max_message_size(MAX_CLIENT_MESSAGE)
+        .max_frame_size(MAX_CLIENT_MESSAGE)
+        .on_upgrade(move |socket| async move {
+            connection(hub, socket).await;
+            drop(seat);
+        })
 }
 
 fn status_msg(level: u8, message: String) -> Message {

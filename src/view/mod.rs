@@ -16,7 +16,8 @@
 //! - [`server`]: the routes, the embedded page and the security checks;
 //! - [`foxglove`]: the same live topics over the Foxglove WebSocket
 //!   protocol, for the Foxglove app;
-//! - [`handoff`]: the lock-free queue from zenoh's threads to the view's.
+//! - [`handoff`]: the lock-free queue from zenoh's threads to the view's;
+//! - [`admit`]: how many browsers and connections a server takes.
 //!
 //! The fitter is never made to wait: zenoh's callbacks only enqueue (and
 //! drop, counted, when the queue is full), and browsers read from the
@@ -25,6 +26,7 @@
 //! fitter's (SCHED_IDLE by default), so that serving never takes a core a
 //! fit wants.
 
+pub mod admit;
 pub mod conn;
 pub mod feed;
 pub mod foxglove;
@@ -69,6 +71,9 @@ pub struct ViewOptions {
     pub allow_config: bool,
     /// A browser whose queue stays full this long is dropped; default 5 s.
     pub stall_timeout: Duration,
+    /// Browsers served at a time; the next is refused (HTTP 503, with
+    /// the reason; counted in `/api/stats`); default 32.
+    pub max_viewers: usize,
     /// Memory bounds of the model.
     pub limits: Limits,
 }
@@ -79,6 +84,7 @@ impl Default for ViewOptions {
             http: SocketAddr::from(([127, 0, 0, 1], 8080)),
             allow_config: false,
             stall_timeout: Duration::from_secs(5),
+            max_viewers: 32,
             limits: Limits::default(),
         }
     }
@@ -244,6 +250,11 @@ impl View {
                 loopback: opts.http.ip().is_loopback(),
                 epoch: std::time::Instant::now(),
                 frames: Arc::default(),
+                seats: Arc::new(admit::Seats::new(
+                    opts.max_viewers,
+                    "browsers",
+                    "--max-viewers",
+                )),
             },
             _feed: None,
         })

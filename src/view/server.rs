@@ -18,6 +18,7 @@
 //! pipeline needs both the `--allow-config` start flag and the token the
 //! view printed at start; anything else is refused with the reason.
 
+use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
 use super::conn::{ConnState, SharedFrames, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
 use super::feed::lock;
 use super::model::Model;
@@ -61,6 +62,10 @@ pub struct AppState {
     pub epoch: Instant,
     /// This tick's frames, shared by connections in step.
     pub frames: Arc<Mutex<SharedFrames>>,
+    /// The browsers served at a time ([`ViewOptions::max_viewers`]).
+    ///
+    /// [`ViewOptions::max_viewers`]: super::ViewOptions::max_viewers
+    pub seats: Arc<Seats>,
 }
 
 /// The routes.
@@ -86,12 +91,21 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Serves `router` on `listener` until `shutdown` resolves.
+/// A connection on which nothing was read or written this long is closed:
+/// the page's WebSocket gets a frame at least once a second and
+/// acknowledges it; browsers open idle HTTP connections again as needed.
+pub const IDLE_LIMIT: Duration = Duration::from_secs(60);
+
+/// Serves `router` on `listener` until `shutdown` resolves, holding at
+/// most [`connections_for`] the browsers' seats open at a time, each for
+/// at most [`IDLE_LIMIT`] idle.
 pub async fn run(
     listener: tokio::net::TcpListener,
     state: AppState,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), ViewError> {
+    let listener =
+        CappedListener::new(listener, connections_for(state.seats.max())).idle_limit(IDLE_LIMIT);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await
@@ -169,6 +183,8 @@ async fn stats(State(st): State<AppState>) -> Json<Value> {
         "stats": m.stats,
         "fitters_alive": m.fitters().iter().filter(|(_, f)| f.alive).map(|(id, _)| id).collect::<Vec<_>>(),
         "allow_config": st.allow_config,
+        "max_viewers": st.seats.max(),
+        "viewers_refused": st.seats.refused(),
     }))
 }
 
@@ -299,7 +315,25 @@ async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUp
     if let Err(reason) = same_origin(&headers) {
         return (StatusCode::FORBIDDEN, reason).into_response();
     }
-    upgrade.on_upgrade(move |socket| connection(st, socket))
+    let seat = match st.seats.take() {
+        Ok(seat) => seat,
+        Err(reason) => {
+            // Closed after the answer: a refused client holds no place.
+            return (
+                StatusCode::SERVICE_UNAVAILABLE,
+                [(header::CONNECTION, "close")],
+                reason,
+            )
+                .into_response();
+        }
+    };
+    upgrade
+        .max_message_size(MAX_CLIENT_MESSAGE)
+        .max_frame_size(MAX_CLIENT_MESSAGE)
+        .on_upgrade(move |socket| async move {
+            connection(st, socket).await;
+            drop(seat);
+        })
 }
 
 /// A ticker for one connection whose ticks fall on the multiples of

@@ -1,0 +1,294 @@
+//! How many clients a view server takes, so that clients cannot grow the
+//! process without bound: beside `afmfit serve --http/--foxglove` that
+//! process is the fitter's, and a thousand WebSockets that never read
+//! took it from 0.1 to 3.7 GB in 20 s before these limits (each held a
+//! few catch-up frames of up to 2,048 rows).
+//!
+//! - [`Seats`]: at most N WebSocket clients (browsers, or Foxglove
+//!   clients) at a time; the next one is refused with HTTP 503 and the
+//!   reason, and counted.
+//! - [`CappedListener`]: at most N TCP connections of any kind (idle
+//!   keep-alive, half-sent requests, WebSockets) at a time; past it, new
+//!   connections wait in the kernel's listen backlog, holding no file
+//!   descriptor or memory of the process. With an idle limit, a
+//!   connection on which nothing was read or written for that long is
+//!   closed, so that idle ones free their place (the page's WebSocket
+//!   gets a frame and answers it at least once a second).
+//! - [`MAX_CLIENT_MESSAGE`]: the largest message a client may send.
+
+use axum::serve::Listener;
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+
+/// The largest WebSocket message (and frame) a client may send, bytes:
+/// the page sends only `ack`, a Foxglove client subscriptions of a few
+/// hundred bytes each. A longer message closes that connection.
+pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
+
+/// TCP connections a server takes for `seats` WebSocket clients: a
+/// browser keeps a few HTTP connections open beside its WebSocket.
+pub fn connections_for(seats: usize) -> usize {
+    seats.saturating_mul(4).saturating_add(32)
+}
+
+/// At most `max` clients at a time.
+///
+/// ```
+/// let seats = afmfit::view::admit::Seats::new(1, "browsers", "--max-viewers");
+/// let first = seats.take().unwrap();
+/// let refused = seats.take().unwrap_err();
+/// assert!(refused.contains("at a time (1)"), "{refused}");
+/// drop(first);
+/// assert!(seats.take().is_ok());
+/// assert_eq!(seats.refused(), 1);
+/// ```
+#[derive(Debug)]
+pub struct Seats {
+    free: Arc<Semaphore>,
+    max: usize,
+    refused: AtomicU64,
+    what: &'static str,
+    flag: &'static str,
+}
+
+impl Seats {
+    /// `max` seats (at least 1) for clients called `what` (for the
+    /// refusal's text), set by the command-line `flag`.
+    pub fn new(max: usize, what: &'static str, flag: &'static str) -> Seats {
+        let max = max.clamp(1, Semaphore::MAX_PERMITS);
+        Seats {
+            free: Arc::new(Semaphore::new(max)),
+            max,
+            refused: AtomicU64::new(0),
+            what,
+            flag,
+        }
+    }
+
+    /// A seat, held until the permit is dropped; or why not (counted, and
+    /// logged at the 1st, 2nd, 4th, 8th, … refusal, so that a flood of
+    /// clients does not flood the log).
+    pub fn take(&self) -> Result<OwnedSemaphorePermit, String> {
+        Arc::clone(&self.free).try_acquire_owned().map_err(|_| {
+            let n = self.refused.fetch_add(1, Relaxed) + 1;
+            let reason = format!(
+                "refused: the most {} this server takes at a time ({}) are connected; \
+                 close one, or start the server with a larger {}",
+                self.what, self.max, self.flag
+            );
+            if n.is_power_of_two() {
+                tracing::warn!("a client was {reason} ({n} refused so far)");
+            }
+            reason
+        })
+    }
+
+    /// Clients refused so far.
+    pub fn refused(&self) -> u64 {
+        self.refused.load(Relaxed)
+    }
+
+    /// The number of seats.
+    pub fn max(&self) -> usize {
+        self.max
+    }
+}
+
+/// A TCP listener that holds at most `max` accepted connections open at a
+/// time; it accepts the next one when one of them closes.
+#[derive(Debug)]
+pub struct CappedListener {
+    inner: TcpListener,
+    open: Arc<Semaphore>,
+    idle: Option<Duration>,
+}
+
+impl CappedListener {
+    /// `inner`, holding at most `max` (at least 1) connections open.
+    pub fn new(inner: TcpListener, max: usize) -> CappedListener {
+        CappedListener {
+            inner,
+            open: Arc::new(Semaphore::new(max.clamp(1, Semaphore::MAX_PERMITS))),
+            idle: None,
+        }
+    }
+
+    /// Closes a connection on which nothing was read or written for
+    /// `idle` (its next read fails with `TimedOut`).
+    pub fn idle_limit(mut self, idle: Duration) -> CappedListener {
+        self.idle = Some(idle);
+        self
+    }
+}
+
+impl Listener for CappedListener {
+    type Io = CappedStream;
+    type Addr = std::net::SocketAddr;
+
+    async fn accept(&mut self) -> (CappedStream, std::net::SocketAddr) {
+        // The semaphore is never closed; were it, accept nothing more.
+        let Ok(permit) = Arc::clone(&self.open).acquire_owned().await else {
+            return std::future::pending().await;
+        };
+        let (stream, addr) = Listener::accept(&mut self.inner).await;
+        let idle = self.idle.map(|d| (d, Box::pin(tokio::time::sleep(d))));
+        (
+            CappedStream {
+                stream,
+                idle,
+                _permit: permit,
+            },
+            addr,
+        )
+    }
+
+    fn local_addr(&self) -> std::io::Result<std::net::SocketAddr> {
+        self.inner.local_addr()
+    }
+}
+
+/// An accepted connection, counted against its listener's cap until
+/// dropped.
+#[derive(Debug)]
+pub struct CappedStream {
+    stream: TcpStream,
+    /// The idle limit and when it runs out.
+    idle: Option<(Duration, Pin<Box<tokio::time::Sleep>>)>,
+    _permit: OwnedSemaphorePermit,
+}
+
+impl CappedStream {
+    /// Something was read or written: the idle limit starts again.
+    fn touch(&mut self) {
+        if let Some((d, deadline)) = &mut self.idle {
+            deadline.as_mut().reset(tokio::time::Instant::now() + *d);
+        }
+    }
+
+    /// Whether the idle limit ran out (registering `cx` to be woken when
+    /// it does).
+    fn timed_out(&mut self, cx: &mut Context<'_>) -> bool {
+        self.idle
+            .as_mut()
+            .is_some_and(|(_, deadline)| deadline.as_mut().poll(cx).is_ready())
+    }
+}
+
+impl AsyncRead for CappedStream {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        match Pin::new(&mut self.stream).poll_read(cx, buf) {
+            Poll::Ready(r) => {
+                self.touch();
+                Poll::Ready(r)
+            }
+            Poll::Pending if self.timed_out(cx) => Poll::Ready(Err(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                "nothing read or written for the idle limit",
+            ))),
+            Poll::Pending => Poll::Pending,
+        }
+    }
+}
+
+impl AsyncWrite for CappedStream {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        let r = Pin::new(&mut self.stream).poll_write(cx, buf);
+        if r.is_ready() {
+            self.touch();
+        }
+        r
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.stream).poll_flush(cx)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.stream).poll_shutdown(cx)
+    }
+
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[std::io::IoSlice<'_>],
+    ) -> Poll<std::io::Result<usize>> {
+        let r = Pin::new(&mut self.stream).poll_write_vectored(cx, bufs);
+        if r.is_ready() {
+            self.touch();
+        }
+        r
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.stream.is_write_vectored()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use tokio::io::AsyncReadExt;
+
+    #[tokio::test]
+    async fn the_listener_accepts_the_next_connection_only_when_one_closes() {
+        let inner = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = inner.local_addr().unwrap();
+        let mut l = CappedListener::new(inner, 2);
+        let _c: Vec<_> =
+            futures_util::future::join_all((0..3).map(|_| tokio::net::TcpStream::connect(addr)))
+                .await;
+        let (a, _) = l.accept().await;
+        let (_b, _) = l.accept().await;
+        let third = tokio::time::timeout(Duration::from_millis(300), l.accept()).await;
+        assert!(
+            third.is_err(),
+            "a third connection was accepted while two were open"
+        );
+        drop(a);
+        let third = tokio::time::timeout(Duration::from_secs(5), l.accept()).await;
+        assert!(third.is_ok(), "the third was not accepted after one closed");
+    }
+
+    #[tokio::test]
+    async fn a_connection_idle_past_the_limit_is_closed_and_one_in_use_is_not() {
+        let inner = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = inner.local_addr().unwrap();
+        let mut l = CappedListener::new(inner, 4).idle_limit(Duration::from_millis(300));
+        let mut busy = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let _idle = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let (mut a, _) = l.accept().await;
+        let (mut b, _) = l.accept().await;
+        let writer = tokio::spawn(async move {
+            for _ in 0..10 {
+                tokio::io::AsyncWriteExt::write_all(&mut busy, b"x")
+                    .await
+                    .unwrap();
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            busy
+        });
+        let mut got = [0u8; 10];
+        a.read_exact(&mut got).await.unwrap();
+        assert_eq!(&got, b"xxxxxxxxxx", "a connection in use for 1 s was cut");
+        let mut one = [0u8; 1];
+        let e = b.read(&mut one).await.unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::TimedOut);
+        drop(writer.await.unwrap());
+    }
+}
