@@ -34,7 +34,7 @@
 
 use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
 use super::handoff;
-use super::server::loopback_host;
+use super::server::{loopback_host, IDLE_LIMIT};
 use super::ViewError;
 use crate::daemon::client::Client;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -392,7 +392,8 @@ impl Foxglove {
             .with_state(Arc::clone(&hub));
         let hub_max = hub.seats.max();
         let server = tokio::spawn(async move {
-            let listener = CappedListener::new(listener, connections_for(hub_max));
+            let listener =
+                CappedListener::new(listener, connections_for(hub_max)).idle_limit(IDLE_LIMIT);
             if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("Foxglove server: {e}");
             }
@@ -552,6 +553,11 @@ async fn connection(hub: Arc<Hub>, socket: WebSocket) {
     });
     let mut adv = hub.advertised.subscribe();
     let mut advertised = 0usize;
+    // A WebSocket ping now and then, which clients answer by themselves:
+    // a client subscribed to nothing that changes is not idle to the
+    // listener's idle limit.
+    let mut ping =
+        tokio::time::interval_at(tokio::time::Instant::now() + PING_INTERVAL, PING_INTERVAL);
     let mut ok = sink
         .send(Message::Text(info.to_string().into()))
         .await
@@ -570,6 +576,7 @@ async fn connection(hub: Arc<Hub>, socket: WebSocket) {
             biased;
             _ = slot.kill.notified() => break,
             r = adv.changed() => ok = r.is_ok(),
+            _ = ping.tick() => ok = send(&mut sink, &slot, Message::Ping(Bytes::new())).await,
             frame = rx.recv() => match frame {
                 Some(f) => ok = send_batch(&mut sink, &slot, f, &mut rx).await,
                 None => break,
@@ -602,6 +609,10 @@ async fn send(
         _ = slot.kill.notified() => false,
     }
 }
+
+/// How often a client is pinged (the listener closes a connection idle
+/// for [`IDLE_LIMIT`]).
+const PING_INTERVAL: Duration = Duration::from_secs(15);
 
 /// Frames written per flush at most: what is queued goes out in one write
 /// instead of a write (and a syscall) per message, which at 20 clients
