@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Clients that never read, against a view's WebSocket (BENCHMARKS §15).
+
+    python3 scripts/flood_view.py HOST PORT N [idle|big]
+
+Opens N WebSocket connections to http://HOST:PORT/ws (raw sockets with a
+4 KiB receive buffer, so that the server's frames pile up unread), then
+holds them for $HOLD seconds (default 30). `big` also sends, on each, one
+text frame announcing 60 MiB, 64 KiB at a time. Watch the server's RSS
+(`grep VmRSS /proc/PID/status`) and `curl http://HOST:PORT/api/stats`
+meanwhile: with the admission limits, all but `--max-viewers` are refused
+(`viewers_refused`), the seated ones are dropped as stalled after
+`--stall-timeout-s`, and an oversized message closes its connection.
+Standard library only.
+"""
+
+import base64
+import os
+import socket
+import sys
+import time
+
+
+def main():
+    host, port, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    mode = sys.argv[4] if len(sys.argv) > 4 else "idle"
+    socks = []
+    for _ in range(n):
+        s = socket.create_connection((host, port))
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        key = base64.b64encode(os.urandom(16)).decode()
+        s.sendall(
+            (
+                f"GET /ws HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+                f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                "Sec-WebSocket-Version: 13\r\n\r\n"
+            ).encode()
+        )
+        socks.append(s)
+    print("opened", n, flush=True)
+    if mode == "big":
+        length = 60 << 20
+        header = bytes([0x81, 0x80 | 127]) + length.to_bytes(8, "big") + b"\0\0\0\0"
+        for s in socks:
+            try:
+                s.sendall(header)
+            except OSError:
+                pass
+        chunk = b"a" * 65536
+        for k in range(length // len(chunk)):
+            for s in socks:
+                try:
+                    s.sendall(chunk)
+                except OSError:
+                    pass
+            if k % 100 == 0:
+                print("sent MiB per connection", k * len(chunk) >> 20, flush=True)
+    time.sleep(float(os.environ.get("HOLD", "30")))
+
+
+if __name__ == "__main__":
+    main()
