@@ -250,6 +250,20 @@ fn bad_flags_are_refused_with_a_reason() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(words), "{args:?}: {err}");
     }
+    // A view that would refuse every browser is refused itself.
+    for sub in [
+        &["serve", "--http", "127.0.0.1:0"][..],
+        &["view", "--connect", "tcp/127.0.0.1:9"],
+    ] {
+        let out = afmfit()
+            .args(sub)
+            .args(["--max-viewers", "0"])
+            .output()
+            .expect("runs");
+        assert!(!out.status.success(), "{sub:?} --max-viewers 0 accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("must be at least 1"), "{sub:?}: {err}");
+    }
 }
 
 #[test]

@@ -451,3 +451,12 @@ pub(crate) fn pipeline_options(
     opts.validate().map_err(|e| refused(&e, None))?;
     Ok(opts)
 }
+
+/// A count of at least one (`--max-viewers`): 0 would refuse every client.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1 (0 would refuse every client)".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("not a whole number: {e}")),
+    }
+}

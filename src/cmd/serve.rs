@@ -74,7 +74,7 @@ pub struct ServeArgs {
     pub view_priority: afmfit::view::Priority,
     /// Browsers served at a time on --http, and Foxglove clients on
     /// --foxglove; the next one is refused with the reason (HTTP 503).
-    #[arg(long, default_value_t = 32, value_name = "N")]
+    #[arg(long, default_value_t = 32, value_name = "N", value_parser = crate::cmd::args::at_least_one)]
     pub max_viewers: usize,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]

@@ -45,7 +45,7 @@ pub struct ViewArgs {
     pub stall_timeout_s: f64,
     /// Browsers served at a time (and, with --foxglove, Foxglove clients
     /// at a time); the next one is refused with the reason.
-    #[arg(long, default_value_t = 32, value_name = "N")]
+    #[arg(long, default_value_t = 32, value_name = "N", value_parser = crate::cmd::args::at_least_one)]
     pub max_viewers: usize,
     /// Live only: the scheduling priority this process runs at, so that
     /// a view on the fitter's machine yields the cores to the fitter:
