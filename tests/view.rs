@@ -351,6 +351,18 @@ fn live_page_shows_the_fits_and_the_map() {
     );
     let shown = b.eval(SHOWN);
     assert_shows(&shown, last_id(&curves), &fits);
+    // The fitted curves, held as the fitter sent them, decode when asked
+    // for: one per model, the decimated points as numbers.
+    let n = get_json(&url, "/api/stats")["curves"].as_u64().unwrap() - 1;
+    let detail = get_json(&url, &format!("/api/curve?n={n}"));
+    assert_eq!(detail["curve_id"], json!(last_id(&curves)), "{detail}");
+    let fitted = detail["fitted"].as_array().unwrap();
+    assert_eq!(fitted.len(), 2, "a fitted curve per model: {detail}");
+    for f in fitted {
+        let force = f["force_N"].as_array().unwrap();
+        assert!(force.len() > 10 && force.iter().all(Value::is_f64), "{f}");
+        assert_eq!(f["model_force_N"].as_array().unwrap().len(), force.len());
+    }
     let info = b.eval("({...document.querySelector('#map-info').dataset})");
     assert_eq!(info["filled"], json!("96"));
     assert_eq!(

@@ -12,9 +12,10 @@
 
 use super::handoff;
 use super::model::Model;
+use super::model::{FittedAbout, HeldFitted};
 use super::ViewError;
 use crate::daemon::client::Client;
-use crate::wire::{EventMsg, FitMsg, FittedCurveMsg};
+use crate::wire::{EventMsg, FitMsg};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::sample::SampleKind;
@@ -126,7 +127,7 @@ fn feed_loop(rx: &handoff::Receiver<Input>, model: &Mutex<Model>) {
         // Decode outside the lock.
         enum Decoded {
             Fit(Box<FitMsg>),
-            Fitted(FittedCurveMsg),
+            Fitted(FittedAbout, HeldFitted),
             Event(EventMsg),
             Alive(String, bool),
             Bad,
@@ -137,8 +138,10 @@ fn feed_loop(rx: &handoff::Receiver<Input>, model: &Mutex<Model>) {
                 Input::Fit(b) => serde_json::from_slice(&b)
                     .map(|f| Decoded::Fit(Box::new(f)))
                     .unwrap_or(Decoded::Bad),
-                Input::Fitted(b) => serde_json::from_slice(&b)
-                    .map(Decoded::Fitted)
+                // Who it is about only: the points are decoded if a
+                // browser asks for the curve.
+                Input::Fitted(b) => HeldFitted::from_json(b)
+                    .map(|(about, held)| Decoded::Fitted(about, held))
                     .unwrap_or(Decoded::Bad),
                 Input::Event(b) => serde_json::from_slice(&b)
                     .map(Decoded::Event)
@@ -152,7 +155,7 @@ fn feed_loop(rx: &handoff::Receiver<Input>, model: &Mutex<Model>) {
             m.stats.messages_received += 1;
             match d {
                 Decoded::Fit(f) => m.add_fit(*f),
-                Decoded::Fitted(c) => m.add_fitted(c),
+                Decoded::Fitted(about, held) => m.add_held_fitted(&about, held),
                 Decoded::Event(e) => m.add_event(e),
                 Decoded::Alive(id, up) => m.set_alive(&id, up),
                 Decoded::Bad => m.stats.messages_undecodable += 1,

@@ -89,10 +89,87 @@ pub struct CurveRecord {
     /// approach-stage one).
     pub fits: Vec<FitMsg>,
     /// The latest fitted curve per model (empty once forgotten).
-    pub fitted: Vec<FittedCurveMsg>,
+    pub fitted: Vec<HeldFitted>,
     /// [`Model::row`] of this record as JSON text, built once per change
     /// and shared by every browser (cleared whenever the record changes).
     row_json: std::cell::RefCell<Option<std::sync::Arc<str>>>,
+}
+
+/// A fitted curve held for a browser: the model and stage that decide
+/// whether it replaces the one held, and the curve itself, which from the
+/// wire stays the message's JSON until a browser asks for it
+/// ([`Model::detail`]): the feed gets about a thousand a second at 500
+/// curves/s, each with 300 numbers, and browsers look at a few of them.
+///
+/// ```
+/// use afmfit::view::model::HeldFitted;
+/// let json = br#"{"schema_version":1,"instrument":"afm1","curve_id":"c7","curve_index":7,
+///   "model":"kvm","stage":"final","indentation_m":[0.0,1e-7],"force_N":[0.0,2e-9],"model_force_N":[0.0,1.9e-9]}"#;
+/// let (about, held) = HeldFitted::from_json(json.to_vec()).unwrap();
+/// assert_eq!((about.curve_id.as_str(), held.model.as_str()), ("c7", "kvm"));
+/// assert_eq!(held.decode().unwrap().force_N, vec![0.0, 2e-9]);
+/// ```
+#[derive(Debug, Clone)]
+pub struct HeldFitted {
+    /// Model key.
+    pub model: String,
+    /// Stage of the fit drawn.
+    pub stage: Stage,
+    curve: FittedCurve,
+}
+
+#[derive(Debug, Clone)]
+enum FittedCurve {
+    /// A message's JSON, as received (an [`FittedCurveMsg`]).
+    Json(std::sync::Arc<[u8]>),
+    /// Made in this process (files fitted here).
+    Decoded(Box<FittedCurveMsg>),
+}
+
+/// Whom a fitted-curve message is about: its identity fields, read without
+/// decoding its points.
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct FittedAbout {
+    /// Instrument id.
+    pub instrument: String,
+    /// Curve id.
+    pub curve_id: String,
+    /// Curve index.
+    pub curve_index: u64,
+    /// Model key.
+    pub model: String,
+    /// Stage of the fit drawn.
+    pub stage: Stage,
+}
+
+impl HeldFitted {
+    /// A fitted-curve message's JSON: whom it is about, and the curve to
+    /// hold. Only the identity fields are read (the points are checked
+    /// to be JSON, not decoded); a message without them is an error.
+    pub fn from_json(json: Vec<u8>) -> Result<(FittedAbout, HeldFitted), serde_json::Error> {
+        let about: FittedAbout = serde_json::from_slice(&json)?;
+        let held = HeldFitted {
+            model: about.model.clone(),
+            stage: about.stage,
+            curve: FittedCurve::Json(json.into()),
+        };
+        Ok((about, held))
+    }
+
+    /// The curve in full; `None` when the message's points do not decode
+    /// (a curve whose numbers are not numbers is left out of the page).
+    pub fn decode(&self) -> Option<FittedCurveMsg> {
+        match &self.curve {
+            FittedCurve::Json(json) => match serde_json::from_slice(json) {
+                Ok(c) => Some(c),
+                Err(e) => {
+                    tracing::debug!("a fitted curve held does not decode: {e}");
+                    None
+                }
+            },
+            FittedCurve::Decoded(c) => Some((**c).clone()),
+        }
+    }
 }
 
 /// A fitter seen on zenoh.
@@ -116,7 +193,9 @@ pub struct ViewStats {
     /// Messages dropped because the feed's queue was full (the feed never
     /// makes zenoh wait).
     pub messages_dropped: u64,
-    /// Messages that did not decode.
+    /// Messages that did not decode (of a fitted curve, its identity: its
+    /// points are decoded only when a browser asks for the curve, and a
+    /// curve whose points do not decode then is left out of the page).
     pub messages_undecodable: u64,
     /// Browser connections open now.
     pub viewers_connected: u64,
@@ -376,12 +455,37 @@ impl Model {
         self.changed(no);
     }
 
-    /// Adds a fitted curve (same rule as [`Model::add_fit`]).
+    /// Adds a fitted curve made in this process (same rule as
+    /// [`Model::add_fit`]).
     pub fn add_fitted(&mut self, c: FittedCurveMsg) {
-        let key = (c.instrument.clone(), c.curve_id.clone());
+        let about = FittedAbout {
+            instrument: c.instrument.clone(),
+            curve_id: c.curve_id.clone(),
+            curve_index: c.curve_index,
+            model: c.model.clone(),
+            stage: c.stage,
+        };
+        let held = HeldFitted {
+            model: c.model.clone(),
+            stage: c.stage,
+            curve: FittedCurve::Decoded(Box::new(c)),
+        };
+        self.add_held_fitted(&about, held);
+    }
+
+    /// Adds a fitted curve received ([`HeldFitted::from_json`]; same rule
+    /// as [`Model::add_fit`]).
+    pub fn add_held_fitted(&mut self, about: &FittedAbout, c: HeldFitted) {
+        let key = (about.instrument.clone(), about.curve_id.clone());
         let no = match self.by_key.get(&key) {
             Some(&no) if self.curve(no).is_some() => no,
-            _ => self.record_for(&c.instrument, &c.curve_id, None, None, c.curve_index),
+            _ => self.record_for(
+                &about.instrument,
+                &about.curve_id,
+                None,
+                None,
+                about.curve_index,
+            ),
         };
         let Some(rec) = self.record_mut(no) else {
             return;
@@ -531,7 +635,7 @@ impl Model {
             "pos_m": rec.position,
             "t_ms": rec.time_ns / 1_000_000,
             "fits": rec.fits,
-            "fitted": rec.fitted,
+            "fitted": rec.fitted.iter().filter_map(HeldFitted::decode).collect::<Vec<_>>(),
         }))
     }
 }
@@ -575,6 +679,35 @@ mod tests {
         let rec = m.curve(0).unwrap();
         assert_eq!(rec.fits[0].result.Eapp_Pa, Some(2.0));
         assert_eq!(rec.grid, Some([1, 2]));
+    }
+
+    fn fitted_json(curve: &str, stage: &str, force: &str) -> Vec<u8> {
+        format!(
+            r#"{{"schema_version":1,"instrument":"i","curve_id":"{curve}","curve_index":0,"model":"kvm","stage":"{stage}","indentation_m":[0.0,1e-7],"force_N":{force},"model_force_N":[0.0,1.5e-9]}}"#
+        )
+        .into_bytes()
+    }
+
+    #[test]
+    fn fitted_curves_received_are_decoded_when_shown_and_bad_points_left_out() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        m.add_fit(fit("a", "kvm", Stage::Final, 2.0));
+        m.add_fit(fit("b", "kvm", Stage::Final, 2.0));
+        let (about, held) = HeldFitted::from_json(fitted_json("a", "final", "[0.0,2e-9]")).unwrap();
+        m.add_held_fitted(&about, held);
+        // An approach-stage curve does not replace the final one.
+        let (about, held) =
+            HeldFitted::from_json(fitted_json("a", "approach", "[0.0,9e-9]")).unwrap();
+        m.add_held_fitted(&about, held);
+        let d = m.detail(0).unwrap();
+        assert_eq!(d["fitted"][0]["force_N"], json!([0.0, 2e-9]), "{d}");
+        assert_eq!(d["fitted"][0]["stage"], json!("final"));
+        // Points that are not numbers pass the identity check and are
+        // left out when shown; a message without identity is an error.
+        let (about, held) = HeldFitted::from_json(fitted_json("b", "final", r#"["x"]"#)).unwrap();
+        m.add_held_fitted(&about, held);
+        assert_eq!(m.detail(1).unwrap()["fitted"], json!([]));
+        assert!(HeldFitted::from_json(br#"{"force_N":[1.0]}"#.to_vec()).is_err());
     }
 
     #[test]

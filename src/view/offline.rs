@@ -4,14 +4,14 @@
 //! front end ([`crate::pipeline::run_curve_keep`]).
 
 use super::feed::lock;
-use super::model::Model;
+use super::model::{HeldFitted, Model};
 use super::ViewError;
 use crate::daemon::ticket::CurveRef;
 use crate::daemon::work::fitted_curve;
 use crate::formats::{read_path_each, ReadOptions};
 use crate::mcap_log::reader::{for_each_item, LoggedItem};
 use crate::pipeline::{run_curve_keep, PipelineOptions};
-use crate::wire::{EventMsg, FitMsg, FittedCurveMsg, Stage, SCHEMA_VERSION};
+use crate::wire::{EventMsg, FitMsg, Stage, SCHEMA_VERSION};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -39,8 +39,8 @@ pub fn load_recording(path: &Path, model: &Mutex<Model>) -> Result<u64, ViewErro
                     m.add_fit(f);
                 }
             } else if topic.contains("/fitted/") {
-                if let Ok(c) = serde_json::from_slice::<FittedCurveMsg>(&msg.data) {
-                    m.add_fitted(c);
+                if let Ok((about, held)) = HeldFitted::from_json(msg.data.to_vec()) {
+                    m.add_held_fitted(&about, held);
                 }
             } else if topic.ends_with("/events") {
                 if let Ok(e) = serde_json::from_slice::<EventMsg>(&msg.data) {
