@@ -163,15 +163,7 @@ fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
         .id("fx")
         .args(&["--no-log", "--workers", "2", "--foxglove", "127.0.0.1:0"])
         .spawn();
-    let mut line = String::new();
-    BufReader::new(fitter.0.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let url = line
-        .strip_prefix("afmfit foxglove: ")
-        .and_then(|l| l.split_whitespace().next())
-        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
-        .to_string();
+    let url = foxglove_url(&mut fitter);
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
     let curves = map_curves(4, 2, 700);
     let rt = runtime();
@@ -411,15 +403,7 @@ fn the_foxglove_server_takes_at_most_max_viewers_clients() {
         .args(&["--no-log", "--workers", "1", "-m", "hertz_para"])
         .args(&["--foxglove", "127.0.0.1:0", "--max-viewers", "1"])
         .spawn();
-    let mut line = String::new();
-    BufReader::new(fitter.0.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let url = line
-        .strip_prefix("afmfit foxglove: ")
-        .and_then(|l| l.split_whitespace().next())
-        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
-        .to_string();
+    let url = foxglove_url(&mut fitter);
     let addr: std::net::SocketAddr = url
         .trim_start_matches("ws://")
         .trim_end_matches('/')
@@ -476,6 +460,18 @@ fn the_foxglove_server_takes_at_most_max_viewers_clients() {
         }
         let _again = FoxClient::connect(&url).await;
     });
+}
+
+/// The URL an `afmfit serve --foxglove` prints on its first line.
+fn foxglove_url(fitter: &mut super::util::Proc) -> String {
+    let mut line = String::new();
+    BufReader::new(fitter.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    line.strip_prefix("afmfit foxglove: ")
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("the first line printed was {line:?}"))
+        .to_string()
 }
 
 /// `GET /stats` of a Foxglove server (plain HTTP/1.1).

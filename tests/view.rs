@@ -119,6 +119,15 @@ fn stream_paced(
     })
 }
 
+/// The page's WebSocket URL and its `host:port`, for the page at `url`.
+fn ws_and_host(url: &str) -> (String, String) {
+    let host = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    (format!("ws://{host}/ws"), host)
+}
+
 /// GET `path` of the view at `url` (plain HTTP/1.1); the body as JSON.
 fn get_json(url: &str, path: &str) -> Value {
     http(url, "GET", path, None).1
@@ -673,15 +682,7 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
         "--stall-timeout-s",
         "1",
     ]);
-    let ws_url = url
-        .replace("http://", "ws://")
-        .trim_end_matches('/')
-        .to_string()
-        + "/ws";
-    let host = url
-        .trim_start_matches("http://")
-        .trim_end_matches('/')
-        .to_string();
+    let (ws_url, host) = ws_and_host(&url);
     let t0 = Instant::now();
     while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v3"]) {
         assert!(t0.elapsed() < T, "the view never saw the fitter");
@@ -798,15 +799,7 @@ fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_f
     // rows each).
     let curves = map_curves(50, 50, 3000);
     stream(port, "afm9", &curves, 1);
-    let ws_url = url
-        .replace("http://", "ws://")
-        .trim_end_matches('/')
-        .to_string()
-        + "/ws";
-    let host = url
-        .trim_start_matches("http://")
-        .trim_end_matches('/')
-        .to_string();
+    let (ws_url, host) = ws_and_host(&url);
     let rss_before = rss_mb();
     let rt = runtime();
     rt.block_on(async {
@@ -913,11 +906,7 @@ fn a_page_past_max_viewers_says_it_was_refused_and_connects_when_a_seat_frees() 
         .args(&["--no-log", "--http", "127.0.0.1:0", "--max-viewers", "1"])
         .command();
     let (_fitter, url) = with_page(cmd);
-    let ws_url = url
-        .replace("http://", "ws://")
-        .trim_end_matches('/')
-        .to_string()
-        + "/ws";
+    let (ws_url, _) = ws_and_host(&url);
     let rt = runtime();
     let seat = rt.block_on(async {
         let (ws, _) = tokio_tungstenite::connect_async(ws_url.as_str())

@@ -90,6 +90,20 @@ impl Seats {
         })
     }
 
+    /// A seat, or the answer that refuses one: HTTP 503 with the reason,
+    /// the connection closed after it (a refused client holds no place).
+    pub fn take_or_refuse(&self) -> Result<OwnedSemaphorePermit, axum::response::Response> {
+        use axum::response::IntoResponse;
+        self.take().map_err(|reason| {
+            (
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                [(axum::http::header::CONNECTION, "close")],
+                reason,
+            )
+                .into_response()
+        })
+    }
+
     /// Clients refused so far.
     pub fn refused(&self) -> u64 {
         self.refused.load(Relaxed)

@@ -500,16 +500,9 @@ async fn ws(
         )
             .into_response();
     }
-    let seat = match hub.seats.take() {
+    let seat = match hub.seats.take_or_refuse() {
         Ok(seat) => seat,
-        Err(reason) => {
-            return (
-                StatusCode::SERVICE_UNAVAILABLE,
-                [(header::CONNECTION, "close")],
-                reason,
-            )
-                .into_response();
-        }
+        Err(refused) => return refused,
     };
     upgrade
         .protocols([SUBPROTOCOL])

@@ -315,17 +315,9 @@ async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUp
     if let Err(reason) = same_origin(&headers) {
         return (StatusCode::FORBIDDEN, reason).into_response();
     }
-    let seat = match st.seats.take() {
+    let seat = match st.seats.take_or_refuse() {
         Ok(seat) => seat,
-        Err(reason) => {
-            // Closed after the answer: a refused client holds no place.
-            return (
-                StatusCode::SERVICE_UNAVAILABLE,
-                [(header::CONNECTION, "close")],
-                reason,
-            )
-                .into_response();
-        }
+        Err(refused) => return refused,
     };
     upgrade
         .max_message_size(MAX_CLIENT_MESSAGE)
