@@ -256,6 +256,13 @@ impl Browser {
         self.cmd(json!({ "eval": js })).unwrap()
     }
 
+    /// Closes the browser; the page must have thrown no script error
+    /// (each is given with its stack) in all the test did.
+    fn finish(mut self) {
+        let errors = self.cmd(json!({"quit": true})).unwrap();
+        assert_eq!(errors, json!([]), "no script errors on the page");
+    }
+
     /// A screenshot into the test's target directory, and into `docs/`
     /// as `docs_name` when AFMFIT_SCREENSHOTS=docs.
     fn shot(&mut self, name: &str, docs_name: Option<&str>) {
@@ -377,6 +384,21 @@ fn live_page_shows_the_fits_and_the_map() {
     assert_eq!(
         (info["width"].clone(), info["height"].clone()),
         (json!("12"), json!("8"))
+    );
+
+    // A window too small to hold a plot (as a browser's is for a moment
+    // while it starts) is drawn into without a script error (checked at
+    // the end), and the page draws again at full size.
+    b.cmd(json!({"viewport": [1, 1]})).unwrap();
+    b.wait(
+        "document.querySelector('#history-plot').width === 0",
+        "a history drawn into a canvas of no pixels",
+    );
+    b.cmd(json!({"viewport": [1400, 1250]})).unwrap();
+    b.wait(
+        "document.querySelector('#history-plot').width > 500 && \
+         document.querySelector('#map-info').dataset.filled === '96'",
+        "the page at full size again",
     );
 
     // Click the pixel at grid (2, 1): that curve and its fits.
@@ -513,8 +535,7 @@ fn live_page_shows_the_fits_and_the_map() {
         "the final fit replacing it",
     );
     rt.block_on(client.close());
-    let errors = b.cmd(json!({"quit": true})).unwrap();
-    assert_eq!(errors, json!([]), "no script errors on the page");
+    b.finish();
 }
 
 /// The page survives restarts and keeps what it showed: the fitter is
@@ -662,6 +683,7 @@ fn restarts_token_and_recording() {
         "the map at the slider's time",
     );
     b.shot("view-recording.png", Some("view-recording.png"));
+    b.finish();
 }
 
 /// A WebSocket client that never reads (nor acknowledges) is dropped and
@@ -929,6 +951,7 @@ fn a_page_past_max_viewers_says_it_was_refused_and_connects_when_a_seat_frees() 
         "document.querySelector('#conn').dataset.state === 'connected'",
         "the page connects once the seat is free",
     );
+    b.finish();
 }
 
 /// `afmfit view FILE...` fits the files through the pipeline and serves
@@ -1135,6 +1158,7 @@ fn a_256_by_256_map_fills_while_2000_curves_per_s_arrive() {
     // The page redrew while frames arrived, and applied every frame.
     assert!(r["draws"].as_u64().unwrap() > 0, "{r}");
     assert!(r["frames"].as_u64().unwrap() >= 20, "{r}");
+    b.finish();
 }
 
 /// Over mutual TLS with the access control of

@@ -644,6 +644,7 @@ function mapPixels(name) {
 // stage's read-back jitter, do not count), and a curve goes to the cell
 // nearest its position. A regular scan gives one cell per curve.
 function stageAxis(vals) {
+  if (!vals.length) return { lo: 0, p: 1, n: 1 };
   const u = [...new Set(vals)].sort((a, b) => a - b);
   const lo = u[0], hi = u[u.length - 1], steps = [];
   for (let i = 1; i < u.length; i++) if (u[i] - u[i - 1] > (hi - lo) / 1000) steps.push(u[i] - u[i - 1]);
@@ -836,6 +837,10 @@ const HISTORY_RGBA = Uint32Array.from(STATUS_CODES, (k) => k === "ok" ? OK_RGBA 
 function scatterImage(c, A, box) {
   const dpr = window.devicePixelRatio || 1;
   const W = c.ctx.canvas.width, H = c.ctx.canvas.height;
+  // A window too small to show the plot (a 1-pixel one, or a moment of
+  // one while a browser starts) leaves the canvas without pixels: nothing
+  // to draw, and an image of no pixels cannot be made.
+  if (W < 1 || H < 1) return;
   if (!scatterImg || scatterImg.width !== W || scatterImg.height !== H) {
     scatterImg = new ImageData(W, H);
     if (!scatterCanvas) scatterCanvas = document.createElement("canvas");

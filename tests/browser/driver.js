@@ -10,6 +10,7 @@
 //   {"clickSel": "#config-apply"}
 //   {"fill": ["#config-token", "abc"]}
 //   {"shot": "/path/file.png", "full": true}
+//   {"viewport": [width, height]}      CSS px
 //   {"trace": "start"} … {"trace": "stop"}      the main thread's long tasks and time per kind of work
 //   {"profile": "start"} … {"profile": "stop"}  the page's JavaScript self time per function
 //   {"quit": true}
@@ -31,7 +32,8 @@ const { startTrace, startProfile } = require("./cdp_trace");
   });
   const page = ctx.pages()[0] || (await ctx.newPage());
   const errors = [];
-  page.on("pageerror", (e) => errors.push(String(e)));
+  // The stack too: a failure on another machine then says where.
+  page.on("pageerror", (e) => errors.push(e && e.stack ? String(e.stack) : String(e)));
   const stops = {};
   const say = (o) => process.stdout.write(JSON.stringify(o) + "\n");
   say({ ok: true, value: "ready" });
@@ -50,6 +52,7 @@ const { startTrace, startProfile } = require("./cdp_trace");
       else if (c.click) await page.mouse.click(c.click[0], c.click[1]);
       else if (c.clickSel) await page.click(c.clickSel);
       else if (c.fill) await page.fill(c.fill[0], c.fill[1]);
+      else if (c.viewport) await page.setViewportSize({ width: c.viewport[0], height: c.viewport[1] });
       else if (c.shot) await page.screenshot({ path: c.shot, fullPage: !!c.full });
       else if (c.trace || c.profile) {
         const kind = c.trace ? "trace" : "profile", what = c[kind];
