@@ -11,9 +11,14 @@
 //!   keep-alive, half-sent requests, WebSockets) at a time; past it, new
 //!   connections wait in the kernel's listen backlog, holding no file
 //!   descriptor or memory of the process. With an idle limit, a
-//!   connection on which nothing was read or written for that long is
+//!   connection to which the server wrote nothing for that long is
 //!   closed, so that idle ones free their place (the page's WebSocket
-//!   gets a frame and answers it at least once a second).
+//!   gets a frame at least once a second, a Foxglove client a ping every
+//!   15 s, a request its answer). What the client sends does not keep a
+//!   connection open: one that sends a request a byte at a time, never
+//!   finishing it, is closed as an idle one is, and sooner while nothing
+//!   was ever written to it (the first-answer limit), so that such
+//!   clients cannot hold every place for long.
 //! - [`MAX_CLIENT_MESSAGE`]: the largest message a client may send.
 
 use axum::serve::Listener;
@@ -122,6 +127,7 @@ pub struct CappedListener {
     inner: TcpListener,
     open: Arc<Semaphore>,
     idle: Option<Duration>,
+    first: Option<Duration>,
 }
 
 impl CappedListener {
@@ -131,13 +137,23 @@ impl CappedListener {
             inner,
             open: Arc::new(Semaphore::new(max.clamp(1, Semaphore::MAX_PERMITS))),
             idle: None,
+            first: None,
         }
     }
 
-    /// Closes a connection on which nothing was read or written for
-    /// `idle` (its next read fails with `TimedOut`).
+    /// Closes a connection to which nothing was written for `idle`,
+    /// whatever the client sent meanwhile (its next read fails with
+    /// `TimedOut`).
     pub fn idle_limit(mut self, idle: Duration) -> CappedListener {
         self.idle = Some(idle);
+        self
+    }
+
+    /// With an idle limit: a connection to which nothing was written yet
+    /// is closed `first` after it was accepted (a browser sends its
+    /// request at once; one sent a byte at a time is not answered).
+    pub fn first_answer_limit(mut self, first: Duration) -> CappedListener {
+        self.first = Some(first);
         self
     }
 }
@@ -152,7 +168,10 @@ impl Listener for CappedListener {
             return std::future::pending().await;
         };
         let (stream, addr) = Listener::accept(&mut self.inner).await;
-        let idle = self.idle.map(|d| (d, Box::pin(tokio::time::sleep(d))));
+        let first = self.first;
+        let idle = self
+            .idle
+            .map(|d| (d, Box::pin(tokio::time::sleep(first.unwrap_or(d).min(d)))));
         (
             CappedStream {
                 stream,
@@ -173,13 +192,14 @@ impl Listener for CappedListener {
 #[derive(Debug)]
 pub struct CappedStream {
     stream: TcpStream,
-    /// The idle limit and when it runs out.
+    /// The idle limit and when it runs out (`idle` after the last write;
+    /// before the first, the first-answer limit after the accept).
     idle: Option<(Duration, Pin<Box<tokio::time::Sleep>>)>,
     _permit: OwnedSemaphorePermit,
 }
 
 impl CappedStream {
-    /// Something was read or written: the idle limit starts again.
+    /// Something was written: the idle limit starts again.
     fn touch(&mut self) {
         if let Some((d, deadline)) = &mut self.idle {
             deadline.as_mut().reset(tokio::time::Instant::now() + *d);
@@ -201,17 +221,15 @@ impl AsyncRead for CappedStream {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<std::io::Result<()>> {
-        match Pin::new(&mut self.stream).poll_read(cx, buf) {
-            Poll::Ready(r) => {
-                self.touch();
-                Poll::Ready(r)
-            }
-            Poll::Pending if self.timed_out(cx) => Poll::Ready(Err(std::io::Error::new(
+        // Checked before reading, so that a client sending a byte now and
+        // then is not read from for ever.
+        if self.timed_out(cx) {
+            return Poll::Ready(Err(std::io::Error::new(
                 std::io::ErrorKind::TimedOut,
-                "nothing read or written for the idle limit",
-            ))),
-            Poll::Pending => Poll::Pending,
+                "nothing written to this connection for the idle limit",
+            )));
         }
+        Pin::new(&mut self.stream).poll_read(cx, buf)
     }
 }
 
@@ -279,30 +297,84 @@ mod tests {
         assert!(third.is_ok(), "the third was not accepted after one closed");
     }
 
-    #[tokio::test]
-    async fn a_connection_idle_past_the_limit_is_closed_and_one_in_use_is_not() {
+    /// Three clients of a listener made by `listen`: one the server
+    /// answers, one it never answers, one idle. The bytes read from the
+    /// one never answered before its connection was closed.
+    async fn drip_answer_and_idle(listen: impl FnOnce(TcpListener) -> CappedListener) -> usize {
         let inner = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = inner.local_addr().unwrap();
-        let mut l = CappedListener::new(inner, 4).idle_limit(Duration::from_millis(300));
-        let mut busy = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let mut l = listen(inner);
+        let mut answered = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let mut dripping = tokio::net::TcpStream::connect(addr).await.unwrap();
         let _idle = tokio::net::TcpStream::connect(addr).await.unwrap();
         let (mut a, _) = l.accept().await;
-        let (mut b, _) = l.accept().await;
-        let writer = tokio::spawn(async move {
-            for _ in 0..10 {
-                tokio::io::AsyncWriteExt::write_all(&mut busy, b"x")
+        let (mut d, _) = l.accept().await;
+        let (mut i, _) = l.accept().await;
+        // Two clients each send a byte every 100 ms for 2 s; the server
+        // answers one of them each time, and never the other.
+        let clients = tokio::spawn(async move {
+            let mut echo = [0u8; 1];
+            for _ in 0..20 {
+                tokio::io::AsyncWriteExt::write_all(&mut answered, b"x")
                     .await
                     .unwrap();
+                answered.read_exact(&mut echo).await.unwrap();
+                let _ = tokio::io::AsyncWriteExt::write_all(&mut dripping, b"y").await;
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
-            busy
+            (answered, dripping)
         });
-        let mut got = [0u8; 10];
-        a.read_exact(&mut got).await.unwrap();
-        assert_eq!(&got, b"xxxxxxxxxx", "a connection in use for 1 s was cut");
-        let mut one = [0u8; 1];
-        let e = b.read(&mut one).await.unwrap_err();
+        let server = tokio::spawn(async move {
+            let mut one = [0u8; 1];
+            for _ in 0..20 {
+                a.read_exact(&mut one).await.unwrap();
+                tokio::io::AsyncWriteExt::write_all(&mut a, &one)
+                    .await
+                    .unwrap();
+            }
+            a
+        });
+        let mut got = Vec::new();
+        let e = loop {
+            let mut one = [0u8; 1];
+            match d.read(&mut one).await {
+                Ok(n) => got.extend_from_slice(&one[..n]),
+                Err(e) => break e,
+            }
+        };
         assert_eq!(e.kind(), std::io::ErrorKind::TimedOut);
-        drop(writer.await.unwrap());
+        let mut one = [0u8; 1];
+        let e = i.read(&mut one).await.unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::TimedOut);
+        // The answered one was in use for 2 s: not cut.
+        drop(server.await.unwrap());
+        drop(clients.await.unwrap());
+        got.len()
+    }
+
+    #[tokio::test]
+    async fn a_connection_not_written_to_past_the_idle_limit_is_closed_whatever_the_client_sends() {
+        let got = drip_answer_and_idle(|l| {
+            CappedListener::new(l, 4).idle_limit(Duration::from_millis(500))
+        })
+        .await;
+        assert!(
+            got < 15,
+            "a client sending a byte every 100 ms, never answered, was read from for {got} bytes (idle limit 500 ms)"
+        );
+    }
+
+    #[tokio::test]
+    async fn a_connection_never_written_to_is_closed_at_the_first_answer_limit() {
+        let got = drip_answer_and_idle(|l| {
+            CappedListener::new(l, 4)
+                .idle_limit(Duration::from_secs(30))
+                .first_answer_limit(Duration::from_millis(300))
+        })
+        .await;
+        assert!(
+            got < 12,
+            "a client sending a byte every 100 ms, never answered, was read from for {got} bytes (first-answer limit 300 ms)"
+        );
     }
 }

@@ -34,7 +34,7 @@
 
 use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
 use super::handoff;
-use super::server::{loopback_host, IDLE_LIMIT};
+use super::server::{loopback_host, FIRST_ANSWER_LIMIT, IDLE_LIMIT};
 use super::ViewError;
 use crate::daemon::client::Client;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -392,8 +392,9 @@ impl Foxglove {
             .with_state(Arc::clone(&hub));
         let hub_max = hub.seats.max();
         let server = tokio::spawn(async move {
-            let listener =
-                CappedListener::new(listener, connections_for(hub_max)).idle_limit(IDLE_LIMIT);
+            let listener = CappedListener::new(listener, connections_for(hub_max))
+                .idle_limit(IDLE_LIMIT)
+                .first_answer_limit(FIRST_ANSWER_LIMIT);
             if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("Foxglove server: {e}");
             }

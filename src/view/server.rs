@@ -96,16 +96,24 @@ pub fn router(state: AppState) -> Router {
 /// acknowledges it; browsers open idle HTTP connections again as needed.
 pub const IDLE_LIMIT: Duration = Duration::from_secs(60);
 
+/// A connection to which nothing was written yet is closed this long
+/// after it was accepted: a browser sends its request at once, and one
+/// sent a byte at a time (never finished, so never answered) frees its
+/// place after this instead of holding it.
+pub const FIRST_ANSWER_LIMIT: Duration = Duration::from_secs(10);
+
 /// Serves `router` on `listener` until `shutdown` resolves, holding at
 /// most [`connections_for`] the browsers' seats open at a time, each for
-/// at most [`IDLE_LIMIT`] idle.
+/// closed when nothing was written to it for [`IDLE_LIMIT`] (or
+/// [`FIRST_ANSWER_LIMIT`] before its first answer).
 pub async fn run(
     listener: tokio::net::TcpListener,
     state: AppState,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), ViewError> {
-    let listener =
-        CappedListener::new(listener, connections_for(state.seats.max())).idle_limit(IDLE_LIMIT);
+    let listener = CappedListener::new(listener, connections_for(state.seats.max()))
+        .idle_limit(IDLE_LIMIT)
+        .first_answer_limit(FIRST_ANSWER_LIMIT);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await
