@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Clients that never read, against a view's WebSocket (BENCHMARKS §15).
 
-    python3 scripts/flood_view.py HOST PORT N [idle|big]
+    python3 scripts/flood_view.py HOST PORT N [idle|big|drip]
 
 Opens N WebSocket connections to http://HOST:PORT/ws (raw sockets with a
 4 KiB receive buffer, so that the server's frames pile up unread), then
@@ -11,6 +11,13 @@ text frame announcing 60 MiB, 64 KiB at a time. Watch the server's RSS
 meanwhile: with the admission limits, all but `--max-viewers` are refused
 (`viewers_refused`), the seated ones are dropped as stalled after
 `--stall-timeout-s`, and an oversized message closes its connection.
+
+`drip` opens N plain HTTP connections instead, each sending a request
+one header byte every $DRIP seconds (default 5) and never finishing it,
+and prints every 10 s how many the server has closed; time a request
+meanwhile (`curl -w '%{time_total}' http://HOST:PORT/api/stats`): with
+all of the server's TCP places taken by drippers it waits in the
+backlog until the server closes them (60 s after they got nothing).
 Standard library only.
 """
 
@@ -24,6 +31,8 @@ import time
 def main():
     host, port, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     mode = sys.argv[4] if len(sys.argv) > 4 else "idle"
+    if mode == "drip":
+        return drip(host, port, n)
     socks = []
     for _ in range(n):
         s = socket.create_connection((host, port))
@@ -56,6 +65,45 @@ def main():
             if k % 100 == 0:
                 print("sent MiB per connection", k * len(chunk) >> 20, flush=True)
     time.sleep(float(os.environ.get("HOLD", "30")))
+
+
+def drip(host, port, n):
+    every = float(os.environ.get("DRIP", "5"))
+    hold = float(os.environ.get("HOLD", "30"))
+    socks = []
+    for _ in range(n):
+        s = socket.create_connection((host, port))
+        s.sendall(f"GET /api/stats HTTP/1.1\r\nHost: {host}:{port}\r\n".encode())
+        s.setblocking(False)
+        socks.append(s)
+    print("opened", n, flush=True)
+    t0 = time.monotonic()
+    closed = set()
+    last_drip = last_say = t0
+    while time.monotonic() - t0 < hold:
+        now = time.monotonic()
+        if now - last_drip >= every:
+            last_drip = now
+            for k, s in enumerate(socks):
+                if k not in closed:
+                    try:
+                        s.send(b"X")
+                    except OSError:
+                        closed.add(k)
+        for k, s in enumerate(socks):
+            if k in closed:
+                continue
+            try:
+                if s.recv(4096) == b"":
+                    closed.add(k)
+            except BlockingIOError:
+                pass
+            except OSError:
+                closed.add(k)
+        if now - last_say >= 10:
+            last_say = now
+            print(f"{now - t0:.0f} s: {len(closed)} of {n} closed by the server", flush=True)
+        time.sleep(0.2)
 
 
 if __name__ == "__main__":
