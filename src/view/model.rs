@@ -92,7 +92,38 @@ pub struct CurveRecord {
     pub fitted: Vec<HeldFitted>,
     /// [`Model::row`] of this record as JSON text, built once per change
     /// and shared by every browser (cleared whenever the record changes).
-    row_json: std::cell::RefCell<Option<std::sync::Arc<str>>>,
+    row_json: SharedJson<()>,
+}
+
+/// JSON text built once for a key (a version, or nothing) and shared by
+/// every browser it is sent to until the key changes or it is cleared:
+/// at 2,000 curves/s and 20 browsers, building it per connection and
+/// frame was most of the serving's CPU.
+#[derive(Debug, Clone, Default)]
+struct SharedJson<K>(std::cell::RefCell<Option<(K, std::sync::Arc<str>)>>);
+
+impl<K: PartialEq + Copy> SharedJson<K> {
+    /// The text for `key`, built by `build` unless it is held.
+    fn get_or_build(
+        &self,
+        key: K,
+        build: impl FnOnce() -> Option<Value>,
+    ) -> Option<std::sync::Arc<str>> {
+        let mut held = self.0.borrow_mut();
+        if let Some((k, text)) = held.as_ref() {
+            if *k == key {
+                return Some(std::sync::Arc::clone(text));
+            }
+        }
+        let text: std::sync::Arc<str> = build()?.to_string().into();
+        *held = Some((key, std::sync::Arc::clone(&text)));
+        Some(text)
+    }
+
+    /// Forgets the text (its source changed).
+    fn clear(&mut self) {
+        self.0.get_mut().take();
+    }
 }
 
 /// A fitted curve held for a browser: the model and stage that decide
@@ -233,7 +264,7 @@ pub struct Model {
     /// The latest curve's detail as JSON text, built once per
     /// `latest_version` however many browsers are sent it (building it per
     /// connection and frame was most of the serving's cost).
-    latest_json: std::cell::RefCell<Option<(u64, std::sync::Arc<str>)>>,
+    latest_json: SharedJson<u64>,
     fitted_held: VecDeque<u64>,
     events: VecDeque<(u64, EventMsg)>,
     event_version: u64,
@@ -265,7 +296,7 @@ impl Model {
             changes: VecDeque::new(),
             latest: None,
             latest_version: 0,
-            latest_json: std::cell::RefCell::new(None),
+            latest_json: SharedJson::default(),
             fitted_held: VecDeque::new(),
             events: VecDeque::new(),
             event_version: 0,
@@ -313,16 +344,9 @@ impl Model {
     /// [`Model::detail`] of the latest curve as JSON text, built once per
     /// change of the latest curve ([`Model::latest`]'s version) and shared.
     pub fn latest_json(&self) -> Option<std::sync::Arc<str>> {
-        let (no, v) = (self.latest?, self.latest_version);
-        let mut cache = self.latest_json.borrow_mut();
-        if let Some((cv, text)) = cache.as_ref() {
-            if *cv == v {
-                return Some(std::sync::Arc::clone(text));
-            }
-        }
-        let text: std::sync::Arc<str> = self.detail(no)?.to_string().into();
-        *cache = Some((v, std::sync::Arc::clone(&text)));
-        Some(text)
+        let no = self.latest?;
+        self.latest_json
+            .get_or_build(self.latest_version, || self.detail(no))
     }
 
     /// The record to change; its cached row is dropped (every change goes
@@ -331,23 +355,16 @@ impl Model {
         let first = self.curves.front()?.no;
         let i = usize::try_from(no.checked_sub(first)?).ok()?;
         let rec = self.curves.get_mut(i)?;
-        rec.row_json.get_mut().take();
+        rec.row_json.clear();
         Some(rec)
     }
 
     /// [`Model::row`] as JSON text, built once per change of the record and
-    /// shared: at 2,000 curves/s and 20 browsers, building each row per
-    /// connection was most of the serving's CPU.
+    /// shared.
     pub fn row_json(&self, rec: &CurveRecord) -> std::sync::Arc<str> {
-        let mut cache = rec.row_json.borrow_mut();
-        match cache.as_ref() {
-            Some(text) => std::sync::Arc::clone(text),
-            None => {
-                let text: std::sync::Arc<str> = self.row(rec).to_string().into();
-                *cache = Some(std::sync::Arc::clone(&text));
-                text
-            }
-        }
+        rec.row_json
+            .get_or_build((), || Some(self.row(rec)))
+            .unwrap_or_else(|| "null".into()) // never: a row is always built
     }
 
     fn map_of(&mut self, instrument: &str, source: Option<&str>) -> usize {
@@ -390,7 +407,7 @@ impl Model {
             time_ns: 0,
             fits: Vec::new(),
             fitted: Vec::new(),
-            row_json: std::cell::RefCell::new(None),
+            row_json: SharedJson::default(),
         });
         self.by_key.insert(key, no);
         while self.curves.len() > self.limits.max_curves.max(1) {
