@@ -196,11 +196,10 @@ impl Browser {
             None
         };
         if let Some(reason) = reason {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "view::{test} needs a browser under CI: {reason}"
-            );
-            eprintln!("SKIP view::{test}: {reason}");
+            // Past the harness's capture, so the default output and the
+            // suite's summary name it (an eprintln! here was swallowed
+            // with the passing test's output); a failure under CI.
+            afmfit::testing::skip(&format!("view::{test}"), &reason);
             return None;
         }
         let turn = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
