@@ -385,9 +385,9 @@ fn live_page_shows_the_fits_and_the_map() {
         (json!("12"), json!("8"))
     );
 
-    // A window too small to hold a plot (as a browser's is for a moment
-    // while it starts) is drawn into without a script error (checked at
-    // the end), and the page draws again at full size.
+    // A window too small to hold a plot (a CI machine's page had a 0 px
+    // wide history canvas at some moment) is drawn into without a script
+    // error (checked at the end), and the page draws again at full size.
     b.cmd(json!({"viewport": [1, 1]})).unwrap();
     b.wait(
         "document.querySelector('#history-plot').width === 0",

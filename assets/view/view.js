@@ -837,9 +837,9 @@ const HISTORY_RGBA = Uint32Array.from(STATUS_CODES, (k) => k === "ok" ? OK_RGBA 
 function scatterImage(c, A, box) {
   const dpr = window.devicePixelRatio || 1;
   const W = c.ctx.canvas.width, H = c.ctx.canvas.height;
-  // A window too small to show the plot (a 1-pixel one, or a moment of
-  // one while a browser starts) leaves the canvas without pixels: nothing
-  // to draw, and an image of no pixels cannot be made.
+  // A window too small to show the plot (a 1-pixel one; a CI machine's
+  // page had such a moment, cause unknown) leaves the canvas without
+  // pixels: nothing to draw, and an image of no pixels cannot be made.
   if (W < 1 || H < 1) return;
   if (!scatterImg || scatterImg.width !== W || scatterImg.height !== H) {
     scatterImg = new ImageData(W, H);
