@@ -1260,31 +1260,98 @@ fn the_tls_viewer_role_sees_the_fits() {
     rt.block_on(daemon.stop()).unwrap();
 }
 
-/// Benchmark, ignored by default: the page's frame times while a real
-/// fitter's map fills. `afmfit serve --http` (its log on, a worker per
-/// core) gets a SIDE × SIDE map of synthetic curves at RATE curves/s
-/// (`AFMFIT_BENCH_MAP_SIDE`, default 256, and `AFMFIT_BENCH_MAP_RATE`,
-/// default 2,000), 512 distinct ones in turn; the page is open in
-/// headless Chromium throughout. Printed, from the Performance API: the
-/// intervals between animation frames (p50, p95, max: what a person sees
-/// as responsiveness), the page's own work per frame, the map's and the
-/// history's redraws (p95), long tasks, and the pixels filled and curves
-/// shed. Run with
-/// `cargo test --release --test tests view::map_frame_times -- --ignored --nocapture`.
-#[test]
-#[ignore = "benchmark: prints the page's frame times; run with --ignored --nocapture"]
-fn map_frame_times_with_a_real_fitter() {
-    let Some(mut b) = Browser::start("map_frame_times_with_a_real_fitter") else {
-        return;
-    };
+/// The page's frame-time probes for the map benchmarks: every interval
+/// between animation frames, long tasks, and each WebSocket message's
+/// handling time and size (wrapping the page's `socket` handler).
+const FRAME_PROBES: &str = "(() => { const B = window.__bench = { raf: [], long: [] }; let last = performance.now(); \
+     const f = (t) => { B.raf.push(t - last); last = t; if (!B.stop) requestAnimationFrame(f); }; \
+     requestAnimationFrame(f); \
+     try { new PerformanceObserver((l) => { for (const e of l.getEntries()) B.long.push(e.duration); }) \
+       .observe({ type: 'longtask' }); } catch (e) {} \
+     afmView.frameTimes.length = 0; afmView.drawTimes.map.length = 0; afmView.drawTimes.history.length = 0; \
+     B.msg = []; B.bytes = []; B.rows = []; \
+     const ws = socket, on = ws.onmessage; \
+     ws.onmessage = (ev) => { const t = performance.now(); on(ev); B.msg.push(performance.now() - t); \
+       B.bytes.push(ev.data.length); }; \
+     return true; })()";
+
+/// What [`FRAME_PROBES`] measured, as JSON (ms, kB, pixels).
+const FRAME_REPORT: &str = "(() => { const B = window.__bench; B.stop = true; \
+     const q = (v, p) => { const s = v.slice().sort((a, b) => a - b); return s.length ? Math.round(10 * s[Math.min(s.length - 1, Math.floor(p * s.length))]) / 10 : null; }; \
+     const i = document.querySelector('#map-info').dataset; \
+     return { frames: B.raf.length, frame_p50_ms: q(B.raf, 0.5), frame_p95_ms: q(B.raf, 0.95), frame_max_ms: q(B.raf, 1), \
+       work_p50_ms: q(afmView.frameTimes, 0.5), work_p95_ms: q(afmView.frameTimes, 0.95), \
+       map_draws: afmView.drawTimes.map.length, map_p95_ms: q(afmView.drawTimes.map, 0.95), \
+       history_draws: afmView.drawTimes.history.length, history_p95_ms: q(afmView.drawTimes.history, 0.95), \
+       long_tasks: B.long.length, long_task_ms: Math.round(B.long.reduce((a, b) => a + b, 0)), \
+       messages: B.msg.length, message_p50_ms: q(B.msg, 0.5), message_p95_ms: q(B.msg, 0.95), message_max_ms: q(B.msg, 1), \
+       message_ms: Math.round(B.msg.reduce((a, b) => a + b, 0)), message_kb_p50: q(B.bytes, 0.5) / 1000, message_kb_p95: q(B.bytes, 0.95) / 1000, \
+       filled: Number(i.filled), width: Number(i.width), height: Number(i.height) }; })()";
+
+/// The map benchmarks' size and rate: `AFMFIT_BENCH_MAP_SIDE` (default
+/// 256) and `AFMFIT_BENCH_MAP_RATE` (curves/s, default 2,000).
+fn map_bench_size() -> (u32, f64) {
     let env = |k: &str, d: f64| {
         std::env::var(k)
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(d)
     };
-    let side = env("AFMFIT_BENCH_MAP_SIDE", 256.0) as u32;
-    let rate = env("AFMFIT_BENCH_MAP_RATE", 2000.0);
+    (
+        env("AFMFIT_BENCH_MAP_SIDE", 256.0) as u32,
+        env("AFMFIT_BENCH_MAP_RATE", 2000.0),
+    )
+}
+
+/// 512 distinct synthetic curves, made before a map benchmark runs and
+/// sent in turn under the map's grid positions, as the replay's synth:N
+/// does: synthesising each curve as it was sent competed with the fitter
+/// and the page for the same two cores.
+fn map_bench_curves() -> Vec<Curve> {
+    (0..512u64)
+        .map(|i| {
+            let seed = 50_000 + i;
+            afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed)
+        })
+        .collect()
+}
+
+/// `AFMFIT_BENCH_TRACE=trace` or `=profile` starts the page's main
+/// thread's trace (long tasks and their parts) or profile (self time per
+/// function); returns the kind, to stop it with [`map_bench_trace_stop`].
+fn map_bench_trace_start(b: &mut Browser) -> Option<String> {
+    let trace = std::env::var("AFMFIT_BENCH_TRACE").ok();
+    if let Some(kind) = &trace {
+        b.cmd(json!({ kind.as_str(): "start" })).unwrap();
+    }
+    trace
+}
+
+/// Stops and prints what [`map_bench_trace_start`] started.
+fn map_bench_trace_stop(b: &mut Browser, trace: Option<String>) {
+    if let Some(kind) = &trace {
+        let t = b.cmd(json!({ kind.as_str(): "stop" })).unwrap();
+        eprintln!("view::map_frame_times {kind}: {t:#}");
+    }
+}
+
+/// Benchmark, ignored by default: the page's frame times while a real
+/// fitter's map fills on the same cores. `afmfit serve --http` (its log
+/// on, a worker per core) gets a SIDE × SIDE map of synthetic curves at
+/// RATE curves/s ([`map_bench_size`]), 512 distinct ones in turn; the
+/// page is open in headless Chromium throughout. Printed, from the
+/// Performance API: the intervals between animation frames (p50, p95,
+/// max: what a person sees as responsiveness), the page's own work per
+/// frame, the map's and the history's redraws (p95), long tasks, and the
+/// pixels filled and curves shed. Run with
+/// `cargo test --release --test tests view::map_frame_times_with_a_real_fitter -- --ignored --nocapture`.
+#[test]
+#[ignore = "benchmark: prints the page's frame times; run with --ignored --nocapture"]
+fn map_frame_times_with_a_real_fitter() {
+    let Some(mut b) = Browser::start("map_frame_times_with_a_real_fitter") else {
+        return;
+    };
+    let (side, rate) = map_bench_size();
     let logs = tempfile::tempdir().unwrap();
     let port = free_port();
     let cmd = Serve::on(port)
@@ -1299,36 +1366,9 @@ fn map_frame_times_with_a_real_fitter() {
          document.querySelector('#fitter-state').dataset.state === 'up'",
         "the page and its fitter",
     );
-    b.eval(
-        "(() => { const B = window.__bench = { raf: [], long: [] }; let last = performance.now(); \
-         const f = (t) => { B.raf.push(t - last); last = t; if (!B.stop) requestAnimationFrame(f); }; \
-         requestAnimationFrame(f); \
-         try { new PerformanceObserver((l) => { for (const e of l.getEntries()) B.long.push(e.duration); }) \
-           .observe({ type: 'longtask' }); } catch (e) {} \
-         afmView.frameTimes.length = 0; afmView.drawTimes.map.length = 0; afmView.drawTimes.history.length = 0; \
-         B.msg = []; B.bytes = []; B.rows = []; \
-         const ws = socket, on = ws.onmessage; \
-         ws.onmessage = (ev) => { const t = performance.now(); on(ev); B.msg.push(performance.now() - t); \
-           B.bytes.push(ev.data.length); }; \
-         return true; })()",
-    );
-    // 512 distinct curves made before the run and sent in turn under the
-    // map's 65,536 grid positions, as the replay's synth:N does:
-    // synthesising each curve as it was sent competed with the fitter and
-    // the page for the same two cores.
-    let distinct: Vec<_> = (0..512u64)
-        .map(|i| {
-            let seed = 50_000 + i;
-            afmfit::synth::synthesize(&afmfit::synth::SynthParams::varied(seed), seed)
-        })
-        .collect();
-    // AFMFIT_BENCH_TRACE=trace or =profile: the page's main thread traced
-    // (long tasks and their parts) or profiled (self time per function)
-    // over the run, printed after it.
-    let trace = std::env::var("AFMFIT_BENCH_TRACE").ok();
-    if let Some(kind) = &trace {
-        b.cmd(json!({ kind.as_str(): "start" })).unwrap();
-    }
+    b.eval(FRAME_PROBES);
+    let distinct = map_bench_curves();
+    let trace = map_bench_trace_start(&mut b);
     let rt = runtime();
     let (sent_s, status) = rt.block_on(async {
         let client = connected(port, T).await;
@@ -1357,23 +1397,8 @@ fn map_frame_times_with_a_real_fitter() {
         client.close().await;
         (sent_s, status)
     });
-    if let Some(kind) = &trace {
-        let t = b.cmd(json!({ kind.as_str(): "stop" })).unwrap();
-        eprintln!("view::map_frame_times {kind}: {t:#}");
-    }
-    let r = b.eval(
-        "(() => { const B = window.__bench; B.stop = true; \
-         const q = (v, p) => { const s = v.slice().sort((a, b) => a - b); return s.length ? Math.round(10 * s[Math.min(s.length - 1, Math.floor(p * s.length))]) / 10 : null; }; \
-         const i = document.querySelector('#map-info').dataset; \
-         return { frames: B.raf.length, frame_p50_ms: q(B.raf, 0.5), frame_p95_ms: q(B.raf, 0.95), frame_max_ms: q(B.raf, 1), \
-           work_p50_ms: q(afmView.frameTimes, 0.5), work_p95_ms: q(afmView.frameTimes, 0.95), \
-           map_draws: afmView.drawTimes.map.length, map_p95_ms: q(afmView.drawTimes.map, 0.95), \
-           history_draws: afmView.drawTimes.history.length, history_p95_ms: q(afmView.drawTimes.history, 0.95), \
-           long_tasks: B.long.length, long_task_ms: Math.round(B.long.reduce((a, b) => a + b, 0)), \
-           messages: B.msg.length, message_p50_ms: q(B.msg, 0.5), message_p95_ms: q(B.msg, 0.95), message_max_ms: q(B.msg, 1), \
-           message_ms: Math.round(B.msg.reduce((a, b) => a + b, 0)), message_kb_p50: q(B.bytes, 0.5) / 1000, message_kb_p95: q(B.bytes, 0.95) / 1000, \
-           filled: Number(i.filled), width: Number(i.width), height: Number(i.height) }; })()",
-    );
+    map_bench_trace_stop(&mut b, trace);
+    let r = b.eval(FRAME_REPORT);
     eprintln!(
         "view::map_frame_times: {side} x {side} curves at {rate} curves/s (sent in {sent_s:.1} s, \
          {:.0} curves/s), fitter: {} curves, {} shed, {:.0} fits/s, latency p99 {:.1} ms; page: {r}",
@@ -1385,4 +1410,197 @@ fn map_frame_times_with_a_real_fitter() {
     );
     assert!(r["frames"].as_u64().unwrap() > 0, "{r}");
     assert!(r["filled"].as_u64().unwrap() > 0, "{r}");
+}
+
+/// Benchmark, ignored by default: the same map filling in the page, with
+/// the fitter on another machine, the set-up where the person at the
+/// instrument runs `afmfit view --connect` on their own computer. This box
+/// has no second machine, so the fitter's work is done before: a real
+/// `afmfit serve` fits the 512 distinct curves of [`map_bench_curves`]
+/// and this test keeps every fit and fitted-curve message it published,
+/// then stops it. Then `afmfit view --connect` (its own process, a zenoh
+/// client of this test's session, as it would be of a remote fitter's)
+/// serves the page in headless Chromium, and this test publishes those
+/// messages, byte for byte but for the curve's identity (id, index, grid
+/// position), for SIDE × SIDE grid curves at RATE curves/s
+/// ([`map_bench_size`]): what the view would receive from a fitter
+/// elsewhere keeping up with that rate. Printed: the same page figures
+/// as [`map_frame_times_with_a_real_fitter`]. Run with
+/// `cargo test --release --test tests view::map_frame_times_with_the_fitter_elsewhere -- --ignored --nocapture`.
+#[test]
+#[ignore = "benchmark: prints the page's frame times; run with --ignored --nocapture"]
+fn map_frame_times_with_the_fitter_elsewhere() {
+    let Some(mut b) = Browser::start("map_frame_times_with_the_fitter_elsewhere") else {
+        return;
+    };
+    let (side, rate) = map_bench_size();
+    let distinct = map_bench_curves();
+    let rt = runtime();
+    // 1. The fitter's messages for the distinct curves, as published.
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let mut fitter = Serve::on(port).id("vb").log_dir(logs.path()).spawn();
+    let captured: Vec<Vec<(String, Value)>> = rt.block_on(async {
+        let client = connected(port, T).await;
+        // (key, payload) of every message, in the order received.
+        type Published = Vec<(String, Vec<u8>)>;
+        let got: std::sync::Arc<std::sync::Mutex<Published>> = Default::default();
+        let sink = std::sync::Arc::clone(&got);
+        let _sub = client
+            .session()
+            .declare_subscriber("afm/bench/*/*")
+            .callback(move |s| {
+                sink.lock().unwrap().push((
+                    s.key_expr().as_str().to_string(),
+                    s.payload().to_bytes().into_owned(),
+                ));
+            })
+            .await
+            .unwrap();
+        let models = client.configure("vb", "").await.unwrap()["fits"]
+            .as_array()
+            .unwrap()
+            .len();
+        let p = cbor_publisher(&client, "bench", T).await;
+        let mut seq = 0;
+        for (i, c) in distinct.iter().enumerate() {
+            for m in SegmentMsg::from_curve(c, "bench", &format!("d{i}"), seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+        }
+        let want = distinct.len() * models;
+        let t0 = Instant::now();
+        loop {
+            let finals = got
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|(k, _)| k.contains("/fits/"))
+                .filter_map(|(_, v)| serde_json::from_slice::<FitMsg>(v).ok())
+                .filter(|f| f.stage == afmfit::wire::Stage::Final)
+                .count();
+            if finals >= want {
+                break;
+            }
+            assert!(t0.elapsed() < T, "{finals} of {want} final fits");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // Fitted curves are published after their fits.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        client.close().await;
+        let mut by_curve: Vec<Vec<(String, Value)>> = vec![Vec::new(); distinct.len()];
+        for (key, bytes) in got.lock().unwrap().drain(..) {
+            let v: Value = serde_json::from_slice(&bytes).unwrap();
+            let i: usize = v["curve_id"].as_str().unwrap()[1..].parse().unwrap();
+            by_curve[i].push((key, v));
+        }
+        by_curve
+    });
+    fitter.kill();
+    let keys: Vec<String> = {
+        let mut k: Vec<String> = captured.iter().flatten().map(|(k, _)| k.clone()).collect();
+        k.sort();
+        k.dedup();
+        k
+    };
+    // 2. Every grid curve's messages, made before the run.
+    let mut bytes_total = 0usize;
+    let outgoing: Vec<Vec<(usize, Vec<u8>)>> = (0..side * side)
+        .map(|k| {
+            let (x, y) = (k % side, k / side);
+            captured[k as usize % captured.len()]
+                .iter()
+                .map(|(key, v)| {
+                    let mut v = v.clone();
+                    v["curve_id"] = json!(format!("b-x{x}-y{y}"));
+                    v["curve_index"] = json!(k);
+                    if v.get("grid_index").is_some() || key.contains("/fits/") {
+                        v["grid_index"] = json!([x, y]);
+                    }
+                    if v.get("source").is_some() {
+                        v["source"] = json!("bench-map");
+                    }
+                    let bytes = serde_json::to_vec(&v).unwrap();
+                    bytes_total += bytes.len();
+                    (keys.binary_search(key).unwrap(), bytes)
+                })
+                .collect()
+        })
+        .collect();
+    let messages: usize = outgoing.iter().map(Vec::len).sum();
+    // 3. The view, a client of this test's session as of a remote fitter.
+    let port2 = free_port();
+    let (sent_s, r) = rt.block_on(async {
+        let mut config = zenoh::Config::default();
+        for (k, v) in [
+            ("mode", "\"peer\"".to_string()),
+            ("listen/endpoints", format!("[\"tcp/127.0.0.1:{port2}\"]")),
+            ("connect/endpoints", "[]".to_string()),
+            ("scouting/multicast/enabled", "false".to_string()),
+        ] {
+            config.insert_json5(k, &v).unwrap();
+        }
+        let session = zenoh::open(config).await.unwrap();
+        let (_view, url) = view(&[
+            "--connect",
+            &format!("tcp/127.0.0.1:{port2}"),
+            "--http",
+            "127.0.0.1:0",
+        ]);
+        b.cmd(json!({ "goto": url })).unwrap();
+        b.wait(
+            "document.querySelector('#conn').dataset.state === 'connected'",
+            "the page",
+        );
+        let mut publishers = Vec::new();
+        for key in &keys {
+            let p = session
+                .declare_publisher(key.clone())
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .express(true)
+                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                .await
+                .unwrap();
+            let t0 = Instant::now();
+            while !p.matching_status().await.unwrap().matching() {
+                assert!(t0.elapsed() < T, "the view does not subscribe to {key}");
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            publishers.push(p);
+        }
+        b.eval(FRAME_PROBES);
+        let trace = map_bench_trace_start(&mut b);
+        let t0 = Instant::now();
+        for (k, msgs) in outgoing.into_iter().enumerate() {
+            for (key, bytes) in msgs {
+                publishers[key].put(bytes).await.unwrap();
+            }
+            let ahead = (k + 1) as f64 / rate - t0.elapsed().as_secs_f64();
+            if ahead > 0.002 {
+                tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
+            }
+        }
+        let sent_s = t0.elapsed().as_secs_f64();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        map_bench_trace_stop(&mut b, trace);
+        let r = b.eval(FRAME_REPORT);
+        let _ = session.close().await;
+        (sent_s, r)
+    });
+    eprintln!(
+        "view::map_frame_times (fitter elsewhere): {side} x {side} curves at {rate} curves/s \
+         (sent in {sent_s:.1} s, {:.0} curves/s; {messages} messages, {:.0} MB, from {} fitted \
+         curves); page: {r}",
+        f64::from(side * side) / sent_s,
+        bytes_total as f64 / 1e6,
+        captured.len(),
+    );
+    assert!(r["frames"].as_u64().unwrap() > 0, "{r}");
+    // A distinct curve whose fit has no value on the map leaves its
+    // repeats empty (1 of the 512 here).
+    assert!(
+        r["filled"].as_u64().unwrap() >= u64::from(side * side) * 99 / 100,
+        "{r}"
+    );
 }
