@@ -19,6 +19,12 @@ to fitted, the fitter's own clock), the ratios reading/paused, and a 95 %
 interval of the p99 ratios from a bootstrap over the windows (whole phases
 resampled, so slow drifts of the machine are carried along).
 
+With a third phase, "placebo" (viewers.js with PLACEBO=1: the viewers read
+nothing but keep this machine's cores as busy as when reading), it also
+prints that phase and the ratios reading/placebo (what the serving costs
+the fitter, beyond the viewers' own CPU) and placebo/paused (what the
+viewers' own CPU on the same cores costs it), each with its interval.
+
     interleaved_latency.py FITS.jsonl VIEWERS.json [SETTLE_MS]
 """
 import bisect
@@ -38,10 +44,12 @@ def pct(xs, q):
 
 def main():
     fits_path, viewers_path = sys.argv[1], sys.argv[2]
-    phases = json.load(open(viewers_path))["phases"]  # [[ms, reading], ...]
+    phases = json.load(open(viewers_path))["phases"]  # [[ms, reading, name], ...]
     starts = [p[0] * 1e6 for p in phases]
-    # windows[i] = (reading, e2e latencies, inside latencies, curves, s)
-    windows = [(p[1], [], [], set(), [0.0]) for p in phases]
+    # windows[i] = (phase name, e2e latencies, inside latencies, curves, s);
+    # a phase is [ms, reading?, name], or [ms, reading?] from an older
+    # viewers.js.
+    windows = [(p[2] if len(p) > 2 else ("reading" if p[1] else "paused"), [], [], set(), [0.0]) for p in phases]
     last_sent, first_sent = 0, None
     for line in open(fits_path):
         f = json.loads(line)
@@ -54,19 +62,19 @@ def main():
             continue
         last_sent = max(last_sent, sent)
         first_sent = sent if first_sent is None else min(first_sent, sent)
-        reading, e2e, inside, curves, _ = windows[i]
-        if not reading and sent - starts[i] < SETTLE_MS * 1e6:
+        name, e2e, inside, curves, _ = windows[i]
+        if name != "reading" and sent - starts[i] < SETTLE_MS * 1e6:
             continue
         e2e.append((f["replay_received_ns"] - sent) / 1e6)
         inside.append((f["fitted_ns"] - f["received_ns"]) / 1e6)
         curves.add((f["instrument"], f["curve_id"]))
     # Each window's length within the sending (the first starts with the
     # first curve sent, the last ends with the last), less the settle time
-    # of a paused one.
+    # of a paused (or placebo) one.
     for k, w in enumerate(windows):
         start = max(starts[k], first_sent or 0)
         end = min(starts[k + 1], last_sent) if k + 1 < len(windows) else last_sent
-        settle = 0.0 if w[0] else min(SETTLE_MS * 1e6, max(0.0, end - starts[k]))
+        settle = 0.0 if w[0] == "reading" else min(SETTLE_MS * 1e6, max(0.0, end - starts[k]))
         w[4][0] = max(0.0, (end - max(start, starts[k] + settle)) / 1e9)
     # The last window is cut short by the run's end; drop empty ones.
     windows = [w for w in windows if w[1]]
@@ -75,8 +83,9 @@ def main():
         return [x for w in ws for x in w[k]]
 
     out = {"toggle_windows": len(windows), "settle_ms": SETTLE_MS}
-    for name, flag in (("reading", True), ("paused", False)):
-        ws = [w for w in windows if w[0] == flag]
+    names = [n for n in ("reading", "paused", "placebo") if any(w[0] == n for w in windows)]
+    for name in names:
+        ws = [w for w in windows if w[0] == name]
         e2e, inside = pooled(ws, 1), pooled(ws, 2)
         out[name] = {
             "windows": len(ws),
@@ -87,30 +96,43 @@ def main():
             "inside_p50_ms": round(pct(inside, 0.5), 3),
             "inside_p99_ms": round(pct(inside, 0.99), 3),
         }
-    r, p = out["reading"], out["paused"]
-
-    def ratio(key):
-        a, b = r[key], p[key]
-        return round(a / b, 3) if b and b == b and a == a else None
-
-    out["p99_ratio"] = ratio("p99_ms")
-    out["inside_p99_ratio"] = ratio("inside_p99_ms")
-    out["p50_ratio"] = ratio("p50_ms")
-    out["fitted_per_s_ratio"] = ratio("curves_fitted_per_s")
-    # Bootstrap over windows: resample each phase's windows with
-    # replacement, recompute the pooled p99 ratio.
     rng = random.Random(1)
-    wr = [w for w in windows if w[0]]
-    wp = [w for w in windows if not w[0]]
-    if any(w[1] for w in wr) and any(w[1] for w in wp):
-        for k, key in ((1, "p99_ratio_95"), (2, "inside_p99_ratio_95")):
-            ratios = []
-            for _ in range(300):
-                a = [rng.choice(wr) for _ in wr]
-                b = [rng.choice(wp) for _ in wp]
-                ratios.append(pct(pooled(a, k), 0.99) / pct(pooled(b, k), 0.99))
-            ratios.sort()
-            out[key] = [round(ratios[7], 3), round(ratios[292], 3)]
+
+    def compare(na, nb):
+        """Ratios na/nb, and a bootstrap over windows of the p99 ratios:
+        resample each phase's windows with replacement, recompute the
+        pooled p99 ratio."""
+        r, p = out[na], out[nb]
+
+        def ratio(key):
+            a, b = r[key], p[key]
+            return round(a / b, 3) if b and b == b and a == a else None
+
+        c = {
+            "p99_ratio": ratio("p99_ms"),
+            "inside_p99_ratio": ratio("inside_p99_ms"),
+            "p50_ratio": ratio("p50_ms"),
+            "fitted_per_s_ratio": ratio("curves_fitted_per_s"),
+        }
+        wa = [w for w in windows if w[0] == na]
+        wb = [w for w in windows if w[0] == nb]
+        if any(w[1] for w in wa) and any(w[1] for w in wb):
+            for k, key in ((1, "p99_ratio_95"), (2, "inside_p99_ratio_95")):
+                ratios = []
+                for _ in range(300):
+                    a = [rng.choice(wa) for _ in wa]
+                    b = [rng.choice(wb) for _ in wb]
+                    ratios.append(pct(pooled(a, k), 0.99) / pct(pooled(b, k), 0.99))
+                ratios.sort()
+                c[key] = [round(ratios[7], 3), round(ratios[292], 3)]
+        return c
+
+    # reading / paused at the top level, as before.
+    if "reading" in out and "paused" in out:
+        out.update(compare("reading", "paused"))
+    if "placebo" in out:
+        out["reading_vs_placebo"] = compare("reading", "placebo")
+        out["placebo_vs_paused"] = compare("placebo", "paused")
     print(json.dumps(out))
 
 

@@ -12,20 +12,44 @@
 // all twenty together, for an interleaved comparison in one fitter run
 // (scripts/bench_view.sh with INTERLEAVE).
 //
+// With PLACEBO=1 in the environment as well, the cycle has a third phase,
+// reading -> paused -> reading -> placebo: in the placebo phase the viewers read
+// nothing either, but every 50 ms (the server's frame interval) this
+// process computes for as long as it used the CPU per 50 ms while reading
+// (user + system time over the reading phases so far), so that it keeps
+// the cores as busy as when reading while the server sends nothing. Reading against placebo then measures the serving
+// (the fitter's view thread, the kernel's TCP work) apart from the
+// viewers' own CPU on a machine they share with the fitter.
+//
 // Runs until SIGINT or SIGTERM, then prints one JSON line: the frames and
 // bytes each viewer received, how many closed before the end (dropped by
 // the server), errors, and with TOGGLE_MS the phases ([wall-clock ms,
-// reading?] at each switch).
+// reading?, phase name] at each switch) and this process's CPU seconds
+// (user, system) and wall seconds in each phase.
 "use strict";
 
 const [kind, url, nArg, toggleArg] = process.argv.slice(2);
 const toggleMs = Number(toggleArg || 0);
+// Each pause is followed by reading: two in a row would outlast the stall timeout.
+const cycle = process.env.PLACEBO === "1" ? ["reading", "paused", "reading", "placebo"] : ["reading", "paused"];
+let phase = 0;
 let reading = true;
-const phases = [[Date.now(), true]];
+const phases = [[Date.now(), true, "reading"]];
+// CPU seconds (user, system) and wall seconds of this process per phase.
+const cpu = Object.fromEntries([...new Set(cycle)].map((c) => [c, { user_s: 0, system_s: 0, wall_s: 0 }]));
+let cpuMark = process.cpuUsage(), wallMark = Date.now();
+function account() {
+  const d = process.cpuUsage(cpuMark), c = cpu[cycle[phase]];
+  c.user_s += d.user / 1e6; c.system_s += d.system / 1e6; c.wall_s += (Date.now() - wallMark) / 1e3;
+  cpuMark = process.cpuUsage(); wallMark = Date.now();
+}
+let placeboSink = 0;
 if (toggleMs > 0) {
   setInterval(() => {
-    reading = !reading;
-    phases.push([Date.now(), reading]);
+    account();
+    phase = (phase + 1) % cycle.length;
+    reading = cycle[phase] === "reading";
+    phases.push([Date.now(), reading, cycle[phase]]);
     // Back to reading: acknowledge what was ignored, so the server
     // sends again (it waits for acks after MAX_UNACKED frames).
     if (reading) for (const v of viewers) { while (v.owed > 0 && v.ws.readyState === 1) { v.ws.send("ack"); v.owed--; } }
@@ -37,6 +61,17 @@ if (!["page", "foxglove"].includes(kind) || !url || !(n >= 0)) {
   process.exit(2);
 }
 const viewers = [];
+let framesRead = 0;
+if (cycle.includes("placebo")) {
+  setInterval(() => {
+    const r = cpu.reading;
+    if (cycle[phase] !== "placebo" || framesRead === 0 || r.wall_s === 0) return;
+    // As much CPU per 50 ms as this process used while reading (its user
+    // + system time per second of the reading phases so far).
+    const until = performance.now() + (50 * (r.user_s + r.system_s)) / r.wall_s;
+    while (performance.now() < until) placeboSink = (placeboSink * 31 + 7) % 1000003;
+  }, 50);
+}
 for (let i = 0; i < n; i++) {
   const v = { frames: 0, bytes: 0, closed: false, error: null, owed: 0, ws: null };
   viewers.push(v);
@@ -50,7 +85,7 @@ for (let i = 0; i < n; i++) {
     const size = typeof ev.data === "string" ? ev.data.length : ev.data.byteLength;
     if (kind === "page") {
       if (!reading) { v.owed++; return; }
-      v.frames++; v.bytes += size;
+      v.frames++; v.bytes += size; framesRead++;
       ws.send("ack");
       return;
     }
@@ -76,7 +111,7 @@ function report() {
     bytes_total: viewers.reduce((a, v) => a + v.bytes, 0),
     closed_early: viewers.filter((v) => v.closed).length,
     errors: viewers.filter((v) => v.error).map((v) => v.error).slice(0, 3),
-    ...(toggleMs > 0 ? { toggle_ms: toggleMs, phases } : {}),
+    ...(toggleMs > 0 ? { toggle_ms: toggleMs, phases, cpu_by_phase: (account(), cpu), placebo_sink: placeboSink } : {}),
   }));
   process.exit(0);
 }
