@@ -1421,8 +1421,8 @@ fn map_frame_times_with_a_real_fitter() {
 /// then stops it. Then `afmfit view --connect` (its own process, a zenoh
 /// client of this test's session, as it would be of a remote fitter's)
 /// serves the page in headless Chromium, and this test publishes those
-/// messages, byte for byte but for the curve's identity (id, index, grid
-/// position), for SIDE × SIDE grid curves at RATE curves/s
+/// messages, the same JSON with only the curve's identity changed (id,
+/// index, grid position), for SIDE × SIDE grid curves at RATE curves/s
 /// ([`map_bench_size`]): what the view would receive from a fitter
 /// elsewhere keeping up with that rate. Printed: the same page figures
 /// as [`map_frame_times_with_a_real_fitter`]. Run with

@@ -13,11 +13,12 @@
 // (scripts/bench_view.sh with INTERLEAVE).
 //
 // With PLACEBO=1 in the environment as well, the cycle has a third phase,
-// reading -> paused -> reading -> placebo: in the placebo phase the viewers read
-// nothing either, but every 50 ms (the server's frame interval) this
-// process computes for as long as it used the CPU per 50 ms while reading
-// (user + system time over the reading phases so far), so that it keeps
-// the cores as busy as when reading while the server sends nothing. Reading against placebo then measures the serving
+// reading -> paused -> reading -> placebo: in the placebo phase the
+// viewers read nothing either, but every 50 ms (the server's frame
+// interval) this process computes for as long as it used the CPU per
+// 50 ms while reading (user + system time over the reading phases so
+// far), so that it keeps the cores as busy as when reading while the
+// server sends nothing. Reading against placebo then measures the serving
 // (the fitter's view thread, the kernel's TCP work) apart from the
 // viewers' own CPU on a machine they share with the fitter.
 //
@@ -61,11 +62,10 @@ if (!["page", "foxglove"].includes(kind) || !url || !(n >= 0)) {
   process.exit(2);
 }
 const viewers = [];
-let framesRead = 0;
 if (cycle.includes("placebo")) {
   setInterval(() => {
     const r = cpu.reading;
-    if (cycle[phase] !== "placebo" || framesRead === 0 || r.wall_s === 0) return;
+    if (cycle[phase] !== "placebo" || r.wall_s === 0) return;
     // As much CPU per 50 ms as this process used while reading (its user
     // + system time per second of the reading phases so far).
     const until = performance.now() + (50 * (r.user_s + r.system_s)) / r.wall_s;
@@ -85,7 +85,7 @@ for (let i = 0; i < n; i++) {
     const size = typeof ev.data === "string" ? ev.data.length : ev.data.byteLength;
     if (kind === "page") {
       if (!reading) { v.owed++; return; }
-      v.frames++; v.bytes += size; framesRead++;
+      v.frames++; v.bytes += size;
       ws.send("ack");
       return;
     }
