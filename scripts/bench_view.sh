@@ -42,8 +42,9 @@
 # paused, reading, placebo: in the placebo phase the viewers read nothing
 # but their process uses the CPU it used while reading, so that reading /
 # placebo is the serving's cost and placebo / paused the viewers' own CPU
-# on the fitter's cores (viewers.js, interleaved_latency.py). Use VIEWERS=20 and MS under the view's stall
-# timeout (5 s), e.g. INTERLEAVE=3000 VIEWERS=20 scripts/bench_view.sh 240;
+# on the fitter's cores (viewers.js, interleaved_latency.py). Use
+# VIEWERS=20 and MS under the view's stall timeout (5 s), e.g.
+# INTERLEAVE=3000 VIEWERS=20 scripts/bench_view.sh 240;
 # KEEP=DIR keeps the fits and the phases there. LOG=none runs the fitter
 # without its MCAP log (to tell the log's share of the tail).
 #
