@@ -10,7 +10,8 @@
 //! fail instead. The back-pressure test needs no browser.
 
 use super::util::{
-    afmfit, cbor_publisher, connected, finals_per_curve, free_port, runtime, Proc, Serve, Wait,
+    afmfit, cbor_publisher, collect_finals, connected, finals_per_curve, free_port, runtime, Proc,
+    Serve, Wait,
 };
 use afmfit::curve::Curve;
 use afmfit::wire::{FitMsg, SegmentMsg};
@@ -1335,6 +1336,15 @@ fn map_bench_trace_stop(b: &mut Browser, trace: Option<String>) {
     }
 }
 
+/// Waits, when it is more than 2 ms ahead, until `sent` curves are due
+/// at `rate` curves/s from `t0`: the map benchmarks' pacing.
+async fn pace_curves(t0: Instant, sent: f64, rate: f64) {
+    let ahead = sent / rate - t0.elapsed().as_secs_f64();
+    if ahead > 0.002 {
+        tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
+    }
+}
+
 /// Benchmark, ignored by default: the page's frame times while a real
 /// fitter's map fills on the same cores. `afmfit serve --http` (its log
 /// on, a worker per core) gets a SIDE × SIDE map of synthetic curves at
@@ -1385,10 +1395,7 @@ fn map_frame_times_with_a_real_fitter() {
                 seq += 1;
                 p.send(&m).await.unwrap();
             }
-            let ahead = f64::from(k + 1) / rate - t0.elapsed().as_secs_f64();
-            if ahead > 0.002 {
-                tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
-            }
+            pace_curves(t0, f64::from(k + 1), rate).await;
         }
         let sent_s = t0.elapsed().as_secs_f64();
         // The last fits and frames.
@@ -1461,6 +1468,7 @@ fn map_frame_times_with_the_fitter_elsewhere() {
             .as_array()
             .unwrap()
             .len();
+        let fits = client.fits("bench").await.unwrap();
         let p = cbor_publisher(&client, "bench", T).await;
         let mut seq = 0;
         for (i, c) in distinct.iter().enumerate() {
@@ -1470,22 +1478,8 @@ fn map_frame_times_with_the_fitter_elsewhere() {
             }
         }
         let want = distinct.len() * models;
-        let t0 = Instant::now();
-        loop {
-            let finals = got
-                .lock()
-                .unwrap()
-                .iter()
-                .filter(|(k, _)| k.contains("/fits/"))
-                .filter_map(|(_, v)| serde_json::from_slice::<FitMsg>(v).ok())
-                .filter(|f| f.stage == afmfit::wire::Stage::Final)
-                .count();
-            if finals >= want {
-                break;
-            }
-            assert!(t0.elapsed() < T, "{finals} of {want} final fits");
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        let finals = collect_finals(&fits, want, Wait::within(T)).await.finals;
+        assert_eq!(finals.len(), want, "final fits of the distinct curves");
         // Fitted curves are published after their fits.
         tokio::time::sleep(Duration::from_millis(500)).await;
         client.close().await;
@@ -1576,10 +1570,7 @@ fn map_frame_times_with_the_fitter_elsewhere() {
             for (key, bytes) in msgs {
                 publishers[key].put(bytes).await.unwrap();
             }
-            let ahead = (k + 1) as f64 / rate - t0.elapsed().as_secs_f64();
-            if ahead > 0.002 {
-                tokio::time::sleep(Duration::from_secs_f64(ahead)).await;
-            }
+            pace_curves(t0, (k + 1) as f64, rate).await;
         }
         let sent_s = t0.elapsed().as_secs_f64();
         tokio::time::sleep(Duration::from_secs(2)).await;
