@@ -241,9 +241,15 @@ fn a_foxglove_client_receives_the_fits_of_the_zenoh_messages() {
         fox.send(json!({"op": "unsubscribe", "subscriptionIds": [7]}))
             .await;
         // The server applies it in order: a refused subscribe's status
-        // reply comes after it.
-        fox.send(json!({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": 9999}]}))
-            .await;
+        // reply comes after it. That subscribe is 20 kB (valid JSON,
+        // padded with spaces): the server reads 4 KiB at a time
+        // (`CLIENT_READ_BUFFER`), and a message longer than one read is
+        // still read whole.
+        let padded = format!(
+            r#"{{"op": "subscribe",{} "subscriptions": [{{"id": 9, "channelId": 9999}}]}}"#,
+            " ".repeat(20_000)
+        );
+        fox.ws.send(Message::Text(padded.into())).await.unwrap();
         loop {
             match fox.next().await {
                 Got::Op(v) if v["op"] == json!("status") => {

@@ -37,6 +37,15 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 /// hundred bytes each. A longer message closes that connection.
 pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
 
+/// Bytes a WebSocket connection reads from its socket at a time (longer
+/// messages, up to [`MAX_CLIENT_MESSAGE`], take several reads). The
+/// library's default, 128 KiB, is zeroed before every read, also the
+/// reads that find nothing: for pages that send a 3-byte `ack` per frame
+/// that memset was 43 % of the serving thread's CPU (20 viewers at 500
+/// curves/s), 128 KiB written through the caches the fitter's threads
+/// share per read (BENCHMARKS §15).
+pub const CLIENT_READ_BUFFER: usize = 4 * 1024;
+
 /// TCP connections a server takes for `seats` WebSocket clients: a
 /// browser keeps a few HTTP connections open beside its WebSocket.
 pub fn connections_for(seats: usize) -> usize {

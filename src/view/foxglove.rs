@@ -32,7 +32,9 @@
 //! (`clients_dropped`). `GET /stats` on the same address returns the
 //! counters as JSON.
 
-use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
+use super::admit::{
+    connections_for, CappedListener, Seats, CLIENT_READ_BUFFER, MAX_CLIENT_MESSAGE,
+};
 use super::handoff;
 use super::server::{loopback_host, FIRST_ANSWER_LIMIT, IDLE_LIMIT};
 use super::ViewError;
@@ -507,6 +509,7 @@ async fn ws(
     };
     upgrade
         .protocols([SUBPROTOCOL])
+        .read_buffer_size(CLIENT_READ_BUFFER)
         .max_message_size(MAX_CLIENT_MESSAGE)
         .max_frame_size(MAX_CLIENT_MESSAGE)
         .on_upgrade(move |socket| async move {

@@ -18,7 +18,9 @@
 //! pipeline needs both the `--allow-config` start flag and the token the
 //! view printed at start; anything else is refused with the reason.
 
-use super::admit::{connections_for, CappedListener, Seats, MAX_CLIENT_MESSAGE};
+use super::admit::{
+    connections_for, CappedListener, Seats, CLIENT_READ_BUFFER, MAX_CLIENT_MESSAGE,
+};
 use super::conn::{ConnState, SharedFrames, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
 use super::feed::lock;
 use super::model::Model;
@@ -328,6 +330,7 @@ async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUp
         Err(refused) => return refused,
     };
     upgrade
+        .read_buffer_size(CLIENT_READ_BUFFER)
         .max_message_size(MAX_CLIENT_MESSAGE)
         .max_frame_size(MAX_CLIENT_MESSAGE)
         .on_upgrade(move |socket| async move {
