@@ -120,9 +120,98 @@ impl<K: PartialEq + Copy> SharedJson<K> {
         Some(text)
     }
 
+    /// The text for `key`, written by `build` unless it is held.
+    fn get_or_insert(&self, key: K, build: impl FnOnce() -> String) -> std::sync::Arc<str> {
+        let mut held = self.0.borrow_mut();
+        if let Some((k, text)) = held.as_ref() {
+            if *k == key {
+                return std::sync::Arc::clone(text);
+            }
+        }
+        let text: std::sync::Arc<str> = build().into();
+        *held = Some((key, std::sync::Arc::clone(&text)));
+        text
+    }
+
     /// Forgets the text (its source changed).
     fn clear(&mut self) {
         self.0.get_mut().take();
+    }
+}
+
+/// [`Model::row`] as it is written: straight from the record, with no
+/// JSON tree built in between (a row is written once per change of a
+/// curve, 1,000 times a second at 500 curves/s with two models).
+#[derive(Serialize)]
+struct Row<'a> {
+    n: u64,
+    map: usize,
+    index: u64,
+    id: &'a str,
+    grid: Option<[u32; 2]>,
+    pos_m: Option<[f64; 2]>,
+    t_ms: u64,
+    fits: RowFits<'a>,
+}
+
+/// A row's fits as an object keyed by model (one fit per model).
+struct RowFits<'a>(&'a [FitMsg]);
+
+#[allow(non_snake_case)] // the wire's field names, units in them
+#[derive(Serialize)]
+struct RowFit<'a> {
+    stage: Stage,
+    status: &'a str,
+    flagged: bool,
+    E_Pa: Option<f64>,
+    Eapp_Pa: Option<f64>,
+    Eu_Pa: Option<f64>,
+    eta_Pa_s: Option<f64>,
+    contact_point_m: Option<f64>,
+    r2: Option<f64>,
+}
+
+impl Serialize for RowFits<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for f in self.0 {
+            let r = &f.result;
+            let fit = RowFit {
+                stage: f.stage,
+                status: &r.status,
+                flagged: !r.flags.is_empty(),
+                E_Pa: r.E_Pa,
+                Eapp_Pa: r.Eapp_Pa,
+                Eu_Pa: r.Eu_Pa,
+                eta_Pa_s: r.eta_Pa_s,
+                contact_point_m: r.contact_point_m,
+                r2: r.r2,
+            };
+            map.serialize_entry(&r.model, &fit)?;
+        }
+        map.end()
+    }
+}
+
+impl<'a> Row<'a> {
+    fn of(rec: &'a CurveRecord) -> Row<'a> {
+        Row {
+            n: rec.no,
+            map: rec.map,
+            index: rec.curve_index,
+            id: &rec.curve_id,
+            grid: rec.grid,
+            pos_m: rec.position,
+            t_ms: rec.time_ns / 1_000_000,
+            fits: RowFits(&rec.fits),
+        }
+    }
+
+    fn to_json(&self) -> String {
+        // Writing numbers, strings and options into a String cannot fail
+        // (non-finite numbers are written as null).
+        serde_json::to_string(self).unwrap_or_else(|_| "null".into())
     }
 }
 
@@ -362,9 +451,7 @@ impl Model {
     /// [`Model::row`] as JSON text, built once per change of the record and
     /// shared.
     pub fn row_json(&self, rec: &CurveRecord) -> std::sync::Arc<str> {
-        rec.row_json
-            .get_or_build((), || Some(self.row(rec)))
-            .unwrap_or_else(|| "null".into()) // never: a row is always built
+        rec.row_json.get_or_insert((), || Row::of(rec).to_json())
     }
 
     fn map_of(&mut self, instrument: &str, source: Option<&str>) -> usize {
@@ -604,37 +691,12 @@ impl Model {
     }
 
     /// The compact row of a curve, for maps and histories: identity, grid,
-    /// stage position (`pos_m`, m),
-    /// time, and per model the stage, status and the numbers the page maps.
+    /// stage position (`pos_m`, m), time (`t_ms`, ms since the Unix
+    /// epoch), and per model the stage, status and the numbers the page
+    /// maps (SI units, as their names say). [`Model::row_json`] is its
+    /// text.
     pub fn row(&self, rec: &CurveRecord) -> Value {
-        let mut fits = serde_json::Map::new();
-        for f in &rec.fits {
-            let r = &f.result;
-            fits.insert(
-                r.model.clone(),
-                json!({
-                    "stage": f.stage,
-                    "status": r.status,
-                    "flagged": !r.flags.is_empty(),
-                    "E_Pa": r.E_Pa,
-                    "Eapp_Pa": r.Eapp_Pa,
-                    "Eu_Pa": r.Eu_Pa,
-                    "eta_Pa_s": r.eta_Pa_s,
-                    "contact_point_m": r.contact_point_m,
-                    "r2": r.r2,
-                }),
-            );
-        }
-        json!({
-            "n": rec.no,
-            "map": rec.map,
-            "index": rec.curve_index,
-            "id": rec.curve_id,
-            "grid": rec.grid,
-            "pos_m": rec.position,
-            "t_ms": rec.time_ns / 1_000_000,
-            "fits": fits,
-        })
+        serde_json::to_value(Row::of(rec)).unwrap_or(Value::Null)
     }
 
     /// Everything about one curve: its fits in full and its fitted curves.
