@@ -103,34 +103,36 @@ pub struct CurveRecord {
 struct SharedJson<K>(std::cell::RefCell<Option<(K, std::sync::Arc<str>)>>);
 
 impl<K: PartialEq + Copy> SharedJson<K> {
+    /// The text held for `key`, if it is the one held.
+    fn held(&self, key: K) -> Option<std::sync::Arc<str>> {
+        match self.0.borrow().as_ref() {
+            Some((k, text)) if *k == key => Some(std::sync::Arc::clone(text)),
+            _ => None,
+        }
+    }
+
+    /// Holds `text` for `key`, in place of what was held.
+    fn hold(&self, key: K, text: String) -> std::sync::Arc<str> {
+        let text: std::sync::Arc<str> = text.into();
+        *self.0.borrow_mut() = Some((key, std::sync::Arc::clone(&text)));
+        text
+    }
+
     /// The text for `key`, built by `build` unless it is held.
     fn get_or_build(
         &self,
         key: K,
         build: impl FnOnce() -> Option<Value>,
     ) -> Option<std::sync::Arc<str>> {
-        let mut held = self.0.borrow_mut();
-        if let Some((k, text)) = held.as_ref() {
-            if *k == key {
-                return Some(std::sync::Arc::clone(text));
-            }
+        match self.held(key) {
+            Some(text) => Some(text),
+            None => Some(self.hold(key, build()?.to_string())),
         }
-        let text: std::sync::Arc<str> = build()?.to_string().into();
-        *held = Some((key, std::sync::Arc::clone(&text)));
-        Some(text)
     }
 
     /// The text for `key`, written by `build` unless it is held.
     fn get_or_insert(&self, key: K, build: impl FnOnce() -> String) -> std::sync::Arc<str> {
-        let mut held = self.0.borrow_mut();
-        if let Some((k, text)) = held.as_ref() {
-            if *k == key {
-                return std::sync::Arc::clone(text);
-            }
-        }
-        let text: std::sync::Arc<str> = build().into();
-        *held = Some((key, std::sync::Arc::clone(&text)));
-        text
+        self.held(key).unwrap_or_else(|| self.hold(key, build()))
     }
 
     /// Forgets the text (its source changed).
