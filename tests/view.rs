@@ -791,6 +791,111 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
     });
 }
 
+/// Twenty browsers share the frame budget (`view::conn::FRAME_BUDGET_PER_S`,
+/// 200 frames a second in all): each gets 10 frames a second, not 20, and
+/// still every curve's row, only more rows per frame.
+#[test]
+fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
+    use futures_util::{SinkExt, StreamExt};
+    let logs = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _fitter = serve(port, logs.path(), "v9", &["--no-log", "-m", "hertz_para"]);
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0"]);
+    let (ws_url, _) = ws_and_host(&url);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v9"]) {
+        assert!(t0.elapsed() < T, "the view never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    const BROWSERS: usize = 20;
+    let rt = runtime();
+    rt.block_on(async {
+        // Each reader counts its frames and the curves (row numbers) they
+        // carried, and acknowledges each frame as the page does.
+        type Seen = std::sync::Arc<std::sync::Mutex<(u64, std::collections::BTreeSet<u64>)>>;
+        let mut seen: Vec<Seen> = Vec::new();
+        let mut tasks = Vec::new();
+        for _ in 0..BROWSERS {
+            let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
+            let mine: Seen = Seen::default();
+            seen.push(std::sync::Arc::clone(&mine));
+            tasks.push(tokio::spawn(async move {
+                while let Some(Ok(msg)) = reader.next().await {
+                    let Ok(text) = msg.to_text() else { continue };
+                    let frame: Value = serde_json::from_str(text).unwrap();
+                    {
+                        let mut m = mine.lock().unwrap();
+                        m.0 += 1;
+                        for row in frame["rows"].as_array().into_iter().flatten() {
+                            m.1.insert(row["n"].as_u64().unwrap());
+                        }
+                    }
+                    let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
+                    if reader.send(ack).await.is_err() {
+                        break;
+                    }
+                }
+            }));
+        }
+        let client = connected(port, T).await;
+        let fits = client.fits("*").await.unwrap();
+        let p = cbor_publisher(&client, "afm9", T).await;
+        let curves = map_curves(16, 10, 1000);
+        // Frames counted from here: the first ones (hello, snapshot) are each
+        // browser's own.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let before: Vec<u64> = seen.iter().map(|s| s.lock().unwrap().0).collect();
+        let t1 = Instant::now();
+        let mut seq = 0;
+        for (c, id) in &curves {
+            for m in SegmentMsg::from_curve(c, "afm9", id, seq) {
+                seq += 1;
+                p.send(&m).await.unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        let got = finals_per_curve(&fits, curves.len(), Wait::quiet(T)).await;
+        assert_eq!(got.len(), curves.len(), "every curve got a final fit");
+        // Every browser gets every curve's row.
+        let t2 = Instant::now();
+        while seen.iter().any(|s| s.lock().unwrap().1.len() < curves.len()) {
+            assert!(t2.elapsed() < T, "a browser never got every curve");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let secs = t1.elapsed().as_secs_f64();
+        let frames: Vec<u64> = seen
+            .iter()
+            .zip(&before)
+            .map(|(s, b)| s.lock().unwrap().0 - b)
+            .collect();
+        let total: u64 = frames.iter().sum();
+        // 20 browsers: one frame every other tick each, 10 a second; at
+        // 40 curves a second every tick has a change, so each gets about
+        // 10 a second (and far fewer than the 20 a lone browser gets).
+        for &n in &frames {
+            assert!(n as f64 <= 10.0 * secs + 3.0, "{n} frames in {secs:.1} s: {frames:?}");
+            assert!(n as f64 >= 5.0 * secs, "{n} frames in {secs:.1} s: {frames:?}");
+        }
+        assert!(total as f64 <= 200.0 * secs + 60.0, "{total} frames in {secs:.1} s");
+        let stats = get_json(&url, "/api/stats");
+        assert_eq!(stats["stats"]["viewers_dropped"], json!(0), "{stats}");
+        assert_eq!(stats["stats"]["frames_per_s_each"], json!(10.0), "{stats}");
+        eprintln!(
+            "view::budget: {BROWSERS} browsers, {} curves in {secs:.1} s, frames per browser {}-{} ({:.1}/s each), shared {}",
+            curves.len(),
+            frames.iter().min().unwrap(),
+            frames.iter().max().unwrap(),
+            total as f64 / BROWSERS as f64 / secs,
+            stats["stats"]["frames_shared"]
+        );
+        for t in tasks {
+            t.abort();
+        }
+        client.close().await;
+    });
+}
+
 /// Clients cannot grow the fitter's process without bound through its
 /// page (`serve --http`): at most `--max-viewers` browsers at a time, the
 /// next refused with HTTP 503 and the reason (counted), a flood of them

@@ -60,8 +60,11 @@ pub fn connections_for(seats: usize) -> usize {
 /// let refused = seats.take().unwrap_err();
 /// assert!(refused.contains("at a time (1)"), "{refused}");
 /// drop(first);
-/// assert!(seats.take().is_ok());
+/// let again = seats.take().unwrap();
 /// assert_eq!(seats.refused(), 1);
+/// assert_eq!(seats.taken(), 1);
+/// drop(again);
+/// assert_eq!(seats.taken(), 0);
 /// ```
 #[derive(Debug)]
 pub struct Seats {
@@ -121,6 +124,11 @@ impl Seats {
     /// Clients refused so far.
     pub fn refused(&self) -> u64 {
         self.refused.load(Relaxed)
+    }
+
+    /// Seats taken now (clients connected).
+    pub fn taken(&self) -> usize {
+        self.max.saturating_sub(self.free.available_permits())
     }
 
     /// The number of seats.

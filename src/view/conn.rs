@@ -7,7 +7,8 @@
 //! since the last frame (each once, however often it changed), new events,
 //! the latest curve in full when it changed (at most every
 //! [`LATEST_INTERVAL`]) and, at most once a second, the fitters' status.
-//! So a browser gets at most 20 frames a second whatever the curve rate,
+//! So a browser gets at most 20 frames a second whatever the curve rate
+//! (fewer when more than ten are connected: [`FRAME_BUDGET_PER_S`]),
 //! and the latest curve's plot at most 5 times a second: it was half of
 //! every frame's bytes at 500 curves/s, and nobody reads a curve plot
 //! that changes 20 times a second (the map and the history take every
@@ -37,12 +38,24 @@ use std::time::Duration;
 
 /// Time between two frames: 20 frames per second at most.
 pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
+/// Frames a second sent to all browsers together, at most. Up to 10
+/// browsers each get a frame every [`FRAME_INTERVAL`]; with more, each
+/// gets one every [`frame_stride`] ticks (20 browsers: 10 frames a second,
+/// 32, the default most: 5), the frames then carrying more rows each. A
+/// frame costs the serving a socket write, an acknowledgement read and a
+/// wakeup per browser whatever it carries (with 20 browsers at 500
+/// curves/s about 50 µs of the view's thread per frame, BENCHMARKS §15),
+/// so this keeps the serving's cost from growing with the browsers past
+/// ten: the fitter's cores are not the browsers'.
+pub const FRAME_BUDGET_PER_S: u64 = 200;
 /// Frames queued for one connection's socket writer.
 pub const QUEUE_FRAMES: usize = 2;
 /// Frames sent but not yet acknowledged by the page, at most.
 pub const MAX_UNACKED: u32 = 8;
 /// Curve rows in one frame at most; more follow in the next frames.
-/// 2,048 × 20 frames/s is ten times the fastest curve rate measured, and
+/// 2,048 × 20 frames/s is ten times the fastest curve rate measured (and
+/// 2,048 × 5 frames/s, 32 browsers sharing [`FRAME_BUDGET_PER_S`], still
+/// two and a half times), and
 /// bounds one frame's work in the page (~40 ms): with 8,192 a page that
 /// fell behind got ever bigger frames, each a long task of its own, and
 /// fell further behind (a 256 × 256 map at 2,000 curves/s: frame p95
@@ -72,6 +85,35 @@ pub struct ConnState {
     status_tick: u64,
     latest_tick: u64,
     hello_sent: bool,
+}
+
+/// Ticks of [`FRAME_INTERVAL`] between two frames of one browser while
+/// `browsers` are connected: as few as keep all of them within
+/// [`FRAME_BUDGET_PER_S`], and at most [`STATUS_TICKS`] (a frame a second
+/// at least, which tells the page the view is alive).
+///
+/// ```
+/// use afmfit::view::conn::frame_stride;
+/// assert_eq!(frame_stride(1), 1); // 20 frames/s
+/// assert_eq!(frame_stride(10), 1);
+/// assert_eq!(frame_stride(11), 2); // 10 frames/s
+/// assert_eq!(frame_stride(20), 2);
+/// assert_eq!(frame_stride(32), 4); // 5 frames/s
+/// assert_eq!(frame_stride(100_000), 20); // 1 frame/s
+/// ```
+pub fn frame_stride(browsers: usize) -> u64 {
+    let per_tick = FRAME_BUDGET_PER_S.saturating_mul(FRAME_INTERVAL.as_millis() as u64) / 1000;
+    let browsers = u64::try_from(browsers).unwrap_or(u64::MAX);
+    browsers.div_ceil(per_tick.max(1)).clamp(1, STATUS_TICKS)
+}
+
+/// Frames a second one browser gets at most at `stride` ([`frame_stride`]).
+///
+/// ```
+/// assert_eq!(afmfit::view::conn::frames_per_s(2), 10.0);
+/// ```
+pub fn frames_per_s(stride: u64) -> f64 {
+    1.0 / (FRAME_INTERVAL.as_secs_f64() * stride.max(1) as f64)
 }
 
 /// The first multiple of `every` after `tick`: the next tick on which

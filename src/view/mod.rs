@@ -3,7 +3,7 @@
 //! reading the same messages every client reads:
 //!
 //! ```text
-//! fitter ──zenoh──▶ feed (callbacks → bounded queue → thread) ──▶ model ◀── connection ticker (≤ 20 frames/s)
+//! fitter ──zenoh──▶ feed (callbacks → bounded queue → thread) ──▶ model ◀── connection ticker (≤ 20 frames/s, ≤ 200/s in all)
 //!                                                                             │ bounded queue (2 frames)
 //! MCAP log / files ──offline──────────────────────────────────────▶ model     ▼
 //!                                                                        WebSocket ──▶ browser

@@ -325,6 +325,10 @@ pub struct ViewStats {
     pub viewers_total: u64,
     /// Browser connections closed because they stopped reading.
     pub viewers_dropped: u64,
+    /// Frames a second each browser gets at most now: 20, or fewer while
+    /// more than ten share [`super::conn::FRAME_BUDGET_PER_S`] (0 before
+    /// the first browser).
+    pub frames_per_s_each: f64,
     /// Frames sent to browsers.
     pub frames_sent: u64,
     /// Of them, frames built for another connection in the same tick and

@@ -21,7 +21,9 @@
 use super::admit::{
     connections_for, CappedListener, Seats, CLIENT_READ_BUFFER, MAX_CLIENT_MESSAGE,
 };
-use super::conn::{ConnState, SharedFrames, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES};
+use super::conn::{
+    frame_stride, frames_per_s, ConnState, SharedFrames, FRAME_INTERVAL, MAX_UNACKED, QUEUE_FRAMES,
+};
 use super::feed::lock;
 use super::model::Model;
 use super::ViewError;
@@ -340,17 +342,23 @@ async fn ws(State(st): State<AppState>, headers: HeaderMap, upgrade: WebSocketUp
 }
 
 /// A ticker for one connection whose ticks fall on the multiples of
-/// [`FRAME_INTERVAL`] after `epoch`, as every other connection's do, and
-/// the number of a tick at instant `at`.
-fn frame_ticker(epoch: Instant) -> (tokio::time::Interval, impl Fn(tokio::time::Instant) -> u64) {
-    let period = FRAME_INTERVAL.as_nanos().max(1);
-    let next = epoch.elapsed().as_nanos() / period + 1;
-    let start = epoch + FRAME_INTERVAL * u32::try_from(next).unwrap_or(u32::MAX);
-    let mut tick = tokio::time::interval_at(start.into(), FRAME_INTERVAL);
+/// `stride` × [`FRAME_INTERVAL`] after `epoch`, as every other connection's
+/// with that stride do (so that connections in step share their frames),
+/// and the number of a tick at instant `at`, in [`FRAME_INTERVAL`]s.
+fn frame_ticker(
+    epoch: Instant,
+    stride: u64,
+) -> (tokio::time::Interval, impl Fn(tokio::time::Instant) -> u64) {
+    let base = FRAME_INTERVAL.as_nanos().max(1);
+    let stride = u32::try_from(stride.max(1)).unwrap_or(u32::MAX);
+    let every = FRAME_INTERVAL.saturating_mul(stride);
+    let next = epoch.elapsed().as_nanos() / every.as_nanos().max(1) + 1;
+    let start = epoch + every.saturating_mul(u32::try_from(next).unwrap_or(u32::MAX));
+    let mut tick = tokio::time::interval_at(start.into(), every);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let number = move |at: tokio::time::Instant| {
         let since = at.into_std().saturating_duration_since(epoch).as_nanos();
-        u64::try_from((since + period / 2) / period).unwrap_or(u64::MAX)
+        u64::try_from((since + base / 2) / base).unwrap_or(u64::MAX)
     };
     (tick, number)
 }
@@ -376,7 +384,9 @@ async fn connection(st: AppState, socket: WebSocket) {
         let _ = sink.close().await;
     });
     let mut conn = ConnState::new();
-    let (mut tick, tick_number) = frame_ticker(st.epoch);
+    let mut stride = frame_stride(st.seats.taken());
+    lock(&st.model).stats.frames_per_s_each = frames_per_s(stride);
+    let (mut tick, tick_number) = frame_ticker(st.epoch, stride);
     let mut stalled_since: Option<Instant> = None;
     let mut unacked: u32 = 0;
     loop {
@@ -384,6 +394,15 @@ async fn connection(st: AppState, socket: WebSocket) {
             at = tick.tick() => {
                 if writer.is_finished() {
                     break;
+                }
+                // Browsers came or went: the frame rate that keeps all of
+                // them within the budget, from the next tick of that rate.
+                let now_stride = frame_stride(st.seats.taken());
+                if now_stride != stride {
+                    stride = now_stride;
+                    lock(&st.model).stats.frames_per_s_each = frames_per_s(stride);
+                    tick = frame_ticker(st.epoch, stride).0;
+                    continue;
                 }
                 let room = if unacked < MAX_UNACKED { tx.try_reserve().ok() } else { None };
                 match room {
