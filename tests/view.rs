@@ -472,8 +472,17 @@ fn live_page_shows_the_fits_and_the_map() {
         Some((t_ms(last) - t0) as f64 / 1000.0),
         "{point}"
     );
-    let eapp = fits[&(last.to_string(), "kvm".to_string())].result.Eapp_Pa;
-    assert_eq!(point["y"].as_f64(), eapp.map(|e| e * 1e-3), "{point}");
+    // Rows (the map's and the history's numbers) carry single precision.
+    let eapp = fits[&(last.to_string(), "kvm".to_string())]
+        .result
+        .Eapp_Pa
+        .unwrap()
+        * 1e-3;
+    let y = point["y"].as_f64().unwrap();
+    assert!(
+        (y - eapp).abs() <= 1e-7 * eapp.abs(),
+        "{point}: Eapp {eapp} kPa"
+    );
     // Back from the clicked curve to the latest one.
     b.cmd(json!({"clickSel": "#follow"})).unwrap();
     b.wait(

@@ -143,15 +143,22 @@ impl<K: PartialEq + Copy> SharedJson<K> {
 
 /// [`Model::row`] as it is written: straight from the record, with no
 /// JSON tree built in between (a row is written once per change of a
-/// curve, 1,000 times a second at 500 curves/s with two models).
+/// curve, 1,000 times a second at 500 curves/s with two models). Members
+/// that are null are left out, and the numbers are written to the
+/// precision the page shows and maps them at ([`Shown`]): every browser
+/// gets every row, so a row's bytes are most of the serving's (and the
+/// browsers') work (BENCHMARKS §15). A curve's numbers in full are in its
+/// detail (`/api/curve`, [`Model::detail`]).
 #[derive(Serialize)]
 struct Row<'a> {
     n: u64,
     map: usize,
     index: u64,
     id: &'a str,
+    #[serde(skip_serializing_if = "Option::is_none")]
     grid: Option<[u32; 2]>,
-    pos_m: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pos_m: Option<[Shown; 2]>,
     t_ms: u64,
     fits: RowFits<'a>,
 }
@@ -165,12 +172,39 @@ struct RowFit<'a> {
     stage: Stage,
     status: &'a str,
     flagged: bool,
-    E_Pa: Option<f64>,
-    Eapp_Pa: Option<f64>,
-    Eu_Pa: Option<f64>,
-    eta_Pa_s: Option<f64>,
-    contact_point_m: Option<f64>,
-    r2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    E_Pa: Option<Shown>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    Eapp_Pa: Option<Shown>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    Eu_Pa: Option<Shown>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    eta_Pa_s: Option<Shown>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    contact_point_m: Option<Shown>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    r2: Option<Shown>,
+}
+
+/// A number as a row carries it: to single precision (7 significant
+/// digits, 9–13 characters instead of up to 24; the page shows 4 and maps
+/// 256 colours), unless single precision would change its magnitude
+/// (beyond its range, or subnormal in it), which is then written in full;
+/// non-finite numbers are written as null, as everywhere in JSON.
+#[derive(Clone, Copy)]
+struct Shown(f64);
+
+impl Serialize for Shown {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let v = self.0;
+        #[allow(clippy::cast_possible_truncation)] // the point: checked below
+        let single = v as f32;
+        if v == 0.0 || single.is_normal() {
+            s.serialize_f32(single)
+        } else {
+            s.serialize_f64(v)
+        }
+    }
 }
 
 impl Serialize for RowFits<'_> {
@@ -183,12 +217,12 @@ impl Serialize for RowFits<'_> {
                 stage: f.stage,
                 status: &r.status,
                 flagged: !r.flags.is_empty(),
-                E_Pa: r.E_Pa,
-                Eapp_Pa: r.Eapp_Pa,
-                Eu_Pa: r.Eu_Pa,
-                eta_Pa_s: r.eta_Pa_s,
-                contact_point_m: r.contact_point_m,
-                r2: r.r2,
+                E_Pa: r.E_Pa.map(Shown),
+                Eapp_Pa: r.Eapp_Pa.map(Shown),
+                Eu_Pa: r.Eu_Pa.map(Shown),
+                eta_Pa_s: r.eta_Pa_s.map(Shown),
+                contact_point_m: r.contact_point_m.map(Shown),
+                r2: r.r2.map(Shown),
             };
             map.serialize_entry(&r.model, &fit)?;
         }
@@ -204,7 +238,7 @@ impl<'a> Row<'a> {
             index: rec.curve_index,
             id: &rec.curve_id,
             grid: rec.grid,
-            pos_m: rec.position,
+            pos_m: rec.position.map(|[x, y]| [Shown(x), Shown(y)]),
             t_ms: rec.time_ns / 1_000_000,
             fits: RowFits(&rec.fits),
         }
@@ -699,10 +733,11 @@ impl Model {
     /// The compact row of a curve, for maps and histories: identity, grid,
     /// stage position (`pos_m`, m), time (`t_ms`, ms since the Unix
     /// epoch), and per model the stage, status and the numbers the page
-    /// maps (SI units, as their names say). [`Model::row_json`] is its
-    /// text.
+    /// maps (SI units, as their names say), to single precision; members
+    /// that would be null are left out: [`Model::row_json`], the text
+    /// sent, as a page reads it.
     pub fn row(&self, rec: &CurveRecord) -> Value {
-        serde_json::to_value(Row::of(rec)).unwrap_or(Value::Null)
+        serde_json::from_str(&self.row_json(rec)).unwrap_or(Value::Null)
     }
 
     /// Everything about one curve: its fits in full and its fitted curves.
@@ -751,6 +786,41 @@ mod tests {
                 Eapp_Pa: Some(e),
                 ..FitRow::default()
             },
+        }
+    }
+
+    #[test]
+    fn a_row_leaves_out_nulls_and_carries_numbers_to_single_precision() {
+        let mut m = Model::new("s".into(), Mode::Files { paths: vec![] }, Limits::default());
+        let mut f = fit("a", "kvm", Stage::Final, 647.1405293592843);
+        f.result.contact_point_m = Some(-4.207288171282415e-9);
+        f.result.r2 = Some(0.9994933086182584);
+        f.result.eta_Pa_s = Some(1e300); // beyond single precision: in full
+        f.result.Eu_Pa = Some(1e-41); // subnormal in it: in full
+        f.result.E_Pa = Some(0.0);
+        m.add_fit(f);
+        let rec = m.curve(0).unwrap();
+        let text = m.row_json(rec);
+        assert!(!text.contains("null"), "{text}");
+        for shown in ["647.1405,", "-4.2072883e-9", "0.9994933", "1e+300", "1e-41"] {
+            assert!(text.contains(shown), "{shown} in {text}");
+        }
+        let v: Value = serde_json::from_str(&text).unwrap();
+        let k = &v["fits"]["kvm"];
+        assert_eq!(k["E_Pa"].as_f64(), Some(0.0));
+        assert!(k.get("lambda_s").is_none() && v.get("pos_m").is_none());
+        assert_eq!(v["grid"], json!([1, 2]));
+        assert_eq!(m.row(rec), v);
+        // Within single precision of the fit's numbers.
+        for (key, full) in [
+            ("Eapp_Pa", 647.1405293592843),
+            ("contact_point_m", -4.207288171282415e-9),
+        ] {
+            let shown = k[key].as_f64().unwrap();
+            assert!(
+                (shown - full).abs() <= 6e-8 * full.abs(),
+                "{key}: {shown} for {full}"
+            );
         }
     }
 

@@ -1,7 +1,7 @@
 // The page's frame times while a SIDE × SIDE map fills at RATE curves/s,
 // without building afmfit: a tiny node server serves the page's assets from
 // one or more folders and feeds each page over a WebSocket frames shaped
-// like `afmfit view`'s (src/view/conn.rs: ≤ 20 frames/s, each with the rows
+// like `afmfit view`'s (src/view/conn.rs: ≤ 20 frames/s to one page, each with the rows
 // of the curves changed since the last one, the latest curve in full, the
 // fitters once a second; no new frame while 8 are unacknowledged). Each
 // curve arrives first with its approach-stage fits and, a frame later for
@@ -62,18 +62,22 @@ const MODELS = ["kvm", "hertz_para"];
 const T0 = Date.now();
 // A deterministic pseudo-random value in [0, 1) per curve and salt.
 function rnd(n, salt) { const x = Math.sin(n * 12.9898 + salt * 78.233) * 43758.5453; return x - Math.floor(x); }
+// A row's numbers as the view writes them: to single precision, and the
+// members that would be null left out (src/view/model.rs, Row).
+const single = (v) => Number(Math.fround(v).toPrecision(7));
+const ROW_NUMBERS = ["E_Pa", "Eapp_Pa", "Eu_Pa", "eta_Pa_s", "contact_point_m", "r2"];
 function fitOf(n, model, stage) {
   const e = 2000 + 3000 * rnd(n, 1) + (stage === "approach" ? 100 : 0);
-  const base = { stage, status: "ok", flagged: rnd(n, 2) < 0.03, contact_point_m: 1e-8 * rnd(n, 3), r2: 0.99 + 0.01 * rnd(n, 4) };
+  const base = { stage, status: "ok", flagged: rnd(n, 2) < 0.03, contact_point_m: single(1e-8 * rnd(n, 3)), r2: single(0.99 + 0.01 * rnd(n, 4)) };
   return model === "kvm"
-    ? Object.assign(base, { E_Pa: null, Eapp_Pa: e, Eu_Pa: 1.7 * e, eta_Pa_s: stage === "approach" ? null : 3 * rnd(n, 5) })
-    : Object.assign(base, { E_Pa: 0.9 * e, Eapp_Pa: null, Eu_Pa: null, eta_Pa_s: null });
+    ? Object.assign(base, { Eapp_Pa: single(e), Eu_Pa: single(1.7 * e) }, stage === "approach" ? {} : { eta_Pa_s: single(3 * rnd(n, 5)) })
+    : Object.assign(base, { E_Pa: single(0.9 * e) });
 }
 function row(n, stage) {
   const k = n % (SIDE * SIDE);
   const fits = {};
   for (const m of MODELS) fits[m] = fitOf(n, m, stage);
-  return { n, map: 0, index: k, id: "b-x" + (k % SIDE) + "-y" + Math.floor(k / SIDE), grid: [k % SIDE, Math.floor(k / SIDE)], pos_m: null, t_ms: T0 + Math.round((n * 1000) / RATE), fits };
+  return { n, map: 0, index: k, id: "b-x" + (k % SIDE) + "-y" + Math.floor(k / SIDE), grid: [k % SIDE, Math.floor(k / SIDE)], t_ms: T0 + Math.round((n * 1000) / RATE), fits };
 }
 // The latest curve in full, as Model::detail gives it (fit messages with
 // their standard errors, decimated measured and model curves of 77 points).
@@ -81,7 +85,8 @@ function detail(r) {
   const fits = MODELS.map((m) => {
     const f = r.fits[m], out = { schema_version: 1, fitter: "bench", instrument: "bench", curve_id: r.id, curve_index: r.index, source: "bench-map", stage: f.stage, seq: r.n, received_ns: r.t_ms * 1e6, fitted_ns: r.t_ms * 1e6 + 5e5, model: m, status: "ok", reason: "" };
     for (const k of ["E_Pa", "E0_Pa", "E1_Pa", "eta_Pa_s", "lambda_s", "Eu_Pa", "Eapp_Pa", "t_ind_s", "contact_point_m", "baseline_N", "tilt_N_per_m"]) {
-      const v = f[k] !== undefined ? f[k] : 1000 * rnd(r.n, k.length);
+      // A row's member left out was null; the others are not in rows.
+      const v = ROW_NUMBERS.includes(k) ? (f[k] !== undefined ? f[k] : null) : 1000 * rnd(r.n, k.length);
       out[k] = v; out[k + "_stderr"] = v === null ? null : Math.abs(v) * 0.03;
     }
     Object.assign(out, { chi2_N2: 1.2e-19, rms_N: 2.3e-11, r2: f.r2, n_points: 228, max_indentation_m: 6e-7, fit_range_min_m: -6e-7, fit_range_max_m: 4.4e-7, velocity_m_per_s: 9.2e-6, flags: f.flagged ? "r2_low" : "" });
