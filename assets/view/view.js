@@ -981,8 +981,8 @@ function drawFitter() {
   if (!ids.length && S.mode && S.mode.kind === "live") html += '<div class="sub">waiting for a fitter on zenoh…</div>';
   box.innerHTML = html;
   const st = S.stats;
-  $("view-stats").textContent = (st.viewers_connected || 0) + " browsers connected" +
-    (st.frames_per_s_each ? " (" + (+st.frames_per_s_each.toFixed(1)) + " updates/s each)" : "") + ", " + (st.viewers_dropped || 0) + " dropped for not reading · " +
+  $("view-stats").textContent = (st.viewers_connected || 0) + (st.viewers_connected === 1 ? " browser" : " browsers") + " connected" +
+    (st.frames_per_s_each ? " (" + (+st.frames_per_s_each.toFixed(1)) + " updates/s" + (st.viewers_connected > 1 ? " each" : "") + ")" : "") + ", " + (st.viewers_dropped || 0) + " dropped for not reading · " +
     (st.messages_received || 0) + " messages received, " + (st.messages_dropped || 0) + " dropped by the view" + (st.curves_forgotten ? " · " + st.curves_forgotten + " old curves forgotten" : "");
   $("view-stats").dataset.viewersDropped = st.viewers_dropped || 0;
 }

@@ -146,9 +146,10 @@ impl<K: PartialEq + Copy> SharedJson<K> {
 /// curve, 1,000 times a second at 500 curves/s with two models). Members
 /// that are null are left out, and the numbers are written to the
 /// precision the page shows and maps them at ([`Shown`]): every browser
-/// gets every row, so a row's bytes are most of the serving's (and the
-/// browsers') work (BENCHMARKS §15). A curve's numbers in full are in its
-/// detail (`/api/curve`, [`Model::detail`]).
+/// gets every row, so a row's bytes are what each browser receives and
+/// parses per curve (506 → 363 bytes with KVM and Hertz fits,
+/// BENCHMARKS §15). A curve's numbers in full are in its detail
+/// (`/api/curve`, [`Model::detail`]).
 #[derive(Serialize)]
 struct Row<'a> {
     n: u64,
