@@ -882,9 +882,12 @@ fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
         // 20 browsers: one frame every other tick each, 10 a second; at
         // 40 curves a second every tick has a change, so each gets about
         // 10 a second (and far fewer than the 20 a lone browser gets).
+        // Fewer when the view, at SCHED_IDLE, waits for a core: 4.9 a
+        // second with a build on both cores; but more than the status
+        // alone, once a second.
         for &n in &frames {
             assert!(n as f64 <= 10.0 * secs + 3.0, "{n} frames in {secs:.1} s: {frames:?}");
-            assert!(n as f64 >= 5.0 * secs, "{n} frames in {secs:.1} s: {frames:?}");
+            assert!(n as f64 >= 2.5 * secs, "{n} frames in {secs:.1} s: {frames:?}");
         }
         assert!(total as f64 <= 200.0 * secs + 60.0, "{total} frames in {secs:.1} s");
         let stats = get_json(&url, "/api/stats");
