@@ -395,9 +395,13 @@ fn live_page_shows_the_fits_and_the_map() {
         "a history drawn into a canvas of no pixels",
     );
     b.cmd(json!({"viewport": [1400, 1250]})).unwrap();
+    // The map and the history are redrawn in turns: wait for both, the
+    // map's cells full size again (a click needs the map as drawn now).
     b.wait(
         "document.querySelector('#history-plot').width > 500 && \
-         document.querySelector('#map-info').dataset.filled === '96'",
+         document.querySelector('#map-info').dataset.filled === '96' && \
+         (() => { const p = afmView.pixelToClient(2, 1), q = afmView.pixelToClient(3, 1); \
+                  return p && q && q.x - p.x > 10; })()",
         "the page at full size again",
     );
 
