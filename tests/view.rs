@@ -120,6 +120,27 @@ fn stream_paced(
     })
 }
 
+/// Reads a page's WebSocket as the page does: `on_frame` gets each frame's
+/// text, then the frame is acknowledged; ends when the socket does.
+fn read_like_a_page<S>(
+    mut ws: tokio_tungstenite::WebSocketStream<S>,
+    mut on_frame: impl FnMut(&str) + Send + 'static,
+) -> tokio::task::JoinHandle<()>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    use futures_util::{SinkExt, StreamExt};
+    tokio::spawn(async move {
+        while let Some(Ok(msg)) = ws.next().await {
+            on_frame(msg.to_text().unwrap_or(""));
+            let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
+            if ws.send(ack).await.is_err() {
+                break;
+            }
+        }
+    })
+}
+
 /// The page's WebSocket URL and its `host:port`, for the page at `url`.
 fn ws_and_host(url: &str) -> (String, String) {
     let host = url
@@ -704,7 +725,6 @@ fn restarts_token_and_recording() {
 /// publishing every curve (nothing shed, nothing dropped by the view).
 #[test]
 fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
-    use futures_util::{SinkExt, StreamExt};
     let logs = tempfile::tempdir().unwrap();
     let port = free_port();
     let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
@@ -734,17 +754,11 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
             .unwrap();
         // The reading one counts frames and acknowledges each, as the
         // page does.
-        let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
+        let (reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
         let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let counted = std::sync::Arc::clone(&frames);
-        let read_task = tokio::spawn(async move {
-            while let Some(Ok(_)) = reader.next().await {
-                counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
-                if reader.send(ack).await.is_err() {
-                    break;
-                }
-            }
+        let read_task = read_like_a_page(reader, move |_| {
+            counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         });
         let client = connected(port, T).await;
         let fits = client.fits("*").await.unwrap();
@@ -809,7 +823,6 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
 /// still every curve's row, only more rows per frame.
 #[test]
 fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
-    use futures_util::{SinkExt, StreamExt};
     let logs = tempfile::tempdir().unwrap();
     let port = free_port();
     let _fitter = serve(port, logs.path(), "v9", &["--no-log", "-m", "hertz_para"]);
@@ -830,24 +843,15 @@ fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
         let mut seen: Vec<Seen> = Vec::new();
         let mut tasks = Vec::new();
         for _ in 0..BROWSERS {
-            let (mut reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
+            let (reader, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.unwrap();
             let mine: Seen = Seen::default();
             seen.push(std::sync::Arc::clone(&mine));
-            tasks.push(tokio::spawn(async move {
-                while let Some(Ok(msg)) = reader.next().await {
-                    let Ok(text) = msg.to_text() else { continue };
-                    let frame: Value = serde_json::from_str(text).unwrap();
-                    {
-                        let mut m = mine.lock().unwrap();
-                        m.0 += 1;
-                        for row in frame["rows"].as_array().into_iter().flatten() {
-                            m.1.insert(row["n"].as_u64().unwrap());
-                        }
-                    }
-                    let ack = tokio_tungstenite::tungstenite::Message::Text("ack".into());
-                    if reader.send(ack).await.is_err() {
-                        break;
-                    }
+            tasks.push(read_like_a_page(reader, move |text| {
+                let frame: Value = serde_json::from_str(text).unwrap();
+                let mut m = mine.lock().unwrap();
+                m.0 += 1;
+                for row in frame["rows"].as_array().into_iter().flatten() {
+                    m.1.insert(row["n"].as_u64().unwrap());
                 }
             }));
         }
