@@ -36,7 +36,9 @@
 # read or acknowledged, so the view stops sending to them), and
 # scripts/interleaved_latency.py splits the replay's fits (--results-out)
 # by the phase they were sent in: pooled p50/p99 reading vs paused, end to
-# end and inside the fitter, with a bootstrap interval over the windows.
+# end and inside the fitter, with bootstrap intervals over the windows (on
+# their own, and paired: whole cycles resampled), and the curves shed by
+# phase.
 # Slow drifts of a shared machine (steal, the host's other guests) then
 # fall on both phases alike. With PLACEBO=1 as well the cycle is reading,
 # paused, reading, placebo: in the placebo phase the viewers read nothing
