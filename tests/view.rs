@@ -41,6 +41,28 @@ fn view(args: &[&str]) -> (Proc, String) {
     with_page(cmd)
 }
 
+/// A fitter `id` fitting Hertz only, without a log, and `afmfit view
+/// --connect` to it with `view_extra` flags besides, returned (fitter,
+/// view, page URL, the fitter's zenoh port) once the view sees the fitter
+/// alive.
+fn hertz_fitter_and_view(id: &str, view_extra: &[&str]) -> (Proc, Proc, String, u16) {
+    let port = free_port();
+    let fitter = Serve::on(port)
+        .id(id)
+        .args(&["--workers", "2", "--no-log", "-m", "hertz_para"])
+        .spawn();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut args = vec!["--connect", &ep, "--http", "127.0.0.1:0"];
+    args.extend_from_slice(view_extra);
+    let (view, url) = view(&args);
+    let t0 = Instant::now();
+    while get_json(&url, "/api/stats")["fitters_alive"] != json!([id]) {
+        assert!(t0.elapsed() < T, "the view never saw the fitter");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    (fitter, view, url, port)
+}
+
 /// Starts `cmd` (`afmfit view` or `afmfit serve --http`) and reads the
 /// page's URL from the first line it prints.
 fn with_page(mut cmd: Command) -> (Proc, String) {
@@ -725,24 +747,8 @@ fn restarts_token_and_recording() {
 /// publishing every curve (nothing shed, nothing dropped by the view).
 #[test]
 fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
-    let logs = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let _fitter = serve(port, logs.path(), "v3", &["--no-log", "-m", "hertz_para"]);
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let (_view, url) = view(&[
-        "--connect",
-        &ep,
-        "--http",
-        "127.0.0.1:0",
-        "--stall-timeout-s",
-        "1",
-    ]);
+    let (_fitter, _view, url, port) = hertz_fitter_and_view("v3", &["--stall-timeout-s", "1"]);
     let (ws_url, host) = ws_and_host(&url);
-    let t0 = Instant::now();
-    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v3"]) {
-        assert!(t0.elapsed() < T, "the view never saw the fitter");
-        std::thread::sleep(Duration::from_millis(100));
-    }
     let rt = runtime();
     rt.block_on(async {
         // The stalled one: a tiny receive buffer, and it never reads.
@@ -823,17 +829,8 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
 /// still every curve's row, only more rows per frame.
 #[test]
 fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
-    let logs = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let _fitter = serve(port, logs.path(), "v9", &["--no-log", "-m", "hertz_para"]);
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let (_view, url) = view(&["--connect", &ep, "--http", "127.0.0.1:0"]);
+    let (_fitter, _view, url, port) = hertz_fitter_and_view("v9", &[]);
     let (ws_url, _) = ws_and_host(&url);
-    let t0 = Instant::now();
-    while get_json(&url, "/api/stats")["fitters_alive"] != json!(["v9"]) {
-        assert!(t0.elapsed() < T, "the view never saw the fitter");
-        std::thread::sleep(Duration::from_millis(100));
-    }
     const BROWSERS: usize = 20;
     let rt = runtime();
     rt.block_on(async {
