@@ -14,7 +14,8 @@ meanwhile: with the admission limits, all but `--max-viewers` are refused
 
 `drip` opens N plain HTTP connections instead, each sending a request
 one header byte every $DRIP seconds (default 5) and never finishing it,
-and prints every 10 s how many the server has closed; time a request
+and prints every 10 s how many the server has closed (with RECONNECT=1,
+each one closed is opened again at once, and counted); time a request
 meanwhile (`curl -w '%{time_total}' http://HOST:PORT/api/stats`): with
 all of the server's TCP places taken by drippers it waits in the
 backlog until the server closes them (60 s after they got nothing).
@@ -70,16 +71,32 @@ def main():
 def drip(host, port, n):
     every = float(os.environ.get("DRIP", "5"))
     hold = float(os.environ.get("HOLD", "30"))
-    socks = []
-    for _ in range(n):
+    reconnect = os.environ.get("RECONNECT") == "1"
+
+    def dripper():
+        # Past the server's places the kernel still completes the
+        # handshake (the backlog) and buffers the request.
         s = socket.create_connection((host, port))
         s.sendall(f"GET /api/stats HTTP/1.1\r\nHost: {host}:{port}\r\n".encode())
         s.setblocking(False)
-        socks.append(s)
+        return s
+
+    socks = [dripper() for _ in range(n)]
     print("opened", n, flush=True)
     t0 = time.monotonic()
     closed = set()
+    reopened = 0
     last_drip = last_say = t0
+
+    def lost(k):
+        nonlocal reopened
+        if reconnect:
+            socks[k].close()
+            socks[k] = dripper()
+            reopened += 1
+        else:
+            closed.add(k)
+
     while time.monotonic() - t0 < hold:
         now = time.monotonic()
         if now - last_drip >= every:
@@ -89,20 +106,20 @@ def drip(host, port, n):
                     try:
                         s.send(b"X")
                     except OSError:
-                        closed.add(k)
+                        lost(k)
         for k, s in enumerate(socks):
             if k in closed:
                 continue
             try:
                 if s.recv(4096) == b"":
-                    closed.add(k)
+                    lost(k)
             except BlockingIOError:
                 pass
             except OSError:
-                closed.add(k)
+                lost(k)
         if now - last_say >= 10:
             last_say = now
-            print(f"{now - t0:.0f} s: {len(closed)} of {n} closed by the server", flush=True)
+            print(f"{now - t0:.0f} s: {len(closed)} of {n} closed by the server, {reopened} opened again", flush=True)
         time.sleep(0.2)
 
 

@@ -18,19 +18,25 @@
 //!   connection open: one that sends a request a byte at a time, never
 //!   finishing it, is closed as an idle one is, and sooner while nothing
 //!   was ever written to it (the first-answer limit), so that such
-//!   clients cannot hold every place for long.
+//!   clients cannot hold every place for long. And when every place is
+//!   taken and another client waits, the oldest connection never
+//!   answered, if it has been so for the eviction age, is closed to make
+//!   room: clients that open connections and never finish a request,
+//!   reconnecting at once, do not keep a browser out for the
+//!   first-answer limit.
 //! - [`MAX_CLIENT_MESSAGE`]: the largest message a client may send.
 
 use axum::serve::Listener;
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-use std::sync::Arc;
-use std::task::{Context, Poll};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed, Ordering::SeqCst};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll, Waker};
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, TryAcquireError};
 
 /// The largest WebSocket message (and frame) a client may send, bytes:
 /// the page sends only `ack`, a Foxglove client subscriptions of a few
@@ -145,6 +151,49 @@ pub struct CappedListener {
     open: Arc<Semaphore>,
     idle: Option<Duration>,
     first: Option<Duration>,
+    evict_after: Option<Duration>,
+    unanswered: Arc<Mutex<Unanswered>>,
+}
+
+/// The connections accepted and not written to yet, by accept order (the
+/// first is the oldest), each with when it was accepted.
+#[derive(Debug, Default)]
+struct Unanswered {
+    next: u64,
+    open: BTreeMap<u64, (tokio::time::Instant, Arc<Eviction>)>,
+}
+
+/// A connection's notice that it was closed to make room.
+#[derive(Debug, Default)]
+struct Eviction {
+    evicted: AtomicBool,
+    waker: Mutex<Option<Waker>>,
+}
+
+impl Eviction {
+    fn evict(&self) {
+        self.evicted.store(true, SeqCst);
+        if let Some(w) = lock(&self.waker).take() {
+            w.wake();
+        }
+    }
+
+    /// Whether it was evicted; if not, `cx` is woken when it is.
+    fn poll_evicted(&self, cx: &mut Context<'_>) -> bool {
+        *lock(&self.waker) = Some(cx.waker().clone());
+        self.evicted.load(SeqCst)
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn evicted_error() -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::ConnectionAborted,
+        "closed to make room: the server was full and nothing had been written to this connection",
+    )
 }
 
 impl CappedListener {
@@ -155,6 +204,68 @@ impl CappedListener {
             open: Arc::new(Semaphore::new(max.clamp(1, Semaphore::MAX_PERMITS))),
             idle: None,
             first: None,
+            evict_after: None,
+            unanswered: Arc::default(),
+        }
+    }
+
+    /// When every place is taken and another connection waits: closes the
+    /// oldest connection to which nothing was written yet, once `age`
+    /// after it was accepted, and takes the waiting one in its place
+    /// (one at a time: the next after the evicted one has closed, or
+    /// `age` later). Answered connections are never evicted.
+    pub fn evict_unanswered_after(mut self, age: Duration) -> CappedListener {
+        self.evict_after = Some(age);
+        self
+    }
+
+    /// A place for a connection already accepted while every place was
+    /// taken: evicts the oldest unanswered connection as soon as it is
+    /// `age` old, and waits for a place to be freed.
+    async fn room(&self, age: Duration) -> Option<OwnedSemaphorePermit> {
+        loop {
+            let next_check = {
+                let mut reg = lock(&self.unanswered);
+                let now = tokio::time::Instant::now();
+                match reg.open.first_key_value().map(|(id, (at, _))| (*id, *at)) {
+                    Some((id, at)) if now >= at + age => {
+                        if let Some((_, ev)) = reg.open.remove(&id) {
+                            ev.evict();
+                        }
+                        // It closes at its next poll; if it has not, evict
+                        // the next one then.
+                        now + age
+                    }
+                    Some((_, at)) => at + age,
+                    None => now + age,
+                }
+            };
+            tokio::select! {
+                permit = Arc::clone(&self.open).acquire_owned() => return permit.ok(),
+                _ = tokio::time::sleep_until(next_check) => {}
+            }
+        }
+    }
+
+    fn wrap(&self, stream: TcpStream, permit: OwnedSemaphorePermit) -> CappedStream {
+        let first = self.first;
+        let idle = self
+            .idle
+            .map(|d| (d, Box::pin(tokio::time::sleep(first.unwrap_or(d).min(d)))));
+        let unanswered = self.evict_after.map(|_| {
+            let mut reg = lock(&self.unanswered);
+            let id = reg.next;
+            reg.next += 1;
+            let ev = Arc::new(Eviction::default());
+            reg.open
+                .insert(id, (tokio::time::Instant::now(), Arc::clone(&ev)));
+            (id, Arc::clone(&self.unanswered), ev)
+        });
+        CappedStream {
+            stream,
+            idle,
+            unanswered,
+            _permit: permit,
         }
     }
 
@@ -181,22 +292,27 @@ impl Listener for CappedListener {
 
     async fn accept(&mut self) -> (CappedStream, std::net::SocketAddr) {
         // The semaphore is never closed; were it, accept nothing more.
-        let Ok(permit) = Arc::clone(&self.open).acquire_owned().await else {
+        let permit = match Arc::clone(&self.open).try_acquire_owned() {
+            Ok(permit) => Some(permit),
+            Err(TryAcquireError::NoPermits) => match self.evict_after {
+                // Full: take the waiting connection (one beyond the cap at
+                // most), then make room for it.
+                Some(age) => {
+                    let (stream, addr) = Listener::accept(&mut self.inner).await;
+                    return match self.room(age).await {
+                        Some(permit) => (self.wrap(stream, permit), addr),
+                        None => std::future::pending().await,
+                    };
+                }
+                None => Arc::clone(&self.open).acquire_owned().await.ok(),
+            },
+            Err(TryAcquireError::Closed) => None,
+        };
+        let Some(permit) = permit else {
             return std::future::pending().await;
         };
         let (stream, addr) = Listener::accept(&mut self.inner).await;
-        let first = self.first;
-        let idle = self
-            .idle
-            .map(|d| (d, Box::pin(tokio::time::sleep(first.unwrap_or(d).min(d)))));
-        (
-            CappedStream {
-                stream,
-                idle,
-                _permit: permit,
-            },
-            addr,
-        )
+        (self.wrap(stream, permit), addr)
     }
 
     fn local_addr(&self) -> std::io::Result<std::net::SocketAddr> {
@@ -212,15 +328,34 @@ pub struct CappedStream {
     /// The idle limit and when it runs out (`idle` after the last write;
     /// before the first, the first-answer limit after the accept).
     idle: Option<(Duration, Pin<Box<tokio::time::Sleep>>)>,
+    /// While nothing was written to it (with eviction on): its place in
+    /// the listener's unanswered connections, and its eviction notice.
+    unanswered: Option<(u64, Arc<Mutex<Unanswered>>, Arc<Eviction>)>,
     _permit: OwnedSemaphorePermit,
 }
 
 impl CappedStream {
-    /// Something was written: the idle limit starts again.
+    /// Something was written: the idle limit starts again, and the
+    /// connection is answered (no longer evictable).
     fn touch(&mut self) {
         if let Some((d, deadline)) = &mut self.idle {
             deadline.as_mut().reset(tokio::time::Instant::now() + *d);
         }
+        self.answered();
+    }
+
+    fn answered(&mut self) {
+        if let Some((id, reg, _)) = self.unanswered.take() {
+            lock(&reg).open.remove(&id);
+        }
+    }
+
+    /// Whether it was evicted to make room (registering `cx` to be woken
+    /// when it is).
+    fn evicted(&self, cx: &mut Context<'_>) -> bool {
+        self.unanswered
+            .as_ref()
+            .is_some_and(|(_, _, ev)| ev.poll_evicted(cx))
     }
 
     /// Whether the idle limit ran out (registering `cx` to be woken when
@@ -238,6 +373,9 @@ impl AsyncRead for CappedStream {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<std::io::Result<()>> {
+        if self.evicted(cx) {
+            return Poll::Ready(Err(evicted_error()));
+        }
         // Checked before reading, so that a client sending a byte now and
         // then is not read from for ever.
         if self.timed_out(cx) {
@@ -256,6 +394,9 @@ impl AsyncWrite for CappedStream {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<std::io::Result<usize>> {
+        if self.evicted(cx) {
+            return Poll::Ready(Err(evicted_error()));
+        }
         let r = Pin::new(&mut self.stream).poll_write(cx, buf);
         if r.is_ready() {
             self.touch();
@@ -276,6 +417,9 @@ impl AsyncWrite for CappedStream {
         cx: &mut Context<'_>,
         bufs: &[std::io::IoSlice<'_>],
     ) -> Poll<std::io::Result<usize>> {
+        if self.evicted(cx) {
+            return Poll::Ready(Err(evicted_error()));
+        }
         let r = Pin::new(&mut self.stream).poll_write_vectored(cx, bufs);
         if r.is_ready() {
             self.touch();
@@ -285,6 +429,12 @@ impl AsyncWrite for CappedStream {
 
     fn is_write_vectored(&self) -> bool {
         self.stream.is_write_vectored()
+    }
+}
+
+impl Drop for CappedStream {
+    fn drop(&mut self) {
+        self.answered();
     }
 }
 
@@ -312,6 +462,73 @@ mod tests {
         drop(a);
         let third = tokio::time::timeout(Duration::from_secs(5), l.accept()).await;
         assert!(third.is_ok(), "the third was not accepted after one closed");
+    }
+
+    /// A listener capped at two, with eviction after 200 ms, both places
+    /// held by clients that `answer` or not; whether a third client is
+    /// accepted within 2 s, and the first two's server sides' read
+    /// errors.
+    async fn a_third_while_two_are_held(answer: bool) -> (bool, Vec<std::io::ErrorKind>) {
+        let inner = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = inner.local_addr().unwrap();
+        let mut l = CappedListener::new(inner, 2)
+            .idle_limit(Duration::from_secs(30))
+            .first_answer_limit(Duration::from_secs(30))
+            .evict_unanswered_after(Duration::from_millis(200));
+        let _held: Vec<_> =
+            futures_util::future::join_all((0..2).map(|_| TcpStream::connect(addr))).await;
+        let mut served = Vec::new();
+        for _ in 0..2 {
+            let (mut s, _) = l.accept().await;
+            if answer {
+                tokio::io::AsyncWriteExt::write_all(&mut s, b"answer")
+                    .await
+                    .unwrap();
+            }
+            // As the HTTP server does: read the request, which never comes.
+            served.push(tokio::spawn(async move {
+                let mut one = [0u8; 1];
+                s.read(&mut one).await.err().map(|e| e.kind())
+            }));
+        }
+        let _third = TcpStream::connect(addr).await.unwrap();
+        let accepted = tokio::time::timeout(Duration::from_secs(2), l.accept())
+            .await
+            .is_ok();
+        let mut errors = Vec::new();
+        for t in served {
+            if let Ok(Ok(Some(kind))) = tokio::time::timeout(Duration::from_millis(100), t).await {
+                errors.push(kind);
+            }
+        }
+        (accepted, errors)
+    }
+
+    #[tokio::test]
+    async fn when_full_the_oldest_connection_never_answered_makes_room_for_a_waiting_one() {
+        let (accepted, errors) = a_third_while_two_are_held(false).await;
+        assert!(
+            accepted,
+            "a third client waited 2 s behind two never answered (eviction after 200 ms)"
+        );
+        assert_eq!(
+            errors,
+            vec![std::io::ErrorKind::ConnectionAborted],
+            "exactly one was evicted: the oldest"
+        );
+    }
+
+    #[tokio::test]
+    async fn answered_connections_are_not_evicted() {
+        let (accepted, errors) = a_third_while_two_are_held(true).await;
+        assert!(
+            !accepted,
+            "a third client was accepted while two answered ones held the places"
+        );
+        assert!(
+            errors.is_empty(),
+            "an answered connection was closed: {errors:?}"
+        );
     }
 
     /// Three clients of a listener made by `listen`: one the server

@@ -36,7 +36,7 @@ use super::admit::{
     connections_for, CappedListener, Seats, CLIENT_READ_BUFFER, MAX_CLIENT_MESSAGE,
 };
 use super::handoff;
-use super::server::{loopback_host, FIRST_ANSWER_LIMIT, IDLE_LIMIT};
+use super::server::{loopback_host, EVICT_UNANSWERED_AFTER, FIRST_ANSWER_LIMIT, IDLE_LIMIT};
 use super::ViewError;
 use crate::daemon::client::Client;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -396,7 +396,8 @@ impl Foxglove {
         let server = tokio::spawn(async move {
             let listener = CappedListener::new(listener, connections_for(hub_max))
                 .idle_limit(IDLE_LIMIT)
-                .first_answer_limit(FIRST_ANSWER_LIMIT);
+                .first_answer_limit(FIRST_ANSWER_LIMIT)
+                .evict_unanswered_after(EVICT_UNANSWERED_AFTER);
             if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("Foxglove server: {e}");
             }

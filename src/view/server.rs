@@ -106,10 +106,17 @@ pub const IDLE_LIMIT: Duration = Duration::from_secs(60);
 /// place after this instead of holding it.
 pub const FIRST_ANSWER_LIMIT: Duration = Duration::from_secs(10);
 
+/// When every place is taken and another connection waits, the oldest
+/// one never answered is closed to make room once it is this old: a
+/// browser's request is answered within milliseconds, so only clients
+/// that never finish theirs are closed so.
+pub const EVICT_UNANSWERED_AFTER: Duration = Duration::from_secs(1);
+
 /// Serves `router` on `listener` until `shutdown` resolves, holding at
 /// most [`connections_for`] the browsers' seats open at a time, each for
 /// closed when nothing was written to it for [`IDLE_LIMIT`] (or
-/// [`FIRST_ANSWER_LIMIT`] before its first answer).
+/// [`FIRST_ANSWER_LIMIT`] before its first answer; or, when the places are
+/// all taken and another client waits, [`EVICT_UNANSWERED_AFTER`]).
 pub async fn run(
     listener: tokio::net::TcpListener,
     state: AppState,
@@ -117,7 +124,8 @@ pub async fn run(
 ) -> Result<(), ViewError> {
     let listener = CappedListener::new(listener, connections_for(state.seats.max()))
         .idle_limit(IDLE_LIMIT)
-        .first_answer_limit(FIRST_ANSWER_LIMIT);
+        .first_answer_limit(FIRST_ANSWER_LIMIT)
+        .evict_unanswered_after(EVICT_UNANSWERED_AFTER);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await
