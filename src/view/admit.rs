@@ -26,6 +26,7 @@
 //!   first-answer limit.
 //! - [`MAX_CLIENT_MESSAGE`]: the largest message a client may send.
 
+use super::feed::lock;
 use axum::serve::Listener;
 use std::collections::BTreeMap;
 use std::future::Future;
@@ -183,10 +184,6 @@ impl Eviction {
         *lock(&self.waker) = Some(cx.waker().clone());
         self.evicted.load(SeqCst)
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn evicted_error() -> std::io::Error {
