@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Clients that never read, against a view's WebSocket (BENCHMARKS §15).
 
-    python3 scripts/flood_view.py HOST PORT N [idle|big|drip]
+    python3 scripts/flood_view.py HOST PORT N [idle|big|drip|answered]
 
 Opens N WebSocket connections to http://HOST:PORT/ws (raw sockets with a
 4 KiB receive buffer, so that the server's frames pile up unread), then
@@ -19,7 +19,11 @@ each one closed is opened again at once, and counted); time a request
 meanwhile (`curl -w '%{time_total}' http://HOST:PORT/api/stats`): with
 all of the server's TCP places taken by drippers it waits in the
 backlog until the server closes them (60 s after they got nothing).
-Standard library only.
+
+`answered` is `drip` with each request finished at once: the server
+answers it, and the client then keeps the connection idle (a keep-alive
+connection nobody uses), opened again as soon as it is closed with
+RECONNECT=1. Standard library only.
 """
 
 import base64
@@ -32,8 +36,8 @@ import time
 def main():
     host, port, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     mode = sys.argv[4] if len(sys.argv) > 4 else "idle"
-    if mode == "drip":
-        return drip(host, port, n)
+    if mode in ("drip", "answered"):
+        return drip(host, port, n, finish=mode == "answered")
     socks = []
     for _ in range(n):
         s = socket.create_connection((host, port))
@@ -68,7 +72,7 @@ def main():
     time.sleep(float(os.environ.get("HOLD", "30")))
 
 
-def drip(host, port, n):
+def drip(host, port, n, finish=False):
     every = float(os.environ.get("DRIP", "5"))
     hold = float(os.environ.get("HOLD", "30"))
     reconnect = os.environ.get("RECONNECT") == "1"
@@ -77,7 +81,8 @@ def drip(host, port, n):
         # Past the server's places the kernel still completes the
         # handshake (the backlog) and buffers the request.
         s = socket.create_connection((host, port))
-        s.sendall(f"GET /api/stats HTTP/1.1\r\nHost: {host}:{port}\r\n".encode())
+        end = "\r\n" if finish else ""
+        s.sendall(f"GET /api/stats HTTP/1.1\r\nHost: {host}:{port}\r\n{end}".encode())
         s.setblocking(False)
         return s
 
@@ -99,7 +104,7 @@ def drip(host, port, n):
 
     while time.monotonic() - t0 < hold:
         now = time.monotonic()
-        if now - last_drip >= every:
+        if not finish and now - last_drip >= every:
             last_drip = now
             for k, s in enumerate(socks):
                 if k not in closed:

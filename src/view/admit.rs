@@ -14,7 +14,7 @@
 //!   connection to which the server wrote nothing for that long is
 //!   closed, so that idle ones free their place (the page's WebSocket
 //!   gets a frame at least once a second, a Foxglove client a ping every
-//!   15 s, a request its answer). What the client sends does not keep a
+//!   5 s, a request its answer). What the client sends does not keep a
 //!   connection open: one that sends a request a byte at a time, never
 //!   finishing it, is closed as an idle one is, and sooner while nothing
 //!   was ever written to it (the first-answer limit), so that such
@@ -23,17 +23,21 @@
 //!   answered, if it has been so for the eviction age, is closed to make
 //!   room: clients that open connections and never finish a request,
 //!   reconnecting at once, do not keep a browser out for the
-//!   first-answer limit.
+//!   first-answer limit. Failing that, the connection written to least
+//!   recently is closed once it has been idle for its own age, so that
+//!   clients holding every place with answered requests and idle
+//!   connections do not keep it out for the idle limit either.
 //! - [`MAX_CLIENT_MESSAGE`]: the largest message a client may send.
 
 use super::feed::lock;
 use axum::serve::Listener;
-use std::collections::BTreeMap;
+use futures_util::task::AtomicWaker;
+use std::collections::HashMap;
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed, Ordering::SeqCst};
 use std::sync::{Arc, Mutex};
-use std::task::{Context, Poll, Waker};
+use std::task::{Context, Poll};
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
@@ -152,36 +156,67 @@ pub struct CappedListener {
     open: Arc<Semaphore>,
     idle: Option<Duration>,
     first: Option<Duration>,
-    evict_after: Option<Duration>,
-    unanswered: Arc<Mutex<Unanswered>>,
+    evict_unanswered: Option<Duration>,
+    evict_idle: Option<Duration>,
+    conns: Arc<Mutex<Connections>>,
 }
 
-/// The connections accepted and not written to yet, by accept order (the
-/// first is the oldest), each with when it was accepted.
+/// The connections open (kept while eviction is on), by accept order.
 #[derive(Debug, Default)]
-struct Unanswered {
+struct Connections {
     next: u64,
-    open: BTreeMap<u64, (tokio::time::Instant, Arc<Eviction>)>,
+    open: HashMap<u64, Arc<Conn>>,
 }
 
-/// A connection's notice that it was closed to make room.
-#[derive(Debug, Default)]
-struct Eviction {
+/// What the listener knows of one open connection: when it was accepted,
+/// when it was last written to, and its notice that it was closed to make
+/// room. Written to by its own task at each write (one atomic store), read
+/// by the listener only when every place is taken.
+#[derive(Debug)]
+struct Conn {
+    accepted: tokio::time::Instant,
+    /// When it was last written to, µs after `accepted`, plus one; 0 while
+    /// nothing was.
+    written_us: AtomicU64,
     evicted: AtomicBool,
-    waker: Mutex<Option<Waker>>,
+    waker: AtomicWaker,
 }
 
-impl Eviction {
+impl Conn {
+    fn new() -> Conn {
+        Conn {
+            accepted: tokio::time::Instant::now(),
+            written_us: AtomicU64::new(0),
+            evicted: AtomicBool::new(false),
+            waker: AtomicWaker::new(),
+        }
+    }
+
+    fn wrote(&self, now: tokio::time::Instant) {
+        let us = now.saturating_duration_since(self.accepted).as_micros();
+        let us = u64::try_from(us).unwrap_or(u64::MAX - 1);
+        self.written_us.store(us + 1, Relaxed);
+    }
+
+    /// When it was last written to, or `None` while it never was.
+    fn written(&self) -> Option<tokio::time::Instant> {
+        match self.written_us.load(Relaxed) {
+            0 => None,
+            us => Some(self.accepted + Duration::from_micros(us - 1)),
+        }
+    }
+
     fn evict(&self) {
         self.evicted.store(true, SeqCst);
-        if let Some(w) = lock(&self.waker).take() {
-            w.wake();
-        }
+        self.waker.wake();
     }
 
     /// Whether it was evicted; if not, `cx` is woken when it is.
     fn poll_evicted(&self, cx: &mut Context<'_>) -> bool {
-        *lock(&self.waker) = Some(cx.waker().clone());
+        if self.evicted.load(SeqCst) {
+            return true;
+        }
+        self.waker.register(cx.waker());
         self.evicted.load(SeqCst)
     }
 }
@@ -189,7 +224,8 @@ impl Eviction {
 fn evicted_error() -> std::io::Error {
     std::io::Error::new(
         std::io::ErrorKind::ConnectionAborted,
-        "closed to make room: the server was full and nothing had been written to this connection",
+        "closed to make room: the server was full and this connection was \
+         never answered, or idle",
     )
 }
 
@@ -201,8 +237,9 @@ impl CappedListener {
             open: Arc::new(Semaphore::new(max.clamp(1, Semaphore::MAX_PERMITS))),
             idle: None,
             first: None,
-            evict_after: None,
-            unanswered: Arc::default(),
+            evict_unanswered: None,
+            evict_idle: None,
+            conns: Arc::default(),
         }
     }
 
@@ -210,31 +247,85 @@ impl CappedListener {
     /// oldest connection to which nothing was written yet, once `age`
     /// after it was accepted, and takes the waiting one in its place
     /// (one at a time: the next after the evicted one has closed, or
-    /// `age` later). Answered connections are never evicted.
+    /// `age` later). Answered connections are not evicted so (see
+    /// [`CappedListener::evict_idle_after`]).
     pub fn evict_unanswered_after(mut self, age: Duration) -> CappedListener {
-        self.evict_after = Some(age);
+        self.evict_unanswered = Some(age);
         self
     }
 
+    /// When every place is taken and another connection waits, and none
+    /// is due to be evicted as unanswered: closes the connection written
+    /// to least recently, once nothing was written to it for `age`, and
+    /// takes the waiting one in its place (one at a time, as
+    /// [`CappedListener::evict_unanswered_after`]). Clients that take
+    /// every place with requests that are answered and then keep their
+    /// connections idle do not keep another client out for the idle
+    /// limit; a connection written to more often than every `age` (a
+    /// WebSocket that gets its frames or pings) is never closed so.
+    pub fn evict_idle_after(mut self, age: Duration) -> CappedListener {
+        self.evict_idle = Some(age);
+        self
+    }
+
+    fn evicting(&self) -> bool {
+        self.evict_unanswered.is_some() || self.evict_idle.is_some()
+    }
+
     /// A place for a connection already accepted while every place was
-    /// taken: evicts the oldest unanswered connection as soon as it is
-    /// `age` old, and waits for a place to be freed.
-    async fn room(&self, age: Duration) -> Option<OwnedSemaphorePermit> {
+    /// taken: evicts the oldest unanswered connection as soon as it is old
+    /// enough, or else the one idle longest as soon as it has been idle
+    /// long enough, and waits for a place to be freed.
+    async fn room(&self) -> Option<OwnedSemaphorePermit> {
+        // After an eviction the next waits for the evicted one to close,
+        // or this long.
+        let pause = self
+            .evict_unanswered
+            .into_iter()
+            .chain(self.evict_idle)
+            .min()
+            .unwrap_or(Duration::from_secs(1));
         loop {
             let next_check = {
-                let mut reg = lock(&self.unanswered);
+                let mut reg = lock(&self.conns);
                 let now = tokio::time::Instant::now();
-                match reg.open.first_key_value().map(|(id, (at, _))| (*id, *at)) {
-                    Some((id, at)) if now >= at + age => {
-                        if let Some((_, ev)) = reg.open.remove(&id) {
-                            ev.evict();
+                // The oldest never written to, and the one written to
+                // least recently: (when it became so, its id).
+                let mut never: Option<(tokio::time::Instant, u64)> = None;
+                let mut idle: Option<(tokio::time::Instant, u64)> = None;
+                for (&id, c) in &reg.open {
+                    let (slot, since) = match c.written() {
+                        None => (&mut never, c.accepted),
+                        Some(at) => (&mut idle, at),
+                    };
+                    if slot.is_none_or(|(t, _)| since < t) {
+                        *slot = Some((since, id));
+                    }
+                }
+                let due = |c: Option<(tokio::time::Instant, u64)>, age: Option<Duration>| {
+                    c.zip(age).map(|((since, id), age)| (since + age, id))
+                };
+                let never = due(never, self.evict_unanswered);
+                let idle = due(idle, self.evict_idle);
+                let victim = [never, idle]
+                    .into_iter()
+                    .flatten()
+                    .find(|(at, _)| now >= *at);
+                match victim {
+                    Some((_, id)) => {
+                        if let Some(c) = reg.open.remove(&id) {
+                            c.evict();
                         }
                         // It closes at its next poll; if it has not, evict
                         // the next one then.
-                        now + age
+                        now + pause
                     }
-                    Some((_, at)) => at + age,
-                    None => now + age,
+                    None => [never, idle]
+                        .into_iter()
+                        .flatten()
+                        .map(|(at, _)| at)
+                        .min()
+                        .unwrap_or(now + pause),
                 }
             };
             tokio::select! {
@@ -249,19 +340,18 @@ impl CappedListener {
         let idle = self
             .idle
             .map(|d| (d, Box::pin(tokio::time::sleep(first.unwrap_or(d).min(d)))));
-        let unanswered = self.evict_after.map(|_| {
-            let mut reg = lock(&self.unanswered);
+        let conn = self.evicting().then(|| {
+            let mut reg = lock(&self.conns);
             let id = reg.next;
             reg.next += 1;
-            let ev = Arc::new(Eviction::default());
-            reg.open
-                .insert(id, (tokio::time::Instant::now(), Arc::clone(&ev)));
-            (id, Arc::clone(&self.unanswered), ev)
+            let conn = Arc::new(Conn::new());
+            reg.open.insert(id, Arc::clone(&conn));
+            (id, Arc::clone(&self.conns), conn)
         });
         CappedStream {
             stream,
             idle,
-            unanswered,
+            conn,
             _permit: permit,
         }
     }
@@ -291,18 +381,16 @@ impl Listener for CappedListener {
         // The semaphore is never closed; were it, accept nothing more.
         let permit = match Arc::clone(&self.open).try_acquire_owned() {
             Ok(permit) => Some(permit),
-            Err(TryAcquireError::NoPermits) => match self.evict_after {
-                // Full: take the waiting connection (one beyond the cap at
-                // most), then make room for it.
-                Some(age) => {
-                    let (stream, addr) = Listener::accept(&mut self.inner).await;
-                    return match self.room(age).await {
-                        Some(permit) => (self.wrap(stream, permit), addr),
-                        None => std::future::pending().await,
-                    };
-                }
-                None => Arc::clone(&self.open).acquire_owned().await.ok(),
-            },
+            // Full: take the waiting connection (one beyond the cap at
+            // most), then make room for it.
+            Err(TryAcquireError::NoPermits) if self.evicting() => {
+                let (stream, addr) = Listener::accept(&mut self.inner).await;
+                return match self.room().await {
+                    Some(permit) => (self.wrap(stream, permit), addr),
+                    None => std::future::pending().await,
+                };
+            }
+            Err(TryAcquireError::NoPermits) => Arc::clone(&self.open).acquire_owned().await.ok(),
             Err(TryAcquireError::Closed) => None,
         };
         let Some(permit) = permit else {
@@ -325,34 +413,31 @@ pub struct CappedStream {
     /// The idle limit and when it runs out (`idle` after the last write;
     /// before the first, the first-answer limit after the accept).
     idle: Option<(Duration, Pin<Box<tokio::time::Sleep>>)>,
-    /// While nothing was written to it (with eviction on): its place in
-    /// the listener's unanswered connections, and its eviction notice.
-    unanswered: Option<(u64, Arc<Mutex<Unanswered>>, Arc<Eviction>)>,
+    /// With eviction on: its place among the listener's connections, and
+    /// what the listener knows of it.
+    conn: Option<(u64, Arc<Mutex<Connections>>, Arc<Conn>)>,
     _permit: OwnedSemaphorePermit,
 }
 
 impl CappedStream {
     /// Something was written: the idle limit starts again, and the
-    /// connection is answered (no longer evictable).
+    /// listener knows when.
     fn touch(&mut self) {
+        let now = tokio::time::Instant::now();
         if let Some((d, deadline)) = &mut self.idle {
-            deadline.as_mut().reset(tokio::time::Instant::now() + *d);
+            deadline.as_mut().reset(now + *d);
         }
-        self.answered();
-    }
-
-    fn answered(&mut self) {
-        if let Some((id, reg, _)) = self.unanswered.take() {
-            lock(&reg).open.remove(&id);
+        if let Some((_, _, c)) = &self.conn {
+            c.wrote(now);
         }
     }
 
     /// Whether it was evicted to make room (registering `cx` to be woken
     /// when it is).
     fn evicted(&self, cx: &mut Context<'_>) -> bool {
-        self.unanswered
+        self.conn
             .as_ref()
-            .is_some_and(|(_, _, ev)| ev.poll_evicted(cx))
+            .is_some_and(|(_, _, c)| c.poll_evicted(cx))
     }
 
     /// Whether the idle limit ran out (registering `cx` to be woken when
@@ -431,7 +516,9 @@ impl AsyncWrite for CappedStream {
 
 impl Drop for CappedStream {
     fn drop(&mut self) {
-        self.answered();
+        if let Some((id, reg, _)) = self.conn.take() {
+            lock(&reg).open.remove(&id);
+        }
     }
 }
 
@@ -461,31 +548,64 @@ mod tests {
         assert!(third.is_ok(), "the third was not accepted after one closed");
     }
 
-    /// A listener capped at two, with eviction after 200 ms, both places
-    /// held by clients that `answer` or not; whether a third client is
-    /// accepted within 2 s, and the first two's server sides' read
-    /// errors.
-    async fn a_third_while_two_are_held(answer: bool) -> (bool, Vec<std::io::ErrorKind>) {
+    /// How the server side treats the two connections holding the places.
+    #[derive(Clone, Copy)]
+    enum Held {
+        /// Writes nothing to them.
+        Unanswered,
+        /// Writes to each once (the first 50 ms before the second).
+        AnsweredOnce,
+        /// Writes to each every 100 ms.
+        Served,
+    }
+
+    /// A listener capped at two, evicting unanswered connections after
+    /// 200 ms (and, with `idle_age`, idle ones after it), both places held
+    /// by clients the server treats as `held`; whether a third client is
+    /// accepted within 2 s, and the read error of each of the first two's
+    /// server sides (in accept order).
+    async fn a_third_while_two_are_held(
+        held: Held,
+        idle_age: Option<Duration>,
+    ) -> (bool, Vec<Option<std::io::ErrorKind>>) {
         let inner = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = inner.local_addr().unwrap();
         let mut l = CappedListener::new(inner, 2)
             .idle_limit(Duration::from_secs(30))
             .first_answer_limit(Duration::from_secs(30))
             .evict_unanswered_after(Duration::from_millis(200));
+        if let Some(age) = idle_age {
+            l = l.evict_idle_after(age);
+        }
         let _held: Vec<_> =
             futures_util::future::join_all((0..2).map(|_| TcpStream::connect(addr))).await;
         let mut served = Vec::new();
         for _ in 0..2 {
-            let (mut s, _) = l.accept().await;
-            if answer {
-                tokio::io::AsyncWriteExt::write_all(&mut s, b"answer")
-                    .await
-                    .unwrap();
+            let (s, _) = l.accept().await;
+            let (mut r, mut w) = tokio::io::split(s);
+            match held {
+                Held::Unanswered => {}
+                Held::AnsweredOnce => {
+                    tokio::io::AsyncWriteExt::write_all(&mut w, b"answer")
+                        .await
+                        .unwrap();
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+                Held::Served => {
+                    tokio::spawn(async move {
+                        while tokio::io::AsyncWriteExt::write_all(&mut w, b"x")
+                            .await
+                            .is_ok()
+                        {
+                            tokio::time::sleep(Duration::from_millis(100)).await;
+                        }
+                    });
+                }
             }
             // As the HTTP server does: read the request, which never comes.
             served.push(tokio::spawn(async move {
                 let mut one = [0u8; 1];
-                s.read(&mut one).await.err().map(|e| e.kind())
+                r.read(&mut one).await.err().map(|e| e.kind())
             }));
         }
         let _third = TcpStream::connect(addr).await.unwrap();
@@ -494,8 +614,9 @@ mod tests {
             .is_ok();
         let mut errors = Vec::new();
         for t in served {
-            if let Ok(Ok(Some(kind))) = tokio::time::timeout(Duration::from_millis(100), t).await {
-                errors.push(kind);
+            match tokio::time::timeout(Duration::from_millis(100), t).await {
+                Ok(Ok(kind)) => errors.push(kind),
+                _ => errors.push(None),
             }
         }
         (accepted, errors)
@@ -503,29 +624,56 @@ mod tests {
 
     #[tokio::test]
     async fn when_full_the_oldest_connection_never_answered_makes_room_for_a_waiting_one() {
-        let (accepted, errors) = a_third_while_two_are_held(false).await;
+        let (accepted, errors) = a_third_while_two_are_held(Held::Unanswered, None).await;
         assert!(
             accepted,
             "a third client waited 2 s behind two never answered (eviction after 200 ms)"
         );
         assert_eq!(
             errors,
-            vec![std::io::ErrorKind::ConnectionAborted],
+            vec![Some(std::io::ErrorKind::ConnectionAborted), None],
             "exactly one was evicted: the oldest"
         );
     }
 
     #[tokio::test]
-    async fn answered_connections_are_not_evicted() {
-        let (accepted, errors) = a_third_while_two_are_held(true).await;
+    async fn answered_connections_are_not_evicted_as_unanswered() {
+        let (accepted, errors) = a_third_while_two_are_held(Held::AnsweredOnce, None).await;
         assert!(
             !accepted,
             "a third client was accepted while two answered ones held the places"
         );
-        assert!(
-            errors.is_empty(),
-            "an answered connection was closed: {errors:?}"
+        assert_eq!(
+            errors,
+            vec![None, None],
+            "an answered connection was closed"
         );
+    }
+
+    #[tokio::test]
+    async fn when_full_the_connection_idle_longest_makes_room_once_idle_for_the_age() {
+        let idle = Some(Duration::from_millis(300));
+        let (accepted, errors) = a_third_while_two_are_held(Held::AnsweredOnce, idle).await;
+        assert!(
+            accepted,
+            "a third client waited 2 s behind two connections idle since their answers (idle eviction after 300 ms)"
+        );
+        assert_eq!(
+            errors,
+            vec![Some(std::io::ErrorKind::ConnectionAborted), None],
+            "exactly one was evicted: the one idle longest"
+        );
+    }
+
+    #[tokio::test]
+    async fn connections_written_to_more_often_than_the_idle_age_are_not_evicted() {
+        let idle = Some(Duration::from_millis(300));
+        let (accepted, errors) = a_third_while_two_are_held(Held::Served, idle).await;
+        assert!(
+            !accepted,
+            "a third client was accepted while two connections written to every 100 ms held the places (idle eviction after 300 ms)"
+        );
+        assert_eq!(errors, vec![None, None], "a connection in use was closed");
     }
 
     /// Three clients of a listener made by `listen`: one the server

@@ -397,7 +397,8 @@ impl Foxglove {
             let listener = CappedListener::new(listener, connections_for(hub_max))
                 .idle_limit(IDLE_LIMIT)
                 .first_answer_limit(FIRST_ANSWER_LIMIT)
-                .evict_unanswered_after(EVICT_UNANSWERED_AFTER);
+                .evict_unanswered_after(EVICT_UNANSWERED_AFTER)
+                .evict_idle_after(EVICT_IDLE_AFTER);
             if let Err(e) = axum::serve(listener, app).await {
                 tracing::error!("Foxglove server: {e}");
             }
@@ -609,8 +610,14 @@ async fn send(
 }
 
 /// How often a client is pinged (the listener closes a connection idle
-/// for [`IDLE_LIMIT`]).
-const PING_INTERVAL: Duration = Duration::from_secs(15);
+/// for [`IDLE_LIMIT`], and, when full, evicts one idle for
+/// [`EVICT_IDLE_AFTER`]).
+const PING_INTERVAL: Duration = Duration::from_secs(5);
+
+/// When every place is taken and another client waits, a connection to
+/// which nothing was written for this long (three ping intervals: not a
+/// client being served) is closed to make room.
+const EVICT_IDLE_AFTER: Duration = Duration::from_secs(15);
 
 /// Frames written per flush at most: what is queued goes out in one write
 /// instead of a write (and a syscall) per message, which at 20 clients

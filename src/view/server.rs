@@ -112,11 +112,21 @@ pub const FIRST_ANSWER_LIMIT: Duration = Duration::from_secs(10);
 /// that never finish theirs are closed so.
 pub const EVICT_UNANSWERED_AFTER: Duration = Duration::from_secs(1);
 
+/// When every place is taken, another connection waits and none is due
+/// as unanswered, the one written to least recently is closed to make
+/// room once nothing was written to it this long: an open page's
+/// WebSocket gets a frame every second, so only idle HTTP connections
+/// (a browser's spare keep-alive ones, or clients holding places with
+/// answered requests) are closed so; a browser opens them again as
+/// needed.
+pub const EVICT_IDLE_AFTER: Duration = Duration::from_secs(5);
+
 /// Serves `router` on `listener` until `shutdown` resolves, holding at
 /// most [`connections_for`] the browsers' seats open at a time, each for
 /// closed when nothing was written to it for [`IDLE_LIMIT`] (or
 /// [`FIRST_ANSWER_LIMIT`] before its first answer; or, when the places are
-/// all taken and another client waits, [`EVICT_UNANSWERED_AFTER`]).
+/// all taken and another client waits, [`EVICT_UNANSWERED_AFTER`] unanswered
+/// or [`EVICT_IDLE_AFTER`] idle).
 pub async fn run(
     listener: tokio::net::TcpListener,
     state: AppState,
@@ -125,7 +135,8 @@ pub async fn run(
     let listener = CappedListener::new(listener, connections_for(state.seats.max()))
         .idle_limit(IDLE_LIMIT)
         .first_answer_limit(FIRST_ANSWER_LIMIT)
-        .evict_unanswered_after(EVICT_UNANSWERED_AFTER);
+        .evict_unanswered_after(EVICT_UNANSWERED_AFTER)
+        .evict_idle_after(EVICT_IDLE_AFTER);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown)
         .await
