@@ -40,6 +40,10 @@ pub struct SettingError {
 /// assert_eq!(human(5.0, "m"), "5 m");
 /// assert_eq!(human(-1e-6, "m"), "-1 µm");
 /// assert_eq!(human(1.5, ""), "1.5");
+/// // Beyond the prefixes: the base unit, in scientific notation.
+/// assert_eq!(human(1e-30, "m"), "1e-30 m");
+/// assert_eq!(human(9.192e-18, "m/s"), "9.192e-18 m/s");
+/// assert_eq!(human(1e308, "m"), "1e308 m");
 /// ```
 pub fn human(v: f64, unit: &str) -> String {
     if !v.is_finite() {
@@ -64,8 +68,9 @@ pub fn human(v: f64, unit: &str) -> String {
             .find(|(s, _)| a >= *s)
             .copied()
             .unwrap_or((1e-12, "p"));
-        // Lengths above 1 m and speeds above 1 m/s stay in the base unit.
-        if s > 1.0 && (unit == "m" || unit == "m/s") {
+        // Lengths above 1 m and speeds above 1 m/s stay in the base unit,
+        // and so does anything below 1 p (written 1e-15, not 0.001 p).
+        if (s > 1.0 && (unit == "m" || unit == "m/s")) || a < 1e-12 {
             (v, "")
         } else {
             (v / s, p)
@@ -82,10 +87,29 @@ pub fn human(v: f64, unit: &str) -> String {
 }
 
 /// `v` with 4 significant digits, trailing zeros dropped (`0.04349`,
-/// `2000`, `1.5`).
+/// `2000`, `1.5`); in scientific notation below 0.001 and from a million
+/// up (`1.235e6`, `5e-4`).
+///
+/// ```
+/// use afmfit::settings::sig4;
+/// assert_eq!(sig4(0.043491), "0.04349");
+/// assert_eq!(sig4(2000.0), "2000");
+/// assert_eq!(sig4(1234567.0), "1.235e6");
+/// assert_eq!(sig4(-0.0005), "-5e-4");
+/// ```
 pub fn sig4(v: f64) -> String {
     if v == 0.0 || !v.is_finite() {
         return if v == 0.0 { "0".into() } else { v.to_string() };
+    }
+    if !(1e-3..1e6).contains(&v.abs()) {
+        let text = format!("{v:.3e}");
+        return match text.split_once('e') {
+            Some((mantissa, exp)) if mantissa.contains('.') => format!(
+                "{}e{exp}",
+                mantissa.trim_end_matches('0').trim_end_matches('.')
+            ),
+            _ => text,
+        };
     }
     let digits = (3 - v.abs().log10().floor() as i32).max(0) as usize;
     let text = format!("{v:.digits$}");
