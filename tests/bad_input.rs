@@ -190,6 +190,56 @@ fn non_monotonic_height_and_missing_velocity() {
     }
 }
 
+/// A few time stamps missing (NaN or infinite) do not cost KVM its
+/// velocity: those samples are dropped, and the velocity is estimated
+/// from the rest. With most stamps missing the time column is left out,
+/// and KVM asks for the velocity.
+#[test]
+fn a_few_missing_time_stamps_still_give_the_velocity() {
+    let p = SynthParams::default();
+    let mut c = synthesize(&p, 5);
+    c.meta.speed_approach = None;
+    c.meta.speed_retract = None;
+    let kvm = PipelineOptions {
+        fits: vec![FitOptions::for_model(ModelKind::Kvm)],
+        ..PipelineOptions::default()
+    };
+    let approach = c
+        .segments
+        .iter_mut()
+        .find(|s| s.kind == SegmentKind::Approach)
+        .unwrap();
+    let n = approach.time.len();
+    approach.time[n / 3] = f64::NAN;
+    approach.time[n / 3 + 1] = f64::INFINITY;
+    approach.time[n / 2] = f64::NAN;
+    let r = run_curve(&c, &kvm);
+    assert_eq!(r[0].status, Status::Ok, "{}", r[0].reason);
+    let ind = afmfit::preprocess::preprocess(&c, &kvm.preprocess).unwrap();
+    assert_eq!(
+        ind.velocity_source.as_deref(),
+        Some("tip_position_over_time")
+    );
+    let v = ind.velocity.unwrap();
+    assert!(
+        (v - p.velocity).abs() < 0.02 * p.velocity,
+        "velocity {v} m/s, synthesised at {} m/s",
+        p.velocity
+    );
+    // Most stamps missing: no time column, no velocity.
+    let approach = c
+        .segments
+        .iter_mut()
+        .find(|s| s.kind == SegmentKind::Approach)
+        .unwrap();
+    for t in approach.time.iter_mut().step_by(2) {
+        *t = f64::NAN;
+    }
+    approach.time[1] = f64::NAN;
+    let r = run_curve(&c, &kvm);
+    assert_eq!(r[0].status, Status::MissingVelocity, "{}", r[0].reason);
+}
+
 #[test]
 fn mismatched_columns_and_garbage_never_panic() {
     let mut s = ramp(400);

@@ -1,5 +1,8 @@
 //! Step 1: force and tip position per segment (model.md §1), dropping
-//! samples that are not finite.
+//! samples that are not finite. A time column is kept when most of its
+//! stamps are finite (the samples with the others are dropped too: a
+//! file with a few stamps missing still gives the approach velocity),
+//! and left out when most are not.
 //!
 //! force = column `force`, else spring constant × deflection, else
 //! spring constant × sensitivity × deflection (V);
@@ -130,10 +133,11 @@ fn trace_of(seg: &Segment, curve: &Curve, name: &str) -> Result<Trace, Preproces
             ),
         ));
     }
-    let use_time = !seg.time.is_empty() && seg.time.iter().all(|t| t.is_finite());
+    let finite_times = seg.time.iter().filter(|t| t.is_finite()).count();
+    let use_time = !seg.time.is_empty() && 2 * finite_times > seg.time.len();
     let mut t = Trace::default();
     for i in 0..tip.len() {
-        if tip[i].is_finite() && force[i].is_finite() {
+        if tip[i].is_finite() && force[i].is_finite() && (!use_time || seg.time[i].is_finite()) {
             t.tip_position.push(tip[i]);
             t.force.push(force[i]);
             if use_time {

@@ -10,9 +10,20 @@
 use super::{PreprocessOptions, Trace};
 use crate::curve::Curve;
 
+/// The least-squares slope of `x` over `t` (m/s), from the samples whose
+/// time and position are both finite (a file with a few time stamps
+/// missing still gives its velocity); `None` with fewer than 3 of them.
 fn slope(t: &[f64], x: &[f64]) -> Option<f64> {
+    let finite = |(t, x): (&f64, &f64)| t.is_finite() && x.is_finite();
+    if t.iter().zip(x).all(finite) {
+        return (t.len() >= 3)
+            .then(|| crate::linefit::Line::fit(t, x))
+            .flatten()
+            .map(|l| l.slope);
+    }
+    let (t, x): (Vec<f64>, Vec<f64>) = t.iter().zip(x).filter(|p| finite(*p)).unzip();
     (t.len() >= 3)
-        .then(|| crate::linefit::Line::fit(t, x))
+        .then(|| crate::linefit::Line::fit(&t, &x))
         .flatten()
         .map(|l| l.slope)
 }
@@ -70,4 +81,37 @@ pub fn retract_velocity(retract: &Trace, curve: &Curve, k: f64) -> Option<f64> {
     let start = retract.tip_position.iter().rposition(|x| *x <= xmin)?;
     let end = (start + 40).min(retract.len());
     slope(&retract.time[start..end], &retract.tip_position[start..end]).filter(|s| *s > 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::slope;
+
+    /// Tip position falling at 2 µm/s, sampled every 10 ms.
+    fn falling(n: usize) -> (Vec<f64>, Vec<f64>) {
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+        let x = t.iter().map(|t| 5e-6 - 2e-6 * t).collect();
+        (t, x)
+    }
+
+    #[test]
+    fn the_slope_leaves_out_samples_whose_time_or_position_is_not_finite() {
+        let (mut t, mut x) = falling(40);
+        t[7] = f64::NAN;
+        t[8] = f64::INFINITY;
+        x[20] = f64::NAN;
+        let s = slope(&t, &x).unwrap();
+        assert!((s + 2e-6).abs() < 1e-15, "{s}");
+        let (t, x) = falling(40);
+        assert!((slope(&t, &x).unwrap() + 2e-6).abs() < 1e-15);
+    }
+
+    #[test]
+    fn fewer_than_three_finite_samples_give_no_slope() {
+        let (mut t, x) = falling(4);
+        t[1] = f64::NAN;
+        t[2] = f64::NAN;
+        assert_eq!(slope(&t, &x), None);
+    }
 }
