@@ -342,7 +342,9 @@ impl Assembler {
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
-                    "{name} segment {} ({}): its curve has no segment 0 (approach) here; refused",
+                    "{name} segment {} ({}): its curve is not open here (its segment 0, the \
+                     approach, never arrived, or the curve was already completed by a segment \
+                     marked last and fitted); refused",
                     msg.segment_index, msg.kind
                 ),
             });
