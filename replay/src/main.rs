@@ -25,7 +25,10 @@ use std::time::{Duration, Instant};
 #[command(version, about)]
 struct Args {
     /// What to replay: MCAP logs (`.mcap`), instrument files (any format
-    /// `afmfit fit` reads), or `synth:N[:POINTS]` synthetic curves.
+    /// `afmfit fit` reads), folders of them (searched recursively, in
+    /// sorted order; a file in one that cannot be read is skipped with its
+    /// reason and the exit status is 1), or `synth:N[:POINTS]` synthetic
+    /// curves.
     #[arg(required = true)]
     inputs: Vec<String>,
     /// Zenoh endpoint of the fitter (or a router), repeatable [default:
@@ -185,8 +188,21 @@ async fn run(a: Args) -> Result<bool> {
     };
     // Everything to send, as (curve, messages to encode, delays) or recorded bytes.
     let mut plan: Vec<Planned> = Vec::new();
-    for spec in &a.inputs {
-        match source::read_input(spec, &a.prefix, enc.read)? {
+    let specs = source::expand_folders(&a.inputs)?;
+    let mut unreadable: Vec<String> = Vec::new();
+    for (spec, in_folder) in &specs {
+        let input = match source::read_input(spec, &a.prefix, enc.read) {
+            Ok(input) => input,
+            // A file found in a folder: skipped with its reason, the rest
+            // sent (the exit status says so at the end).
+            Err(e) if *in_folder => {
+                eprintln!("afmfit-replay: skipped: {e:#}");
+                unreadable.push(spec.clone());
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        match input {
             Input::Curves(curves) => {
                 for (oc, msgs, delays) in source::from_curves(&curves, &enc) {
                     plan.push(Planned::Encode(oc, msgs, delays));
@@ -393,7 +409,16 @@ async fn run(a: Args) -> Result<bool> {
     let mut report = serde_json::json!({
         "curves_sent": curves_sent.len(), "segments_sent": segments, "bytes_sent": bytes,
         "send_s": send_s, "models": models, "bad_sent": bad_sent,
+        "files_unreadable": unreadable.len(),
     });
+    if !unreadable.is_empty() {
+        ok = false;
+        eprintln!(
+            "afmfit-replay: {} file(s) in the folders given could not be read and were skipped: {}",
+            unreadable.len(),
+            unreadable.join(", ")
+        );
+    }
     if let Some(task) = receiver {
         // Wait for every curve's final fits (or the timeout).
         let want = curves_sent.len() * models;

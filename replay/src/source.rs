@@ -124,6 +124,30 @@ pub enum Input {
     Recorded(Vec<OutgoingCurve>),
 }
 
+/// The inputs with each folder replaced by the instrument files and MCAP
+/// logs under it (recursively, in sorted order, so that a folder of
+/// rotated logs replays in order), each marked whether it came from a
+/// folder.
+pub fn expand_folders(inputs: &[String]) -> Result<Vec<(String, bool)>> {
+    let mut out = Vec::new();
+    for spec in inputs {
+        let path = Path::new(spec);
+        if synth_spec(spec).is_none() && path.is_dir() {
+            let files = afmfit::formats::find_files_where(&[path.to_path_buf()], |p| {
+                afmfit::formats::is_known_suffix(p) || is_mcap(&p.to_string_lossy())
+            })?;
+            out.extend(files.into_iter().map(|f| (f.display().to_string(), true)));
+        } else {
+            out.push((spec.clone(), false));
+        }
+    }
+    Ok(out)
+}
+
+fn is_mcap(spec: &str) -> bool {
+    spec.to_ascii_lowercase().ends_with(".mcap")
+}
+
 /// Reads one input path or spec.
 pub fn read_input(spec: &str, prefix: &str, read: &ReadOptions) -> Result<Input> {
     if let Some(s) = synth_spec(spec) {
@@ -133,7 +157,7 @@ pub fn read_input(spec: &str, prefix: &str, read: &ReadOptions) -> Result<Input>
         ));
     }
     let path = Path::new(spec);
-    if spec.to_ascii_lowercase().ends_with(".mcap") {
+    if is_mcap(spec) {
         return Ok(Input::Recorded(from_mcap(path, prefix)?));
     }
     // The reader's error names the file and the reason.

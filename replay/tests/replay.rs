@@ -188,3 +188,88 @@ fn bad_arguments_are_explained() {
     assert!(!ok);
     assert!(text.contains("5-2"), "{text}");
 }
+
+/// A folder is searched for instrument files and MCAP logs: the files in
+/// it are sent in sorted order, a file that cannot be read is skipped
+/// and named (exit status 1, the rest sent and answered), other files
+/// are ignored; the fitter's folder of logs then replays as a session.
+#[test]
+fn folders_of_files_and_of_logs_are_replayed_and_unreadable_files_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = dir.path().join("session");
+    std::fs::create_dir_all(session.join("a")).unwrap();
+    std::fs::create_dir_all(session.join("b")).unwrap();
+    for (from, to) in [("synth_001.csv", "a/1.csv"), ("synth_002.csv", "b/2.csv")] {
+        std::fs::copy(root().join("examples/data").join(from), session.join(to)).unwrap();
+    }
+    std::fs::write(session.join("z_broken.csv"), "time_s,force_N\n").unwrap();
+    std::fs::write(session.join("notes.md"), "not a curve").unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let start = |id: &str, logs: &Path| {
+        let port = free_port();
+        let cfg = ServeConfig {
+            fitter_id: id.into(),
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            log_dir: logs.to_path_buf(),
+            ..ServeConfig::default()
+        };
+        (
+            rt.block_on(Daemon::start(cfg)).unwrap(),
+            format!("tcp/127.0.0.1:{port}"),
+        )
+    };
+    let logs = dir.path().join("logs");
+    let (daemon, endpoint) = start("f1", &logs);
+    let folder = session.to_str().unwrap();
+    let (ok, report, text) = replay(&["--connect", &endpoint, "--speed", "max", "--wait", folder]);
+    assert!(
+        !ok,
+        "an unreadable file in the folder did not fail the run:\n{text}"
+    );
+    assert_eq!(report["curves_sent"], 2, "{report}\n{text}");
+    assert_eq!(report["files_unreadable"], 1, "{report}");
+    assert_eq!(report["curves_missing"], 0, "{report}");
+    assert!(
+        text.contains("z_broken.csv") && text.contains("could not be read"),
+        "{text}"
+    );
+    let stopped = rt.block_on(daemon.stop()).unwrap();
+    assert!(!stopped.log_files.is_empty());
+    // Sent in sorted order: the log's first segment is a/1.csv's.
+    let first_segment = read_messages(&stopped.log_files[0])
+        .unwrap()
+        .0
+        .into_iter()
+        .find(|m| m.topic.ends_with("/segments"))
+        .unwrap();
+    let has = |needle: &[u8]| {
+        first_segment
+            .data
+            .windows(needle.len())
+            .any(|w| w == needle)
+    };
+    assert!(
+        has(b"a/1.csv") && !has(b"b/2.csv"),
+        "the first segment sent is not a/1.csv's"
+    );
+    // The fitter's log folder, replayed into a second fitter.
+    let (daemon, endpoint) = start("f2", &dir.path().join("logs2"));
+    let (ok, report, text) = replay(&[
+        "--connect",
+        &endpoint,
+        "--speed",
+        "max",
+        "--wait",
+        "-q",
+        logs.to_str().unwrap(),
+    ]);
+    assert!(ok, "replaying the log folder failed:\n{text}");
+    assert_eq!(report["curves_sent"], 2, "{report}");
+    assert_eq!(report["files_unreadable"], 0, "{report}");
+    assert_eq!(report["curves_missing"], 0, "{report}");
+    rt.block_on(daemon.stop()).unwrap();
+}

@@ -42,7 +42,7 @@ mod walk;
 mod zipped;
 
 pub use registry::{CurveRead, Reader};
-pub use walk::find_files;
+pub use walk::{find_files, find_files_where};
 
 use crate::curve::Curve;
 use std::path::Path;

@@ -23,11 +23,36 @@ use std::path::{Path, PathBuf};
 /// [`FormatError::NoCurveFiles`] for a directory that holds no file a
 /// reader claims.
 pub fn find_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FormatError> {
+    find_files_where(paths, super::is_known_suffix)
+}
+
+/// As [`find_files`], keeping in directories the files for which `keep`
+/// is true (e.g. instrument files and MCAP logs, for `afmfit-replay`).
+///
+/// ```
+/// let dir = std::env::temp_dir().join("afmfit-find-files-where-doc");
+/// std::fs::create_dir_all(&dir).unwrap();
+/// std::fs::write(dir.join("a.csv"), "force_N\n").unwrap();
+/// std::fs::write(dir.join("b.mcap"), "").unwrap();
+/// let files = afmfit::formats::find_files_where(&[dir.clone()], |p| {
+///     afmfit::formats::is_known_suffix(p) || p.extension().is_some_and(|e| e == "mcap")
+/// })
+/// .unwrap();
+/// assert_eq!(files, vec![dir.join("a.csv"), dir.join("b.mcap")]);
+/// ```
+///
+/// # Errors
+///
+/// As [`find_files`].
+pub fn find_files_where(
+    paths: &[PathBuf],
+    keep: impl Fn(&Path) -> bool,
+) -> Result<Vec<PathBuf>, FormatError> {
     let mut out = Vec::new();
     for p in paths {
         if p.is_dir() {
             let before = out.len();
-            walk(p, &mut out)?;
+            walk(p, &keep, &mut out)?;
             if out.len() == before {
                 return Err(FormatError::NoCurveFiles {
                     dir: p.display().to_string(),
@@ -40,7 +65,11 @@ pub fn find_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FormatError> {
     Ok(out)
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), FormatError> {
+fn walk(
+    dir: &Path,
+    keep: &impl Fn(&Path) -> bool,
+    out: &mut Vec<PathBuf>,
+) -> Result<(), FormatError> {
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|error| FormatError::Io {
             path: dir.display().to_string(),
@@ -51,8 +80,8 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), FormatError> {
     entries.sort();
     for p in entries {
         if p.is_dir() {
-            walk(&p, out)?;
-        } else if super::is_known_suffix(&p) {
+            walk(&p, keep, out)?;
+        } else if keep(&p) {
             out.push(p);
         }
     }
