@@ -290,6 +290,12 @@ function extent(vals, pad = 0.05) {
   const d = (hi - lo) * pad;
   return [lo - d, hi + d];
 }
+// A tick's label: as fmt, with a power of ten written short ("2e9",
+// "1.5e-4", not "2.00e+9"), so that labels stay narrow beside the axis.
+function tickText(t) {
+  const s = fmt(t, 3);
+  return s.includes("e") ? s.replace(/\.?0+e/, "e").replace("e+", "e") : s;
+}
 // Draws axes with ticks and labels in box {x, y, w, h}; returns value->pixel maps.
 function axes(ctx, box, xr, yr, xlabel, ylabel, opts = {}) {
   const X = (v) => box.x + ((v - xr[0]) / (xr[1] - xr[0])) * box.w;
@@ -299,19 +305,24 @@ function axes(ctx, box, xr, yr, xlabel, ylabel, opts = {}) {
   for (const t of niceTicks(xr[0], xr[1], opts.xticks || 6)) {
     const x = X(t);
     if (opts.grid !== false) { ctx.beginPath(); ctx.moveTo(x, box.y); ctx.lineTo(x, box.y + box.h); ctx.stroke(); }
-    if (!opts.noXLabels) ctx.fillText(fmt(t, 3), x, box.y + box.h + 4);
+    if (!opts.noXLabels) ctx.fillText(tickText(t), x, box.y + box.h + 4);
   }
   ctx.textAlign = "right"; ctx.textBaseline = "middle";
+  let widest = 0;
   for (const t of niceTicks(yr[0], yr[1], opts.yticks || 5)) {
-    const y = Y(t);
+    const y = Y(t), text = tickText(t);
     if (opts.grid !== false) { ctx.beginPath(); ctx.moveTo(box.x, y); ctx.lineTo(box.x + box.w, y); ctx.stroke(); }
-    ctx.fillText(fmt(t, 3), box.x - 5, y);
+    ctx.fillText(text, box.x - 5, y);
+    widest = Math.max(widest, ctx.measureText(text).width);
   }
   ctx.strokeStyle = "#555"; ctx.strokeRect(box.x, box.y, box.w, box.h);
   ctx.fillStyle = "#222"; ctx.textAlign = "center"; ctx.textBaseline = "bottom";
   if (xlabel) ctx.fillText(xlabel, box.x + box.w / 2, box.y + box.h + 36);
   if (ylabel) {
-    ctx.save(); ctx.translate(box.x - 48, box.y + box.h / 2); ctx.rotate(-Math.PI / 2);
+    // Left of the widest tick label (as before when they are narrow), not
+    // over it, and inside the canvas.
+    const left = Math.max(1, Math.min(box.x - 56, box.x - 5 - widest - 18));
+    ctx.save(); ctx.translate(left + 8, box.y + box.h / 2); ctx.rotate(-Math.PI / 2);
     ctx.textBaseline = "top"; ctx.fillText(ylabel, 0, -8); ctx.restore();
   }
   return { X, Y, xr, yr };
@@ -724,8 +735,15 @@ function drawMap() {
     for (let i = 0; i < bar.h; i++) { const rgb = colour(1 - i / bar.h); ctx.fillStyle = "rgb(" + rgb.map(Math.round).join(",") + ")"; ctx.fillRect(bar.x, bar.y + i, bar.w, 1.5); }
     ctx.strokeStyle = "#555"; ctx.strokeRect(bar.x, bar.y, bar.w, bar.h);
     ctx.fillStyle = "#222";
-    for (const t of niceTicks(lo, hi, 7)) { const y = bar.y + bar.h * (1 - (t - lo) / (hi - lo)); ctx.fillText(fmt(t, 3), bar.x + bar.w + 4, y); }
-    ctx.save(); ctx.translate(bar.x + bar.w + 58, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
+    let widest = 0;
+    for (const t of niceTicks(lo, hi, 7)) {
+      const y = bar.y + bar.h * (1 - (t - lo) / (hi - lo)), text = tickText(t);
+      ctx.fillText(text, bar.x + bar.w + 4, y);
+      widest = Math.max(widest, ctx.measureText(text).width);
+    }
+    // Right of the widest tick label, inside the canvas.
+    const right = Math.min(w - 8, Math.max(bar.x + bar.w + 58, bar.x + bar.w + 4 + widest + 14));
+    ctx.save(); ctx.translate(right, bar.y + bar.h / 2); ctx.rotate(Math.PI / 2); ctx.textAlign = "center";
     ctx.fillText(p.label + (p.unit ? " (" + p.unit + ")" : ""), 0, 0); ctx.restore();
   }
   mapGeom = { box, W, H, cells, cellX, cellY, A, stage, key };
