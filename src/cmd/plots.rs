@@ -27,8 +27,11 @@ fn stem(source: &str) -> String {
         .collect()
 }
 
+/// `v × scale` to 4 significant digits with `unit` (scientific notation
+/// for values far from 1: an odd curve's modulus of 3e9 kPa is not
+/// written with ten digits, nor a tiny one as 0.000).
 fn si(v: Option<f64>, scale: f64, unit: &str) -> Option<String> {
-    v.map(|x| format!("{:.3} {unit}", x * scale))
+    v.map(|x| format!("{} {unit}", afmfit::settings::sig4(x * scale)))
 }
 
 /// One PNG per model for `curve`; returns the problems (a curve without
