@@ -161,7 +161,8 @@ pub struct CappedListener {
     conns: Arc<Mutex<Connections>>,
 }
 
-/// The connections open (kept while eviction is on), by accept order.
+/// The connections open (kept while eviction is on), each under an id
+/// given in accept order.
 #[derive(Debug, Default)]
 struct Connections {
     next: u64,
