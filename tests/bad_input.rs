@@ -238,6 +238,19 @@ fn a_few_missing_time_stamps_still_give_the_velocity() {
     approach.time[1] = f64::NAN;
     let r = run_curve(&c, &kvm);
     assert_eq!(r[0].status, Status::MissingVelocity, "{}", r[0].reason);
+    assert!(r[0].reason.contains("give time stamps"), "{}", r[0].reason);
+    // Stamps all there but all equal: the reason says they give none.
+    for s in c.segments.iter_mut() {
+        s.time.iter_mut().for_each(|t| *t = 0.0);
+    }
+    let r = run_curve(&c, &kvm);
+    assert_eq!(r[0].status, Status::MissingVelocity, "{}", r[0].reason);
+    assert!(
+        r[0].reason.contains("time stamps give none")
+            && r[0].reason.contains("preprocess.velocity"),
+        "{}",
+        r[0].reason
+    );
 }
 
 #[test]

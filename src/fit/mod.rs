@@ -149,11 +149,16 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<Fitted, Failure> {
     let v = ind
         .velocity
         .filter(|v| v.is_finite() && *v > 0.0 && *v < 1.0)
-        .ok_or((
-            Status::MissingVelocity,
-            "KVM needs the approach velocity: set preprocess.velocity (m/s), or give time stamps to estimate it"
-                .to_string(),
-        ))?;
+        .ok_or_else(|| {
+            let why = if ind.approach.time.is_empty() {
+                "KVM needs the approach velocity: set preprocess.velocity (m/s), or give time stamps to estimate it"
+            } else {
+                // Stamps were there, but the tip position does not fall
+                // over them (all equal, out of order, or absurd).
+                "KVM needs the approach velocity, and the time stamps give none (the tip position does not fall over them): set preprocess.velocity (m/s)"
+            };
+            (Status::MissingVelocity, why.to_string())
+        })?;
     // Seed: the global Ding fit (same data, same free baseline).
     let seed_opts = FitOptions {
         model: ModelKind::Ding,
