@@ -4,7 +4,8 @@
 //! cost bounded state.
 
 use super::util::{
-    cbor_publisher, connected, finals_per_curve, fitter_config, free_port, runtime, Wait,
+    cbor_publisher, connected, finals_per_curve, fitter_config, free_port, runtime, Proc, Serve,
+    Wait,
 };
 use afmfit::daemon::{Daemon, ServeConfig};
 use afmfit::mcap_log::read_messages;
@@ -295,4 +296,94 @@ fn a_calibration_change_names_the_stated_sender_and_who_may_publish() {
         .collect();
     let sent: Vec<String> = events.into_iter().map(|e| e.message).collect();
     assert_eq!(logged, sent, "the log holds the same two records");
+}
+
+/// A peer publishing junk as fast as it can: every segment is rejected,
+/// counted and logged with its event, but `afmfit serve` prints at most
+/// ten lines a second per code and sums up the rest, so that the flood
+/// cannot fill the journal (or the disk) under the daemon. The lines
+/// printed and the counts summed up add up to the events logged.
+#[test]
+fn a_flood_of_junk_prints_few_lines_and_logs_every_event() {
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let stderr_path = dir.path().join("stderr.txt");
+    let serve = Serve::on(port).id("flood").log_dir(&dir.path().join("log"));
+    let proc = Proc(
+        serve
+            .command()
+            .env_remove("RUST_LOG")
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&stderr_path).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    const N: u64 = 3000;
+    let rt = runtime();
+    let (rejected, secs) = rt.block_on(async {
+        let client = connected(port, T).await;
+        let _p = cbor_publisher(&client, "junk", T).await;
+        let t0 = Instant::now();
+        for i in 0..N {
+            client
+                .session()
+                .put("afm/junk/segments", format!("{{junk {i}"))
+                .encoding("application/json")
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap();
+        }
+        let mut status = client.status("flood").await.unwrap();
+        while status.counters.segments_rejected < N && t0.elapsed() < 3 * T {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            status = client.status("flood").await.unwrap();
+        }
+        let secs = t0.elapsed().as_secs_f64();
+        // The last second's summary is printed by the once-a-second tick.
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        client.close().await;
+        (status.counters.segments_rejected, secs)
+    });
+    let exit = proc.term();
+    assert!(exit.status.success(), "{:?}", exit.status);
+    assert_eq!(rejected, N, "every junk segment is received and rejected");
+    let stderr = std::fs::read_to_string(&stderr_path).unwrap();
+    let malformed: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("code=\"malformed\""))
+        .collect();
+    let held: u64 = malformed
+        .iter()
+        .filter_map(|l| l.split("held=").nth(1))
+        .map(|v| v.split_whitespace().next().unwrap().parse::<u64>().unwrap())
+        .sum();
+    let printed = malformed.iter().filter(|l| !l.contains("held=")).count() as u64;
+    eprintln!("flood: {N} junk segments in {secs:.1} s, {printed} lines printed, {held} summed up");
+    let windows = secs.ceil() as u64 + 2;
+    assert!(
+        printed <= 10 * windows,
+        "{printed} lines printed in {secs:.1} s:\n{}",
+        malformed
+            .iter()
+            .take(40)
+            .copied()
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert!(printed >= 10, "the first lines are printed: {printed}");
+    assert_eq!(printed + held, N, "printed and summed up: {stderr}");
+    assert!(
+        stderr.contains("more `malformed` events in the last"),
+        "{stderr}"
+    );
+    let logged = read_messages(&exit.log_file())
+        .unwrap()
+        .0
+        .iter()
+        .filter(|m| m.topic.ends_with("/events"))
+        .filter_map(|m| serde_json::from_slice::<EventMsg>(&m.data).ok())
+        .filter(|e| e.code == "malformed")
+        .count() as u64;
+    assert_eq!(logged, N, "every event is in the log");
 }

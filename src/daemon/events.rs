@@ -144,7 +144,9 @@ impl Event {
     }
 }
 
-/// Emits `event`: bumps its counter, traces it (a warning is also kept
+/// Emits `event`: bumps its counter, traces it (at most
+/// [`LINES_PER_CODE_PER_S`](super::line_limit::LINES_PER_CODE_PER_S)
+/// lines per code and second, the rest summed up; a warning is also kept
 /// for the status's `last_errors`), and returns the message to put out
 /// (the caller logs and publishes it; the outbox counts it in `events`).
 pub fn emit(
@@ -160,10 +162,19 @@ pub fn emit(
         status.counters.bump(counter, n);
     }
     let (code, level) = (event.code(), event.level());
+    // The printed lines are limited per code (a flood of junk must not
+    // fill the journal); the event itself always goes out and to the log.
+    let admit = status.lines.admit(code, std::time::Instant::now());
+    if let Some(held) = admit.held_before {
+        tracing::warn!(code, held = held.events, "{}", held.line());
+    }
     match level {
-        EventLevel::Info => tracing::info!(code, "{message}"),
+        EventLevel::Info if admit.print => tracing::info!(code, "{message}"),
+        EventLevel::Info => {}
         _ => {
-            tracing::warn!(code, "{message}");
+            if admit.print {
+                tracing::warn!(code, "{message}");
+            }
             status.error(format!("{code}: {message}"));
         }
     }

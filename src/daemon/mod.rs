@@ -56,6 +56,8 @@ pub mod client;
 pub mod config;
 #[doc(hidden)]
 pub mod events;
+#[doc(hidden)]
+pub mod line_limit;
 pub mod provenance;
 mod publish;
 #[doc(hidden)]

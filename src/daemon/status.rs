@@ -1,6 +1,7 @@
 //! Counters, rates and latency percentiles shared by the daemon's threads,
 //! and the [`StatusMsg`] built from them.
 
+use super::line_limit::LineLimit;
 use crate::wire::{Counters, LatencyStats, LogState, StatusMsg, SCHEMA_VERSION};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -186,6 +187,8 @@ pub struct Status {
     latencies: Mutex<VecDeque<f64>>,
     errors: Mutex<VecDeque<String>>,
     rates: Mutex<VecDeque<(Instant, u64, u64)>>,
+    /// The limit on printed event lines (see [`LineLimit`]).
+    pub lines: LineLimit,
 }
 
 impl Default for Status {
@@ -196,6 +199,7 @@ impl Default for Status {
             latencies: Mutex::new(VecDeque::with_capacity(LATENCY_WINDOW)),
             errors: Mutex::new(VecDeque::new()),
             rates: Mutex::new(VecDeque::new()),
+            lines: LineLimit::default(),
         }
     }
 }
@@ -229,8 +233,13 @@ impl Status {
         }
     }
 
-    /// Samples the counters for the rates; call about once a second.
+    /// Samples the counters for the rates, and prints the summaries of
+    /// event lines held back (see [`LineLimit::flush`]); call about once a
+    /// second.
     pub fn tick(&self) {
+        for held in self.lines.flush(Instant::now()) {
+            tracing::warn!(code = held.code, held = held.events, "{}", held.line());
+        }
         let c = self.counters.snapshot();
         if let Ok(mut r) = self.rates.lock() {
             let now = Instant::now();
