@@ -204,12 +204,32 @@ impl Default for Status {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
+/// The p50, p90 and p99 (nearest rank, index `round((n - 1) p)` of the
+/// sorted values) and the maximum of `v`, ms, found by selection rather
+/// than a sort: the status queryable answers in O(n), so that a peer
+/// asking for the status as fast as it can costs the fitter little (a full
+/// sort of the 10,000 latencies took most of a query's 0.5 ms).
+fn latency_stats(mut v: Vec<f64>) -> LatencyStats {
+    let n = v.len();
+    let mut stats = LatencyStats {
+        count: n as u64,
+        ..LatencyStats::default()
+    };
+    if n == 0 {
+        return stats;
     }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
+    let rank = |p: f64| (((n - 1) as f64 * p).round() as usize).min(n - 1);
+    let (i50, i90, i99) = (rank(0.5), rank(0.9), rank(0.99));
+    // Each selection leaves the smaller values before its index, so the
+    // next (lower) rank is searched in that part only.
+    let (_, p99, _) = v.select_nth_unstable_by(i99, f64::total_cmp);
+    stats.p99_ms = *p99;
+    let (_, p90, _) = v[..=i99].select_nth_unstable_by(i90, f64::total_cmp);
+    stats.p90_ms = *p90;
+    let (_, p50, _) = v[..=i90].select_nth_unstable_by(i50, f64::total_cmp);
+    stats.p50_ms = *p50;
+    stats.max_ms = v.iter().copied().max_by(f64::total_cmp).unwrap_or(0.0);
+    stats
 }
 
 impl Status {
@@ -253,19 +273,12 @@ impl Status {
     /// The status message.
     pub fn message(&self, fitter: &str, log: LogState) -> StatusMsg {
         let counters = self.counters.snapshot();
-        let mut sorted: Vec<f64> = self
-            .latencies
-            .lock()
-            .map(|l| l.iter().copied().collect())
-            .unwrap_or_default();
-        sorted.sort_by(f64::total_cmp);
-        let latency = LatencyStats {
-            count: sorted.len() as u64,
-            p50_ms: percentile(&sorted, 0.5),
-            p90_ms: percentile(&sorted, 0.9),
-            p99_ms: percentile(&sorted, 0.99),
-            max_ms: sorted.last().copied().unwrap_or(0.0),
-        };
+        let latency = latency_stats(
+            self.latencies
+                .lock()
+                .map(|l| l.iter().copied().collect())
+                .unwrap_or_default(),
+        );
         let (segments_per_s, fits_per_s) = self
             .rates
             .lock()
@@ -304,6 +317,38 @@ impl Status {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The percentiles found by selection are those of the sorted values
+    /// (nearest rank), for sizes around the ranks' rounding and for ties.
+    #[test]
+    fn latency_percentiles_by_selection_equal_the_sorted_ones() {
+        let sorted_stats = |v: &[f64]| {
+            let mut s = v.to_vec();
+            s.sort_by(f64::total_cmp);
+            let at = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+            (at(0.5), at(0.9), at(0.99), s[s.len() - 1])
+        };
+        let mut x = 12345u64;
+        for n in [1usize, 2, 3, 10, 99, 100, 101, 1000, 10_000] {
+            let v: Vec<f64> = (0..n)
+                .map(|_| {
+                    x = x
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((x >> 40) % 500) as f64 / 7.0
+                })
+                .collect();
+            let got = latency_stats(v.clone());
+            assert_eq!(got.count, n as u64);
+            assert_eq!(
+                (got.p50_ms, got.p90_ms, got.p99_ms, got.max_ms),
+                sorted_stats(&v),
+                "n = {n}"
+            );
+        }
+        let empty = latency_stats(Vec::new());
+        assert_eq!((empty.count, empty.p99_ms, empty.max_ms), (0, 0.0, 0.0));
+    }
 
     /// Each counter's name is its field in the status message, and bumps
     /// only it.
