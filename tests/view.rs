@@ -829,7 +829,12 @@ fn a_stalled_browser_is_dropped_and_the_fits_keep_flowing() {
 /// still every curve's row, only more rows per frame.
 #[test]
 fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
-    let (_fitter, _view, url, port) = hertz_fitter_and_view("v9", &[]);
+    // The view at normal priority: the budget is under test here, not the
+    // priority (see `the_view_beside_a_fitter_runs_at_a_lower_priority`).
+    // At SCHED_IDLE, the default, it gets only the CPU time nothing else
+    // wants, and with two busy loops beside it (other tests, on a box of
+    // two cores) that was 1.1 frames a second each.
+    let (_fitter, _view, url, port) = hertz_fitter_and_view("v9", &["--priority", "0"]);
     let (ws_url, _) = ws_and_host(&url);
     const BROWSERS: usize = 20;
     let rt = runtime();
@@ -887,9 +892,9 @@ fn twenty_browsers_share_the_frame_budget_and_each_gets_every_curve() {
         // 20 browsers: one frame every other tick each, 10 a second; at
         // 40 curves a second every tick has a change, so each gets about
         // 10 a second (and far fewer than the 20 a lone browser gets).
-        // Fewer when the view, at SCHED_IDLE, waits for a core: 4.9 a
-        // second with a build on both cores; but more than the status
-        // alone, once a second.
+        // Fewer when the view waits for a core (4.9 a second at SCHED_IDLE
+        // with a build on both cores), but more than the status alone,
+        // once a second.
         for &n in &frames {
             assert!(n as f64 <= 10.0 * secs + 3.0, "{n} frames in {secs:.1} s: {frames:?}");
             assert!(n as f64 >= 2.5 * secs, "{n} frames in {secs:.1} s: {frames:?}");
@@ -956,6 +961,7 @@ fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_f
             let (ws, _) = tokio_tungstenite::client_async(ws_url.as_str(), tcp).await.unwrap();
             seated.push(ws);
         }
+        let seated_at = Instant::now();
         // The fourth is refused, with the reason.
         match tokio_tungstenite::connect_async(ws_url.as_str()).await {
             Err(WsError::Http(resp)) => {
@@ -968,18 +974,52 @@ fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_f
             }
             other => panic!("a fourth browser was not refused: {:?}", other.map(|(_, r)| r.status())),
         }
-        // A flood of 300 more: all refused, and the page's other routes
+        // A flood of 300 more: none served, and the page's other routes
         // still answer while it lasts (refused connections are closed).
+        // Each is refused with 503 and the reason; or, where the box is
+        // so busy that the handshakes queue up, closed unanswered by the
+        // listener (a connection never answered for a second is closed
+        // to make room when every TCP place is taken, the defence against
+        // clients that never finish a request). The three seated never
+        // read: once they have been so for the stall limit (5 s) they are
+        // dropped, or closed to make room, as any stalled browser is; on a
+        // slow box that can happen before the flood is through, and a
+        // flood client then takes the seat one of them freed.
         let flood: Vec<_> = (0..300)
             .map(|_| tokio::spawn(tokio_tungstenite::connect_async(ws_url.clone())))
             .collect();
-        let mut refused = 0;
+        let (mut refused, mut closed_unanswered) = (0usize, 0usize);
+        let (mut seated_in_freed, mut other) = (Vec::new(), Vec::new());
         for f in flood {
-            if let Err(WsError::Http(r)) = f.await.unwrap() {
-                refused += usize::from(r.status().as_u16() == 503);
+            match f.await.unwrap() {
+                Err(WsError::Http(r)) if r.status().as_u16() == 503 => refused += 1,
+                Err(WsError::Protocol(_) | WsError::Io(_) | WsError::ConnectionClosed) => {
+                    closed_unanswered += 1
+                }
+                // Kept open until the flood is through, so that it frees
+                // no seat for the rest of the flood.
+                Ok((ws, _)) => seated_in_freed.push(ws),
+                Err(e) => other.push(e.to_string()),
             }
         }
-        assert_eq!(refused, 300, "every browser of the flood was refused");
+        let seated_in_freed_n = seated_in_freed.len();
+        assert!(other.is_empty(), "flood clients neither refused nor seated: {other:?}");
+        // Seats free only as stalled clients are dropped, each after 5 s
+        // of reading nothing (the flood's own seated ones too: they do not
+        // read either): at most three per 5 s since the first were seated.
+        let frees = 3 * (1 + (seated_at.elapsed().as_secs_f64() / 5.0).floor() as usize);
+        assert!(
+            seated_in_freed_n <= frees,
+            "{seated_in_freed_n} of the flood got a seat in {:.1} s: more than stalled ones freed",
+            seated_at.elapsed().as_secs_f64()
+        );
+        assert!(refused > 0, "none of the flood was told why it was refused");
+        if refused < 300 {
+            eprintln!(
+                "view::flood (a busy box): {refused} refused with 503, {closed_unanswered} closed \
+                 unanswered, {seated_in_freed_n} seated where a stalled browser was dropped"
+            );
+        }
         let stats = tokio::task::spawn_blocking({
             let url = url.clone();
             move || get_json(&url, "/api/stats")
@@ -987,10 +1027,17 @@ fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_f
         .await
         .unwrap();
         assert_eq!(stats["max_viewers"], json!(3), "{stats}");
-        assert_eq!(stats["viewers_refused"], json!(301), "{stats}");
-        assert_eq!(stats["stats"]["viewers_connected"], json!(3), "{stats}");
+        assert_eq!(stats["viewers_refused"], json!(1 + refused), "{stats}");
+        let connected = stats["stats"]["viewers_connected"].as_u64().unwrap();
+        // All three still seated, unless they had been stalled for the
+        // limit (5 s) by now.
+        if seated_at.elapsed() < Duration::from_secs(4) {
+            assert_eq!(connected, 3, "{stats}");
+        }
+        assert!(connected <= 3, "{stats}");
+        drop(seated_in_freed);
         let rss_after = rss_mb();
-        eprintln!("view::flood: the fitter's RSS {rss_before:.0} MB before the clients, {rss_after:.0} MB with 3 stalled and 301 refused");
+        eprintln!("view::flood: the fitter's RSS {rss_before:.0} MB before the clients, {rss_after:.0} MB with stalled clients seated and {} refused", 1 + refused);
         assert!(
             rss_after - rss_before < 300.0,
             "the fitter grew from {rss_before:.0} to {rss_after:.0} MB"
@@ -1027,7 +1074,8 @@ fn the_page_takes_at_most_max_viewers_and_a_flood_of_clients_does_not_grow_the_f
             })
             .await
             .unwrap();
-            if s["stats"]["viewers_connected"] == json!(2) {
+            // The two seated left (fewer, if they were dropped as stalled).
+            if s["stats"]["viewers_connected"].as_u64().unwrap() <= 2 {
                 break;
             }
             assert!(t0.elapsed() < T, "the oversized client kept its seat: {s}");
