@@ -231,6 +231,17 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
     }
 }
 
+/// The events `queryables_config_changes_and_bad_input` causes, one each.
+const WANTED_EVENTS: [&str; 7] = [
+    "config_changed",
+    "config_rejected",
+    "malformed",
+    "unknown_encoding",
+    "schema_version",
+    "orphan_segment",
+    "key_mismatch",
+];
+
 /// Status and config queryables, the liveliness token, run-time changes of
 /// the pipeline (logged, announced), refused changes with a reason, and
 /// bad input answered with events while good curves go on.
@@ -303,9 +314,16 @@ fn queryables_config_changes_and_bad_input() {
             client.configure("t2", "").await.unwrap()["fits"][0]["model"],
             "ding"
         );
-        let mut got = Vec::new();
+        // Until the seven events of the test are in (whatever else comes:
+        // the fitter's `started`, where it is published after this
+        // subscriber was declared, as on a busy box).
+        let mut got: Vec<EventMsg> = Vec::new();
         let t0 = Instant::now();
-        while got.len() < 7 && t0.elapsed() < T {
+        while !WANTED_EVENTS
+            .iter()
+            .all(|w| got.iter().any(|e| e.code == *w))
+            && t0.elapsed() < T
+        {
             if let Some(e) = events.next(Duration::from_secs(2)).await {
                 got.push(e);
             }
@@ -317,15 +335,7 @@ fn queryables_config_changes_and_bad_input() {
     assert_eq!(finals[0].result.model, "ding");
     assert_eq!(finals[0].result.status, "ok");
     let codes: Vec<&str> = events.iter().map(|e| e.code.as_str()).collect();
-    for want in [
-        "config_changed",
-        "config_rejected",
-        "malformed",
-        "unknown_encoding",
-        "schema_version",
-        "orphan_segment",
-        "key_mismatch",
-    ] {
+    for want in WANTED_EVENTS {
         assert!(codes.contains(&want), "{want} not in {codes:?}");
     }
     let orphan = events.iter().find(|e| e.code == "orphan_segment").unwrap();
@@ -535,10 +545,11 @@ fn bad_samples_and_a_vanishing_log_directory() {
             );
             assert!(e.message.contains(want), "{want}: {}", e.message);
         }
+        // Waited for up to T in all: on a busy box it may come seconds
+        // after the others.
         while !got.iter().any(|e| e.code == "too_large") && t0.elapsed() < T {
-            match events.next(Duration::from_secs(1)).await {
-                Some(e) => got.push(e),
-                None => break,
+            if let Some(e) = events.next(Duration::from_secs(1)).await {
+                got.push(e);
             }
         }
         let codes: Vec<&str> = got.iter().map(|e| e.code.as_str()).collect();
