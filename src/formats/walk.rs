@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 /// is searched recursively, in sorted order, for files a reader claims.
 ///
 /// ```
-/// let dir = std::env::temp_dir().join("afmfit-find-files-doc");
-/// std::fs::create_dir_all(&dir).unwrap();
+/// let tmp = tempfile::tempdir().unwrap(); // removed when dropped
+/// let dir = tmp.path().to_path_buf();
 /// std::fs::write(dir.join("a.csv"), "force_N\n").unwrap();
 /// std::fs::write(dir.join("notes.md"), "not a curve").unwrap();
 /// let files = afmfit::formats::find_files(&[dir.clone()]).unwrap();
@@ -30,8 +30,8 @@ pub fn find_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, FormatError> {
 /// is true (e.g. instrument files and MCAP logs, for `afmfit-replay`).
 ///
 /// ```
-/// let dir = std::env::temp_dir().join("afmfit-find-files-where-doc");
-/// std::fs::create_dir_all(&dir).unwrap();
+/// let tmp = tempfile::tempdir().unwrap(); // removed when dropped
+/// let dir = tmp.path().to_path_buf();
 /// std::fs::write(dir.join("a.csv"), "force_N\n").unwrap();
 /// std::fs::write(dir.join("b.mcap"), "").unwrap();
 /// let files = afmfit::formats::find_files_where(&[dir.clone()], |p| {

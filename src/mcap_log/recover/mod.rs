@@ -150,8 +150,8 @@ fn remove_old_originals(dir: &Path, keep: std::time::Duration) {
 /// `None` for any other path or when no copy is there.
 ///
 /// ```
-/// let dir = std::env::temp_dir().join("afmfit-recovered-copy-doc");
-/// std::fs::create_dir_all(&dir).unwrap();
+/// let tmp = tempfile::tempdir().unwrap(); // removed when dropped
+/// let dir = tmp.path().to_path_buf();
 /// std::fs::write(dir.join("run.recovered.mcap"), b"").unwrap();
 /// let copy = afmfit::mcap_log::recover::recovered_copy_of(&dir.join("run.mcap.unfinished"));
 /// assert_eq!(copy, Some(dir.join("run.recovered.mcap")));
