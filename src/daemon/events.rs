@@ -166,7 +166,7 @@ pub fn emit(
     // fill the journal); the event itself always goes out and to the log.
     let admit = status.lines.admit(code, std::time::Instant::now());
     if let Some(held) = admit.held_before {
-        tracing::warn!(code, held = held.events, "{}", held.line());
+        held.warn();
     }
     match level {
         EventLevel::Info if admit.print => tracing::info!(code, "{message}"),

@@ -38,6 +38,11 @@ pub struct Held {
 }
 
 impl Held {
+    /// Prints [`Held::line`] as a warning with the code and the count.
+    pub fn warn(&self) {
+        tracing::warn!(code = self.code, held = self.events, "{}", self.line());
+    }
+
     /// The summary line.
     pub fn line(&self) -> String {
         format!(

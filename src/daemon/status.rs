@@ -258,7 +258,7 @@ impl Status {
     /// second.
     pub fn tick(&self) {
         for held in self.lines.flush(Instant::now()) {
-            tracing::warn!(code = held.code, held = held.events, "{}", held.line());
+            held.warn();
         }
         let c = self.counters.snapshot();
         if let Ok(mut r) = self.rates.lock() {

@@ -14,18 +14,18 @@ use crate::curve::Curve;
 /// time and position are both finite (a file with a few time stamps
 /// missing still gives its velocity); `None` with fewer than 3 of them.
 fn slope(t: &[f64], x: &[f64]) -> Option<f64> {
-    let finite = |(t, x): (&f64, &f64)| t.is_finite() && x.is_finite();
-    if t.iter().zip(x).all(finite) {
-        return (t.len() >= 3)
+    let fit = |t: &[f64], x: &[f64]| {
+        (t.len() >= 3)
             .then(|| crate::linefit::Line::fit(t, x))
             .flatten()
-            .map(|l| l.slope);
+            .map(|l| l.slope)
+    };
+    let finite = |(t, x): (&f64, &f64)| t.is_finite() && x.is_finite();
+    if t.iter().zip(x).all(finite) {
+        return fit(t, x);
     }
     let (t, x): (Vec<f64>, Vec<f64>) = t.iter().zip(x).filter(|p| finite(*p)).unzip();
-    (t.len() >= 3)
-        .then(|| crate::linefit::Line::fit(&t, &x))
-        .flatten()
-        .map(|l| l.slope)
+    fit(&t, &x)
 }
 
 /// Approach velocity (m/s, positive) and where it came from.
