@@ -18,12 +18,16 @@ use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(20);
 
-/// The shipped real curve and example curves, plus synthetic ones.
+/// The shipped real curves (one of them a stepped ramp script: approach,
+/// hold, approach, hold, retract, hold, retract; one with a hold) and
+/// example curves, plus synthetic ones.
 fn curves() -> Vec<Curve> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let mut out = Vec::new();
     for p in [
         "tests/data/fmt-jpk-fd_spot3-0192.jpk-force",
+        "tests/data/nanoscopepy_Script.spm",
+        "tests/data/nanoscopepy_ForceHold.spm",
         "examples/data/synth_001.csv",
         "examples/data/synth_002.csv",
         "examples/data/synth_003.csv",
@@ -117,6 +121,22 @@ fn daemon_fits_equal_batch_and_log_is_byte_exact() {
         );
     }
     assert!(finals.iter().filter(|f| f.result.is_ok()).count() >= finals.len() - 2);
+    // Every segment of every curve was taken (none refused as an orphan
+    // after a retract that is not the last segment), and each curve got at
+    // most one approach-stage fit per model.
+    assert!(
+        curves.iter().any(|c| c.segments.len() > 4),
+        "a stepped ramp is among the curves"
+    );
+    assert_eq!(report.status.counters.segments_rejected, 0);
+    assert_eq!(report.status.counters.segments_received, sent.len() as u64);
+    let mut previews: HashMap<(&str, &str, &str), usize> = HashMap::new();
+    for f in all.iter().filter(|f| f.stage == Stage::Approach) {
+        *previews
+            .entry((&f.instrument, &f.curve_id, &f.result.model))
+            .or_default() += 1;
+    }
+    assert!(previews.values().all(|&n| n == 1), "{previews:?}");
     // And equal to the `afmfit fit` command on the shipped files, field by
     // field as JSON (every f64 exact), the fit's wall time aside.
     let files: Vec<String> = curves

@@ -183,7 +183,11 @@ pub struct SegmentMsg {
     /// and repeats are reported as events.
     pub seq: u64,
     /// True when this segment completes the curve. When absent, a retract
-    /// completes the curve.
+    /// completes the curve. Give `false` on a retract that more segments
+    /// of the same curve follow (a stepped ramp script's first retract, a
+    /// hold after the retract): segments after the one that completed a
+    /// curve are refused (`orphan_segment`). Give `true` on a last segment
+    /// that is not a retract.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last: Option<bool>,
     /// Instrument time of the first sample, ns since the Unix epoch.
@@ -509,9 +513,13 @@ impl SegmentMsg {
                 m.position_y_m = meta.position_y;
                 m.grid_index = meta.grid_index.map(|(a, b)| [a, b]);
                 m.source = Some(curve.source.clone());
-                // A curve that ends without a retract still completes.
-                if i + 1 == n && s.kind != SegmentKind::Retract {
-                    m.last = Some(true);
+                // Say where the curve ends when its kind alone would not:
+                // a curve that ends without a retract still completes, and
+                // a retract with more segments after it (a ramp script's
+                // stepped retract, a hold after it) does not.
+                let last = i + 1 == n;
+                if last != (s.kind == SegmentKind::Retract) {
+                    m.last = Some(last);
                 }
                 m
             })

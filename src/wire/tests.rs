@@ -684,3 +684,39 @@ fn foxglove_reads_every_schema_in_its_foxglove_form() {
     );
     assert_eq!(fox["properties"]["E_Pa"]["type"], "number");
 }
+
+/// `from_curve` marks where a curve ends when the kind alone would not say
+/// it: a retract with segments after it is not last, a final pause is.
+#[test]
+fn from_curve_marks_the_last_segment_where_the_kind_does_not() {
+    use crate::curve::{Curve, Metadata, Segment};
+    let curve = |kinds: &[SegmentKind]| Curve {
+        source: "s".into(),
+        index: 0,
+        segments: kinds.iter().map(|&k| Segment::new(k)).collect(),
+        meta: Metadata::default(),
+    };
+    let lasts = |kinds: &[SegmentKind]| -> Vec<Option<bool>> {
+        SegmentMsg::from_curve(&curve(kinds), "i", "c", 0)
+            .iter()
+            .map(|m| m.last)
+            .collect()
+    };
+    use SegmentKind::{Approach as A, Pause as P, Retract as R};
+    assert_eq!(lasts(&[A, R]), [None, None]);
+    assert_eq!(lasts(&[A, P, R, P]), [None, None, Some(false), Some(true)]);
+    assert_eq!(
+        lasts(&[A, P, A, P, R, P, R]),
+        [None, None, None, None, Some(false), None, None]
+    );
+    assert_eq!(lasts(&[A]), [Some(true)]);
+    // What the fitter makes of them: every one completes its curve at the
+    // last segment only.
+    for kinds in [&[A, R][..], &[A, P, R, P], &[A, P, A, P, R, P, R], &[A]] {
+        let msgs = SegmentMsg::from_curve(&curve(kinds), "i", "c", 0);
+        let done: Vec<bool> = msgs.iter().map(SegmentMsg::completes_curve).collect();
+        let mut want = vec![false; kinds.len()];
+        want[kinds.len() - 1] = true;
+        assert_eq!(done, want, "{kinds:?}");
+    }
+}

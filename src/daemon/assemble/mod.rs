@@ -15,11 +15,13 @@ pub const MAX_OPEN_CURVES: usize = 256;
 /// What a segment led to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Assembled {
-    /// The approach arrived; the curve so far (approach only) can be fitted.
+    /// The curve's first approach arrived; the curve so far can be fitted
+    /// (the approach stage).
     Approach(Curve),
     /// The curve is complete.
     Complete(Curve),
-    /// Kept (a pause segment), nothing to fit yet.
+    /// Kept (a pause, a later approach or a retract not marked last),
+    /// nothing to fit yet.
     Stored,
     /// Rejected; the notices say why.
     Rejected,
@@ -397,9 +399,21 @@ impl Assembler {
                 None => (Assembled::Rejected, starts),
             };
         }
-        match msg.kind {
-            SegmentKind::Approach => (Assembled::Approach(open.curve.clone()), starts),
-            _ => (Assembled::Stored, starts),
+        // The approach stage is fitted once, when the curve's first
+        // approach arrived: the fits take the first approach, so a later
+        // one (a stepped ramp script) would give the same fit again.
+        let first_approach = msg.kind == SegmentKind::Approach
+            && open
+                .curve
+                .segments
+                .iter()
+                .filter(|s| s.kind == SegmentKind::Approach)
+                .count()
+                == 1;
+        if first_approach {
+            (Assembled::Approach(open.curve.clone()), starts)
+        } else {
+            (Assembled::Stored, starts)
         }
     }
 

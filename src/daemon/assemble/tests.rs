@@ -93,6 +93,36 @@ fn orphans_and_disorder_are_refused() {
     assert!(matches!(a.accept(&s).0, Assembled::Complete(_)));
 }
 
+/// A stepped ramp script (approach, hold, approach, hold, retract, hold,
+/// retract, as Bruker's `Script.spm`): one approach-stage fit, at the first
+/// approach, and the curve completes at the segment marked last, whole.
+#[test]
+fn a_stepped_ramp_completes_at_its_last_segment_with_one_approach_fit() {
+    use SegmentKind::{Approach, Pause, Retract};
+    let kinds = [Approach, Pause, Approach, Pause, Retract, Pause, Retract];
+    let mut a = Assembler::default();
+    let mut got = Vec::new();
+    for (i, &k) in kinds.iter().enumerate() {
+        let mut s = seg("s", i as u32, k, i as u64);
+        if i == 4 {
+            s.last = Some(false);
+        }
+        let (r, n) = a.accept(&s);
+        assert!(n.is_empty(), "segment {i}: {n:?}");
+        got.push(r);
+    }
+    assert!(matches!(got[0], Assembled::Approach(ref c) if c.segments.len() == 1));
+    for (i, r) in got.iter().enumerate().take(6).skip(1) {
+        assert_eq!(*r, Assembled::Stored, "segment {i}");
+    }
+    let Assembled::Complete(ref c) = got[6] else {
+        panic!("{:?}", got[6])
+    };
+    let seen: Vec<SegmentKind> = c.segments.iter().map(|s| s.kind).collect();
+    assert_eq!(seen, kinds);
+    assert_eq!(a.open_curves(), 0);
+}
+
 fn seg_of(instrument: &str, curve: &str, index: u32, kind: SegmentKind, seq: u64) -> SegmentMsg {
     let mut m = seg(curve, index, kind, seq);
     m.instrument = instrument.to_string();
