@@ -253,6 +253,47 @@ fn a_few_missing_time_stamps_still_give_the_velocity() {
     );
 }
 
+/// A few garbled time stamps (a counter reset to 0, a stray 1e308, a
+/// flipped sign) in the approach neither cost KVM its velocity nor bend
+/// it: those samples are left out as glitches, and the velocity is that of
+/// the clean curve (a reset stamp used to move it by 17 %, a 1e308 one to
+/// leave none).
+#[test]
+fn a_few_garbled_time_stamps_are_left_out_as_glitches() {
+    let p = SynthParams::default();
+    let mut clean = synthesize(&p, 5);
+    clean.meta.speed_approach = None;
+    clean.meta.speed_retract = None;
+    let kvm = PipelineOptions {
+        fits: vec![FitOptions::for_model(ModelKind::Kvm)],
+        ..PipelineOptions::default()
+    };
+    let velocity = |c: &afmfit::curve::Curve| {
+        let ind = afmfit::preprocess::preprocess(c, &kvm.preprocess).unwrap();
+        (ind.velocity.unwrap(), ind.approach.len())
+    };
+    let (v_clean, n_clean) = velocity(&clean);
+    for bad in [0.0, 1e308, -1e12] {
+        let mut c = clean.clone();
+        let approach = c
+            .segments
+            .iter_mut()
+            .find(|s| s.kind == SegmentKind::Approach)
+            .unwrap();
+        let n = approach.time.len();
+        approach.time[n / 2] = bad;
+        approach.time[n - 5] = bad;
+        let r = run_curve(&c, &kvm);
+        assert_eq!(r[0].status, Status::Ok, "{bad}: {}", r[0].reason);
+        let (v, len) = velocity(&c);
+        assert!(
+            (v - v_clean).abs() < 1e-3 * v_clean,
+            "{bad}: velocity {v} m/s, {v_clean} m/s without the glitches"
+        );
+        assert_eq!(len, n_clean - 2, "{bad}: the two samples left out");
+    }
+}
+
 #[test]
 fn mismatched_columns_and_garbage_never_panic() {
     let mut s = ramp(400);

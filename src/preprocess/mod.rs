@@ -1,7 +1,8 @@
 //! Preprocessing: from a raw [`Curve`] to an [`Indentation`] ready to fit
 //! (model.md §4), one step per file, in this order:
 //!
-//! 1. [`signals`]: force from deflection, tip position from height and force;
+//! 1. [`signals`]: force from deflection, tip position from height and force,
+//!    samples whose time stamps are glitches left out ([`time_stamps`]);
 //! 2. [`split`]: approach / retract at the turning point (optional, nanite's
 //!    `correct_split_approach_retract`);
 //! 3. [`baseline`]: force offset (and optional tilt) from the non-contact part;
@@ -20,6 +21,7 @@ pub mod geometry;
 pub mod range;
 pub mod signals;
 pub mod split;
+pub mod time_stamps;
 pub mod velocity;
 
 pub use contact_point::ContactPointMethod;

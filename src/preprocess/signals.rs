@@ -1,8 +1,10 @@
 //! Step 1: force and tip position per segment (model.md §1), dropping
 //! samples that are not finite. A time column is kept when most of its
-//! stamps are finite (the samples with the others are dropped too: a
-//! file with a few stamps missing still gives the approach velocity),
-//! and left out when most are not.
+//! stamps are usable: finite, and not one of a few glitches off the line
+//! of the others ([`super::time_stamps`]). The samples with the other
+//! stamps are dropped too, so that a file with a few stamps missing or
+//! garbled still gives the approach velocity. A column mostly unusable is
+//! left out.
 //!
 //! force = column `force`, else spring constant × deflection, else
 //! spring constant × sensitivity × deflection (V);
@@ -133,11 +135,12 @@ fn trace_of(seg: &Segment, curve: &Curve, name: &str) -> Result<Trace, Preproces
             ),
         ));
     }
-    let finite_times = seg.time.iter().filter(|t| t.is_finite()).count();
-    let use_time = !seg.time.is_empty() && 2 * finite_times > seg.time.len();
+    let time_ok = super::time_stamps::usable(&seg.time);
+    let usable_times = time_ok.iter().filter(|u| **u).count();
+    let use_time = !seg.time.is_empty() && 2 * usable_times > seg.time.len();
     let mut t = Trace::default();
     for i in 0..tip.len() {
-        if tip[i].is_finite() && force[i].is_finite() && (!use_time || seg.time[i].is_finite()) {
+        if tip[i].is_finite() && force[i].is_finite() && (!use_time || time_ok[i]) {
             t.tip_position.push(tip[i]);
             t.force.push(force[i]);
             if use_time {
