@@ -135,12 +135,16 @@ fn trace_of(seg: &Segment, curve: &Curve, name: &str) -> Result<Trace, Preproces
             ),
         ));
     }
+    // `None`: every stamp usable.
     let time_ok = super::time_stamps::usable(&seg.time);
-    let usable_times = time_ok.iter().filter(|u| **u).count();
+    let usable_times = time_ok
+        .as_ref()
+        .map_or(seg.time.len(), |ok| ok.iter().filter(|u| **u).count());
     let use_time = !seg.time.is_empty() && 2 * usable_times > seg.time.len();
+    let time_usable = |i: usize| time_ok.as_ref().is_none_or(|ok| ok[i]);
     let mut t = Trace::default();
     for i in 0..tip.len() {
-        if tip[i].is_finite() && force[i].is_finite() && (!use_time || time_ok[i]) {
+        if tip[i].is_finite() && force[i].is_finite() && (!use_time || time_usable(i)) {
             t.tip_position.push(tip[i]);
             t.force.push(force[i]);
             if use_time {

@@ -22,21 +22,26 @@ pub const GLITCHES_AT_MOST: f64 = 0.05;
 const SCREENED_FROM: usize = 10;
 
 /// For each stamp of `time` (s), whether it can be used: finite, and not
-/// a glitch off the line of the others (see the module's text).
+/// a glitch off the line of the others (see the module's text). `None`
+/// when every stamp can be (the common case, found in one pass).
 ///
 /// ```
 /// use afmfit::preprocess::time_stamps::usable;
 /// let mut t: Vec<f64> = (0..100).map(|i| i as f64 * 1e-3).collect();
+/// assert_eq!(usable(&t), None);
 /// t[40] = 0.0; // a counter reset
 /// t[70] = f64::NAN;
-/// let ok = usable(&t);
+/// let ok = usable(&t).unwrap();
 /// assert!(!ok[40] && !ok[70]);
 /// assert_eq!(ok.iter().filter(|u| **u).count(), 98);
 /// ```
-pub fn usable(time: &[f64]) -> Vec<bool> {
+pub fn usable(time: &[f64]) -> Option<Vec<bool>> {
+    if steady(time) {
+        return None;
+    }
     let finite: Vec<bool> = time.iter().map(|t| t.is_finite()).collect();
-    if time.len() < SCREENED_FROM || steady(time) {
-        return finite;
+    if time.len() < SCREENED_FROM {
+        return Some(finite);
     }
     // The line: the median step between neighbouring finite stamps, and
     // the median intercept.
@@ -46,7 +51,7 @@ pub fn usable(time: &[f64]) -> Vec<bool> {
         .filter(|d| d.is_finite())
         .collect();
     let Some(step) = median(&mut steps).filter(|s| *s != 0.0) else {
-        return finite;
+        return Some(finite);
     };
     let mut starts: Vec<f64> = time
         .iter()
@@ -55,7 +60,7 @@ pub fn usable(time: &[f64]) -> Vec<bool> {
         .map(|(i, t)| t - step * i as f64)
         .collect();
     let Some(start) = median(&mut starts) else {
-        return finite;
+        return Some(finite);
     };
     let tolerance =
         (OFF_LINE_OF_DURATION * step.abs() * (time.len() - 1) as f64).max(2.0 * step.abs());
@@ -69,25 +74,35 @@ pub fn usable(time: &[f64]) -> Vec<bool> {
         .collect();
     let n_off = off.iter().filter(|o| **o).count();
     if n_off as f64 > GLITCHES_AT_MOST * time.len() as f64 {
-        return finite;
+        return Some(finite);
     }
-    finite.iter().zip(&off).map(|(f, o)| *f && !o).collect()
+    Some(finite.iter().zip(&off).map(|(f, o)| *f && !o).collect())
 }
 
 /// True when every step between neighbours is finite, of the sign of the
-/// whole and at most 10 times the mean step: no stamp can then be a
-/// glitch (the common case, one pass, nothing allocated).
+/// whole and at most 10 times the mean step: every stamp is then finite
+/// and none can be a glitch (one pass, no division, nothing allocated).
+/// An empty or one-stamp column is steady; one of equal stamps is not.
 fn steady(time: &[f64]) -> bool {
     let (Some(first), Some(last)) = (time.first(), time.last()) else {
         return true;
     };
+    if time.len() == 1 {
+        return first.is_finite();
+    }
     let mean = (last - first) / (time.len() - 1) as f64;
     if !(mean.is_finite() && mean != 0.0) {
         return false;
     }
-    time.windows(2).all(|w| {
-        let r = (w[1] - w[0]) / mean;
-        (0.0..=10.0).contains(&r)
+    let (lo, hi) = if mean > 0.0 {
+        (0.0, 10.0 * mean)
+    } else {
+        (10.0 * mean, 0.0)
+    };
+    // No early exit, so that the loop vectorises.
+    time.iter().zip(&time[1..]).fold(true, |ok, (a, b)| {
+        let d = b - a;
+        ok & (d >= lo) & (d <= hi)
     })
 }
 
@@ -112,6 +127,7 @@ mod tests {
 
     fn dropped(t: &[f64]) -> Vec<usize> {
         usable(t)
+            .unwrap_or_else(|| vec![true; t.len()])
             .iter()
             .enumerate()
             .filter(|(_, u)| !**u)
@@ -122,6 +138,7 @@ mod tests {
     #[test]
     fn steady_stamps_are_all_kept_and_non_finite_ones_left_out() {
         let mut t = ramp(500, 1e-4);
+        assert_eq!(usable(&t), None);
         assert!(dropped(&t).is_empty());
         t[3] = f64::NAN;
         t[9] = f64::NEG_INFINITY;
