@@ -342,3 +342,46 @@ fn retract_without_usable_jump_still_fits() {
     );
     assert_eq!(r.eta_source, Some(EtaSource::Fit));
 }
+
+/// A stepped ramp (approach, hold, approach, hold, retract, as Bruker's
+/// ramp scripts): the retract turns around from the second approach, not
+/// from the first one that is fitted, so its force jump says nothing of
+/// it. KVM then fits η and says why; a hold alone between the approach
+/// and the retract still gives η from the jump. Bruker's `Script.spm`
+/// (shipped) is such a ramp.
+#[test]
+fn a_stepped_ramp_takes_eta_from_the_fit_not_from_a_jump_of_another_approach() {
+    let c = synthesize(&SynthParams::default(), 5);
+    let (approach, retract) = (c.segments[0].clone(), c.segments[1].clone());
+    let hold = Segment::new(SegmentKind::Pause);
+    let kvm = |segments: Vec<Segment>| {
+        let c = Curve {
+            segments,
+            ..c.clone()
+        };
+        run_curve(&c, &PipelineOptions::default()).remove(0)
+    };
+    let r = kvm(vec![approach.clone(), hold.clone(), retract.clone()]);
+    assert_eq!(r.status, Status::Ok, "{}", r.reason);
+    assert_eq!(r.eta_source, Some(EtaSource::Jump), "{}", r.flags);
+    let r = kvm(vec![
+        approach.clone(),
+        hold.clone(),
+        approach,
+        hold,
+        retract,
+    ]);
+    assert_eq!(r.status, Status::Ok, "{}", r.reason);
+    assert_eq!(r.eta_source, Some(EtaSource::Fit));
+    assert!(r.flags.to_string().contains("stepped ramp"), "{}", r.flags);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let script = afmfit::formats::read_path(
+        &root.join("tests/data/nanoscopepy_Script.spm"),
+        &afmfit::formats::ReadOptions::default(),
+    )
+    .unwrap();
+    let r = run_curve(&script[0], &PipelineOptions::default()).remove(0);
+    assert_eq!(r.model, ModelKind::Kvm);
+    assert_eq!(r.eta_source, Some(EtaSource::Fit), "{}", r.flags);
+    assert!(r.flags.to_string().contains("stepped ramp"), "{}", r.flags);
+}

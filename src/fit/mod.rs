@@ -191,11 +191,10 @@ fn fit_inner(ind: &Indentation, opts: &FitOptions) -> Result<Fitted, Failure> {
     let mut flags = Vec::new();
     let mut jump = None;
     if opts.eta_mode == EtaMode::Jump && opts.fixed.eta.is_none() {
-        match ind
-            .retract
-            .as_ref()
-            .map(|r| eta_jump::measure(&ind.approach, r))
-        {
+        match ind.retract.as_ref().map(|r| match &ind.retract_unpaired {
+            Some(why) => Err(why.clone()),
+            None => eta_jump::measure(&ind.approach, r),
+        }) {
             Some(Ok(j)) => jump = Some(j),
             Some(Err(e)) => flags.push(Flag::EtaJumpUnavailable(e.to_string())),
             None => flags.push(Flag::EtaJumpUnavailable("no retract segment".into())),

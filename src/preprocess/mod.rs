@@ -84,6 +84,12 @@ pub struct Indentation {
     /// the default (2.5 µm) was used: results then carry the flag
     /// `tip_radius_default`.
     pub tip_radius_defaulted: bool,
+    /// Why the retract does not turn around from the fitted (first)
+    /// approach, when it does not: another approach segment lies between
+    /// them (a stepped ramp script). The force jump at the retract's
+    /// turnaround then says nothing of that approach, so KVM fits η
+    /// instead of taking it from the jump (flag `eta_jump_unavailable`).
+    pub retract_unpaired: Option<String>,
 }
 
 /// How to split approach and retract.
@@ -305,5 +311,6 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         range,
         steps,
         tip_radius_defaulted: opts.tip_radius.is_none() && curve.meta.tip_radius.is_none(),
+        retract_unpaired: signals::retract_unpaired(curve),
     })
 }

@@ -183,6 +183,29 @@ pub fn approach_retract(
     Ok((a, r.filter(|r| !r.is_empty())))
 }
 
+/// Why the curve's first retract does not turn around from its first
+/// approach (the two the fits take), if it does not: more approach
+/// segments lie between them, as in a stepped ramp script (approach,
+/// hold, approach, hold, retract, …). Pauses between them are a hold at
+/// the turnaround and pair them as usual.
+pub fn retract_unpaired(curve: &Curve) -> Option<String> {
+    let kinds = || curve.segments.iter().map(|s| s.kind);
+    let first = kinds().position(|k| k == SegmentKind::Approach)?;
+    let retract = kinds().position(|k| k == SegmentKind::Retract)?;
+    let between = kinds()
+        .take(retract)
+        .skip(first + 1)
+        .filter(|k| *k == SegmentKind::Approach)
+        .count();
+    (between > 0).then(|| {
+        format!(
+            "the retract turns around after {} approach segments (a stepped ramp), not after \
+             the first, which is the one fitted",
+            between + 1
+        )
+    })
+}
+
 /// Errors unless the approach moves toward the sample: the tip position
 /// must fall overall (least-squares trend over the sample index < 0) and
 /// span more than zero.
