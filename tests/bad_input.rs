@@ -190,12 +190,9 @@ fn non_monotonic_height_and_missing_velocity() {
     }
 }
 
-/// A few time stamps missing (NaN or infinite) do not cost KVM its
-/// velocity: those samples are dropped, and the velocity is estimated
-/// from the rest. With most stamps missing the time column is left out,
-/// and KVM asks for the velocity.
-#[test]
-fn a_few_missing_time_stamps_still_give_the_velocity() {
+/// A synthetic curve whose file gives no speeds (so KVM's velocity comes
+/// from its time stamps), its parameters, and KVM alone.
+fn kvm_without_speeds() -> (SynthParams, Curve, PipelineOptions) {
     let p = SynthParams::default();
     let mut c = synthesize(&p, 5);
     c.meta.speed_approach = None;
@@ -204,11 +201,24 @@ fn a_few_missing_time_stamps_still_give_the_velocity() {
         fits: vec![FitOptions::for_model(ModelKind::Kvm)],
         ..PipelineOptions::default()
     };
-    let approach = c
-        .segments
+    (p, c, kvm)
+}
+
+fn approach_of(c: &mut Curve) -> &mut Segment {
+    c.segments
         .iter_mut()
         .find(|s| s.kind == SegmentKind::Approach)
-        .unwrap();
+        .unwrap()
+}
+
+/// A few time stamps missing (NaN or infinite) do not cost KVM its
+/// velocity: those samples are dropped, and the velocity is estimated
+/// from the rest. With most stamps missing the time column is left out,
+/// and KVM asks for the velocity.
+#[test]
+fn a_few_missing_time_stamps_still_give_the_velocity() {
+    let (p, mut c, kvm) = kvm_without_speeds();
+    let approach = approach_of(&mut c);
     let n = approach.time.len();
     approach.time[n / 3] = f64::NAN;
     approach.time[n / 3 + 1] = f64::INFINITY;
@@ -227,11 +237,7 @@ fn a_few_missing_time_stamps_still_give_the_velocity() {
         p.velocity
     );
     // Most stamps missing: no time column, no velocity.
-    let approach = c
-        .segments
-        .iter_mut()
-        .find(|s| s.kind == SegmentKind::Approach)
-        .unwrap();
+    let approach = approach_of(&mut c);
     for t in approach.time.iter_mut().step_by(2) {
         *t = f64::NAN;
     }
@@ -260,14 +266,7 @@ fn a_few_missing_time_stamps_still_give_the_velocity() {
 /// leave none).
 #[test]
 fn a_few_garbled_time_stamps_are_left_out_as_glitches() {
-    let p = SynthParams::default();
-    let mut clean = synthesize(&p, 5);
-    clean.meta.speed_approach = None;
-    clean.meta.speed_retract = None;
-    let kvm = PipelineOptions {
-        fits: vec![FitOptions::for_model(ModelKind::Kvm)],
-        ..PipelineOptions::default()
-    };
+    let (_, clean, kvm) = kvm_without_speeds();
     let velocity = |c: &afmfit::curve::Curve| {
         let ind = afmfit::preprocess::preprocess(c, &kvm.preprocess).unwrap();
         (ind.velocity.unwrap(), ind.approach.len())
@@ -275,11 +274,7 @@ fn a_few_garbled_time_stamps_are_left_out_as_glitches() {
     let (v_clean, n_clean) = velocity(&clean);
     for bad in [0.0, 1e308, -1e12] {
         let mut c = clean.clone();
-        let approach = c
-            .segments
-            .iter_mut()
-            .find(|s| s.kind == SegmentKind::Approach)
-            .unwrap();
+        let approach = approach_of(&mut c);
         let n = approach.time.len();
         approach.time[n / 2] = bad;
         approach.time[n - 5] = bad;
