@@ -61,6 +61,12 @@ pub fn run_curve_keep(curve: &Curve, opts: &PipelineOptions) -> CurveFits {
                     if ind.tip_radius_defaulted && f.model.uses_tip_radius() {
                         r.flag(Flag::TipRadiusDefault);
                     }
+                    if ind.cycles > 1 {
+                        r.flag(Flag::LaterCyclesNotFitted(format!(
+                            "{} approach–retract cycles; the first is fitted",
+                            ind.cycles
+                        )));
+                    }
                     r
                 })
                 .collect(),

@@ -380,3 +380,49 @@ fn a_stepped_ramp_takes_eta_from_the_fit_not_from_a_jump_of_another_approach() {
     assert_eq!(r.eta_source, Some(EtaSource::Fit), "{}", r.flags);
     assert!(r.flags.to_string().contains("stepped ramp"), "{}", r.flags);
 }
+
+/// A curve of two approach–retract cycles (a new approach after the
+/// retract): the first cycle is fitted, as alone, and every fit says that
+/// a later one was not. One cycle with a hold, or a stepped ramp, is one
+/// cycle.
+#[test]
+fn later_cycles_are_named_in_the_flags() {
+    let c = synthesize(&SynthParams::default(), 5);
+    let (approach, retract) = (c.segments[0].clone(), c.segments[1].clone());
+    let hold = Segment::new(SegmentKind::Pause);
+    let with = |segments: Vec<Segment>| Curve {
+        segments,
+        ..c.clone()
+    };
+    let later = Flag::LaterCyclesNotFitted(String::new());
+    let one = run_curve(&c, &all_models());
+    let two = run_curve(
+        &with(vec![
+            approach.clone(),
+            retract.clone(),
+            hold.clone(),
+            approach.clone(),
+            retract.clone(),
+        ]),
+        &all_models(),
+    );
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(b.status, Status::Ok, "{}: {}", b.model, b.reason);
+        assert!(b.flags.contains(&later), "{}: {}", b.model, b.flags);
+        assert!(
+            b.flags.to_string().contains("2 approach–retract cycles"),
+            "{}",
+            b.flags
+        );
+        assert!(!a.flags.contains(&later), "{}: {}", a.model, a.flags);
+        assert_eq!(a.params, b.params, "{}: the first cycle, as alone", a.model);
+    }
+    for segments in [
+        vec![approach.clone(), hold.clone(), retract.clone()],
+        vec![approach.clone(), hold.clone(), approach, hold, retract],
+    ] {
+        for r in run_curve(&with(segments), &all_models()) {
+            assert!(!r.flags.contains(&later), "{}: {}", r.model, r.flags);
+        }
+    }
+}

@@ -35,6 +35,10 @@ pub enum Flag {
     /// force is only a few noise widths (the text gives both numbers; see
     /// [`contact_evidence`](super::contact_evidence)).
     WeakContact(String),
+    /// The curve holds more than one approach–retract cycle (a new
+    /// approach after a retract); only the first is fitted (the text says
+    /// how many there are).
+    LaterCyclesNotFitted(String),
 }
 
 impl Flag {
@@ -53,12 +57,13 @@ impl Flag {
             Flag::EtaJumpUnavailable(_) => "eta_jump_unavailable",
             Flag::TipRadiusDefault => "tip_radius_default",
             Flag::WeakContact(_) => "weak_contact",
+            Flag::LaterCyclesNotFitted(_) => "later_cycles_not_fitted",
         }
     }
 
     /// One flag of each kind (details empty), in declaration order: what
     /// the tables and the schema must document.
-    pub fn every_kind() -> [Flag; 12] {
+    pub fn every_kind() -> [Flag; 13] {
         [
             Flag::EAtBound,
             Flag::E0AtBound,
@@ -72,6 +77,7 @@ impl Flag {
             Flag::EtaJumpUnavailable(String::new()),
             Flag::TipRadiusDefault,
             Flag::WeakContact(String::new()),
+            Flag::LaterCyclesNotFitted(String::new()),
         ]
     }
 
@@ -83,7 +89,9 @@ impl Flag {
 impl fmt::Display for Flag {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Flag::EtaJumpUnavailable(why) | Flag::WeakContact(why) => {
+            Flag::EtaJumpUnavailable(why)
+            | Flag::WeakContact(why)
+            | Flag::LaterCyclesNotFitted(why) => {
                 write!(f, "{} ({why})", self.name())
             }
             _ => f.write_str(self.name()),

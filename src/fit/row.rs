@@ -100,7 +100,9 @@ pub struct FitRow {
     /// `eta_jump_unavailable`, `tip_radius_default` (no tip radius given
     /// nor in the file: 2.5 µm used), `weak_contact` (the contact model
     /// beats a tilted baseline only marginally: F or contact force over
-    /// noise below the clear bounds, both given in the detail).
+    /// noise below the clear bounds, both given in the detail),
+    /// `later_cycles_not_fitted` (the curve has more than one
+    /// approach–retract cycle; the first is fitted).
     pub flags: String,
     /// Solver used: `separable` or `nelder_mead`.
     pub solver: String,

@@ -90,6 +90,10 @@ pub struct Indentation {
     /// turnaround then says nothing of that approach, so KVM fits η
     /// instead of taking it from the jump (flag `eta_jump_unavailable`).
     pub retract_unpaired: Option<String>,
+    /// Approach–retract cycles in the curve (a new approach after a
+    /// retract starts one; 1 for a plain curve). Only the first is fitted:
+    /// with more, every fit carries the flag `later_cycles_not_fitted`.
+    pub cycles: usize,
 }
 
 /// How to split approach and retract.
@@ -312,5 +316,6 @@ pub fn preprocess(curve: &Curve, opts: &PreprocessOptions) -> Result<Indentation
         steps,
         tip_radius_defaulted: opts.tip_radius.is_none() && curve.meta.tip_radius.is_none(),
         retract_unpaired: signals::retract_unpaired(curve),
+        cycles: signals::cycles(curve),
     })
 }

@@ -206,6 +206,24 @@ pub fn retract_unpaired(curve: &Curve) -> Option<String> {
     })
 }
 
+/// Approach–retract cycles in `curve`: 1, plus one for each approach that
+/// follows a retract (pauses between do not count); 0 without segments.
+pub fn cycles(curve: &Curve) -> usize {
+    let mut n = 0;
+    let mut retracted = true;
+    for k in curve.segments.iter().map(|s| s.kind) {
+        match k {
+            SegmentKind::Approach if retracted => {
+                n += 1;
+                retracted = false;
+            }
+            SegmentKind::Retract => retracted = true,
+            _ => {}
+        }
+    }
+    n.max(usize::from(!curve.segments.is_empty()))
+}
+
 /// Errors unless the approach moves toward the sample: the tip position
 /// must fall overall (least-squares trend over the sample index < 0) and
 /// span more than zero.
