@@ -53,7 +53,14 @@ struct Instrument {
     /// The assembler's message count when last heard from (least recent
     /// first when evicting; unlike instants, never equal).
     last_tick: u64,
+    /// The last [`RECENTLY_COMPLETED`] curves completed, and the index of
+    /// the segment that completed each: a segment of one of them that
+    /// arrives later is refused with a hint about `last`.
+    completed: std::collections::VecDeque<(String, u32)>,
 }
+
+/// Completed curves remembered per instrument, for the orphan hint.
+const RECENTLY_COMPLETED: usize = 16;
 
 impl Instrument {
     fn new(now: Instant) -> Self {
@@ -64,6 +71,7 @@ impl Instrument {
             open_bytes: 0,
             last_seen: now,
             last_tick: 0,
+            completed: std::collections::VecDeque::with_capacity(RECENTLY_COMPLETED),
         }
     }
 
@@ -338,15 +346,28 @@ impl Assembler {
             );
         }
         let Some(open) = inst.open.get_mut(&msg.curve_id) else {
+            let completed_by = inst
+                .completed
+                .iter()
+                .find(|(id, _)| *id == msg.curve_id)
+                .map(|(_, i)| *i);
+            let why = match completed_by {
+                Some(i) => format!(
+                    "the curve was already completed by its segment {i} and fitted (a retract \
+                     completes a curve unless it carries `last: false`: set that on a retract \
+                     that more segments follow)"
+                ),
+                None => "its curve is not open here (its segment 0, the approach, never arrived, \
+                         or the curve was already completed by a segment marked last and fitted)"
+                    .to_string(),
+            };
             notices.push(Notice {
                 instrument: msg.instrument.clone(),
                 event: Event::OrphanSegment,
                 curve_id: Some(msg.curve_id.clone()),
                 seq: Some(msg.seq),
                 message: format!(
-                    "{name} segment {} ({}): its curve is not open here (its segment 0, the \
-                     approach, never arrived, or the curve was already completed by a segment \
-                     marked last and fitted); refused",
+                    "{name} segment {} ({}): {why}; refused",
                     msg.segment_index, msg.kind
                 ),
             });
@@ -394,6 +415,11 @@ impl Assembler {
         inst.calibration = calibration;
         if msg.completes_curve() {
             let done = inst.take(&msg.curve_id).map(|o| o.curve);
+            if inst.completed.len() == RECENTLY_COMPLETED {
+                inst.completed.pop_front();
+            }
+            inst.completed
+                .push_back((msg.curve_id.clone(), msg.segment_index));
             return match done {
                 Some(c) => (Assembled::Complete(c), starts),
                 None => (Assembled::Rejected, starts),

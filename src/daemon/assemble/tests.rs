@@ -123,6 +123,37 @@ fn a_stepped_ramp_completes_at_its_last_segment_with_one_approach_fit() {
     assert_eq!(a.open_curves(), 0);
 }
 
+/// A segment after the retract that completed its curve (the sender left
+/// `last` unset on it) is refused with a hint that names the completing
+/// segment and `last: false`; an orphan of a curve never seen gets the
+/// general reason.
+#[test]
+fn a_segment_after_the_completing_retract_is_refused_with_the_fix() {
+    let mut a = Assembler::default();
+    a.accept(&seg("c", 0, SegmentKind::Approach, 0));
+    let (r, _) = a.accept(&seg("c", 1, SegmentKind::Retract, 1));
+    assert!(matches!(r, Assembled::Complete(_)));
+    let (r, n) = a.accept(&seg("c", 2, SegmentKind::Pause, 2));
+    assert_eq!(r, Assembled::Rejected);
+    assert_eq!(n[0].event.code(), "orphan_segment");
+    assert!(
+        n[0].message.contains("completed by its segment 1")
+            && n[0].message.contains("`last: false`"),
+        "{}",
+        n[0].message
+    );
+    let (_, n) = a.accept(&seg("never", 3, SegmentKind::Pause, 3));
+    assert!(n[0].message.contains("never arrived"), "{}", n[0].message);
+    // Only the last few completed curves are remembered.
+    for k in 0..RECENTLY_COMPLETED as u64 {
+        let id = format!("k{k}");
+        a.accept(&seg(&id, 0, SegmentKind::Approach, 4 + 2 * k));
+        a.accept(&seg(&id, 1, SegmentKind::Retract, 5 + 2 * k));
+    }
+    let (_, n) = a.accept(&seg("c", 2, SegmentKind::Pause, 36));
+    assert!(n[0].message.contains("never arrived"), "{}", n[0].message);
+}
+
 fn seg_of(instrument: &str, curve: &str, index: u32, kind: SegmentKind, seq: u64) -> SegmentMsg {
     let mut m = seg(curve, index, kind, seq);
     m.instrument = instrument.to_string();
