@@ -152,6 +152,9 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
     }
     let rt = super::runtime()?;
     rt.block_on(async move {
+        // Listening before the start: a SIGTERM while the fitter starts
+        // (recovery, zenoh, the log) stops it cleanly once it has.
+        let stop = super::shutdown_signal();
         let daemon = Daemon::start(c.clone()).await?;
         note!(
             "afmfit serve: fitter {} on {:?}, segments on {}/<instrument>/segments, log {}",
@@ -175,7 +178,7 @@ pub fn run(a: ServeArgs, pipeline_given: bool) -> Result<()> {
                 note!("afmfit serve: live view not started: {e:#}");
             }
         }
-        super::shutdown_signal().await;
+        stop.await;
         note!("afmfit serve: stopping");
         let report = daemon.stop().await?;
         let s = &report.status.counters;
