@@ -53,10 +53,10 @@ struct Instrument {
     /// The assembler's message count when last heard from (least recent
     /// first when evicting; unlike instants, never equal).
     last_tick: u64,
-    /// The last [`RECENTLY_COMPLETED`] curves completed, and the index of
-    /// the segment that completed each: a segment of one of them that
-    /// arrives later is refused with a hint about `last`.
-    completed: std::collections::VecDeque<(String, u32)>,
+    /// The last [`RECENTLY_COMPLETED`] curves completed, and the index and
+    /// kind of the segment that completed each: a segment of one of them
+    /// that arrives later is refused with a hint about `last`.
+    completed: std::collections::VecDeque<(String, u32, SegmentKind)>,
 }
 
 /// Completed curves remembered per instrument, for the orphan hint.
@@ -349,13 +349,17 @@ impl Assembler {
             let completed_by = inst
                 .completed
                 .iter()
-                .find(|(id, _)| *id == msg.curve_id)
-                .map(|(_, i)| *i);
+                .find(|(id, _, _)| *id == msg.curve_id)
+                .map(|(_, i, k)| (*i, *k));
             let why = match completed_by {
-                Some(i) => format!(
-                    "the curve was already completed by its segment {i} and fitted (a retract \
-                     completes a curve unless it carries `last: false`: set that on a retract \
-                     that more segments follow)"
+                Some((i, SegmentKind::Retract)) => format!(
+                    "the curve was already completed by its segment {i}, a retract, and fitted \
+                     (a retract completes a curve unless it carries `last: false`: set that on \
+                     a retract that more segments follow)"
+                ),
+                Some((i, k)) => format!(
+                    "the curve was already completed by its segment {i} ({k}), marked `last`, \
+                     and fitted"
                 ),
                 None => "its curve is not open here (its segment 0, the approach, never arrived, \
                          or the curve was already completed by a segment marked last and fitted)"
@@ -419,7 +423,7 @@ impl Assembler {
                 inst.completed.pop_front();
             }
             inst.completed
-                .push_back((msg.curve_id.clone(), msg.segment_index));
+                .push_back((msg.curve_id.clone(), msg.segment_index, msg.kind));
             return match done {
                 Some(c) => (Assembled::Complete(c), starts),
                 None => (Assembled::Rejected, starts),

@@ -137,20 +137,33 @@ fn a_segment_after_the_completing_retract_is_refused_with_the_fix() {
     assert_eq!(r, Assembled::Rejected);
     assert_eq!(n[0].event.code(), "orphan_segment");
     assert!(
-        n[0].message.contains("completed by its segment 1")
+        n[0].message
+            .contains("completed by its segment 1, a retract")
             && n[0].message.contains("`last: false`"),
         "{}",
         n[0].message
     );
-    let (_, n) = a.accept(&seg("never", 3, SegmentKind::Pause, 3));
+    // Completed by a segment marked last that is not a retract: no hint
+    // about retracts.
+    let mut p = seg("p", 0, SegmentKind::Approach, 3);
+    p.last = Some(true);
+    assert!(matches!(a.accept(&p).0, Assembled::Complete(_)));
+    let (_, n) = a.accept(&seg("p", 1, SegmentKind::Retract, 4));
+    assert!(
+        n[0].message.contains("segment 0 (approach), marked `last`")
+            && !n[0].message.contains("last: false"),
+        "{}",
+        n[0].message
+    );
+    let (_, n) = a.accept(&seg("never", 3, SegmentKind::Pause, 5));
     assert!(n[0].message.contains("never arrived"), "{}", n[0].message);
     // Only the last few completed curves are remembered.
     for k in 0..RECENTLY_COMPLETED as u64 {
         let id = format!("k{k}");
-        a.accept(&seg(&id, 0, SegmentKind::Approach, 4 + 2 * k));
-        a.accept(&seg(&id, 1, SegmentKind::Retract, 5 + 2 * k));
+        a.accept(&seg(&id, 0, SegmentKind::Approach, 6 + 2 * k));
+        a.accept(&seg(&id, 1, SegmentKind::Retract, 7 + 2 * k));
     }
-    let (_, n) = a.accept(&seg("c", 2, SegmentKind::Pause, 36));
+    let (_, n) = a.accept(&seg("c", 2, SegmentKind::Pause, 38));
     assert!(n[0].message.contains("never arrived"), "{}", n[0].message);
 }
 
