@@ -536,6 +536,12 @@ fn live_page_shows_the_fits_and_the_map() {
         &format!("document.querySelector('#curve-id').dataset.curveId === '{last}'"),
         "the latest curve again",
     );
+    // The fitter's panel as of after the curves (its status comes once
+    // a second), for the screenshot.
+    b.wait(
+        "(afmView.state.fitters.v1?.status?.counters.curves_completed ?? 0) >= 96",
+        "the fitter's status after the curves",
+    );
     b.shot("view-live.png", Some("view.png"));
 
     // Read-only by default: the page shows the refusal and its reason.
@@ -599,6 +605,76 @@ fn live_page_shows_the_fits_and_the_map() {
 /// With `--allow-config`, a change with a wrong token is refused and the
 /// token printed at start (in the URL) changes the fitter's pipeline.
 /// Then `afmfit view LOG.mcap` shows the logged fits, with a time slider.
+/// The Events panel lists the newest 60 events, newest first, with each
+/// one's curve: events arriving a few at a time are put at the top of the
+/// list the page holds, and a burst longer than the list leaves only its
+/// newest 60. Each event here is a refused segment of its own curve (a
+/// retract with no approach), so that the order can be read from the page.
+#[test]
+fn the_events_list_shows_the_newest_events_first() {
+    let Some(mut b) = Browser::start("the_events_list_shows_the_newest_events_first") else {
+        return;
+    };
+    let (_fitter, _view, url, port) = hertz_fitter_and_view("ev", &[]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page and its fitter",
+    );
+    let curve = map_curves(1, 1, 7).remove(0).0;
+    let rt = runtime();
+    let client = rt.block_on(connected(port, T));
+    let events = rt.block_on(client.events("ev1")).unwrap();
+    let p = rt.block_on(cbor_publisher(&client, "ev1", T));
+    let mut ids: Vec<String> = Vec::new();
+    let list = "[...document.querySelectorAll('#events li')].map(li => li.textContent)";
+    for burst in [3, 70, 5] {
+        for _ in 0..burst {
+            let id = format!("o-{}", ids.len());
+            let mut orphan = SegmentMsg::from_curve(&curve, "ev1", &id, 0).remove(1);
+            orphan.seq = ids.len() as u64;
+            rt.block_on(p.send(&orphan)).unwrap();
+            ids.push(id);
+        }
+        // The fitter told of every one, in the order sent.
+        for id in &ids[ids.len() - burst..] {
+            let e = rt
+                .block_on(events.next(T))
+                .expect("an event for each refused segment");
+            assert_eq!(
+                (e.code.as_str(), e.curve_id.as_deref()),
+                ("orphan_segment", Some(id.as_str()))
+            );
+        }
+        let newest = ids.last().unwrap();
+        b.wait(
+            &format!("(() => {{ const l = {list}; return l.length && l[0].includes(' · {newest} — '); }})()"),
+            "the newest event at the top",
+        );
+        let shown = b.eval(list);
+        let shown: Vec<&str> = shown
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_str().unwrap())
+            .collect();
+        // Newest first; before the list is full, the fitter's own events
+        // (it started) may follow the refusals.
+        let want: Vec<&String> = ids.iter().rev().take(60).collect();
+        assert!(shown.len() <= 60, "{} events shown", shown.len());
+        assert!(shown.len() >= want.len(), "{shown:?}");
+        for (text, id) in shown.iter().zip(&want) {
+            assert!(
+                text.starts_with("orphan_segment ") && text.contains(&format!(" · {id} — ")),
+                "{text} for {id}: {shown:?}"
+            );
+        }
+    }
+    b.shot("view-events.png", None);
+    rt.block_on(client.close());
+    b.finish();
+}
+
 #[test]
 fn restarts_token_and_recording() {
     let Some(mut b) = Browser::start("restarts_token_and_recording") else {

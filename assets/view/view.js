@@ -67,7 +67,7 @@ const S = {
   // anything else that changes the curve panel (a click), drawn at once.
   // What is to be drawn; setting a flag asks for an animation frame
   // (wake, below), and none is asked for while nothing changed.
-  dirty: new Proxy({ map: true, history: true, curve: true, latest: false, fitter: true, counts: false }, {
+  dirty: new Proxy({ map: true, history: true, curve: true, latest: false, fitter: true, events: false, counts: false }, {
     set(o, k, v) { o[k] = v; if (v) wake(); return true; },
   }),
   token: new URLSearchParams(location.search).get("token") || sessionStorage.getItem("afmfit-token") || "",
@@ -132,7 +132,7 @@ function applyFrame(f) {
   if (f.events) {
     for (const e of f.events) S.events.unshift(e);
     S.events.length = Math.min(S.events.length, 100);
-    drawEvents();
+    S.dirty.events = true;
   }
   if (f.fitters) {
     S.fitters = f.fitters; S.stats = f.stats || {}; S.feedError = f.feed_error;
@@ -417,54 +417,79 @@ function drawCurve() {
   });
   drawParams(d);
 }
-// The parameter tables of the curve shown. When only the numbers differ
-// from the tables shown (the usual case: the next curve, same models,
-// stages and statuses), they are written into the cells in place:
-// rebuilding the panel for every frame cost more than the map and history.
-let paramsShape = null;
+// The parameter tables of the curve shown: one block per fit, made once
+// and then written in place (texts, classes and attributes set only where
+// they differ, rows shown or hidden), so that the next curve, or a final
+// fit replacing the approach-stage one, changes a few text nodes and not
+// the panel. Rebuilding the blocks whenever their shape changed (every
+// approach-stage fit followed by its final fit does) cost the page a
+// layout of 250 of its 630 objects at each tick beside a busy fitter.
+const paramBlocks = [];
+function el(tag, cls, parent) { const e = document.createElement(tag); if (cls) e.className = cls; if (parent) parent.appendChild(e); return e; }
+function setAttr(e, k, v) { if (v === null) { if (e.hasAttribute(k)) e.removeAttribute(k); } else if (e.getAttribute(k) !== v) e.setAttribute(k, v); }
+function setHidden(e, h) { if (e.hidden !== h) e.hidden = h; }
+function makeParamBlock() {
+  const b = { el: el("div", "fitblock"), rows: [] };
+  const h = el("h3", null, b.el);
+  b.swatch = el("span", "swatch", h);
+  b.name = h.appendChild(document.createTextNode(""));
+  const st = el("span", "st", h);
+  b.stage = st.appendChild(document.createTextNode(""));
+  b.status = el("span", null, st);
+  b.reason = el("div", "reason", b.el);
+  b.flags = el("div", "flags", b.el);
+  const table = el("table", "params", b.el);
+  // Fixed column widths: a new value is laid out in its cell alone.
+  const cols = el("colgroup", null, table);
+  for (const w of ["48%", "36%", "16%"]) el("col", null, cols).style.width = w;
+  const tbody = el("tbody", null, table);
+  for (const [key, label, unit, scale] of DETAIL) {
+    const tr = el("tr", null, tbody);
+    el("td", null, tr).textContent = label;
+    const v = el("td", "v", tr);
+    el("td", "u", tr).textContent = unit;
+    b.rows.push({ key, scale, tr, v });
+  }
+  const tr = el("tr", null, tbody);
+  el("td", null, tr).textContent = "points fitted";
+  b.points = el("td", "v", tr);
+  el("td", "u", tr);
+  return b;
+}
 function drawParams(d) {
   const box = $("params");
-  if (!d) { box.innerHTML = ""; paramsShape = null; return; }
+  const fits = d ? d.fits : [];
+  while (paramBlocks.length > fits.length) paramBlocks.pop().el.remove();
+  while (paramBlocks.length < fits.length) { const b = makeParamBlock(); box.appendChild(b.el); paramBlocks.push(b); }
   const models = [...S.models];
-  const values = []; // [text, data-value or null] of each td.v, in order
-  let html = "";
-  for (const fit of d.fits) {
-    const r = fit; // FitMsg is flattened: result fields at top level
+  fits.forEach((r, i) => { // FitMsg is flattened: result fields at top level
+    const b = paramBlocks[i];
     const cls = r.status !== "ok" ? "failed" : r.flags ? "flagged" : "ok";
+    setAttr(b.el, "data-model", String(r.model)); setAttr(b.el, "data-stage", String(r.stage)); setAttr(b.el, "data-status", String(r.status));
     const col = MODEL_COLOURS[Math.max(0, models.indexOf(r.model)) % MODEL_COLOURS.length];
-    html += '<div class="fitblock" data-model="' + esc(r.model) + '" data-stage="' + r.stage + '" data-status="' + esc(r.status) + '">';
-    html += '<h3><span class="swatch" style="background:' + col + '"></span>' + esc(r.model) +
-      ' <span class="st">— ' + (r.stage === "approach" ? "approach-stage fit (final fit follows)" : "final fit") +
-      ' · <span class="status-' + cls + '">' + (cls === "ok" ? "ok" : cls === "flagged" ? "flagged" : "failed: " + esc(r.status)) + "</span></span></h3>";
-    if (r.reason) html += '<div class="reason">' + esc(r.reason) + "</div>";
-    if (r.flags) html += '<div class="flags">flags: ' + esc(r.flags.split(";").join(", ")) + "</div>";
-    html += "<table><tbody>";
-    for (const [key, label, unit, scale] of DETAIL) {
-      const v = r[key];
-      if (v === null || v === undefined) continue;
+    if (b.swatch.style.background !== col) b.swatch.style.background = col;
+    if (b.name.data !== r.model) b.name.data = r.model;
+    const stage = " — " + (r.stage === "approach" ? "approach-stage fit (final fit follows)" : "final fit") + " · ";
+    if (b.stage.data !== stage) b.stage.data = stage;
+    setAttr(b.status, "class", "status-" + cls);
+    setText(b.status, cls === "ok" ? "ok" : cls === "flagged" ? "flagged" : "failed: " + r.status);
+    setHidden(b.reason, !r.reason); setText(b.reason, r.reason || "");
+    setHidden(b.flags, !r.flags); setText(b.flags, r.flags ? "flags: " + r.flags.split(";").join(", ") : "");
+    for (const row of b.rows) {
+      const { key, scale } = row, v = r[key];
+      const shown = v !== null && v !== undefined;
+      setHidden(row.tr, !shown);
+      // Only a shown row carries the parameter (what the tests and any
+      // tool reading the page take as the value shown).
+      setAttr(row.v, "data-model", shown ? String(r.model) : null);
+      setAttr(row.v, "data-param", shown ? key : null);
+      setAttr(row.v, "data-value", shown ? String(v) : null);
+      if (!shown) continue;
       const se = r[key + "_stderr"];
-      const txt = fmt(v * scale) + (se !== null && se !== undefined ? " ± " + fmt(se * scale, 2) : "");
-      values.push([txt, String(v)]);
-      html += '<tr><td>' + label + '</td><td class="v" data-model="' + esc(r.model) + '" data-param="' + key +
-        '" data-value="' + v + '">' + txt + '</td><td class="u">' + unit + "</td></tr>";
+      setText(row.v, fmt(v * scale) + (se !== null && se !== undefined ? " ± " + fmt(se * scale, 2) : ""));
     }
-    values.push([String(r.n_points), null]);
-    html += "<tr><td>points fitted</td><td class=\"v\">" + r.n_points + "</td><td class=\"u\"></td></tr>";
-    html += "</tbody></table></div>";
-  }
-  // The tables without their numbers.
-  const shape = html.replace(/<td class="v"([^>]*?)(?: data-value="[^"]*")?>[^<]*<\/td>/g, '<td class="v"$1></td>');
-  const tds = shape === paramsShape ? box.querySelectorAll("td.v") : null;
-  if (tds && tds.length === values.length) {
-    values.forEach(([t, v], i) => {
-      const td = tds[i];
-      if (td.textContent !== t) td.textContent = t;
-      if (v !== null && td.dataset.value !== v) td.dataset.value = v;
-    });
-    return;
-  }
-  paramsShape = shape;
-  box.innerHTML = html;
+    setText(b.points, String(r.n_points));
+  });
 }
 // Sets an element's text only when it differs (each write is a change the
 // page lays out and paints again).
@@ -1004,10 +1029,34 @@ function drawFitter() {
     (st.messages_received || 0) + " messages received, " + (st.messages_dropped || 0) + " dropped by the view" + (st.curves_forgotten ? " · " + st.curves_forgotten + " old curves forgotten" : "");
   $("view-stats").dataset.viewersDropped = st.viewers_dropped || 0;
 }
+// The events list, newest first, at most 60: new events are put at its
+// top and the oldest taken off its end, so that a fitter telling of a
+// failed fit a few times a second changes a few items, not the list (a
+// rebuilt list was 240 of the page's 630 objects to lay out again at each
+// frame). The list is built anew only when the recording slider changed
+// which events are shown.
+let eventsShown = [];
+function eventItem(e) {
+  const li = document.createElement("li");
+  li.className = e.level;
+  li.innerHTML = '<span class="code">' + esc(e.code) + "</span> " + new Date(e.time_ns / 1e6).toLocaleTimeString() +
+    (e.instrument ? " · " + esc(e.instrument) : "") + (e.curve_id ? " · " + esc(e.curve_id) : "") + " — " + esc(e.message);
+  return li;
+}
 function drawEvents() {
-  $("events").innerHTML = S.events.filter((e) => S.timeMax === null || e.time_ns / 1e6 <= S.timeMax).slice(0, 60).map((e) =>
-    '<li class="' + e.level + '"><span class="code">' + esc(e.code) + "</span> " + new Date(e.time_ns / 1e6).toLocaleTimeString() +
-    (e.instrument ? " · " + esc(e.instrument) : "") + (e.curve_id ? " · " + esc(e.curve_id) : "") + " — " + esc(e.message) + "</li>").join("");
+  const want = S.events.filter((e) => S.timeMax === null || e.time_ns / 1e6 <= S.timeMax).slice(0, 60);
+  const ol = $("events");
+  // want = [new events..., the events shown (their newest part)]?
+  const k = eventsShown.length ? want.indexOf(eventsShown[0]) : -1;
+  let tail = k >= 0 && ol.children.length === eventsShown.length;
+  for (let j = 0; tail && k + j < want.length; j++) tail = want[k + j] === eventsShown[j];
+  if (tail) {
+    for (let i = k - 1; i >= 0; i--) ol.insertBefore(eventItem(want[i]), ol.firstChild);
+    while (ol.children.length > want.length) ol.lastChild.remove();
+  } else {
+    ol.replaceChildren(...want.map(eventItem));
+  }
+  eventsShown = want;
 }
 function drawConfig() {
   $("config").textContent = S.pipeline ? JSON.stringify(S.pipeline, null, 2) : "(not known yet)";
@@ -1087,7 +1136,7 @@ function loop(now) {
   const every = Math.max(TICK_MS, SHARE * tickCost);
   const due = now - lastTick >= every;
   if (!d.curve && !due) {
-    if (d.latest || d.fitter || d.counts || d.map || d.history) wakeIn(lastTick + every - now);
+    if (d.latest || d.fitter || d.events || d.counts || d.map || d.history) wakeIn(lastTick + every - now);
     return;
   }
   const t0 = performance.now();
@@ -1095,6 +1144,7 @@ function loop(now) {
   if (due) {
     lastTick = now;
     if (d.fitter) { d.fitter = false; drawFitter(); }
+    if (d.events) { d.events = false; drawEvents(); }
     if (d.counts) {
       d.counts = false;
       setText($("counts"), S.rows.size + " curves");
@@ -1116,7 +1166,7 @@ function loop(now) {
   if (dt > 0.01) { frameTimes.push(dt); if (frameTimes.length > 2000) frameTimes.shift(); }
   // What is left (drawn meanwhile, or the other of map and history) waits
   // for the next tick: a timer, not a frame per vsync.
-  if (d.latest || d.fitter || d.counts || d.map || d.history) wakeIn(Math.max(0, lastTick + Math.max(TICK_MS, SHARE * tickCost) - now));
+  if (d.latest || d.fitter || d.events || d.counts || d.map || d.history) wakeIn(Math.max(0, lastTick + Math.max(TICK_MS, SHARE * tickCost) - now));
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
 window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };

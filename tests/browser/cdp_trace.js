@@ -41,7 +41,14 @@ async function startTrace(cdp) {
       }
       long.push(Math.round(t.dur / 1000) + " ms: " + [...parts].sort((a, b) => b[1] - a[1]).slice(0, 4).map(([k, v]) => k + " " + Math.round(v)).join(", "));
     }
-    return { long_tasks: long.slice(0, 40), trace_ms: [...total].sort((a, b) => b[1] - a[1]).slice(0, 30).map(([k, v]) => k + " " + Math.round(v)) };
+    // Layouts: how many objects each laid out (of the page's), summed.
+    let layouts = 0, dirty = 0, objects = 0, partial = 0;
+    for (const e of events) {
+      if (e.pid + ":" + e.tid !== main || e.name !== "Layout" || e.ph !== "X") continue;
+      const b = (e.args && e.args.beginData) || {};
+      layouts++; dirty += b.dirtyObjects || 0; objects += b.totalObjects || 0; partial += b.partialLayout ? 1 : 0;
+    }
+    return { layouts: { count: layouts, dirty_objects_mean: layouts ? Math.round(dirty / layouts) : 0, total_objects_mean: layouts ? Math.round(objects / layouts) : 0, partial }, long_tasks: long.slice(0, 40), trace_ms: [...total].sort((a, b) => b[1] - a[1]).slice(0, 30).map(([k, v]) => k + " " + Math.round(v)) };
   };
 }
 

@@ -270,6 +270,7 @@ const REPORT = `(() => { const B = window.__bench; B.stop = true;
       const t = await stopTrace();
       console.log(JSON.stringify({ label: s.label, long_tasks: t.long_tasks }));
       console.log(JSON.stringify({ label: s.label, trace_ms: t.trace_ms }));
+      console.log(JSON.stringify({ label: s.label, layouts: t.layouts }));
     }
     if (stopProfile) console.log(JSON.stringify({ label: s.label, profile_self_ms: await stopProfile() }));
     await page.waitForTimeout(1500); // the last frames drawn
