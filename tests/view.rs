@@ -675,6 +675,49 @@ fn the_events_list_shows_the_newest_events_first() {
     b.finish();
 }
 
+/// The page's panel patcher (`afmView.patchHTML`, which redraws the
+/// Fitter panel by changing only what differs) leaves exactly the new
+/// content, whatever changed: a text, an attribute added or taken away, an
+/// element of another kind, more or fewer children.
+#[test]
+fn the_page_patches_a_panel_to_exactly_its_new_content() {
+    let Some(mut b) = Browser::start("the_page_patches_a_panel_to_exactly_its_new_content") else {
+        return;
+    };
+    let (_fitter, _view, url, _port) = hertz_fitter_and_view("pt", &[]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected'",
+        "the page",
+    );
+    let steps = [
+        r#"<h3>a <span class="thin">running</span></h3><table class="fitter"><tbody><tr><td>x</td><td class="v">1 /s</td></tr></tbody></table>"#,
+        r#"<h3>a <span class="thin">disconnected</span></h3><table class="fitter" data-fitter="a"><tbody><tr><td>x</td><td class="v">2 /s</td></tr><tr><td>y</td></tr></tbody></table>"#,
+        r#"<h3>a</h3><table><tbody><tr><td>x</td></tr></tbody></table><div class="reason">gone &amp; back</div><ul class="reason"><li>e1</li><li>e2</li></ul>"#,
+        r#"<div class="sub">b <span>up</span></div>"#,
+        "",
+        r#"<h3>a <span class="thin">running</span></h3>"#,
+    ];
+    let check = format!(
+        "(() => {{ const box = document.createElement('div'), t = document.createElement('template'), out = []; \
+           const kept = []; \
+           for (const h of {steps}) {{ const before = box.firstChild; afmView.patchHTML(box, h); t.innerHTML = h; \
+             out.push(box.innerHTML === t.innerHTML); kept.push(before !== null && box.firstChild === before); }} \
+           return {{ out, kept }}; }})()",
+        steps = serde_json::to_string(&steps).unwrap()
+    );
+    let r = b.eval(&check);
+    assert_eq!(r["out"], json!([true, true, true, true, true, true]), "{r}");
+    // A text or attribute change keeps the element: steps 2 and 3 start
+    // with an h3 as the step before them did, step 4 with a div.
+    assert_eq!(
+        r["kept"],
+        json!([false, true, true, false, false, false]),
+        "{r}"
+    );
+    b.finish();
+}
+
 #[test]
 fn restarts_token_and_recording() {
     let Some(mut b) = Browser::start("restarts_token_and_recording") else {

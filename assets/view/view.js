@@ -991,6 +991,29 @@ function historyPoint(id) {
 
 // ---------------------------------------------------------------- fitter, events, settings
 function bytes(n) { if (n === null || n === undefined) return "–"; const u = ["B", "KiB", "MiB", "GiB"]; let i = 0; while (n >= 1024 && i < 3) { n /= 1024; i++; } return n.toFixed(i ? 1 : 0) + " " + u[i]; }
+// Sets `box`'s content to `html` changing only the nodes that differ: a
+// text, an attribute, or an element of another kind (replaced with what is
+// under it). The fitter's panel, redrawn with each status (once a second),
+// then changes its numbers' text nodes and is not built anew.
+const patchTemplate = document.createElement("template");
+function patchHTML(box, html) {
+  patchTemplate.innerHTML = html;
+  patchChildren(box, patchTemplate.content);
+}
+function patchChildren(live, next) {
+  const a = live.childNodes, b = next.childNodes;
+  for (let i = 0; i < b.length; i++) {
+    const n = b[i], l = a[i];
+    if (!l) live.appendChild(n.cloneNode(true));
+    else if (l.nodeType !== n.nodeType || l.nodeName !== n.nodeName) live.replaceChild(n.cloneNode(true), l);
+    else if (n.nodeType === Node.ELEMENT_NODE) {
+      for (const { name, value } of n.attributes) if (l.getAttribute(name) !== value) l.setAttribute(name, value);
+      for (const { name } of [...l.attributes]) if (!n.hasAttribute(name)) l.removeAttribute(name);
+      patchChildren(l, n);
+    } else if (l.data !== n.data) l.data = n.data;
+  }
+  while (a.length > b.length) live.removeChild(live.lastChild);
+}
 function drawFitter() {
   const box = $("fitters");
   const ids = Object.keys(S.fitters);
@@ -1022,7 +1045,7 @@ function drawFitter() {
     if (s.last_errors.length) html += '<div class="sub">last errors:</div><ul class="reason">' + s.last_errors.slice(-5).reverse().map((e) => "<li>" + esc(e) + "</li>").join("") + "</ul>";
   }
   if (!ids.length && S.mode && S.mode.kind === "live") html += '<div class="sub">waiting for a fitter on zenoh…</div>';
-  box.innerHTML = html;
+  patchHTML(box, html);
   const st = S.stats;
   $("view-stats").textContent = (st.viewers_connected || 0) + (st.viewers_connected === 1 ? " browser" : " browsers") + " connected" +
     (st.frames_per_s_each ? " (" + (+st.frames_per_s_each.toFixed(1)) + " updates/s" + (st.viewers_connected > 1 ? " each" : "") + ")" : "") + ", " + (st.viewers_dropped || 0) + " dropped for not reading · " +
@@ -1169,6 +1192,6 @@ function loop(now) {
   if (d.latest || d.fitter || d.events || d.counts || d.map || d.history) wakeIn(Math.max(0, lastTick + Math.max(TICK_MS, SHARE * tickCost) - now));
 }
 window.addEventListener("resize", () => { S.dirty.map = S.dirty.history = S.dirty.curve = true; });
-window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels };
+window.afmView = { state: S, pixelToClient, stageToClient, historyPoint, frameTimes, drawTimes, applyFrame, drawMap, drawHistory, mapPixels, patchHTML };
 connect();
 wake();
