@@ -6,7 +6,8 @@
 // fitters once a second; no new frame while 8 are unacknowledged). Each
 // curve arrives first with its approach-stage fits and, a frame later for
 // half of them, with its final fits (so rows are also re-sent, as when the
-// retract comes a frame after the approach). Headless Chromium opens each
+// retract comes a frame after the approach); about 1 curve in 500 comes
+// with a failing fit's event. Headless Chromium opens each
 // folder's page in turn and the Performance API gives the intervals between
 // animation frames, the page's own work per frame (afmView.frameTimes), the
 // map's and the history's redraws and the long tasks. For comparing two
@@ -154,6 +155,13 @@ function stream(sock, done) {
       if (made % 2) { rows.push(row(made, "approach")); final.push(made); } else rows.push(row(made, "final"));
     }
     const f = { version: made };
+    // A failing fit's event for about 1 curve in 500, as the real
+    // fitter's map gives (128 of 65,536 curves fail there, a few events a
+    // second at 2,000 curves/s).
+    const evs = rows.filter((r) => r.fits.kvm.stage === "final" && rnd(r.n, 11) < 0.002).map((r) => ({
+      schema_version: 1, fitter: "bench", time_ns: Date.now() * 1e6, level: "warning", code: "fit_failed",
+      instrument: "bench", curve_id: r.id, seq: r.n, message: "bench/" + r.id + ": kvm: no contact found in the approach (the force never rose 3 noise levels above the baseline)" }));
+    if (evs.length) f.events = evs;
     if (sent === 1) f.maps = [{ instrument: "bench", source: "bench-map" }];
     if (rows.length) { f.rows = rows; f.latest = detail(rows[rows.length - 1]); }
     const sec = Math.floor((Date.now() - t0) / 1000);
