@@ -8,7 +8,8 @@ use afmfit::curve::Curve;
 use afmfit::pipeline::{run_curve_keep, PipelineOptions};
 use afmfit::preprocess::{preprocess, PreprocessOptions};
 use afmfit::synth::{synthesize, SynthParams};
-use afmfit::wire::{FitMsg, SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
+use afmfit::view::model::HeldFitted;
+use afmfit::wire::{FitMsg, FittedCurveMsg, SegmentMsg, Stage, WireEncoding, SCHEMA_VERSION};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 
 /// A synthetic curve with about `points` approach samples.
@@ -79,6 +80,37 @@ fn bench_pipeline(c: &mut Criterion) {
         result: result.into(),
     };
     g.bench_function("fit_message_json", |b| b.iter(|| serde_json::to_vec(&msg)));
+    g.finish();
+
+    // What the live view's feed does with each message it receives
+    // (src/view/feed.rs): a fit message decoded, a fitted-curve message
+    // (100 points, the fitter's default) read for whom it is about.
+    let fit_json = serde_json::to_vec(&msg).unwrap();
+    let n = 100;
+    let fitted = FittedCurveMsg {
+        schema_version: SCHEMA_VERSION,
+        instrument: "bench".into(),
+        curve_id: "c".into(),
+        curve_index: 0,
+        model: "kvm".into(),
+        stage: Stage::Final,
+        indentation_m: (0..n).map(|i| -4.5e-7 + 1.37e-8 * f64::from(i)).collect(),
+        force_N: (0..n)
+            .map(|i| 2.1e-9 * (f64::from(i) / 99.0).powf(1.5) + 1.3e-11)
+            .collect(),
+        model_force_N: (0..n)
+            .map(|i| 2.1e-9 * (f64::from(i) / 99.0).powf(1.5))
+            .collect(),
+    };
+    let fitted_json = serde_json::to_vec(&fitted).unwrap();
+    let mut g = c.benchmark_group("view_feed");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function(format!("fit_message_decode_{}B", fit_json.len()), |b| {
+        b.iter(|| serde_json::from_slice::<FitMsg>(&fit_json).unwrap())
+    });
+    g.bench_function(format!("fitted_curve_about_{}B", fitted_json.len()), |b| {
+        b.iter(|| HeldFitted::from_json(fitted_json.clone()).unwrap())
+    });
     g.finish();
 }
 

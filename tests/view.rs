@@ -718,6 +718,68 @@ fn the_page_patches_a_panel_to_exactly_its_new_content() {
     b.finish();
 }
 
+/// Text in the messages is shown as text: a curve id or an event made of
+/// markup (any peer the ACL lets publish segments chooses the curve ids
+/// and so the events' text) puts no element on the page and runs no
+/// script, in the curve panel, the Events list and the map's click.
+#[test]
+fn markup_in_curve_ids_and_events_is_shown_as_text() {
+    let Some(mut b) = Browser::start("markup_in_curve_ids_and_events_is_shown_as_text") else {
+        return;
+    };
+    let (_fitter, _view, url, port) = hertz_fitter_and_view("mk", &[]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page and its fitter",
+    );
+    let fitted_id = r#"<img src=x onerror="window.__pwned=1">&amp;"#;
+    let orphan_id = "<script>window.__pwned=2</script><b>bold</b>";
+    let mut curves = map_curves(1, 1, 11);
+    curves[0].1 = fitted_id.to_string();
+    let _ = stream(port, "mk1", &curves, 1);
+    let rt = runtime();
+    rt.block_on(async {
+        let client = connected(port, T).await;
+        let p = cbor_publisher(&client, "mk1", T).await;
+        let mut orphan = SegmentMsg::from_curve(&curves[0].0, "mk1", orphan_id, 10).remove(1);
+        orphan.seq = 10;
+        p.send(&orphan).await.unwrap();
+        client.close().await;
+    });
+    let shown = |id: &str| {
+        format!(
+            "document.querySelector('#curve-id').dataset.curveId === {id} && \
+             [...document.querySelectorAll('#events li')].some(li => li.textContent.includes({orphan}))",
+            id = serde_json::to_string(id).unwrap(),
+            orphan = serde_json::to_string(orphan_id).unwrap()
+        )
+    };
+    b.wait(
+        &shown(fitted_id),
+        "the curve and the refused segment's event",
+    );
+    // Clicking the curve's pixel draws its panel again from /api/curve.
+    let at = b.eval("afmView.pixelToClient(0, 0)");
+    b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
+    b.wait(
+        "document.querySelector('#follow').hidden === false",
+        "the clicked curve",
+    );
+    let r = b.eval(
+        "({ pwned: window.__pwned === undefined ? null : window.__pwned, \
+            elements: document.querySelectorAll('main img, main script, main b').length, \
+            id: document.querySelector('#curve-id').textContent })",
+    );
+    assert_eq!(r["pwned"], Value::Null, "{r}");
+    assert_eq!(r["elements"], json!(0), "{r}");
+    assert!(
+        r["id"].as_str().unwrap().contains(fitted_id),
+        "the id as text: {r}"
+    );
+    b.finish();
+}
+
 #[test]
 fn restarts_token_and_recording() {
     let Some(mut b) = Browser::start("restarts_token_and_recording") else {
