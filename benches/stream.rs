@@ -85,7 +85,7 @@ fn bench_pipeline(c: &mut Criterion) {
     // What the live view's feed does with each message it receives
     // (src/view/feed.rs): a fit message decoded, a fitted-curve message
     // (100 points, the fitter's default) read for whom it is about.
-    let fit_json = serde_json::to_vec(&msg).unwrap();
+    let fit_json = serde_json::to_vec(&msg).expect("a fit message serialises");
     let n = 100;
     let fitted = FittedCurveMsg {
         schema_version: SCHEMA_VERSION,
@@ -102,14 +102,14 @@ fn bench_pipeline(c: &mut Criterion) {
             .map(|i| 2.1e-9 * (f64::from(i) / 99.0).powf(1.5))
             .collect(),
     };
-    let fitted_json = serde_json::to_vec(&fitted).unwrap();
+    let fitted_json = serde_json::to_vec(&fitted).expect("a fitted curve serialises");
     let mut g = c.benchmark_group("view_feed");
     g.throughput(Throughput::Elements(1));
     g.bench_function(format!("fit_message_decode_{}B", fit_json.len()), |b| {
-        b.iter(|| serde_json::from_slice::<FitMsg>(&fit_json).unwrap())
+        b.iter(|| serde_json::from_slice::<FitMsg>(&fit_json).expect("decodes"))
     });
     g.bench_function(format!("fitted_curve_about_{}B", fitted_json.len()), |b| {
-        b.iter(|| HeldFitted::from_json(fitted_json.clone()).unwrap())
+        b.iter(|| HeldFitted::from_json(fitted_json.clone()).expect("decodes"))
     });
     g.finish();
 }
