@@ -543,6 +543,18 @@ fn live_page_shows_the_fits_and_the_map() {
         "the fitter's status after the curves",
     );
     b.shot("view-live.png", Some("view.png"));
+    // The narrowest two-column page (the panels at their 420 px least
+    // plus margins), for a look at the tables' fixed columns.
+    b.cmd(json!({"viewport": [1000, 1250]})).unwrap();
+    b.wait(
+        "(() => { const c = document.querySelector('#curve-plot'), h = document.querySelector('#history-plot'), \
+                  f = document.querySelector('#fitters'); \
+                  return c.clientWidth < 500 && h.width === Math.round(h.clientWidth * devicePixelRatio) && \
+                         f.scrollWidth <= f.clientWidth; })()",
+        "the page two columns at their narrowest, redrawn, the fitter's table within its panel",
+    );
+    b.shot("view-narrow.png", None);
+    b.cmd(json!({"viewport": [1400, 1250]})).unwrap();
 
     // Read-only by default: the page shows the refusal and its reason.
     b.cmd(json!({"clickSel": "#config-edit summary"})).unwrap();
