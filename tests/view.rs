@@ -617,6 +617,21 @@ fn live_page_shows_the_fits_and_the_map() {
 /// With `--allow-config`, a change with a wrong token is refused and the
 /// token printed at start (in the URL) changes the fitter's pipeline.
 /// Then `afmfit view LOG.mcap` shows the logged fits, with a time slider.
+/// A browser on the page of [`hertz_fitter_and_view`]`(id)` once the page
+/// sees the fitter running, with the fitter, the view and the fitter's
+/// zenoh port; `None` (the test is skipped, saying why) without Chromium.
+fn browser_on_hertz_fitter(test: &str, id: &str) -> Option<(Browser, Proc, Proc, u16)> {
+    let mut b = Browser::start(test)?;
+    let (fitter, view, url, port) = hertz_fitter_and_view(id, &[]);
+    b.cmd(json!({ "goto": url })).unwrap();
+    b.wait(
+        "document.querySelector('#conn').dataset.state === 'connected' && \
+         document.querySelector('#fitter-state').dataset.state === 'up'",
+        "the page and its fitter",
+    );
+    Some((b, fitter, view, port))
+}
+
 /// The Events panel lists the newest 60 events, newest first, with each
 /// one's curve: events arriving a few at a time are put at the top of the
 /// list the page holds, and a burst longer than the list leaves only its
@@ -624,15 +639,11 @@ fn live_page_shows_the_fits_and_the_map() {
 /// retract with no approach), so that the order can be read from the page.
 #[test]
 fn the_events_list_shows_the_newest_events_first() {
-    let Some(mut b) = Browser::start("the_events_list_shows_the_newest_events_first") else {
+    let Some((mut b, _fitter, _view, port)) =
+        browser_on_hertz_fitter("the_events_list_shows_the_newest_events_first", "ev")
+    else {
         return;
     };
-    let (_fitter, _view, url, port) = hertz_fitter_and_view("ev", &[]);
-    b.cmd(json!({ "goto": url })).unwrap();
-    b.wait(
-        "document.querySelector('#fitter-state').dataset.state === 'up'",
-        "the page and its fitter",
-    );
     let curve = map_curves(1, 1, 7).remove(0).0;
     let rt = runtime();
     let client = rt.block_on(connected(port, T));
@@ -693,15 +704,11 @@ fn the_events_list_shows_the_newest_events_first() {
 /// element of another kind, more or fewer children.
 #[test]
 fn the_page_patches_a_panel_to_exactly_its_new_content() {
-    let Some(mut b) = Browser::start("the_page_patches_a_panel_to_exactly_its_new_content") else {
+    let Some((mut b, _fitter, _view, _port)) =
+        browser_on_hertz_fitter("the_page_patches_a_panel_to_exactly_its_new_content", "pt")
+    else {
         return;
     };
-    let (_fitter, _view, url, _port) = hertz_fitter_and_view("pt", &[]);
-    b.cmd(json!({ "goto": url })).unwrap();
-    b.wait(
-        "document.querySelector('#conn').dataset.state === 'connected'",
-        "the page",
-    );
     let steps = [
         r#"<h3>a <span class="thin">running</span></h3><table class="fitter"><tbody><tr><td>x</td><td class="v">1 /s</td></tr></tbody></table>"#,
         r#"<h3>a <span class="thin">disconnected</span></h3><table class="fitter" data-fitter="a"><tbody><tr><td>x</td><td class="v">2 /s</td></tr><tr><td>y</td></tr></tbody></table>"#,
@@ -736,15 +743,11 @@ fn the_page_patches_a_panel_to_exactly_its_new_content() {
 /// script, in the curve panel, the Events list and the map's click.
 #[test]
 fn markup_in_curve_ids_and_events_is_shown_as_text() {
-    let Some(mut b) = Browser::start("markup_in_curve_ids_and_events_is_shown_as_text") else {
+    let Some((mut b, _fitter, _view, port)) =
+        browser_on_hertz_fitter("markup_in_curve_ids_and_events_is_shown_as_text", "mk")
+    else {
         return;
     };
-    let (_fitter, _view, url, port) = hertz_fitter_and_view("mk", &[]);
-    b.cmd(json!({ "goto": url })).unwrap();
-    b.wait(
-        "document.querySelector('#fitter-state').dataset.state === 'up'",
-        "the page and its fitter",
-    );
     let fitted_id = r#"<img src=x onerror="window.__pwned=1">&amp;"#;
     let orphan_id = "<script>window.__pwned=2</script><b>bold</b>";
     let mut curves = map_curves(1, 1, 11);
@@ -772,6 +775,10 @@ fn markup_in_curve_ids_and_events_is_shown_as_text() {
         "the curve and the refused segment's event",
     );
     // Clicking the curve's pixel draws its panel again from /api/curve.
+    b.wait(
+        "document.querySelector('#map-info').dataset.filled === '1' && afmView.pixelToClient(0, 0) !== null",
+        "the curve's pixel drawn",
+    );
     let at = b.eval("afmView.pixelToClient(0, 0)");
     b.cmd(json!({"click": [at["x"], at["y"]]})).unwrap();
     b.wait(
