@@ -417,84 +417,67 @@ function drawCurve() {
   });
   drawParams(d);
 }
-// The parameter tables of the curve shown: one block per fit, made once
-// and then written in place (texts, classes and attributes set only where
-// they differ, rows shown or hidden), so that the next curve, or a final
-// fit replacing the approach-stage one, changes a few text nodes and not
-// the panel. Rebuilding the blocks whenever their shape changed (every
+// The parameter tables of the curve shown, patched in place
+// (patchHTML): the next curve, or a final fit replacing the
+// approach-stage one, changes a few text nodes and attributes, not the
+// panel. Building the panel anew whenever its shape changed (every
 // approach-stage fit followed by its final fit does) cost the page a
 // layout of 250 of its 630 objects at each tick beside a busy fitter.
-const paramBlocks = [];
-function el(tag, cls, parent) { const e = document.createElement(tag); if (cls) e.className = cls; if (parent) parent.appendChild(e); return e; }
-function setAttr(e, k, v) { if (v === null) { if (e.hasAttribute(k)) e.removeAttribute(k); } else if (e.getAttribute(k) !== v) e.setAttribute(k, v); }
-function setHidden(e, h) { if (e.hidden !== h) e.hidden = h; }
-function makeParamBlock() {
-  const b = { el: el("div", "fitblock"), rows: [] };
-  const h = el("h3", null, b.el);
-  b.swatch = el("span", "swatch", h);
-  b.name = h.appendChild(document.createTextNode(""));
-  const st = el("span", "st", h);
-  b.stage = st.appendChild(document.createTextNode(""));
-  b.status = el("span", null, st);
-  b.reason = el("div", "reason", b.el);
-  b.flags = el("div", "flags", b.el);
-  const table = el("table", "params", b.el);
-  // Fixed column widths: a new value is laid out in its cell alone.
-  const cols = el("colgroup", null, table);
-  for (const w of ["48%", "36%", "16%"]) el("col", null, cols).style.width = w;
-  const tbody = el("tbody", null, table);
-  for (const [key, label, unit, scale] of DETAIL) {
-    const tr = el("tr", null, tbody);
-    el("td", null, tr).textContent = label;
-    const v = el("td", "v", tr);
-    el("td", "u", tr).textContent = unit;
-    b.rows.push({ key, scale, tr, v });
-  }
-  const tr = el("tr", null, tbody);
-  el("td", null, tr).textContent = "points fitted";
-  b.points = el("td", "v", tr);
-  el("td", "u", tr);
-  return b;
-}
 function drawParams(d) {
-  const box = $("params");
-  const fits = d ? d.fits : [];
-  while (paramBlocks.length > fits.length) paramBlocks.pop().el.remove();
-  while (paramBlocks.length < fits.length) { const b = makeParamBlock(); box.appendChild(b.el); paramBlocks.push(b); }
   const models = [...S.models];
-  fits.forEach((r, i) => { // FitMsg is flattened: result fields at top level
-    const b = paramBlocks[i];
+  let html = "";
+  for (const r of d ? d.fits : []) { // FitMsg is flattened: result fields at top level
     const cls = r.status !== "ok" ? "failed" : r.flags ? "flagged" : "ok";
-    setAttr(b.el, "data-model", String(r.model)); setAttr(b.el, "data-stage", String(r.stage)); setAttr(b.el, "data-status", String(r.status));
     const col = MODEL_COLOURS[Math.max(0, models.indexOf(r.model)) % MODEL_COLOURS.length];
-    if (b.swatch.style.background !== col) b.swatch.style.background = col;
-    if (b.name.data !== r.model) b.name.data = r.model;
-    const stage = " — " + (r.stage === "approach" ? "approach-stage fit (final fit follows)" : "final fit") + " · ";
-    if (b.stage.data !== stage) b.stage.data = stage;
-    setAttr(b.status, "class", "status-" + cls);
-    setText(b.status, cls === "ok" ? "ok" : cls === "flagged" ? "flagged" : "failed: " + r.status);
-    setHidden(b.reason, !r.reason); setText(b.reason, r.reason || "");
-    setHidden(b.flags, !r.flags); setText(b.flags, r.flags ? "flags: " + r.flags.split(";").join(", ") : "");
-    for (const row of b.rows) {
-      const { key, scale } = row, v = r[key];
-      const shown = v !== null && v !== undefined;
-      setHidden(row.tr, !shown);
-      // Only a shown row carries the parameter (what the tests and any
-      // tool reading the page take as the value shown).
-      setAttr(row.v, "data-model", shown ? String(r.model) : null);
-      setAttr(row.v, "data-param", shown ? key : null);
-      setAttr(row.v, "data-value", shown ? String(v) : null);
-      if (!shown) continue;
+    html += '<div class="fitblock" data-model="' + esc(r.model) + '" data-stage="' + esc(r.stage) + '" data-status="' + esc(r.status) + '">';
+    html += '<h3><span class="swatch" style="background:' + col + '"></span>' + esc(r.model) +
+      ' <span class="st">— ' + (r.stage === "approach" ? "approach-stage fit (final fit follows)" : "final fit") +
+      ' · <span class="status-' + cls + '">' + (cls === "ok" ? "ok" : cls === "flagged" ? "flagged" : "failed: " + esc(r.status)) + "</span></span></h3>";
+    if (r.reason) html += '<div class="reason">' + esc(r.reason) + "</div>";
+    if (r.flags) html += '<div class="flags">flags: ' + esc(r.flags.split(";").join(", ")) + "</div>";
+    // Fixed column widths: a new value is laid out in its cell alone.
+    html += '<table class="params"><colgroup><col style="width:48%"><col style="width:36%"><col style="width:16%"></colgroup><tbody>';
+    for (const [key, label, unit, scale] of DETAIL) {
+      const v = r[key];
+      if (v === null || v === undefined) continue;
       const se = r[key + "_stderr"];
-      setText(row.v, fmt(v * scale) + (se !== null && se !== undefined ? " ± " + fmt(se * scale, 2) : ""));
+      const txt = fmt(v * scale) + (se !== null && se !== undefined ? " ± " + fmt(se * scale, 2) : "");
+      html += "<tr><td>" + label + '</td><td class="v" data-model="' + esc(r.model) + '" data-param="' + key +
+        '" data-value="' + v + '">' + txt + '</td><td class="u">' + unit + "</td></tr>";
     }
-    setText(b.points, String(r.n_points));
-  });
+    html += '<tr><td>points fitted</td><td class="v">' + r.n_points + '</td><td class="u"></td></tr>';
+    html += "</tbody></table></div>";
+  }
+  patchHTML($("params"), html);
 }
 // Sets an element's text only when it differs (each write is a change the
 // page lays out and paints again).
 function setText(el, t) { if (el.textContent !== t) el.textContent = t; }
 function esc(s) { return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]); }
+// Sets `box`'s content to `html` changing only the nodes that differ: a
+// text, an attribute, or an element of another kind (replaced with what is
+// under it). The parameter tables and the fitter's panel, drawn again
+// with each curve and each status, then change their numbers' text nodes
+// and are not built anew.
+const patchTemplate = document.createElement("template");
+function patchHTML(box, html) {
+  patchTemplate.innerHTML = html;
+  patchChildren(box, patchTemplate.content);
+}
+function patchChildren(live, next) {
+  const a = live.childNodes, b = next.childNodes;
+  for (let i = 0; i < b.length; i++) {
+    const n = b[i], l = a[i];
+    if (!l) live.appendChild(n.cloneNode(true));
+    else if (l.nodeType !== n.nodeType || l.nodeName !== n.nodeName) live.replaceChild(n.cloneNode(true), l);
+    else if (n.nodeType === Node.ELEMENT_NODE) {
+      for (const { name, value } of n.attributes) if (l.getAttribute(name) !== value) l.setAttribute(name, value);
+      for (const { name } of [...l.attributes]) if (!n.hasAttribute(name)) l.removeAttribute(name);
+      patchChildren(l, n);
+    } else if (l.data !== n.data) l.data = n.data;
+  }
+  while (a.length > b.length) live.removeChild(live.lastChild);
+}
 
 // ---------------------------------------------------------------- map
 // A map's pixels are "cells": the latest row of each pixel and the selected
@@ -991,29 +974,6 @@ function historyPoint(id) {
 
 // ---------------------------------------------------------------- fitter, events, settings
 function bytes(n) { if (n === null || n === undefined) return "–"; const u = ["B", "KiB", "MiB", "GiB"]; let i = 0; while (n >= 1024 && i < 3) { n /= 1024; i++; } return n.toFixed(i ? 1 : 0) + " " + u[i]; }
-// Sets `box`'s content to `html` changing only the nodes that differ: a
-// text, an attribute, or an element of another kind (replaced with what is
-// under it). The fitter's panel, redrawn with each status (once a second),
-// then changes its numbers' text nodes and is not built anew.
-const patchTemplate = document.createElement("template");
-function patchHTML(box, html) {
-  patchTemplate.innerHTML = html;
-  patchChildren(box, patchTemplate.content);
-}
-function patchChildren(live, next) {
-  const a = live.childNodes, b = next.childNodes;
-  for (let i = 0; i < b.length; i++) {
-    const n = b[i], l = a[i];
-    if (!l) live.appendChild(n.cloneNode(true));
-    else if (l.nodeType !== n.nodeType || l.nodeName !== n.nodeName) live.replaceChild(n.cloneNode(true), l);
-    else if (n.nodeType === Node.ELEMENT_NODE) {
-      for (const { name, value } of n.attributes) if (l.getAttribute(name) !== value) l.setAttribute(name, value);
-      for (const { name } of [...l.attributes]) if (!n.hasAttribute(name)) l.removeAttribute(name);
-      patchChildren(l, n);
-    } else if (l.data !== n.data) l.data = n.data;
-  }
-  while (a.length > b.length) live.removeChild(live.lastChild);
-}
 function drawFitter() {
   const box = $("fitters");
   const ids = Object.keys(S.fitters);
