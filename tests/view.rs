@@ -939,6 +939,47 @@ fn restarts_token_and_recording() {
         "the map at the slider's time",
     );
     b.shot("view-recording.png", Some("view-recording.png"));
+    // The Events list follows the slider: the recorded events up to its
+    // time, newest first, whether it moves back (the list built anew) or
+    // on (newer events put on top).
+    let mut events_at = |value: u32, what: &str| {
+        b.eval(&format!(
+            "(() => {{ const s = document.querySelector('#time'); s.value = {value}; s.dispatchEvent(new Event('input')); }})()"
+        ));
+        b.wait(
+            "(() => { const S = afmView.state, lis = [...document.querySelectorAll('#events li')]; \
+               const want = S.events.filter((e) => S.timeMax === null || e.time_ns / 1e6 <= S.timeMax).slice(0, 60); \
+               return lis.length === want.length && want.every((e, i) => lis[i].textContent.startsWith(e.code + ' ')); })()",
+            what,
+        );
+        b.eval("[...document.querySelectorAll('#events li .code')].map((c) => c.textContent)")
+    };
+    let at_start = events_at(0, "the events at the recording's start");
+    let at_end = events_at(1000, "the events at the recording's end");
+    let codes = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap().to_string())
+            .collect()
+    };
+    let (start, end) = (codes(&at_start), codes(&at_end));
+    // The log's first event is the fitter's start, its last the stop.
+    assert_eq!(
+        (
+            end.first().map(String::as_str),
+            end.last().map(String::as_str)
+        ),
+        (Some("stopping"), Some("started")),
+        "{end:?}"
+    );
+    assert!(start.len() < end.len(), "{start:?} then {end:?}");
+    assert_eq!(
+        end[end.len() - start.len()..],
+        start[..],
+        "the older events stay below the newer"
+    );
+    assert_eq!(codes(&events_at(0, "the events at the start again")), start);
     b.finish();
 }
 
